@@ -1,0 +1,27 @@
+# Everything starts from a machine with only python3 and make.
+PY      ?= python3
+VENV    := .venv
+PYBIN   := $(VENV)/bin/python
+STAMP   := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
+
+.PHONY: demo test fmu bench clean
+
+$(PYBIN):
+	$(PY) -m venv $(VENV)
+	$(PYBIN) -m pip install -q --upgrade pip
+
+$(STAMP): pyproject.toml | $(PYBIN)
+	$(PYBIN) -m pip install -q -e '.[test]'
+	rm -f $(VENV)/.installed-* && touch $@
+
+demo: $(STAMP)
+	$(PYBIN) examples/demo.py
+
+test: $(STAMP)
+	$(PYBIN) -m pytest -q
+
+bench: $(STAMP)
+	$(PYBIN) benchmarks/bench_core.py
+
+clean:
+	rm -rf build results .pytest_cache
