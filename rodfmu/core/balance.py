@@ -1,0 +1,169 @@
+"""The four balance laws of the Kirchhoff rod, split as ``M ẏ + K y' + G(y) = 0``.
+
+Paper eqs. (1)–(4) with ``q = Bκ`` (eq. 5), ``r = a3 = (0, 0, 1)``, body-frame
+components, rows and columns as in :mod:`rodfmu.core.layout`:
+
+    LM  m v̇            − f'   + [m ω×v − κ×f − f_e]              = 0   eq. (1)
+    AM  I_m ω̇          − Bκ'  + [ω×(I_m ω) − κ×(Bκ) + f×r]       = 0   eq. (2)
+    PC                 − v'   + [ω×r − κ×v]                      = 0   eq. (3)
+    OC  κ̇              − ω'   + [−κ×ω]                           = 0   eq. (4)
+
+``M`` and ``K`` are constant for a uniform rod; every nonlinearity and every
+load sits in ``G``. External loads ``f_e`` per unit length: follower force
+``−F r`` (constant in the body frame, so its Jacobian is zero), drag (drag.py)
+and an optional applied force density (a perturbation pulse). Terms whose
+effect is off are skipped, not multiplied by zero.
+"""
+import numpy as np
+from numba import njit
+
+from .drag import drag_force, drag_jacobian
+from .layout import (DRAG_NONE, FRC, KAP, OMG, P_DRAG_N, P_DRAG_T, P_EI1, P_EI2, P_FOLLOW, P_GJ,
+                     P_J1, P_J2, P_J3, P_M, S_DRAG, S_EXTERNAL, S_FOLLOW, S_ROTARY, VEL)
+
+
+@njit(cache=True)
+def _cross_into(a, b, out, sign):
+    """out += sign · a × b for 3-vectors."""
+    out[0] += sign * (a[1] * b[2] - a[2] * b[1])
+    out[1] += sign * (a[2] * b[0] - a[0] * b[2])
+    out[2] += sign * (a[0] * b[1] - a[1] * b[0])
+
+
+@njit(cache=True)
+def _skew_into(a, J, r0, c0, sign):
+    """J[r0:r0+3, c0:c0+3] += sign · [a]×, where [a]× b = a × b."""
+    J[r0 + 0, c0 + 1] -= sign * a[2]
+    J[r0 + 0, c0 + 2] += sign * a[1]
+    J[r0 + 1, c0 + 0] += sign * a[2]
+    J[r0 + 1, c0 + 2] -= sign * a[0]
+    J[r0 + 2, c0 + 0] -= sign * a[1]
+    J[r0 + 2, c0 + 1] += sign * a[0]
+
+
+@njit(cache=True)
+def mass_times(z, par, flags, out):
+    """out = M z (12,): m on v (LM rows), I_m on ω (AM rows, if rotary inertia), I on κ (OC rows)."""
+    out[:] = 0.0
+    m = par[P_M]
+    for i in range(3):
+        out[i] = m * z[VEL + i]
+        out[9 + i] = z[KAP + i]
+    if flags[S_ROTARY]:
+        out[3] = par[P_J1] * z[OMG]
+        out[4] = par[P_J2] * z[OMG + 1]
+        out[5] = par[P_J3] * z[OMG + 2]
+
+
+@njit(cache=True)
+def stiffness_times(z, par, out):
+    """out = K z (12,): −f' (LM), −Bκ' (AM), −v' (PC), −ω' (OC) for z = y'."""
+    out[3] = -par[P_EI1] * z[KAP]
+    out[4] = -par[P_EI2] * z[KAP + 1]
+    out[5] = -par[P_GJ] * z[KAP + 2]
+    for i in range(3):
+        out[i] = -z[FRC + i]
+        out[6 + i] = -z[VEL + i]
+        out[9 + i] = -z[OMG + i]
+
+
+@njit(cache=True)
+def balance(y, par, flags, fext, out):
+    """out = G(y) (12,) for one node state ``y`` (12,); ``fext`` (3,) is an applied force density."""
+    kap = y[KAP:KAP + 3]
+    v = y[VEL:VEL + 3]
+    w = y[OMG:OMG + 3]
+    f = y[FRC:FRC + 3]
+    out[:] = 0.0
+    lm = out[0:3]
+    am = out[3:6]
+    pc = out[6:9]
+    oc = out[9:12]
+    # eq. (1): m ω×v − κ×f − f_e
+    m = par[P_M]
+    _cross_into(w, v, lm, m)
+    _cross_into(kap, f, lm, -1.0)
+    if flags[S_FOLLOW]:
+        lm[2] += par[P_FOLLOW]            # f_e = −F a3
+    if flags[S_DRAG] != DRAG_NONE:
+        fd = np.empty(3)
+        drag_force(v, flags[S_DRAG], par[P_DRAG_N], par[P_DRAG_T], fd)
+        for i in range(3):
+            lm[i] -= fd[i]
+    if flags[S_EXTERNAL]:
+        for i in range(3):
+            lm[i] -= fext[i]
+    # eq. (2): ω×(I_m ω) − κ×(Bκ) + f×r
+    bk = np.empty(3)
+    bk[0] = par[P_EI1] * kap[0]
+    bk[1] = par[P_EI2] * kap[1]
+    bk[2] = par[P_GJ] * kap[2]
+    _cross_into(kap, bk, am, -1.0)
+    am[0] += f[1]                          # f × (0, 0, 1) = (f2, −f1, 0)
+    am[1] -= f[0]
+    if flags[S_ROTARY]:
+        jw = np.empty(3)
+        jw[0] = par[P_J1] * w[0]
+        jw[1] = par[P_J2] * w[1]
+        jw[2] = par[P_J3] * w[2]
+        _cross_into(w, jw, am, 1.0)
+    # eq. (3): ω×r − κ×v ;  ω × (0,0,1) = (ω2, −ω1, 0)
+    pc[0] += w[1]
+    pc[1] -= w[0]
+    _cross_into(kap, v, pc, -1.0)
+    # eq. (4): −κ×ω
+    _cross_into(kap, w, oc, -1.0)
+
+
+@njit(cache=True)
+def balance_jacobian(y, par, flags, out):
+    """out = ∂G/∂y (12, 12) at node state ``y`` (overwritten)."""
+    kap = y[KAP:KAP + 3]
+    v = y[VEL:VEL + 3]
+    w = y[OMG:OMG + 3]
+    f = y[FRC:FRC + 3]
+    out[:, :] = 0.0
+    m = par[P_M]
+    # LM: m ω×v − κ×f − f_drag(v)
+    _skew_into(v, out, 0, OMG, -m)        # ∂(ω×v)/∂ω = −[v]×
+    _skew_into(w, out, 0, VEL, m)         # ∂(ω×v)/∂v = [ω]×
+    _skew_into(f, out, 0, KAP, 1.0)       # ∂(−κ×f)/∂κ = [f]×
+    _skew_into(kap, out, 0, FRC, -1.0)    # ∂(−κ×f)/∂f = −[κ]×
+    if flags[S_DRAG] != DRAG_NONE:
+        jd = np.empty((3, 3))
+        drag_jacobian(v, flags[S_DRAG], par[P_DRAG_N], par[P_DRAG_T], jd)
+        for i in range(3):
+            for j in range(3):
+                out[i, VEL + j] -= jd[i, j]
+    # AM: −κ×(Bκ) + f×r (+ ω×(I_m ω))
+    b = np.empty(3)
+    b[0] = par[P_EI1]
+    b[1] = par[P_EI2]
+    b[2] = par[P_GJ]
+    bk = b * kap
+    _skew_into(bk, out, 3, KAP, 1.0)      # ∂(−κ×Bκ)/∂κ = [Bκ]× − [κ]× B
+    for j in range(3):
+        out[3 + 0, KAP + j] -= (-kap[2] * (j == 1) + kap[1] * (j == 2)) * b[j]
+        out[3 + 1, KAP + j] -= (kap[2] * (j == 0) - kap[0] * (j == 2)) * b[j]
+        out[3 + 2, KAP + j] -= (-kap[1] * (j == 0) + kap[0] * (j == 1)) * b[j]
+    out[3, FRC + 1] += 1.0
+    out[4, FRC + 0] -= 1.0
+    if flags[S_ROTARY]:
+        jm = np.empty(3)
+        jm[0] = par[P_J1]
+        jm[1] = par[P_J2]
+        jm[2] = par[P_J3]
+        jw = jm * w
+        _skew_into(jw, out, 3, OMG, -1.0)  # ∂(ω×Jω)/∂ω = [ω]× J − [Jω]×
+        for j in range(3):
+            out[3 + 0, OMG + j] += (-w[2] * (j == 1) + w[1] * (j == 2)) * jm[j]
+            out[3 + 1, OMG + j] += (w[2] * (j == 0) - w[0] * (j == 2)) * jm[j]
+            out[3 + 2, OMG + j] += (-w[1] * (j == 0) + w[0] * (j == 1)) * jm[j]
+    # PC: ω×r − κ×v
+    out[6, OMG + 1] += 1.0
+    out[7, OMG + 0] -= 1.0
+    _skew_into(v, out, 6, KAP, 1.0)       # ∂(−κ×v)/∂κ = [v]×
+    _skew_into(kap, out, 6, VEL, -1.0)
+    # OC: −κ×ω
+    _skew_into(w, out, 9, KAP, 1.0)
+    _skew_into(kap, out, 9, OMG, -1.0)

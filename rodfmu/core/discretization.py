@@ -1,0 +1,146 @@
+"""Box scheme in s, generalized-α weighting in t: residual and banded Jacobian.
+
+On cell j (nodes j, j+1, length ds) with ``ȳ = (y_j + y_{j+1})/2`` and
+``Δy = (y_{j+1} − y_j)/ds`` the twelve residual rows are (notes/rod-numerics.md)
+
+    R_j = (1 − a_m) M ẏ̄_{n+1} + (1 − a_k) [K Δy_{n+1} + G(ȳ_{n+1})] + h_j,
+    h_j = a_m M ẏ̄_n + a_k [K Δy_n + G(ȳ_n)]                (fixed during a step)
+
+with nodal rates ``ẏ_{n+1} = c_rate (y_{n+1} − y_n) − c_hist ẏ_n``. Six end
+conditions at each end fix six components of the end node:
+``y[node, idx[k]] = val[k]`` (clamped, pinned, free, driven are choices of idx).
+
+Rows ordered [6 at s = 0 | cell 0 | … | cell N−1 | 6 at s = L], unknowns node by
+node: row 6 + 12j + i couples columns 12j … 12j + 23, so the matrix has
+``KL = KU = 17`` (banded.py). Rows are scaled by the characteristic sizes of
+each balance law so that partial pivoting compares like with like.
+"""
+import numpy as np
+from numba import njit
+
+from .balance import balance, balance_jacobian, mass_times, stiffness_times
+from .banded import band_add
+from .layout import NVAR, P_DS, S_ROTARY, FRC, KAP, OMG, VEL, P_EI1, P_EI2, P_GJ, P_M, P_J1, P_J2, P_J3
+
+NBC = 6                       # end conditions per end
+KL = NVAR + NBC - 1           # sub-diagonals
+KU = NVAR + NBC - 1           # super-diagonals
+
+
+@njit(cache=True)
+def cell_history(y_n, yd_n, par, flags, fext_n, a_m, a_k, out):
+    """out[j] = h_j (N, 12): the level-n part of every cell residual."""
+    ncell = y_n.shape[0] - 1
+    ds = par[P_DS]
+    yb = np.empty(NVAR)
+    dy = np.empty(NVAR)
+    tmp = np.empty(NVAR)
+    g = np.empty(NVAR)
+    for j in range(ncell):
+        for c in range(NVAR):
+            yb[c] = 0.5 * (yd_n[j, c] + yd_n[j + 1, c])
+        mass_times(yb, par, flags, tmp)
+        for c in range(NVAR):
+            out[j, c] = a_m * tmp[c]
+            yb[c] = 0.5 * (y_n[j, c] + y_n[j + 1, c])
+            dy[c] = (y_n[j + 1, c] - y_n[j, c]) / ds
+        stiffness_times(dy, par, tmp)
+        balance(yb, par, flags, fext_n[j], g)
+        for c in range(NVAR):
+            out[j, c] += a_k * (tmp[c] + g[c])
+
+
+@njit(cache=True)
+def _mass_matrix(par, flags, out):
+    """Dense M (12, 12) of balance.mass_times."""
+    out[:, :] = 0.0
+    for i in range(3):
+        out[i, VEL + i] = par[P_M]
+        out[9 + i, KAP + i] = 1.0
+    if flags[S_ROTARY]:
+        out[3, OMG] = par[P_J1]
+        out[4, OMG + 1] = par[P_J2]
+        out[5, OMG + 2] = par[P_J3]
+
+
+@njit(cache=True)
+def _stiffness_matrix(par, out):
+    """Dense K (12, 12) of balance.stiffness_times."""
+    out[:, :] = 0.0
+    out[3, KAP] = -par[P_EI1]
+    out[4, KAP + 1] = -par[P_EI2]
+    out[5, KAP + 2] = -par[P_GJ]
+    for i in range(3):
+        out[i, FRC + i] = -1.0
+        out[6 + i, VEL + i] = -1.0
+        out[9 + i, OMG + i] = -1.0
+
+
+@njit(cache=True)
+def assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
+             rowscale, varscale, res, ab, want_jacobian):
+    """Scaled residual ``res`` (12(N+1),) and, if asked, its Jacobian in ``ab`` (band storage).
+
+    ``coef = (c_rate, c_hist, a_m, a_k)``; ``bc_idx``/``bc_val`` (2, 6): end
+    conditions at s = 0 (row 0) and s = L (row 1); ``rowscale`` (12,) scales
+    cell rows, ``varscale`` (12,) the end-condition rows.
+    Returns the largest scaled residual.
+    """
+    nnode = y.shape[0]
+    ncell = nnode - 1
+    ds = par[P_DS]
+    c_rate, c_hist, a_m, a_k = coef[0], coef[1], coef[2], coef[3]
+    wm = 1.0 - a_m
+    wk = 1.0 - a_k
+    yb = np.empty(NVAR)
+    dy = np.empty(NVAR)
+    rb = np.empty(NVAR)
+    tmp = np.empty(NVAR)
+    g = np.empty(NVAR)
+    if want_jacobian:
+        ab[:, :] = 0.0
+        mm = np.empty((NVAR, NVAR))
+        kk = np.empty((NVAR, NVAR))
+        dg = np.empty((NVAR, NVAR))
+        _mass_matrix(par, flags, mm)
+        _stiffness_matrix(par, kk)
+    # end conditions
+    for e in range(2):
+        node = 0 if e == 0 else ncell
+        row0 = 0 if e == 0 else NBC + NVAR * ncell
+        for k in range(NBC):
+            c = bc_idx[e, k]
+            s = 1.0 / varscale[c]
+            res[row0 + k] = (y[node, c] - bc_val[e, k]) * s
+            if want_jacobian:
+                band_add(ab, KL, KU, row0 + k, NVAR * node + c, s)
+    # cells
+    for j in range(ncell):
+        for c in range(NVAR):
+            r0 = c_rate * (y[j, c] - y_n[j, c]) - c_hist * yd_n[j, c]
+            r1 = c_rate * (y[j + 1, c] - y_n[j + 1, c]) - c_hist * yd_n[j + 1, c]
+            rb[c] = 0.5 * (r0 + r1)
+            yb[c] = 0.5 * (y[j, c] + y[j + 1, c])
+            dy[c] = (y[j + 1, c] - y[j, c]) / ds
+        mass_times(rb, par, flags, tmp)
+        stiffness_times(dy, par, g)
+        for c in range(NVAR):
+            tmp[c] = wm * tmp[c] + wk * g[c]
+        balance(yb, par, flags, fext[j], g)
+        row0 = NBC + NVAR * j
+        for c in range(NVAR):
+            res[row0 + c] = (tmp[c] + wk * g[c] + hist[j, c]) * rowscale[c]
+        if want_jacobian:
+            balance_jacobian(yb, par, flags, dg)
+            for i in range(NVAR):
+                s = rowscale[i]
+                for c in range(NVAR):
+                    common = 0.5 * (wm * c_rate * mm[i, c] + wk * dg[i, c])
+                    step = wk * kk[i, c] / ds
+                    if common != 0.0 or step != 0.0:
+                        band_add(ab, KL, KU, row0 + i, NVAR * j + c, (common - step) * s)
+                        band_add(ab, KL, KU, row0 + i, NVAR * (j + 1) + c, (common + step) * s)
+    rmax = 0.0
+    for i in range(res.shape[0]):
+        rmax = max(rmax, abs(res[i]))
+    return rmax

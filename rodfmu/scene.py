@@ -1,0 +1,315 @@
+"""What is simulated: a validated, immutable description of one rod scene.
+
+A :class:`Scene` is checked once, when it is built; every error is a
+``ValueError`` that names the field, its unit and the allowed range, so a
+scene that constructs is a scene the solver can run. Defaults are the
+reference paper's Table 1 (SI units throughout).
+
+Scenes also come from TOML (:meth:`Scene.from_toml`) with the same sections as
+the dataclasses below; unknown keys are errors, not warnings.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+from typing import Any, Callable, Mapping, Optional, Sequence
+
+END_KINDS = ("clamped", "pinned", "free", "driven")
+DRAG_LAWS = ("none", "morison", "linear")
+PLANES = ("in", "out")
+END_CODES = {"FF": ("clamped", "clamped"), "PF": ("clamped", "pinned"), "CF": ("clamped", "free")}
+
+
+# --- small validators, one message format -----------------------------------------------------
+def _number(name: str, value: Any, unit: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{name} must be a number [{unit}], got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite [{unit}], got {value!r}")
+    return value
+
+
+def _positive(name: str, value: Any, unit: str) -> float:
+    value = _number(name, value, unit)
+    if value <= 0.0:
+        raise ValueError(f"{name} must be > 0 [{unit}], got {value!r}")
+    return value
+
+
+def _non_negative(name: str, value: Any, unit: str) -> float:
+    value = _number(name, value, unit)
+    if value < 0.0:
+        raise ValueError(f"{name} must be >= 0 [{unit}], got {value!r}")
+    return value
+
+
+def _in_range(name: str, value: Any, lo: float, hi: float, unit: str = "1") -> float:
+    value = _number(name, value, unit)
+    if not lo <= value <= hi:
+        raise ValueError(f"{name} must be in [{lo}, {hi}] [{unit}], got {value!r}")
+    return value
+
+
+def _integer(name: str, value: Any, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) and not (
+            isinstance(value, float) and value.is_integer()):
+        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+    value = int(value)
+    if not lo <= value <= hi:
+        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+    return value
+
+
+def _choice(name: str, value: Any, options: Sequence[str]) -> str:
+    if value not in options:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, options))}, got {value!r}")
+    return value
+
+
+def _flag(name: str, value: Any) -> bool:
+    if not isinstance(value, bool):
+        raise ValueError(f"{name} must be true or false, got {value!r}")
+    return value
+
+
+# --- the sections -----------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Rod:
+    """Uniform, isotropic, inextensible and unshearable rod (paper Table 1).
+
+    EI [N m²] bending stiffness; A [1] = GJ/EI; m [kg/m] mass per length;
+    L [m] length; d [m] diameter (drag and rotary inertia of a solid circle).
+    """
+    EI: float = 29.231
+    A: float = 0.8
+    m: float = 0.2019
+    L: float = 8.0
+    d: float = 0.0096
+
+    def __post_init__(self):
+        for name, unit in (("EI", "N m^2"), ("A", "1"), ("m", "kg/m"), ("L", "m"), ("d", "m")):
+            object.__setattr__(self, name, _positive(f"rod.{name}", getattr(self, name), unit))
+
+    @property
+    def GJ(self) -> float:
+        """Torsional stiffness [N m²]."""
+        return self.A * self.EI
+
+    @property
+    def rotary_inertia(self) -> tuple[float, float, float]:
+        """I_m = ρ diag(I, I, 2I) per unit length [kg m], ρ = m/(πd²/4), I = πd⁴/64."""
+        j = self.m * self.d ** 2 / 16.0
+        return (j, j, 2.0 * j)
+
+    @property
+    def time_scale(self) -> float:
+        """Bending time scale √(m L⁴ / EI) [s]."""
+        return math.sqrt(self.m * self.L ** 4 / self.EI)
+
+
+@dataclass(frozen=True)
+class Fluid:
+    """Drag law and its coefficients.
+
+    drag: 'none', 'morison' (paper eq. 7) or 'linear' (resistive force theory).
+    rho_f [kg/m³]; C_n, C_t [1] Morison normal/tangential coefficients;
+    c_n, c_t [N s/m²] linear drag per unit length and unit speed.
+    """
+    drag: str = "morison"
+    rho_f: float = 1000.0
+    C_n: float = 0.1
+    C_t: float = 0.01
+    c_n: float = 1.0
+    c_t: float = 0.5
+
+    def __post_init__(self):
+        _choice("fluid.drag", self.drag, DRAG_LAWS)
+        object.__setattr__(self, "rho_f", _non_negative("fluid.rho_f", self.rho_f, "kg/m^3"))
+        for name in ("C_n", "C_t"):
+            object.__setattr__(self, name, _non_negative(f"fluid.{name}", getattr(self, name), "1"))
+        for name in ("c_n", "c_t"):
+            object.__setattr__(self, name, _non_negative(f"fluid.{name}", getattr(self, name),
+                                                         "N s/m^2"))
+
+
+@dataclass(frozen=True)
+class End:
+    """Condition at one end (DESIGN.md §2).
+
+    kind: 'clamped' (v = ω = 0), 'pinned' (v = 0, κ = 0), 'free' (f = applied
+    force, κ = 0) or 'driven' (v and ω prescribed). ``motion(t)`` returns the
+    body-frame (v [m/s], ω [rad/s]) of a driven end at time t [s]; Python API only.
+    """
+    kind: str = "clamped"
+    motion: Optional[Callable[[float], tuple[Sequence[float], Sequence[float]]]] = None
+
+    def __post_init__(self):
+        _choice("end kind", self.kind, END_KINDS)
+        if self.kind == "driven" and not callable(self.motion):
+            raise ValueError("a 'driven' end needs motion: a callable t -> (v(3), omega(3))")
+        if self.kind != "driven" and self.motion is not None:
+            raise ValueError(f"motion is only for 'driven' ends, not {self.kind!r}")
+
+
+@dataclass(frozen=True)
+class Loads:
+    """Active loads. F [N/m] follower force density, toward s = 0 for F > 0;
+    P_tip [N] follower force at a free end s = L (Beck's column), f(L) = −P_tip a3."""
+    F: float = 0.0
+    P_tip: float = 0.0
+
+    def __post_init__(self):
+        object.__setattr__(self, "F", _number("loads.F", self.F, "N/m"))
+        object.__setattr__(self, "P_tip", _number("loads.P_tip", self.P_tip, "N"))
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """A small kick: the force density ``amplitude · sin(π s/L) · sin²(π t/duration)``
+    along a1 ('in': in the plane of a planar base state) or a2 ('out'), for
+    0 ≤ t ≤ duration. amplitude [N/m], duration [s]; amplitude 0 = no kick."""
+    amplitude: float = 0.0
+    plane: str = "in"
+    duration: float = 0.5
+
+    def __post_init__(self):
+        object.__setattr__(self, "amplitude",
+                           _number("perturbation.amplitude", self.amplitude, "N/m"))
+        _choice("perturbation.plane", self.plane, PLANES)
+        object.__setattr__(self, "duration",
+                           _positive("perturbation.duration", self.duration, "s"))
+
+
+@dataclass(frozen=True)
+class Numerics:
+    """N cells; dt [s] step; rho_inf ∈ [0, 1] high-frequency spectral radius;
+    newton_tol [1] on the scaled update; max_newton iterations; min_dt_ratio:
+    the smallest step the halving may reach, as a fraction of dt."""
+    N: int = 64
+    dt: float = 1e-3
+    rho_inf: float = 0.5
+    newton_tol: float = 1e-10
+    max_newton: int = 12
+    min_dt_ratio: float = 2.0 ** -12
+
+    def __post_init__(self):
+        object.__setattr__(self, "N", _integer("numerics.N", self.N, 4, 100_000))
+        object.__setattr__(self, "dt", _positive("numerics.dt", self.dt, "s"))
+        object.__setattr__(self, "rho_inf", _in_range("numerics.rho_inf", self.rho_inf, 0.0, 1.0))
+        object.__setattr__(self, "newton_tol",
+                           _in_range("numerics.newton_tol", self.newton_tol, 1e-15, 1e-2))
+        object.__setattr__(self, "max_newton", _integer("numerics.max_newton", self.max_newton, 1, 100))
+        object.__setattr__(self, "min_dt_ratio",
+                           _in_range("numerics.min_dt_ratio", self.min_dt_ratio, 1e-12, 1.0))
+
+
+@dataclass(frozen=True)
+class Outputs:
+    """Which outputs are computed and recorded; each costs nothing when off.
+    every: record one sample per ``every`` steps."""
+    energies: bool = True
+    end_loads: bool = True
+    omega3_mid: bool = True
+    follower_moment: bool = False
+    shape: bool = False
+    every: int = 1
+
+    def __post_init__(self):
+        for f in fields(self):
+            if f.name != "every":
+                _flag(f"outputs.{f.name}", getattr(self, f.name))
+        object.__setattr__(self, "every", _integer("outputs.every", self.every, 1, 10 ** 9))
+
+    @property
+    def kinematics(self) -> bool:
+        """True if any requested output needs the frames or the centerline."""
+        return self.end_loads or self.follower_moment or self.shape
+
+
+@dataclass(frozen=True)
+class Scene:
+    """One simulation: rod, fluid, ends at s = 0 and s = L, loads, effects, numerics, outputs.
+
+    t_end [s] is the time :meth:`rodfmu.Simulation.run` integrates to.
+    rotary_inertia switches the I_m terms of eq. (2) on or off.
+    """
+    rod: Rod = field(default_factory=Rod)
+    fluid: Fluid = field(default_factory=Fluid)
+    start: End = field(default_factory=End)
+    end: End = field(default_factory=End)
+    loads: Loads = field(default_factory=Loads)
+    perturbation: Perturbation = field(default_factory=Perturbation)
+    numerics: Numerics = field(default_factory=Numerics)
+    outputs: Outputs = field(default_factory=Outputs)
+    rotary_inertia: bool = True
+    t_end: float = 1.0
+
+    def __post_init__(self):
+        for name, cls in (("rod", Rod), ("fluid", Fluid), ("start", End), ("end", End),
+                          ("loads", Loads), ("perturbation", Perturbation),
+                          ("numerics", Numerics), ("outputs", Outputs)):
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
+        _flag("rotary_inertia", self.rotary_inertia)
+        object.__setattr__(self, "t_end", _non_negative("t_end", self.t_end, "s"))
+        if self.loads.P_tip != 0.0 and self.end.kind != "free":
+            raise ValueError("loads.P_tip needs a free end at s = L (end kind 'free'), "
+                             f"got {self.end.kind!r}")
+        if self.start.kind == "free" and self.end.kind == "free":
+            raise ValueError("both ends free: the rod has no support; clamp or pin one end")
+
+    # --- convenience constructors ----------------------------------------------------------
+    @classmethod
+    def with_ends(cls, code: str, **kwargs) -> "Scene":
+        """Scene with the paper's end codes: 'FF' clamped–clamped, 'PF' clamped–pinned,
+        'CF' clamped–free (cantilever)."""
+        _choice("ends", code, tuple(END_CODES))
+        a, b = END_CODES[code]
+        return cls(start=End(a), end=End(b), **kwargs)
+
+    def replace(self, **changes) -> "Scene":
+        """A copy with some sections replaced (validated again)."""
+        return replace(self, **changes)
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any]) -> "Scene":
+        """Build from nested mappings with the section names of the dataclasses.
+
+        ``ends = "FF"`` may replace ``[start]``/``[end]``; unknown keys are errors.
+        """
+        data = dict(data)
+        sections = {"rod": Rod, "fluid": Fluid, "loads": Loads, "perturbation": Perturbation,
+                    "numerics": Numerics, "outputs": Outputs, "start": End, "end": End}
+        kwargs: dict[str, Any] = {}
+        code = data.pop("ends", None)
+        if code is not None:
+            _choice("ends", code, tuple(END_CODES))
+            if "start" in data or "end" in data:
+                raise ValueError("give either ends = 'FF'|'PF'|'CF' or [start]/[end], not both")
+            kwargs["start"], kwargs["end"] = (End(k) for k in END_CODES[code])
+        for key, value in data.items():
+            if key in sections:
+                if not isinstance(value, Mapping):
+                    raise ValueError(f"[{key}] must be a table of fields, got {value!r}")
+                known = {f.name for f in fields(sections[key])} - {"motion"}
+                for k in value:
+                    if k not in known:
+                        raise ValueError(f"unknown key {key}.{k}; allowed: {', '.join(sorted(known))}")
+                kwargs[key] = sections[key](**value)
+            elif key in ("rotary_inertia", "t_end"):
+                kwargs[key] = value
+            else:
+                raise ValueError(f"unknown key {key!r}; allowed: ends, rotary_inertia, t_end, "
+                                 + ", ".join(sorted(sections)))
+        return cls(**kwargs)
+
+    @classmethod
+    def from_toml(cls, path) -> "Scene":
+        """Read a scene file (schema: docs in README.md and examples/*.toml)."""
+        try:
+            import tomllib
+        except ModuleNotFoundError:  # Python 3.10
+            import tomli as tomllib
+        with open(path, "rb") as fh:
+            return cls.from_dict(tomllib.load(fh))

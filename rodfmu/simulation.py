@@ -1,0 +1,388 @@
+"""The one front door to the solver: a :class:`Simulation` steps a :class:`~rodfmu.scene.Scene`.
+
+The Python API, the CLI and the FMU slave all talk to this class and to
+nothing below it. It packs the scene into arrays once, keeps the state and the
+counters, and calls the numba core (``rodfmu.core``) once per step.
+"""
+from __future__ import annotations
+
+import copy
+import math
+from typing import Optional
+
+import numpy as np
+
+from .core import layout as lay
+from .core.diagnostics import end_loads, end_power, energies, follower_moment, load_powers
+from .core.discretization import KL, KU, NBC, cell_history
+from .core.banded import band_width
+from .core.generalized_alpha import BACKWARD_EULER, generalized_alpha, predict, update_rates
+from .core.kinematics import advance_pose, reconstruct
+from .core.newton import CONVERGED, STATUS_TEXT, newton_solve
+from .scene import Scene
+
+# The six components each end kind fixes (DESIGN.md §2).
+_END_COMPONENTS = {
+    "clamped": (lay.VEL, lay.VEL + 1, lay.VEL + 2, lay.OMG, lay.OMG + 1, lay.OMG + 2),
+    "driven": (lay.VEL, lay.VEL + 1, lay.VEL + 2, lay.OMG, lay.OMG + 1, lay.OMG + 2),
+    "pinned": (lay.VEL, lay.VEL + 1, lay.VEL + 2, lay.KAP, lay.KAP + 1, lay.KAP + 2),
+    "free": (lay.FRC, lay.FRC + 1, lay.FRC + 2, lay.KAP, lay.KAP + 1, lay.KAP + 2),
+}
+_DRAG_CODES = {"none": lay.DRAG_NONE, "morison": lay.DRAG_MORISON, "linear": lay.DRAG_LINEAR}
+
+
+class SolverError(RuntimeError):
+    """Newton failed even at the smallest allowed step. The message says what to change."""
+
+    def __init__(self, message, t, residual, status):
+        super().__init__(message)
+        self.t = t
+        self.residual = residual
+        self.status = status
+
+
+def pack_parameters(scene: Scene):
+    """(par, flags) arrays of :mod:`rodfmu.core.layout` for ``scene``."""
+    rod, fluid = scene.rod, scene.fluid
+    par = np.zeros(lay.NPAR)
+    flags = np.zeros(lay.NFLAGS, dtype=np.int64)
+    par[lay.P_EI1] = par[lay.P_EI2] = rod.EI
+    par[lay.P_GJ] = rod.GJ
+    par[lay.P_M] = rod.m
+    par[lay.P_J1:lay.P_J3 + 1] = rod.rotary_inertia
+    par[lay.P_DS] = rod.L / scene.numerics.N
+    par[lay.P_FOLLOW] = scene.loads.F
+    flags[lay.S_FOLLOW] = scene.loads.F != 0.0
+    flags[lay.S_ROTARY] = scene.rotary_inertia
+    flags[lay.S_DRAG] = _DRAG_CODES[fluid.drag]
+    if fluid.drag == "morison":
+        par[lay.P_DRAG_N] = 0.5 * fluid.rho_f * rod.d * fluid.C_n
+        par[lay.P_DRAG_T] = 0.5 * fluid.rho_f * rod.d * math.pi * fluid.C_t
+    elif fluid.drag == "linear":
+        par[lay.P_DRAG_N] = fluid.c_n
+        par[lay.P_DRAG_T] = fluid.c_t
+    return par, flags
+
+
+def characteristic_scales(scene: Scene):
+    """Sizes of (κ, v, ω, f) [1/m, m/s, 1/s, N] and of the four balance laws.
+
+    Returns (varscale (12,), rowscale (12,)); rowscale multiplies residual rows
+    so that every row is O(1) for O(1) dimensionless unknowns.
+    """
+    rod = scene.rod
+    L, T = rod.L, rod.time_scale
+    var = np.repeat([1.0 / L, L / T, 1.0 / T, rod.EI / L ** 2], 3)
+    row = np.repeat([L ** 3 / rod.EI, L ** 2 / rod.EI, T, L * T], 3)
+    return var, row
+
+
+class Simulation:
+    """Time integration of one scene.
+
+    Parameters
+    ----------
+    scene : Scene
+    state : array (N+1, 12), optional
+        Initial (κ, v, ω, f) per node, body frame. Default: straight rod at rest.
+    rates : array (N+1, 12), optional
+        Initial time derivatives. Default: zero for the straight rod (exact);
+        for a given ``state`` without rates, the first step is backward Euler.
+    t0 : float
+        Initial time [s].
+
+    Counters: ``n_steps`` (accepted steps, halved ones included),
+    ``n_newton`` (Newton iterations), ``n_rejected`` (steps cut in half).
+    """
+
+    def __init__(self, scene: Scene, state: Optional[np.ndarray] = None,
+                 rates: Optional[np.ndarray] = None, t0: float = 0.0):
+        if not isinstance(scene, Scene):
+            raise ValueError(f"scene must be a rodfmu.Scene, got {type(scene).__name__}")
+        self.scene = scene
+        num = scene.numerics
+        n = num.N
+        shape = (n + 1, lay.NVAR)
+        self.y = self._checked_array("state", state, shape)
+        self.yd = self._checked_array("rates", rates, shape)
+        self._start_with_euler = state is not None and rates is None
+        self.t = float(t0)
+        self._alpha = generalized_alpha(num.rho_inf)
+        self._par, self._flags = pack_parameters(scene)
+        self._varscale, self._rowscale = characteristic_scales(scene)
+        self._bc_idx = np.array([_END_COMPONENTS[scene.start.kind],
+                                 _END_COMPONENTS[scene.end.kind]], dtype=np.int64)
+        self._bc_val = np.zeros((2, NBC))
+        self._s_mid = (np.arange(n) + 0.5) * self._par[lay.P_DS]
+        # work arrays, allocated once
+        self._y1 = np.empty(shape)
+        self._hist = np.empty((n, lay.NVAR))
+        self._fext_a = np.zeros((n, 3))
+        self._fext_b = np.zeros((n, 3))
+        self._ab = np.empty((lay.NVAR * (n + 1), band_width(KL, KU)))
+        self._ipiv = np.empty(lay.NVAR * (n + 1), dtype=np.int64)
+        self._res = np.empty(lay.NVAR * (n + 1))
+        self._newton_out = np.zeros(3)
+        self._pow_a = np.zeros(3)
+        self._pow_b = np.zeros(3)
+        # pose of the s = 0 section; origin midway between the ends of the initial shape
+        self._q0 = np.array([1.0, 0.0, 0.0, 0.0])
+        self._r0 = np.zeros(3)
+        self._quats = np.empty((n + 1, 4))
+        self._centerline = np.empty((n + 1, 3))
+        reconstruct(self.y, self._par[lay.P_DS], self._q0, self._r0, self._quats, self._centerline)
+        self._r0[:] = -0.5 * (self._centerline[-1] - self._centerline[0])
+        self._kinematics_fresh = False
+        self._tracks_pose = scene.start.kind != "clamped"
+        self._ends_do_work = "driven" in (scene.start.kind, scene.end.kind) or scene.loads.P_tip != 0
+        # bookkeeping
+        self.n_steps = 0
+        self.n_newton = 0
+        self.n_rejected = 0
+        self.work = {"W_follower": 0.0, "W_drag": 0.0, "W_applied": 0.0, "W_ends": 0.0}
+        self._records: dict[str, list] = {}
+        self._steps_since_record = 0
+        self._energy0 = None
+        if scene.outputs.energies:
+            self._energy0 = self._energy_total()
+        self.record()
+
+    # --- public API --------------------------------------------------------------------------
+    @property
+    def follower_force(self) -> float:
+        """Follower force density F [N/m] used by the next step."""
+        return float(self._par[lay.P_FOLLOW])
+
+    def set_follower_force(self, F: float) -> None:
+        """Change F [N/m] between steps (piecewise constant in time; a host may modulate it)."""
+        F = float(F)
+        if not math.isfinite(F):
+            raise ValueError(f"F must be finite [N/m], got {F!r}")
+        self._par[lay.P_FOLLOW] = F
+        self._flags[lay.S_FOLLOW] = F != 0.0
+
+    def step(self, dt: Optional[float] = None) -> None:
+        """Advance by ``dt`` (default ``scene.numerics.dt``) [s].
+
+        1. Loads are those set now (F is constant over the step).
+        2. The step is tried whole; if Newton fails it is cut in half and retried
+           (``n_rejected`` counts the cuts) down to ``dt · numerics.min_dt_ratio``.
+        3. Below that floor a :class:`SolverError` is raised; the state is left at
+           the last accepted step, so nothing computed is lost.
+        4. On success ``t``, the state, the work integrals and the counters advance,
+           and outputs are recorded every ``outputs.every`` steps.
+        """
+        dt = self.scene.numerics.dt if dt is None else float(dt)
+        if not dt > 0.0:
+            raise ValueError(f"dt must be > 0 [s], got {dt!r}")
+        self._advance(dt, floor=dt * self.scene.numerics.min_dt_ratio)
+        self._steps_since_record += 1
+        if self._steps_since_record >= self.scene.outputs.every:
+            self.record()
+
+    def advance_to(self, t: float, progress: bool = False) -> None:
+        """Step until time ``t`` [s]; the last step is shortened to land on ``t`` exactly."""
+        dt = self.scene.numerics.dt
+        n_left = max(0, math.ceil((t - self.t) / dt - 1e-9))
+        bar = None
+        if progress:
+            from tqdm import tqdm
+            bar = tqdm(total=n_left, unit="step", desc=f"t -> {t:g} s")
+        while self.t < t - 1e-12 * max(1.0, abs(t)):
+            self.step(min(dt, t - self.t))
+            if bar is not None:
+                bar.update(1)
+                bar.set_postfix(t=f"{self.t:.4g}", newton=self.n_newton, cuts=self.n_rejected,
+                                refresh=False)
+        if bar is not None:
+            bar.close()
+
+    def run(self, progress: bool = False) -> dict:
+        """Integrate to ``scene.t_end``; returns :attr:`results`."""
+        self.advance_to(self.scene.t_end, progress=progress)
+        return self.results
+
+    def outputs(self) -> dict:
+        """Current values of the outputs the scene asks for (a dict of floats and arrays)."""
+        sc = self.scene.outputs
+        out: dict = {"t": self.t, "newton_iterations": self.n_newton,
+                     "step_rejections": self.n_rejected}
+        if sc.energies:
+            e = np.empty(4)
+            energies(self.y, self._par, self._flags, e)
+            out.update(E_bend=e[0], E_twist=e[1], E_strain=e[0] + e[1], E_kin=e[2] + e[3],
+                       E_kin_rot=e[3], **self.work)
+            out["E_balance"] = (e.sum() - self._energy0 - sum(self.work.values()))
+        if sc.omega3_mid:
+            out["omega3_mid"] = self._at_mid_span(self.y[:, lay.OMG + 2])
+        if sc.kinematics:
+            self._update_kinematics()
+            out["r_mid"] = np.array([self._at_mid_span(self._centerline[:, i]) for i in range(3)])
+        if sc.end_loads:
+            loads = np.empty((4, 3))
+            end_loads(self.y, self._par, self._quats[0], self._quats[-1], loads)
+            out.update(F0=loads[0], M0=loads[1], FL=loads[2], ML=loads[3])
+        if sc.follower_moment:
+            mf = np.empty(3)
+            follower_moment(self._quats, self._centerline, self._par, mf)
+            out["Mf"] = mf
+        if sc.shape:
+            out["centerline"] = self._centerline.copy()
+            out["quaternions"] = self._quats.copy()
+        return out
+
+    def record(self) -> None:
+        """Append the current outputs to :attr:`results`."""
+        for key, value in self.outputs().items():
+            self._records.setdefault(key, []).append(np.copy(value))
+        self._steps_since_record = 0
+
+    @property
+    def results(self) -> dict:
+        """Recorded outputs as numpy arrays, one row per sample."""
+        return {k: np.array(v) for k, v in self._records.items()}
+
+    def centerline(self) -> np.ndarray:
+        """Centerline positions (N+1, 3) [m], global frame, at the current time."""
+        self._update_kinematics()
+        return self._centerline.copy()
+
+    def frames(self) -> np.ndarray:
+        """Section orientations as quaternions (N+1, 4), body to global."""
+        self._update_kinematics()
+        return self._quats.copy()
+
+    def get_state(self) -> dict:
+        """Everything that determines the future: a deep copy (for rollback and FMU states)."""
+        keep = ("y", "yd", "t", "_start_with_euler", "_q0", "_r0", "n_steps", "n_newton",
+                "n_rejected", "work", "_records", "_steps_since_record", "_energy0")
+        st = {k: copy.deepcopy(getattr(self, k)) for k in keep}
+        st["par"] = self._par.copy()
+        st["flags"] = self._flags.copy()
+        return st
+
+    def set_state(self, st: dict) -> None:
+        """Restore a :meth:`get_state` snapshot (copied, so the snapshot stays reusable)."""
+        for k, v in st.items():
+            if k == "par":
+                self._par[:] = v
+            elif k == "flags":
+                self._flags[:] = v
+            else:
+                setattr(self, k, copy.deepcopy(v))
+        self._kinematics_fresh = False
+
+    def save(self, path) -> None:
+        """Write results, final state and scene to HDF5 atomically (temp file + rename)."""
+        from .io import save_simulation
+        save_simulation(self, path)
+
+    # --- the work of one step --------------------------------------------------------------
+    def _advance(self, dt, floor):
+        if self._attempt(dt):
+            return
+        if 0.5 * dt < floor:
+            status, t1 = self._failure
+            it, upd, res = self._newton_out
+            raise SolverError(
+                f"Newton failed at t = {t1:.6g} s: {STATUS_TEXT[status]} (scaled residual "
+                f"{res:.3g}, scaled update {upd:.3g} after {int(it)} iterations) with the step "
+                f"already cut to {dt:.3g} s (floor {floor:.3g} s). Try a smaller numerics.dt, a "
+                f"larger numerics.N, a smaller numerics.rho_inf (more numerical damping) or a "
+                f"smaller load.", t=t1, residual=res, status=status)
+        self.n_rejected += 1
+        self._advance(0.5 * dt, floor)
+        self._advance(0.5 * dt, floor)
+
+    def _attempt(self, dt) -> bool:
+        t1 = self.t + dt
+        alpha = BACKWARD_EULER if self._start_with_euler else self._alpha
+        coef = alpha.newton_coefficients(dt)
+        self._set_end_values(t1)
+        external = self._applied_force(self.t, self._fext_a) | self._applied_force(t1, self._fext_b)
+        self._flags[lay.S_EXTERNAL] = external
+        cell_history(self.y, self.yd, self._par, self._flags, self._fext_a, coef[2], coef[3],
+                     self._hist)
+        predict(self.y, self.yd, dt, self._y1)
+        status = newton_solve(self._y1, self.y, self.yd, self._hist, self._par, self._flags,
+                              self._fext_b, coef, self._bc_idx, self._bc_val, self._rowscale,
+                              self._varscale, self.scene.numerics.newton_tol,
+                              self.scene.numerics.max_newton, self._ab, self._ipiv, self._res,
+                              self._newton_out)
+        self.n_newton += int(self._newton_out[0])
+        if status != CONVERGED:
+            self._failure = (status, t1)
+            return False
+        if self.scene.outputs.energies:
+            self._accumulate_work(dt, external)
+        if self._tracks_pose:
+            advance_pose(self._q0, self._r0, self.y[0, lay.VEL:lay.VEL + 3],
+                         self.y[0, lay.OMG:lay.OMG + 3], self._y1[0, lay.VEL:lay.VEL + 3],
+                         self._y1[0, lay.OMG:lay.OMG + 3], dt)
+        update_rates(self._y1, self.y, self.yd, coef[0], coef[1])
+        self.y, self._y1 = self._y1, self.y
+        self.t = t1
+        self.n_steps += 1
+        self._start_with_euler = False
+        self._kinematics_fresh = False
+        return True
+
+    def _accumulate_work(self, dt, external):
+        """Trapezoidal rule in time for the powers of the loads (second order, like the stepper)."""
+        load_powers(self.y, self._par, self._flags, self._fext_a, self._pow_a)
+        load_powers(self._y1, self._par, self._flags, self._fext_b, self._pow_b)
+        h = 0.5 * dt
+        self.work["W_follower"] += h * (self._pow_a[0] + self._pow_b[0])
+        self.work["W_drag"] += h * (self._pow_a[1] + self._pow_b[1])
+        if external:
+            self.work["W_applied"] += h * (self._pow_a[2] + self._pow_b[2])
+        if self._ends_do_work:
+            p = h * (end_power(self.y, self._par) + end_power(self._y1, self._par))
+            key = "W_follower" if self.scene.loads.P_tip != 0.0 else "W_ends"
+            self.work[key] += p
+
+    def _set_end_values(self, t):
+        """Right-hand sides of the end conditions at time ``t``."""
+        for e, end in enumerate((self.scene.start, self.scene.end)):
+            if end.kind == "driven":
+                v, w = end.motion(t)
+                self._bc_val[e, :3] = v
+                self._bc_val[e, 3:] = w
+            elif end.kind == "free" and e == 1:
+                self._bc_val[e, 2] = -self.scene.loads.P_tip      # f(L) = −P a3
+
+    def _applied_force(self, t, out) -> bool:
+        """Perturbation pulse at time ``t`` into ``out`` (N, 3); False (and zeros) when inactive."""
+        p = self.scene.perturbation
+        out[:] = 0.0
+        if p.amplitude == 0.0 or not 0.0 <= t <= p.duration:
+            return False
+        shape = p.amplitude * np.sin(np.pi * self._s_mid / self.scene.rod.L)
+        out[:, 0 if p.plane == "in" else 1] = shape * np.sin(np.pi * t / p.duration) ** 2
+        return True
+
+    def _update_kinematics(self):
+        if not self._kinematics_fresh:
+            reconstruct(self.y, self._par[lay.P_DS], self._q0, self._r0, self._quats,
+                        self._centerline)
+            self._kinematics_fresh = True
+
+    def _energy_total(self):
+        e = np.empty(4)
+        energies(self.y, self._par, self._flags, e)
+        return float(e.sum())
+
+    def _at_mid_span(self, nodal):
+        n = nodal.shape[0] - 1
+        return float(nodal[n // 2]) if n % 2 == 0 else float(0.5 * (nodal[n // 2] + nodal[n // 2 + 1]))
+
+    @staticmethod
+    def _checked_array(name, value, shape):
+        if value is None:
+            return np.zeros(shape)
+        arr = np.array(value, dtype=float)
+        if arr.shape != shape:
+            raise ValueError(f"{name} must have shape {shape} (N+1 nodes × 12), got {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be finite everywhere")
+        return arr
