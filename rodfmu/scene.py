@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Callable, Mapping, Optional, Sequence
 
-END_KINDS = ("clamped", "pinned", "free", "driven")
+END_KINDS = ("clamped", "pinned", "free", "sliding", "driven")
 DRAG_LAWS = ("none", "morison", "linear")
 PLANES = ("in", "out")
 END_CODES = {"FF": ("clamped", "clamped"), "PF": ("clamped", "pinned"), "CF": ("clamped", "free")}
@@ -138,7 +138,8 @@ class End:
     """Condition at one end (DESIGN.md §2).
 
     kind: 'clamped' (v = ω = 0), 'pinned' (v = 0, κ = 0), 'free' (f = applied
-    force, κ = 0) or 'driven' (v and ω prescribed). ``motion(t)`` returns the
+    force, κ = 0), 'sliding' (a clamp that slides freely along a3: v⊥ = 0, ω = 0,
+    f3 = applied axial force) or 'driven' (v and ω prescribed). ``motion(t)`` returns the
     body-frame (v [m/s], ω [rad/s]) of a driven end at time t [s]; Python API only.
     """
     kind: str = "clamped"
@@ -155,7 +156,8 @@ class End:
 @dataclass(frozen=True)
 class Loads:
     """Active loads. F [N/m] follower force density, toward s = 0 for F > 0;
-    P_tip [N] follower force at a free end s = L (Beck's column), f(L) = −P_tip a3."""
+    P_tip [N] force −P_tip a3 on the end s = L: a follower force at a free end
+    (Beck's column), an axial compression at a sliding end (Euler's column)."""
     F: float = 0.0
     P_tip: float = 0.0
 
@@ -253,8 +255,8 @@ class Scene:
                 raise ValueError(f"{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
         _flag("rotary_inertia", self.rotary_inertia)
         object.__setattr__(self, "t_end", _non_negative("t_end", self.t_end, "s"))
-        if self.loads.P_tip != 0.0 and self.end.kind != "free":
-            raise ValueError("loads.P_tip needs a free end at s = L (end kind 'free'), "
+        if self.loads.P_tip != 0.0 and self.end.kind not in ("free", "sliding"):
+            raise ValueError("loads.P_tip needs a 'free' or 'sliding' end at s = L, "
                              f"got {self.end.kind!r}")
         if self.start.kind == "free" and self.end.kind == "free":
             raise ValueError("both ends free: the rod has no support; clamp or pin one end")

@@ -27,6 +27,7 @@ _END_COMPONENTS = {
     "driven": (lay.VEL, lay.VEL + 1, lay.VEL + 2, lay.OMG, lay.OMG + 1, lay.OMG + 2),
     "pinned": (lay.VEL, lay.VEL + 1, lay.VEL + 2, lay.KAP, lay.KAP + 1, lay.KAP + 2),
     "free": (lay.FRC, lay.FRC + 1, lay.FRC + 2, lay.KAP, lay.KAP + 1, lay.KAP + 2),
+    "sliding": (lay.VEL, lay.VEL + 1, lay.FRC + 2, lay.OMG, lay.OMG + 1, lay.OMG + 2),
 }
 _DRAG_CODES = {"none": lay.DRAG_NONE, "morison": lay.DRAG_MORISON, "linear": lay.DRAG_LINEAR}
 
@@ -348,8 +349,8 @@ class Simulation:
                 v, w = end.motion(t)
                 self._bc_val[e, :3] = v
                 self._bc_val[e, 3:] = w
-            elif end.kind == "free" and e == 1:
-                self._bc_val[e, 2] = -self.scene.loads.P_tip      # f(L) = −P a3
+            elif end.kind in ("free", "sliding") and e == 1:
+                self._bc_val[e, 2] = -self.scene.loads.P_tip      # f3(L) = −P
 
     def _applied_force(self, t, out) -> bool:
         """Perturbation pulse at time ``t`` into ``out`` (N, 3); False (and zeros) when inactive."""

@@ -1,7 +1,11 @@
 """Newton's method on one implicit step, inside numba (scipy's ``solve_bdf_system`` shape).
 
 Every iteration re-assembles the exact Jacobian and factors it (banded LU,
-O(N)). Converged when the largest scaled update is below ``tol``; stops early
+O(N)). Converged when the largest scaled update is below ``tol``, or when the
+scaled residual is below ``RESIDUAL_FLOOR · tol`` before an update: near a
+gauge mode (the indeterminate tension of a taut rod, the neutral rotation of
+clamped–clamped equilibria) the Jacobian is nearly singular and updates along
+that mode are round-off, not progress. Stops early
 when the updates stop contracting (rate ≥ 1 from the third iteration on), so
 that the caller can cut the step instead of iterating in vain.
 """
@@ -14,6 +18,7 @@ from .banded import band_lu, band_solve
 from .discretization import KL, KU, assemble
 from .layout import NVAR
 
+RESIDUAL_FLOOR = 1e-3
 CONVERGED, MAX_ITERATIONS, DIVERGED, SINGULAR, NOT_FINITE = 0, 1, 2, 3, 4
 STATUS_TEXT = {
     CONVERGED: "converged",
@@ -41,6 +46,9 @@ def newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
         out[2] = rnorm
         if not math.isfinite(rnorm):
             return NOT_FINITE
+        if rnorm <= RESIDUAL_FLOOR * tol:
+            out[1] = 0.0
+            return CONVERGED
         if band_lu(ab, KL, KU, ipiv) != 0:
             return SINGULAR
         band_solve(ab, KL, KU, ipiv, res)
