@@ -1,0 +1,63 @@
+"""The hand-derived Jacobian equals a central finite-difference Jacobian of the residual."""
+import numpy as np
+import pytest
+
+from rodfmu import End, Fluid, Loads, Numerics, Scene
+from rodfmu.core import layout as lay
+from rodfmu.core.banded import band_width
+from rodfmu.core.discretization import KL, KU, assemble
+from rodfmu.simulation import _END_COMPONENTS, characteristic_scales, pack_parameters
+
+END_PAIRS = [("clamped", "free"), ("clamped", "clamped"), ("clamped", "pinned"),
+             ("pinned", "driven"), ("driven", "sliding"), ("free", "clamped")]
+
+
+def _end(kind):
+    return End(kind, motion=lambda t: ((0, 0, 0), (0, 0, 0))) if kind == "driven" else End(kind)
+
+
+def _dense(ab, n):
+    J = np.zeros((n, n))
+    for j in range(n):
+        for i in range(max(0, j - KU), min(n, j + KL + 1)):
+            J[i, j] = ab[j, KL + KU + i - j]
+    return J
+
+
+@pytest.mark.parametrize("drag", ["morison", "linear", "none"])
+@pytest.mark.parametrize("ends", END_PAIRS)
+@pytest.mark.parametrize("rotary", [True, False])
+def test_jacobian_matches_finite_differences(drag, ends, rotary):
+    rng = np.random.default_rng(hash((drag, ends, rotary)) % 2 ** 32)
+    N = 6
+    scene = Scene(start=_end(ends[0]), end=_end(ends[1]), fluid=Fluid(drag=drag),
+                  loads=Loads(F=1.3), numerics=Numerics(N=N), rotary_inertia=rotary)
+    par, flags = pack_parameters(scene)
+    flags[lay.S_EXTERNAL] = 1
+    var, row = characteristic_scales(scene)
+    n = lay.NVAR * (N + 1)
+    y, y_n, yd_n = (rng.normal(size=(N + 1, lay.NVAR)) for _ in range(3))
+    hist, fext = rng.normal(size=(N, lay.NVAR)), rng.normal(size=(N, 3))
+    coef = np.array([1.0 / (0.6 * 0.01), 0.3, 0.2, 0.35])
+    bc_idx = np.array([_END_COMPONENTS[ends[0]], _END_COMPONENTS[ends[1]]])
+    bc_val = rng.normal(size=(2, 6))
+    res, ab = np.empty(n), np.empty((n, band_width(KL, KU)))
+
+    def residual(out, jac):
+        assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, row, var, out, ab, jac)
+
+    residual(res, True)
+    J = _dense(ab, n)
+    J_fd = np.zeros((n, n))
+    r_plus, r_minus = np.empty(n), np.empty(n)
+    flat = y.reshape(-1)
+    for j in range(n):
+        h = 1e-6 * max(1.0, abs(flat[j]))
+        old = flat[j]
+        flat[j] = old + h
+        residual(r_plus, False)
+        flat[j] = old - h
+        residual(r_minus, False)
+        flat[j] = old
+        J_fd[:, j] = (r_plus - r_minus) / (2 * h)
+    assert np.abs(J - J_fd).max() <= 1e-6 * np.abs(J_fd).max()
