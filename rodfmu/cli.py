@@ -1,0 +1,478 @@
+"""Command line: ``rodfmu run | validate | base-state | sweep | schema``.
+
+Each subcommand is one small function that calls only the public API
+(:class:`~rodfmu.Scene`, :class:`~rodfmu.Simulation`, ``rodfmu.base_state``,
+``rodfmu.sweep``). Bad input never shows a traceback: it is printed as one line
+``rodfmu: error: <message>`` on stderr and the exit status is 2. A solver failure
+during ``run`` saves what was computed and exits with status 1.
+
+A scene file is the TOML of :meth:`rodfmu.Scene.from_dict`, plus one table
+only the CLI reads::
+
+    [base_state]
+    slack = 0.3      # start from the stable base state at 1 - L_ee/L = 0.3, at rest
+
+The schema (every key, unit, default and allowed range) is :func:`scene_schema`,
+read from the dataclasses and their validators so that it cannot drift;
+``rodfmu schema`` prints it as the Markdown table of ``docs/scenes.md``.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import re
+import sys
+import time
+from dataclasses import MISSING, dataclass, fields
+from pathlib import Path
+from typing import Any, Callable, Optional, Sequence
+
+import numpy as np
+
+from . import Rod, Scene, Simulation, SolverError, __version__
+from .scene import END_CODES
+
+# Fields of the dataclasses that TOML cannot express (callables).
+PYTHON_ONLY = ("start.motion", "end.motion")
+BASE_STATE_ENDS = ("FF", "PF")
+
+FIELD_HELP = {
+    "ends": "shortcut for [start]/[end]: FF clamped–clamped, PF clamped–pinned, CF clamped–free",
+    "rotary_inertia": "include the rotary inertia I_m of eq. (2)",
+    "t_end": "time `rodfmu run` integrates to",
+    "rod.EI": "bending stiffness",
+    "rod.A": "torsional-to-bending stiffness ratio GJ/EI",
+    "rod.m": "mass per unit length",
+    "rod.L": "length",
+    "rod.d": "diameter (Morison drag, rotary inertia of a solid circle)",
+    "fluid.drag": "drag law: none, morison (paper eq. 7) or linear (resistive force theory)",
+    "fluid.rho_f": "fluid density (Morison drag)",
+    "fluid.C_n": "Morison normal drag coefficient C⊥",
+    "fluid.C_t": "Morison tangential drag coefficient C∥",
+    "fluid.c_n": "linear normal drag per unit length and unit speed",
+    "fluid.c_t": "linear tangential drag per unit length and unit speed",
+    "start.kind": "condition at s = 0 ('driven' needs a motion: Python API only)",
+    "end.kind": "condition at s = L ('driven' needs a motion: Python API only)",
+    "loads.F": "follower force density, toward s = 0 for F > 0",
+    "loads.P_tip": "force −P_tip a3 at s = L: follower at a free end, axial at a sliding end",
+    "perturbation.amplitude": "peak of the kick amplitude·sin(πs/L)·sin²(πt/duration); 0 = none",
+    "perturbation.plane": "in: along a1 (plane of a planar base state); out: along a2",
+    "perturbation.duration": "length of the kick",
+    "numerics.N": "number of cells",
+    "numerics.dt": "time step",
+    "numerics.rho_inf": "generalized-α high-frequency spectral radius (1: no numerical damping)",
+    "numerics.newton_tol": "Newton tolerance on the scaled update",
+    "numerics.max_newton": "Newton iterations per attempt before the step is halved",
+    "numerics.min_dt_ratio": "smallest step the halving may reach, as a fraction of dt",
+    "outputs.energies": "record E_bend, E_twist, E_strain, E_kin, work integrals, E_balance",
+    "outputs.end_loads": "record the end loads F0, M0, FL, ML (global frame)",
+    "outputs.omega3_mid": "record ω·a3 at mid-span",
+    "outputs.follower_moment": "record Mf, the follower force's moment about the midpoint",
+    "outputs.shape": "record centerline and quaternions (large files)",
+    "outputs.every": "record one sample every `every` steps",
+    "base_state.slack": "CLI only: start at rest from the stable base state at slack 1 − L_ee/L "
+                        "(FF or PF ends)",
+}
+
+EPILOG = """\
+examples:
+  rodfmu validate examples/scenes/cf_beck.toml        check a scene, print it complete
+  rodfmu run examples/scenes/cf_beck.toml             run it, write cf_beck.h5 in this folder
+  rodfmu run examples/scenes/ff_flapping.toml -o ff.h5 --t-end 5
+  rodfmu base-state --ends FF --slack 0.3             end loads of a buckled clamped-clamped rod
+  rodfmu sweep sweep.toml --scheduler tcp://host:8786
+  rodfmu schema > table.md                            every scene key, unit, default, range
+
+'rodfmu <command> --help' shows the options of one command.
+"""
+
+
+class CliError(Exception):
+    """Bad input: shown as one line ``rodfmu: error: <message>``, exit status 2."""
+
+
+# --- scene files -------------------------------------------------------------------------------
+def read_toml(path) -> dict:
+    """Parse a TOML file; unreadable or malformed files become a :class:`CliError`."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except OSError as exc:
+        raise CliError(f"cannot read {path}: {exc.strerror or exc}") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise CliError(f"{path}: invalid TOML: {exc}") from None
+
+
+def load_scene_file(path) -> tuple[Scene, Optional[float]]:
+    """(scene, base-state slack or None) from a scene file; errors name the file and the key."""
+    data = read_toml(path)
+    base = data.pop("base_state", None)
+    slack = None if base is None else _base_state_slack(base, path)
+    try:
+        scene = Scene.from_dict(data)
+    except ValueError as exc:
+        raise CliError(f"{path}: {exc}") from None
+    if slack is not None:
+        _base_state_ends(scene, path)
+    return scene, slack
+
+
+def _base_state_slack(table: Any, path) -> float:
+    if not isinstance(table, dict):
+        raise CliError(f"{path}: [base_state] must be a table with slack = ..., got {table!r}")
+    for key in table:
+        if key != "slack":
+            raise CliError(f"{path}: unknown key base_state.{key}; allowed: slack")
+    if "slack" not in table:
+        raise CliError(f"{path}: base_state.slack is missing (a number in (0, 1), 1 - L_ee/L)")
+    return _checked_slack(table["slack"], f"{path}: base_state.slack")
+
+
+def _checked_slack(value: Any, name: str) -> float:
+    # (0, 1) is what geometry allows; base_state() may accept less and says so itself.
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not (ok and math.isfinite(value) and 0.0 < value < 1.0):
+        raise CliError(f"{name} must be a number in (0, 1) [1] (slack = 1 - L_ee/L), "
+                       f"got {value!r}")
+    return float(value)
+
+
+def _base_state_ends(scene: Scene, path) -> str:
+    kinds = (scene.start.kind, scene.end.kind)
+    for code in BASE_STATE_ENDS:
+        if END_CODES[code] == kinds:
+            return code
+    raise CliError(f"{path}: [base_state] needs ends = 'FF' (clamped-clamped) or 'PF' "
+                   f"(clamped-pinned), got start.kind = {kinds[0]!r}, end.kind = {kinds[1]!r}")
+
+
+def _lazy_module(name: str, what: str, hint: str = ""):
+    """Import ``name`` when a command needs it; a missing module is a clear error."""
+    try:
+        return importlib.import_module(name)
+    except ModuleNotFoundError as exc:
+        if exc.name != name:
+            raise  # a dependency of the module is missing: show the real cause
+        raise CliError(f"{what} needs {name}, which this installation of rodfmu does not "
+                       f"have yet{hint}") from None
+
+
+def compute_base_state(ends: str, slack: float, rod, N: int, where: str = "", hint: str = ""):
+    """The one place the CLI calls :func:`rodfmu.base_state.base_state`.
+
+    ``where`` prefixes its errors (e.g. the scene file); ``hint`` follows a missing module.
+    """
+    module = _lazy_module("rodfmu.base_state", "a base state", hint)
+    try:
+        return module.base_state(ends, slack, rod=rod, N=N)
+    except ValueError as exc:
+        raise CliError(f"{where}{exc}") from None
+
+
+# --- the schema, read from the dataclasses and their validators --------------------------------
+@dataclass(frozen=True)
+class SchemaRow:
+    """One key of a scene file."""
+    key: str
+    default: str
+    unit: str
+    allowed: str
+    help: str
+
+
+def _sections() -> list[tuple[str, type]]:
+    """(name, class) of every table of Scene, in field order."""
+    return [(f.name, type(f.default_factory())) for f in fields(Scene)
+            if f.default_factory is not MISSING]
+
+
+def _rejection(build: Callable[[Any], Any], value: Any) -> Optional[str]:
+    try:
+        build(value)
+    except ValueError as exc:
+        return str(exc)
+    return None
+
+
+def _probe(key: str, build: Callable[[Any], Any]) -> tuple[str, str]:
+    """(unit, allowed range) of a field, read from the messages its validator gives."""
+    msg = _rejection(build, math.nan) or ""
+    if "must be true or false" in msg:
+        return "–", "true or false"
+    if m := re.search(r"must be one of (.+), got", msg):
+        return "–", f"one of {m[1]}"
+    if m := re.search(r"must be an integer in \[([^,]+), ([^\]]+)\]", msg):
+        return "1", f"integer in [{m[1]}, {m[2]}]"
+    if m := re.search(r"must be finite \[([^\]]*)\]", msg):
+        return m[1], _numeric_range(build)
+    raise RuntimeError(f"schema: cannot read the validator of {key} from {msg!r}")
+
+
+def _numeric_range(build) -> str:
+    msg = _rejection(build, -1e300)
+    if msg is None:
+        return "any finite number"
+    if m := re.search(r"must be (>=? 0) ", msg):
+        return m[1]
+    if m := re.search(r"must be in (\[[^\]]+\])", msg):
+        return m[1]
+    raise RuntimeError(f"schema: cannot read a range from {msg!r}")
+
+
+def _toml_value(value: Any) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, str):
+        return json.dumps(value)
+    return repr(value)
+
+
+def scene_schema() -> list[SchemaRow]:
+    """Every key of a scene file with its default, unit, allowed range and meaning."""
+    default = Scene()
+    rows = [SchemaRow("ends", "(none: [start]/[end])", "–",
+                      "one of " + ", ".join(map(repr, END_CODES)), FIELD_HELP["ends"])]
+    for f in fields(Scene):
+        if f.default_factory is MISSING:
+            unit, allowed = _probe(f.name, lambda v, n=f.name: Scene(**{n: v}))
+            rows.append(SchemaRow(f.name, _toml_value(getattr(default, f.name)), unit, allowed,
+                                  FIELD_HELP[f.name]))
+    for section, cls in _sections():
+        for g in fields(cls):
+            key = f"{section}.{g.name}"
+            if key in PYTHON_ONLY:
+                continue
+            unit, allowed = _probe(key, lambda v, c=cls, n=g.name: c(**{n: v}))
+            value = _toml_value(getattr(getattr(default, section), g.name))
+            rows.append(SchemaRow(key, value, unit, allowed, FIELD_HELP[key]))
+    rows.append(SchemaRow("base_state.slack", "(none: straight rod)", "1", "(0, 1)",
+                          FIELD_HELP["base_state.slack"]))
+    return rows
+
+
+def schema_markdown() -> str:
+    """The schema as the Markdown table of docs/scenes.md."""
+    lines = ["| key | default | unit | allowed | meaning |", "|---|---|---|---|---|"]
+    for r in scene_schema():
+        lines.append(f"| `{r.key}` | `{r.default}` | {r.unit} | {r.allowed} | {r.help} |")
+    return "\n".join(lines) + "\n"
+
+
+def scene_toml(scene: Scene, slack: Optional[float] = None) -> str:
+    """The scene as a complete TOML file (every key, unit comments): Scene.from_dict reads it."""
+    units = {r.key: r for r in scene_schema()}
+    lines = []
+    for f in fields(Scene):
+        if f.default_factory is MISSING:
+            lines.append(_toml_line(f.name, getattr(scene, f.name), units[f.name]))
+    for section, cls in _sections():
+        lines.append(f"\n[{section}]")
+        for g in fields(cls):
+            key = f"{section}.{g.name}"
+            if key not in PYTHON_ONLY:
+                lines.append(_toml_line(g.name, getattr(getattr(scene, section), g.name),
+                                        units[key]))
+    if slack is not None:
+        lines += ["\n[base_state]", _toml_line("slack", slack, units["base_state.slack"])]
+    return "\n".join(lines) + "\n"
+
+
+def _toml_line(name: str, value: Any, row: SchemaRow) -> str:
+    return f"{name + ' = ' + _toml_value(value):<28} # [{row.unit}] {row.help}"
+
+
+# --- subcommands -------------------------------------------------------------------------------
+def cmd_run(args: argparse.Namespace) -> int:
+    """Run a scene file to t_end with a progress bar; save HDF5; print a summary."""
+    scene, slack = load_scene_file(args.scene)
+    if args.t_end is not None:
+        try:
+            scene = scene.replace(t_end=args.t_end)
+        except ValueError as exc:
+            raise CliError(f"--t-end: {exc}") from None
+    output = Path(args.output) if args.output else Path(Path(args.scene).stem + ".h5")
+    state = rates = None
+    if slack is not None:
+        base = compute_base_state(_base_state_ends(scene, args.scene), slack, scene.rod,
+                                  scene.numerics.N, where=f"{args.scene}: [base_state]: ",
+                                  hint=f" (remove [base_state] from {args.scene} to start "
+                                  f"from the straight rod)")
+        state, rates = base.state, np.zeros_like(base.state)   # the base state is at rest
+    sim = Simulation(scene, state=state, rates=rates)
+    start = time.perf_counter()
+    try:
+        sim.run(progress=not args.quiet)
+    except SolverError as exc:
+        sim.save(output)   # keep everything up to the failure
+        print(f"rodfmu: error: {_one_line(exc)} (results up to t = {sim.t:.6g} s saved to "
+              f"{output})", file=sys.stderr)
+        return 1
+    wall = time.perf_counter() - start
+    sim.save(output)
+    print(summary_table(sim, wall, output))
+    return 0
+
+
+def summary_table(sim: Simulation, wall: float, output) -> str:
+    """Counters and final energies of a finished run, one quantity per line."""
+    steps = max(sim.n_steps, 1)
+    rows = [("simulated time [s]", f"{sim.t:.6g}"),
+            ("steps", f"{sim.n_steps}"),
+            ("Newton iterations", f"{sim.n_newton}  ({sim.n_newton / steps:.2f} per step)"),
+            ("step rejections", f"{sim.n_rejected}"),
+            ("wall time [s]", f"{wall:.3g}  ({sim.n_steps / max(wall, 1e-12):.4g} steps/s)")]
+    out = sim.outputs()
+    for key in ("E_bend", "E_twist", "E_kin", "W_follower", "W_drag", "E_balance"):
+        if key in out:
+            rows.append((f"{key} [J]", f"{out[key]:.6g}"))
+    rows.append(("results", str(output)))
+    width = max(len(name) for name, _ in rows)
+    return "\n".join(f"{name:<{width}}  {value}" for name, value in rows)
+
+
+def cmd_validate(args: argparse.Namespace) -> int:
+    """Parse a scene file; print it complete (defaults filled in), or the error."""
+    scene, slack = load_scene_file(args.scene)
+    print(f"# {args.scene}: valid scene")
+    print(scene_toml(scene, slack), end="")
+    return 0
+
+
+def cmd_base_state(args: argparse.Namespace) -> int:
+    """Compute (or load from cache) a base state; print its branch and end loads."""
+    slack = _checked_slack(args.slack, "--slack")
+    try:
+        rod = Rod(A=args.A)
+    except ValueError as exc:
+        raise CliError(f"--A: {exc}") from None
+    base = compute_base_state(args.ends, slack, rod, args.N)
+    print(base_state_table(base, args.ends, slack, rod, args.N))
+    return 0
+
+
+def base_state_table(base, ends: str, slack: float, rod, N: int) -> str:
+    """Branch, compression and the four end loads (global frame) of a base state."""
+    loads = base.end_loads
+    P = -float(np.asarray(loads["F0"])[2])   # F0_z = -P for a compressed rod (DESIGN.md §3)
+    lines = [f"base state  ends {ends}  slack {slack:g}  A {rod.A:g}  N {N}",
+             f"branch      {base.branch}",
+             f"compression P = -F0_z = {P:.6g} N   (P L^2/EI = {P * rod.L ** 2 / rod.EI:.6g})",
+             "",
+             f"{'load':<10}{'x':>14}{'y':>14}{'z':>14}"]
+    for key, unit in (("F0", "N"), ("M0", "N m"), ("FL", "N"), ("ML", "N m")):
+        x, y, z = np.asarray(loads[key], dtype=float)
+        lines.append(f"{key + ' [' + unit + ']':<10}{x:>14.6g}{y:>14.6g}{z:>14.6g}")
+    stability = getattr(base, "stability", None) or {}
+    if stability:
+        lines.append("")
+        lines += [f"stability   {k} = {_short(v)}" for k, v in stability.items()]
+    return "\n".join(lines)
+
+
+def _short(value: Any) -> str:
+    """Numbers with 6 significant digits, arrays of them in brackets, anything else as is."""
+    if isinstance(value, (bool, str, type(None))):
+        return str(value)
+    arr = np.asarray(value)
+    if arr.dtype.kind not in "fiu":
+        return str(value)
+    if arr.ndim == 0:
+        return f"{arr.item():.6g}"
+    return "[" + ", ".join(f"{x:.6g}" for x in arr.ravel()) + "]"
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """Hand a sweep file to rodfmu.sweep.run_sweep_file (local or on a dask scheduler)."""
+    if not Path(args.sweep).is_file():
+        raise CliError(f"cannot read {args.sweep}: no such file")
+    module = _lazy_module("rodfmu.sweep", "a sweep")
+    try:
+        result = module.run_sweep_file(args.sweep, scheduler=args.scheduler)
+    except ValueError as exc:
+        raise CliError(f"{args.sweep}: {exc}") from None
+    if isinstance(result, (str, Path)):
+        print(f"sweep results: {result}")
+    return 0
+
+
+def cmd_schema(args: argparse.Namespace) -> int:
+    """Print every scene key with default, unit, allowed range (the table of docs/scenes.md)."""
+    print(schema_markdown(), end="")
+    return 0
+
+
+# --- argument parsing --------------------------------------------------------------------------
+def _subparser(sub, name: str, func, help: str, examples: str):
+    p = sub.add_parser(name, help=help, description=help,
+                       epilog="examples:\n" + examples,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.set_defaults(func=func)
+    return p
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="rodfmu", description="Nonlinear 3D dynamics of pre-stressed active Kirchhoff rods.",
+        epilog=EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--version", action="version", version=f"rodfmu {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="command")
+
+    p = _subparser(sub, "run", cmd_run, "run a scene file and write the results to HDF5",
+                   "  rodfmu run examples/scenes/cf_beck.toml            writes cf_beck.h5\n"
+                   "  rodfmu run examples/scenes/ff_flapping.toml -o ff.h5 --t-end 5\n"
+                   "  rodfmu run scene.toml --quiet                      no progress bar\n")
+    p.add_argument("scene", help="scene file (TOML, schema: docs/scenes.md)")
+    p.add_argument("-o", "--output", help="HDF5 file to write (default: <scene name>.h5 here)")
+    p.add_argument("--t-end", type=float, help="end time [s], overrides t_end of the file")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+
+    p = _subparser(sub, "validate", cmd_validate, "check a scene file and print it complete",
+                   "  rodfmu validate examples/scenes/ff_twisted.toml\n"
+                   "  rodfmu validate my.toml > full.toml                every key, defaults in\n")
+    p.add_argument("scene", help="scene file (TOML)")
+
+    p = _subparser(sub, "base-state", cmd_base_state,
+                   "compute a stable buckled base state and print its end loads",
+                   "  rodfmu base-state --ends FF --slack 0.3\n"
+                   "  rodfmu base-state --ends FF --slack 0.65 --A 0.8 --N 128   twisted branch\n"
+                   "  rodfmu base-state --ends PF --slack 0.5\n")
+    p.add_argument("--ends", choices=BASE_STATE_ENDS, required=True,
+                   help="FF clamped-clamped, PF clamped-pinned")
+    p.add_argument("--slack", type=float, required=True, help="1 - L_ee/L, in (0, 1)")
+    p.add_argument("--A", type=float, default=0.8, help="GJ/EI (default 0.8); other rod "
+                   "parameters are the paper's Table 1")
+    p.add_argument("--N", type=int, default=64, help="number of cells (default 64)")
+
+    p = _subparser(sub, "sweep", cmd_sweep, "run a parameter sweep file (rodfmu.sweep)",
+                   "  rodfmu sweep sweep.toml                            local processes\n"
+                   "  rodfmu sweep sweep.toml --scheduler tcp://10.0.0.5:8786\n")
+    p.add_argument("sweep", help="sweep file (TOML)")
+    p.add_argument("--scheduler", help="address of a dask distributed scheduler")
+
+    _subparser(sub, "schema", cmd_schema, "print every scene key: default, unit, allowed range",
+               "  rodfmu schema > table.md\n")
+    return parser
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split())
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of the ``rodfmu`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except CliError as exc:
+        print(f"rodfmu: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,373 @@
+"""The command line: run / validate / base-state / sweep / schema through ``main([...])``.
+
+Runs use a tiny cantilever (N = 8, five steps) so the file takes seconds. The
+base-state and sweep modules are replaced by stand-ins that record how they are
+called: these tests check the wiring of the CLI, not the physics.
+"""
+import re
+import subprocess
+import sys
+import types
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+from rodfmu import Rod, Scene
+from rodfmu.cli import FIELD_HELP, main, scene_schema, schema_markdown
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLES = sorted((ROOT / "examples" / "scenes").glob("*.toml"))
+
+DT, STEPS = 1e-2, 5
+TINY = f"""\
+ends = "CF"
+t_end = {DT * STEPS}
+[numerics]
+N = 8
+dt = {DT}
+[perturbation]
+amplitude = 0.1
+duration = {DT * STEPS}
+"""
+
+
+@pytest.fixture
+def tiny(tmp_path):
+    path = tmp_path / "tiny.toml"
+    path.write_text(TINY)
+    return path
+
+
+def _error_line(capsys):
+    """The single stderr line of a rejected input (and nothing on stdout)."""
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert lines[0].startswith("rodfmu: error: ")
+    assert "Traceback" not in err
+    assert out == ""
+    return lines[0]
+
+
+# --- run ---------------------------------------------------------------------------------------
+def test_run_writes_results(tiny, tmp_path, capsys):
+    out = tmp_path / "out.h5"
+    assert main(["run", str(tiny), "-o", str(out)]) == 0
+    with h5py.File(out, "r") as fh:
+        t = fh["results/t"][:]
+        assert fh.attrs["n_steps"] == STEPS
+        assert fh["state"].shape == (9, 12)
+        assert {"E_kin", "E_bend", "F0", "omega3_mid"} <= set(fh["results"])
+    np.testing.assert_allclose(t, DT * np.arange(STEPS + 1), rtol=0, atol=1e-12)
+    stdout = capsys.readouterr().out
+    assert re.search(rf"^steps\s+{STEPS}$", stdout, re.M)
+    for name in ("Newton iterations", "step rejections", "E_kin [J]", "W_drag [J]"):
+        assert name in stdout
+
+
+def test_run_t_end_override(tiny, tmp_path):
+    out = tmp_path / "short.h5"
+    assert main(["run", str(tiny), "-o", str(out), "--t-end", str(2 * DT), "-q"]) == 0
+    with h5py.File(out, "r") as fh:
+        assert fh.attrs["t"] == pytest.approx(2 * DT, abs=1e-12)
+        assert fh.attrs["n_steps"] == 2
+
+
+def test_run_default_output_is_scene_name_here(tiny, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["run", str(tiny), "-q", "--t-end", "0"]) == 0
+    assert (tmp_path / "tiny.h5").is_file()
+
+
+def test_run_solver_failure_saves_partial_results(tmp_path, capsys):
+    # One Newton iteration and no halving: the first step cannot converge.
+    path = tmp_path / "hard.toml"
+    path.write_text(TINY.replace("[numerics]", "[numerics]\nmax_newton = 1\nmin_dt_ratio = 1.0"))
+    out = tmp_path / "partial.h5"
+    assert main(["run", str(path), "-o", str(out), "-q"]) == 1
+    err = capsys.readouterr().err
+    assert "rodfmu: error: Newton failed" in err and str(out) in err
+    with h5py.File(out, "r") as fh:
+        assert fh["results/t"][:].tolist() == [0.0]
+
+
+BAD = [  # (id, file text, text the error must contain: the key)
+    ("unknown key", TINY + "typo = 1\n", "perturbation.typo"),
+    ("unknown section", TINY + "[solver]\ndt = 1\n", "'solver'"),
+    ("wrong type", TINY + '[rod]\nEI = "stiff"\n', "rod.EI"),
+    ("table for a number", TINY + "[rod.EI]\nx = 1\n", "rod.EI"),
+    ("negative stiffness", TINY + "[rod]\nEI = -1.0\n", "rod.EI must be > 0"),
+    ("N below 4", TINY.replace("N = 8", "N = 3"), "numerics.N"),
+    ("slack >= 1", 'ends = "FF"\n[base_state]\nslack = 1.0\n', "base_state.slack"),
+    ("slack as a string", 'ends = "FF"\n[base_state]\nslack = "0.3"\n', "base_state.slack"),
+    ("base_state unknown key", 'ends = "FF"\n[base_state]\nslak = 0.3\n', "base_state.slak"),
+    ("base_state without slack", 'ends = "FF"\n[base_state]\n', "base_state.slack"),
+    ("base_state not a table", 'ends = "FF"\nbase_state = 0.3\n', "[base_state]"),
+    ("base_state of a cantilever", TINY + "[base_state]\nslack = 0.3\n", "[base_state] needs"),
+    ("malformed TOML", "[rod\nEI = 1\n", "invalid TOML"),
+]
+
+
+@pytest.mark.parametrize("command", ["run", "validate"])
+@pytest.mark.parametrize("text, key", [pytest.param(t, k, id=i) for i, t, k in BAD])
+def test_bad_scene_file(tmp_path, capsys, command, text, key):
+    path = tmp_path / "bad.toml"
+    path.write_text(text)
+    assert main([command, str(path)]) == 2
+    line = _error_line(capsys)
+    assert key in line and str(path) in line
+
+
+@pytest.mark.parametrize("command", ["run", "validate"])
+def test_missing_scene_file(tmp_path, capsys, command):
+    assert main([command, str(tmp_path / "nope.toml")]) == 2
+    assert "cannot read" in _error_line(capsys)
+
+
+def test_bad_t_end(tiny, capsys):
+    assert main(["run", str(tiny), "--t-end", "-1"]) == 2
+    assert "t_end must be >= 0" in _error_line(capsys)
+
+
+# --- base states: the CLI's wiring, with a stand-in module -------------------------------------
+class FakeBaseStates:
+    """Stand-in for rodfmu.base_state: records calls, returns a fixed state."""
+
+    def __init__(self, N):
+        self.calls = []
+        self.state = np.zeros((N + 1, 12))
+        self.state[:, 1] = 0.25          # some curvature κ2 [1/m], recognisable in the output
+        self.module = types.ModuleType("rodfmu.base_state")
+        self.module.base_state = self.base_state
+
+    def base_state(self, ends, slack, rod=None, N=64):
+        self.calls.append((ends, slack, rod, N))
+        if slack > 0.7:
+            raise ValueError(f"slack must be in (0, 0.7], got {slack!r}")
+        loads = {"F0": np.array([0.0, 0.0, -20.0]), "M0": np.zeros(3),
+                 "FL": np.array([0.0, 0.0, 20.0]), "ML": np.zeros(3)}
+        return types.SimpleNamespace(state=self.state, end_loads=loads, branch="planar",
+                                     slack=slack, stability={"min_eigenvalue": 1.5})
+
+
+@pytest.fixture
+def fake_base(monkeypatch):
+    fake = FakeBaseStates(N=8)
+    monkeypatch.setitem(sys.modules, "rodfmu.base_state", fake.module)
+    return fake
+
+
+def test_run_starts_from_the_base_state(tmp_path, fake_base):
+    path = tmp_path / "ff.toml"
+    path.write_text('ends = "FF"\nt_end = 0.0\n[rod]\nA = 1.0\n[numerics]\nN = 8\n'
+                    "[base_state]\nslack = 0.3\n")
+    out = tmp_path / "ff.h5"
+    assert main(["run", str(path), "-o", str(out), "-q"]) == 0
+    assert fake_base.calls == [("FF", 0.3, Rod(A=1.0), 8)]
+    with h5py.File(out, "r") as fh:
+        np.testing.assert_array_equal(fh["state"][:], fake_base.state)
+        np.testing.assert_array_equal(fh["rates"][:], 0.0)   # at rest
+
+
+def test_run_base_state_error_is_one_line(tmp_path, fake_base, capsys):
+    path = tmp_path / "ff.toml"
+    path.write_text('ends = "PF"\n[numerics]\nN = 8\n[base_state]\nslack = 0.9\n')
+    assert main(["run", str(path)]) == 2
+    assert "slack must be in (0, 0.7]" in _error_line(capsys)
+
+
+@pytest.mark.parametrize("argv", [["run", "SCENE"],
+                                  ["base-state", "--ends", "FF", "--slack", "0.3"]])
+def test_missing_base_state_module(tmp_path, monkeypatch, capsys, argv):
+    monkeypatch.setitem(sys.modules, "rodfmu.base_state", None)   # import fails: not installed
+    path = tmp_path / "ff.toml"
+    path.write_text('ends = "FF"\n[numerics]\nN = 8\n[base_state]\nslack = 0.3\n')
+    assert main([str(path) if a == "SCENE" else a for a in argv]) == 2
+    assert "needs rodfmu.base_state" in _error_line(capsys)
+
+
+def test_base_state_command(fake_base, capsys):
+    assert main(["base-state", "--ends", "PF", "--slack", "0.5", "--A", "1.2", "--N", "8"]) == 0
+    assert fake_base.calls == [("PF", 0.5, Rod(A=1.2), 8)]
+    out = capsys.readouterr().out
+    assert "branch      planar" in out
+    # P = -F0_z = 20 N; P L^2/EI with Table 1's L = 8 m, EI = 29.231 N m^2
+    assert f"P L^2/EI = {20.0 * 64 / 29.231:.6g}" in out
+    assert re.search(r"^FL \[N\]\s+0\s+0\s+20$", out, re.M)
+    assert "min_eigenvalue = 1.5" in out
+
+
+@pytest.mark.parametrize("argv, key", [
+    (["--slack", "1.5"], "--slack"),
+    (["--slack", "0"], "--slack"),
+    (["--slack", "nan"], "--slack"),
+    (["--slack", "0.3", "--A", "-1"], "rod.A must be > 0"),
+])
+def test_base_state_command_bad_input(fake_base, capsys, argv, key):
+    assert main(["base-state", "--ends", "FF", *argv]) == 2
+    assert key in _error_line(capsys)
+    assert fake_base.calls == []
+
+
+def test_run_with_the_real_base_state_module(tmp_path, monkeypatch):
+    # The stand-in above must match the real signature: run once through the real module.
+    module = pytest.importorskip("rodfmu.base_state")
+    monkeypatch.setenv("RODFMU_CACHE", str(tmp_path / "cache"))
+    path = tmp_path / "pf.toml"
+    path.write_text('ends = "PF"\nt_end = 0.0\n[numerics]\nN = 8\n[base_state]\nslack = 0.2\n')
+    out = tmp_path / "pf.h5"
+    assert main(["run", str(path), "-o", str(out), "-q"]) == 0
+    expected = module.base_state("PF", 0.2, rod=Rod(), N=8).state
+    with h5py.File(out, "r") as fh:
+        np.testing.assert_array_equal(fh["state"][:], expected)
+
+
+# --- sweep: delegated to rodfmu.sweep ----------------------------------------------------------
+@pytest.fixture
+def fake_sweep(monkeypatch):
+    calls = []
+    module = types.ModuleType("rodfmu.sweep")
+
+    def run_sweep_file(path, scheduler=None):
+        calls.append((path, scheduler))
+        if "bad" in str(path):
+            raise ValueError("sweep.values must be a list, got 3")
+        return "sweep.h5"
+
+    module.run_sweep_file = run_sweep_file
+    monkeypatch.setitem(sys.modules, "rodfmu.sweep", module)
+    return calls
+
+
+def test_sweep_delegates(tmp_path, fake_sweep, capsys):
+    path = tmp_path / "sweep.toml"
+    path.write_text("")
+    assert main(["sweep", str(path), "--scheduler", "tcp://127.0.0.1:8786"]) == 0
+    assert fake_sweep == [(str(path), "tcp://127.0.0.1:8786")]
+    assert "sweep.h5" in capsys.readouterr().out
+
+
+def test_sweep_bad_file(tmp_path, fake_sweep, capsys):
+    path = tmp_path / "bad.toml"
+    path.write_text("")
+    assert main(["sweep", str(path)]) == 2
+    assert "sweep.values" in _error_line(capsys)
+    assert main(["sweep", str(tmp_path / "missing.toml")]) == 2
+    assert "cannot read" in _error_line(capsys)
+
+
+def test_missing_sweep_module(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "rodfmu.sweep", None)
+    path = tmp_path / "sweep.toml"
+    path.write_text("")
+    assert main(["sweep", str(path)]) == 2
+    assert "needs rodfmu.sweep" in _error_line(capsys)
+
+
+# --- validate, schema, docs and examples -------------------------------------------------------
+def _validated(path, capsys):
+    """The scene `rodfmu validate` prints, read back."""
+    assert main(["validate", str(path)]) == 0
+    data = tomllib.loads(capsys.readouterr().out)
+    return data.pop("base_state", None), Scene.from_dict(data)
+
+
+def test_validate_prints_a_complete_equal_scene(tiny, capsys):
+    base, scene = _validated(tiny, capsys)
+    assert base is None
+    assert scene == Scene.from_toml(tiny)
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])
+def test_example_validates_round_trip(path, capsys):
+    base, scene = _validated(path, capsys)
+    data = tomllib.loads(path.read_text())
+    assert base == data.get("base_state")
+    data.pop("base_state", None)
+    assert scene == Scene.from_dict(data)
+
+
+def test_the_paper_scenes_have_examples():
+    assert [p.name for p in EXAMPLES] == ["cf_beck.toml", "ff_flapping.toml", "ff_twisted.toml",
+                                         "pf_flapping.toml"]
+
+
+def _key_units(text):
+    """{key: unit} from lines `key = value  # [unit] ...`, keys prefixed by their [section]."""
+    section, found = "", {}
+    for line in text.splitlines():
+        if m := re.match(r"\[(\w+)\]", line):
+            section = m[1] + "."
+        elif m := re.match(r"(\w+)\s*=.*#\s*\[([^\]]*)\]", line):
+            found[section + m[1]] = m[2]
+    return found
+
+
+@pytest.mark.parametrize("path", EXAMPLES, ids=[p.name for p in EXAMPLES])
+def test_example_lists_every_key_with_its_unit(path):
+    units = {r.key: r.unit for r in scene_schema()}
+    found = _key_units(path.read_text())
+    expected = set(units) - {"start.kind", "end.kind"}   # given by `ends`
+    if "base_state.slack" not in found:
+        expected.discard("base_state.slack")              # optional: straight rod
+    assert set(found) == expected
+    assert found == {k: units[k] for k in found}
+
+
+def test_schema_defaults_are_the_real_defaults():
+    # Every documented key with its documented default is accepted and gives Scene().
+    data: dict = {}
+    for row in scene_schema():
+        if row.key in ("ends", "base_state.slack"):
+            continue
+        *section, name = row.key.split(".")
+        target = data.setdefault(section[0], {}) if section else data
+        target[name] = tomllib.loads(f"x = {row.default}")["x"]
+    assert Scene.from_dict(data) == Scene()
+
+
+def test_every_key_has_a_description():
+    assert {r.key for r in scene_schema()} == set(FIELD_HELP)
+
+
+def test_docs_table_is_the_generated_schema():
+    text = (ROOT / "docs" / "scenes.md").read_text()
+    block = text.split("<!-- schema:begin -->\n")[1].split("<!-- schema:end -->")[0]
+    assert block == schema_markdown(), "regenerate the table of docs/scenes.md: rodfmu schema"
+
+
+def test_schema_command(capsys):
+    assert main(["schema"]) == 0
+    assert capsys.readouterr().out == schema_markdown()
+
+
+@pytest.mark.parametrize("command", ["run", "validate", "base-state", "sweep", "schema"])
+def test_help_has_worked_examples(capsys, command):
+    with pytest.raises(SystemExit) as info:
+        main([command, "--help"])
+    assert info.value.code == 0
+    out = capsys.readouterr().out
+    assert "examples:" in out and f"rodfmu {command}" in out
+
+
+def test_usage_error_exits_2(capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["base-state", "--ends", "CF", "--slack", "0.3"])
+    assert info.value.code == 2
+
+
+def test_exit_status_of_a_real_process(tmp_path):
+    path = tmp_path / "bad.toml"
+    path.write_text("[rod]\nEI = -1.0\n")
+    proc = subprocess.run([sys.executable, "-m", "rodfmu.cli", "validate", str(path)],
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"rodfmu: error: {path}: rod.EI must be > 0 [N m^2], got -1.0"]
