@@ -1,0 +1,360 @@
+"""Pre-stressed base states: stable buckled equilibria made by bringing the ends together.
+
+Method (DESIGN.md §5), in three stages that each use the time stepper of
+:class:`~rodfmu.Simulation`, so the base state is an equilibrium of exactly the
+discrete equations the dynamics integrate:
+
+1. **Quasi-static compression**, as in the paper. The rod starts from its first
+   Euler mode with a tiny amplitude (planar, in the e1–e3 plane) and the s = 0
+   clamp is driven toward s = L along e3 with a smooth velocity profile, under
+   heavy linear drag and ρ∞ = 0, until the requested slack is reached. By
+   symmetry the state stays exactly planar.
+2. **Static polish**: a few implicit steps of length ≫ the slowest bending
+   period, with ρ∞ = 0 (every mode is annihilated), converge to the static
+   equilibrium; v and ω are then set to zero and the static residual is reported.
+3. **Stability and branch switching**: the linearised dynamics
+   ``(A + λ B) x = 0`` at the equilibrium (drag off, so the spectrum is that of
+   the conservative rod) give the squared frequencies ω² = −λ² of the slowest
+   modes, split into planar and out-of-plane families. For clamped–clamped
+   rods one out-of-plane mode is neutral (ω² = 0: rotating the shape about e3
+   while untwisting each section, notes/rod-numerics.md); it is identified by its
+   eigenvector and set aside. If an out-of-plane mode is unstable (ω² < 0; FF past
+   the secondary bifurcation) the state is pushed along that eigenvector and
+   relaxed dynamically to the bent-and-twisted equilibrium, which is polished
+   and checked again.
+
+An implicit solver with long steps also converges to *unstable* equilibria,
+which is why stage 3 checks stability rather than assuming it.
+
+Base states are cached in HDF5 (one file per parameter set, N included),
+written atomically and verified by a checksum when read.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+
+from .core import layout as lay
+from .core.banded import band_width
+from .core.discretization import KL, KU, assemble
+from .io import atomic_h5
+from .scene import End, Fluid, Numerics, Outputs, Rod, Scene, _choice, _in_range
+from .simulation import Simulation, characteristic_scales, pack_parameters
+
+METHOD_VERSION = "1"          # bump when the construction changes: old cache entries are ignored
+SEED_AMPLITUDE = 1e-3         # initial Euler-mode rotation amplitude [rad]
+COMPRESSION_PERIODS = 8.0     # compression time in bending time scales √(mL⁴/EI)
+RELAX_DRAG = 2.0              # linear drag during construction, times m/T [N s/m²]
+MAX_BRANCH_SWITCHES = 4       # unstable equilibria left along an unstable mode before giving up
+RELAX_KINETIC = 1e-9          # relaxation stops when E_K < this × E_S ...
+RELAX_MAX_PERIODS = 3000.0    # ... or after this many bending time scales
+BASE_ENDS = {"FF": "clamped", "PF": "pinned"}
+PLANAR = np.array([lay.KAP + 1, lay.VEL, lay.VEL + 2, lay.OMG + 1, lay.FRC, lay.FRC + 2])
+OUT_OF_PLANE = np.array([lay.KAP, lay.KAP + 2, lay.VEL + 1, lay.OMG, lay.OMG + 2, lay.FRC + 1])
+
+
+@dataclass(frozen=True)
+class BaseState:
+    """A static equilibrium at rest.
+
+    state: (N+1, 12) nodal (κ, v = 0, ω = 0, f), body frame; centerline (N+1, 3) [m];
+    end_loads: F0, M0, FL, ML [N, N m] exerted by the rod on its supports (global);
+    branch: 'planar' or 'twisted'; stability: the slowest squared frequencies
+    [rad²/s²] (planar, out_of_plane, neutral) and whether all are ≥ 0;
+    residual: largest scaled static residual.
+    """
+    ends: str
+    slack: float
+    rod: Rod
+    N: int
+    state: np.ndarray
+    centerline: np.ndarray
+    end_loads: dict
+    branch: str
+    stability: dict
+    residual: float
+    energies: dict = field(default_factory=dict)
+
+    def scene(self, **kwargs) -> Scene:
+        """A :class:`Scene` with this base state's rod, ends and N (other sections from kwargs)."""
+        numerics = kwargs.pop("numerics", Numerics(N=self.N))
+        if numerics.N != self.N:
+            raise ValueError(f"numerics.N = {numerics.N} differs from the base state's N = {self.N}")
+        return Scene.with_ends(self.ends, rod=self.rod, numerics=numerics, **kwargs)
+
+
+# --- public entry point ------------------------------------------------------------------------
+def base_state(ends: str, slack: float, rod: Rod = Rod(), N: int = 64,
+               cache: Optional[os.PathLike] = "default") -> BaseState:
+    """Stable buckled equilibrium of an FF or PF rod with ``slack = 1 − L_ee/L``.
+
+    Parameters
+    ----------
+    ends : 'FF' (clamped–clamped) or 'PF' (clamped at s = 0, pinned at s = L)
+    slack : float in (0, 0.7]
+    rod : Rod
+    N : cells
+    cache : folder for the HDF5 cache, 'default' (``$RODFMU_CACHE`` or
+        ``~/.cache/rodfmu``), or None for no cache.
+    """
+    _choice("ends", ends, tuple(BASE_ENDS))
+    slack = _in_range("slack", slack, 1e-4, 0.7)
+    Numerics(N=N)                                   # validates N
+    folder = _cache_folder(cache)
+    key = _cache_key(ends, slack, rod, N)
+    if folder is not None:
+        hit = _read_cache(folder / f"{key}.h5", key, ends, slack, rod, N)
+        if hit is not None:
+            return hit
+    result = _construct(ends, slack, rod, N)
+    if folder is not None:
+        _write_cache(folder / f"{key}.h5", key, result)
+    return result
+
+
+def _construct(ends, slack, rod, N):
+    state = _compress(ends, slack, rod, N)
+    state, residual = _polish(ends, rod, N, state)
+    for _ in range(MAX_BRANCH_SWITCHES):
+        stab = stability(ends, rod, state)
+        if stab["stable"]:
+            break
+        state = _relax(ends, rod, N, state, stab["unstable_mode"])
+        state, residual = _polish(ends, rod, N, state)
+    else:
+        raise RuntimeError(f"no stable {ends} base state found at slack {slack} after "
+                           f"{MAX_BRANCH_SWITCHES} branch switches; try a larger N")
+    twisted = abs(state[:, lay.KAP + 2]).max() * rod.L > 1e-6
+    return _finish(ends, slack, rod, N, state, "twisted" if twisted else "planar", stab, residual)
+
+
+# --- stage 1: compression -----------------------------------------------------------------------
+def _seed_state(ends, rod, N):
+    """First Euler mode, tiny amplitude, in the e1–e3 plane, f = 0 (consistent with the ends)."""
+    s = np.linspace(0.0, rod.L, N + 1)
+    y = np.zeros((N + 1, lay.NVAR))
+    k = 2.0 * math.pi / rod.L
+    if ends == "FF":     # θ = a sin(2πs/L): end frames and axis unchanged
+        y[:, lay.KAP + 1] = SEED_AMPLITUDE * k * np.cos(k * s)
+    else:                # θ = a [sin(3qs) − sin(qs)/3], q = π/2L: θ(0) = 0, κ(L) = θ'(L) = 0, ∫θ = 0
+        q = math.pi / (2.0 * rod.L)
+        y[:, lay.KAP + 1] = SEED_AMPLITUDE * q * (3.0 * np.cos(3.0 * q * s) - np.cos(q * s) / 3.0)
+    return y
+
+
+def _construction_scene(ends, rod, N, start, dt, rho_inf=0.0, t_end=0.0):
+    T = rod.time_scale
+    return Scene(rod=rod, start=start, end=End(BASE_ENDS[ends]),
+                 fluid=Fluid(drag="linear", c_n=RELAX_DRAG * rod.m / T, c_t=RELAX_DRAG * rod.m / T),
+                 numerics=Numerics(N=N, dt=dt, rho_inf=rho_inf, newton_tol=1e-11),
+                 outputs=Outputs(energies=False, end_loads=False, omega3_mid=False),
+                 t_end=t_end)
+
+
+def _compress(ends, slack, rod, N):
+    """Drive the s = 0 clamp along +e3 until the ends are ``slack · L`` closer than in the seed."""
+    T = rod.time_scale
+    duration = COMPRESSION_PERIODS * T
+    seed = _seed_state(ends, rod, N)
+    sim0 = Simulation(_construction_scene(ends, rod, N, End("clamped"), dt=T), state=seed)
+    chord = sim0.centerline()
+    seed_slack = 1.0 - np.linalg.norm(chord[-1] - chord[0]) / rod.L
+    travel = (slack - seed_slack) * rod.L
+    peak = 2.0 * travel / duration              # ∫ peak sin²(πt/τ) dt = peak τ / 2
+
+    def motion(t):
+        v = peak * math.sin(math.pi * min(t, duration) / duration) ** 2
+        return (0.0, 0.0, v), (0.0, 0.0, 0.0)
+
+    scene = _construction_scene(ends, rod, N, End("driven", motion=motion), dt=T / 200.0,
+                                t_end=duration)
+    sim = Simulation(scene, state=seed)
+    sim.run()
+    return sim.y
+
+
+# --- stage 2: static polish ---------------------------------------------------------------------
+def _polish(ends, rod, N, state, steps=6):
+    """Long ρ∞ = 0 steps to the static equilibrium; then v = ω = 0. Returns (state, residual)."""
+    T = rod.time_scale
+    sim = Simulation(_construction_scene(ends, rod, N, End("clamped"), dt=20.0 * T),
+                     state=state)
+    for _ in range(steps):
+        sim.step()
+    y = sim.y.copy()
+    y[:, lay.VEL:lay.OMG + 3] = 0.0
+    return y, static_residual(ends, rod, y)
+
+
+def _jacobian_parts(ends, rod, y, want_mass):
+    """Dense static Jacobian A (with end rows) and mass part B (end rows zero) at state y."""
+    N = y.shape[0] - 1
+    scene = Scene.with_ends(ends, rod=rod, fluid=Fluid(drag="none"), numerics=Numerics(N=N))
+    par, flags = pack_parameters(scene)
+    var, row = characteristic_scales(scene)
+    from .simulation import _END_COMPONENTS
+    bc_idx = np.array([_END_COMPONENTS[scene.start.kind], _END_COMPONENTS[scene.end.kind]])
+    n = lay.NVAR * (N + 1)
+    res = np.empty(n)
+    ab = np.empty((n, band_width(KL, KU)))
+    zero_hist = np.zeros((N, lay.NVAR))
+    fext = np.zeros((N, 3))
+    zeros = np.zeros_like(y)
+
+    def dense(coef):
+        r = assemble(y, y, zeros, zero_hist, par, flags, fext, coef, bc_idx, np.zeros((2, 6)),
+                     row, var, res, ab, True)
+        J = np.zeros((n, n))
+        for j in range(n):
+            lo, hi = max(0, j - KU), min(n, j + KL + 1)
+            J[lo:hi, j] = ab[j, KL + KU + np.arange(lo, hi) - j]
+        return J, r
+
+    A, r = dense(np.array([1.0, 0.0, 1.0, 0.0]))          # wm = 0, wk = 1: K Δy + G(ȳ)
+    if not want_mass:
+        return A, r, None
+    B, _ = dense(np.array([1.0, 0.0, 0.0, 1.0]))          # wm = 1, wk = 0, c_rate = 1: M ẏ̄
+    B[:6] = 0.0
+    B[-6:] = 0.0
+    return A, r, B
+
+
+def static_residual(ends: str, rod: Rod, y: np.ndarray) -> float:
+    """Largest scaled residual of the static equations (K y' + G(y) = 0 and the end rows) at ``y``."""
+    return float(_jacobian_parts(ends, rod, y, want_mass=False)[1])
+
+
+# --- stage 3: stability ---------------------------------------------------------------------------
+def stability(ends: str, rod: Rod, y: np.ndarray, count: int = 6) -> dict:
+    """Slowest squared frequencies ω² [rad²/s²] of the linearised, undamped dynamics at ``y``.
+
+    Returns a dict: ``planar`` and ``out_of_plane`` (sorted lists of ω², each
+    mode assigned to the family holding most of its eigenvector), ``neutral``
+    (ω² of the FF rotation mode, or None), ``stable`` (all non-neutral ω² ≥ −tol)
+    and ``unstable_mode`` (the eigenvector (N+1, 12) of the most unstable mode, or None).
+    Numerically zero ω² (|ω²| T² < 1e-7) are the neutral rotation about e3 of
+    rods whose ends allow it (FF; PF, whose pin is a ball joint) and are set aside.
+    """
+    import scipy.linalg
+
+    A, _, B = _jacobian_parts(ends, rod, y, want_mass=True)
+    lam, vec = scipy.linalg.eig(A, -B)
+    finite = np.isfinite(lam) & (np.abs(lam) < 1e6 / rod.time_scale)
+    lam, vec = lam[finite], vec[:, finite]
+    omega2 = -(lam ** 2).real
+    var = characteristic_scales(Scene(rod=rod, numerics=Numerics(N=y.shape[0] - 1)))[0]
+    modes = vec.reshape(y.shape[0], lay.NVAR, -1) / var[None, :, None]
+    weight_out = np.sum(np.abs(modes[:, OUT_OF_PLANE]) ** 2, axis=(0, 1))
+    weight_in = np.sum(np.abs(modes[:, PLANAR]) ** 2, axis=(0, 1))
+    T2 = rod.time_scale ** 2
+    neutral = np.abs(omega2) * T2 < 1e-7
+    tol = 1e-7 / T2
+    planar, out, unstable = [], [], None
+    order = np.argsort(omega2)
+    seen = set()
+    for i in order:
+        key = round(omega2[i] * rod.time_scale ** 2, 6)   # ±λ pairs give the same ω²
+        if key in seen or neutral[i]:
+            continue
+        seen.add(key)
+        if omega2[i] < -tol and unstable is None:
+            unstable = np.real(modes[:, :, i] * var[None, :])
+        (out if weight_out[i] > weight_in[i] else planar).append(float(omega2[i]))
+    nonneutral = planar + out
+    return {"planar": planar[:count], "out_of_plane": out[:count],
+            "neutral": int(neutral.sum()),
+            "stable": bool(min(nonneutral) >= -tol), "unstable_mode": unstable}
+
+
+def _relax(ends, rod, N, y, mode):
+    """Push an equilibrium along an unstable mode and follow the damped dynamics until it settles."""
+    kick = mode / np.abs(mode[:, lay.KAP:lay.KAP + 3]).max()
+    y = y + 0.05 / rod.L * kick
+    y[:, lay.VEL:lay.OMG + 3] = 0.0
+    T = rod.time_scale
+    scene = _construction_scene(ends, rod, N, End("clamped"), dt=T / 10.0).replace(
+        outputs=Outputs(energies=True, end_loads=False, omega3_mid=False))
+    sim = Simulation(scene, state=y)
+    while sim.t < RELAX_MAX_PERIODS * T:
+        sim.advance_to(sim.t + 5.0 * T)
+        out = sim.outputs()
+        if out["E_kin"] < RELAX_KINETIC * out["E_strain"]:
+            break
+    return sim.y
+
+
+def _finish(ends, slack, rod, N, y, branch, stab, residual):
+    scene = Scene.with_ends(ends, rod=rod, fluid=Fluid(drag="none"), numerics=Numerics(N=N),
+                            outputs=Outputs(shape=True))
+    sim = Simulation(scene, state=y, rates=np.zeros_like(y))
+    out = sim.outputs()
+    loads = {k: np.asarray(out[k]) for k in ("F0", "M0", "FL", "ML")}
+    stab = {k: v for k, v in stab.items() if k != "unstable_mode"}
+    energies = {"E_bend": out["E_bend"], "E_twist": out["E_twist"]}
+    return BaseState(ends=ends, slack=slack, rod=rod, N=N, state=y, centerline=out["centerline"],
+                     end_loads=loads, branch=branch, stability=stab, residual=residual,
+                     energies=energies)
+
+
+# --- cache -------------------------------------------------------------------------------------
+def _cache_folder(cache):
+    if cache is None:
+        return None
+    if cache == "default":
+        cache = os.environ.get("RODFMU_CACHE") or Path.home() / ".cache" / "rodfmu"
+    return Path(cache) / "base_states"
+
+
+def _cache_key(ends, slack, rod, N):
+    ident = json.dumps({"ends": ends, "slack": slack, "rod": asdict(rod), "N": N,
+                        "method": METHOD_VERSION}, sort_keys=True)
+    return hashlib.sha256(ident.encode()).hexdigest()[:32]
+
+
+def _checksum(arr):
+    return hashlib.sha256(np.ascontiguousarray(arr).tobytes()).hexdigest()
+
+
+def _write_cache(path, key, bs: BaseState):
+    meta = {"ends": bs.ends, "slack": bs.slack, "rod": asdict(bs.rod), "N": bs.N,
+            "branch": bs.branch, "stability": bs.stability, "residual": bs.residual,
+            "energies": bs.energies}
+    with atomic_h5(path) as fh:
+        fh.create_dataset("state", data=bs.state)
+        fh.create_dataset("centerline", data=bs.centerline)
+        for k, v in bs.end_loads.items():
+            fh.create_dataset(f"end_loads/{k}", data=v)
+        fh.attrs["key"] = key
+        fh.attrs["meta"] = json.dumps(meta)
+        fh.attrs["checksum"] = _checksum(bs.state)
+
+
+def _read_cache(path, key, ends, slack, rod, N):
+    """The cached base state, or None if absent, corrupt or not for these parameters."""
+    if not path.exists():
+        return None
+    import h5py
+    try:
+        with h5py.File(path, "r") as fh:
+            if fh.attrs["key"] != key:
+                return None
+            state = fh["state"][()]
+            if _checksum(state) != fh.attrs["checksum"] or state.shape != (N + 1, lay.NVAR):
+                return None
+            meta = json.loads(fh.attrs["meta"])
+            loads = {k: fh[f"end_loads/{k}"][()] for k in ("F0", "M0", "FL", "ML")}
+            centerline = fh["centerline"][()]
+    except (OSError, KeyError, ValueError):
+        return None
+    if meta["ends"] != ends or meta["slack"] != slack or meta["N"] != N or meta["rod"] != asdict(rod):
+        return None
+    return BaseState(ends=ends, slack=slack, rod=rod, N=N, state=state, centerline=centerline,
+                     end_loads=loads, branch=meta["branch"], stability=meta["stability"],
+                     residual=meta["residual"], energies=meta["energies"])
