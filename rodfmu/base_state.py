@@ -52,6 +52,7 @@ METHOD_VERSION = "1"          # bump when the construction changes: old cache en
 SEED_AMPLITUDE = 1e-3         # initial Euler-mode rotation amplitude [rad]
 COMPRESSION_PERIODS = 8.0     # compression time in bending time scales √(mL⁴/EI)
 RELAX_DRAG = 2.0              # linear drag during construction, times m/T [N s/m²]
+NEUTRAL_OMEGA2 = 0.5          # |ω²| T² below this is the neutral rotation mode (see stability)
 MAX_BRANCH_SWITCHES = 4       # unstable equilibria left along an unstable mode before giving up
 RELAX_KINETIC = 1e-9          # relaxation stops when E_K < this × E_S ...
 RELAX_MAX_PERIODS = 3000.0    # ... or after this many bending time scales
@@ -119,9 +120,34 @@ def base_state(ends: str, slack: float, rod: Rod = Rod(), N: int = 64,
     return result
 
 
+def planar_equilibrium(ends: str, slack: float, rod: Rod = Rod(), N: int = 64):
+    """The planar buckled equilibrium (stable or not) and its static residual: stages 1–2."""
+    return _polish(ends, rod, N, _compress(ends, slack, rod, N))
+
+
+def secondary_bifurcation_slack(rod: Rod = Rod(), N: int = 32, bracket=(0.3, 0.7),
+                                xtol: float = 1e-3) -> float:
+    """Slack at which the planar FF equilibrium loses out-of-plane stability (paper Fig. 2).
+
+    The root in slack of the slowest non-neutral out-of-plane ω² of the planar
+    branch (scipy's brentq); raises ValueError if the bracket holds no sign change.
+    """
+    from scipy.optimize import brentq
+
+    def omega2(slack):
+        y, _ = planar_equilibrium("FF", slack, rod, N)
+        return stability("FF", rod, y)["out_of_plane"][0]
+
+    lo, hi = bracket
+    f_lo, f_hi = omega2(lo), omega2(hi)
+    if f_lo * f_hi > 0:
+        raise ValueError(f"no secondary bifurcation of the FF planar branch for slack in "
+                         f"[{lo}, {hi}] at A = {rod.A}: out-of-plane ω² = {f_lo:.3g}, {f_hi:.3g}")
+    return float(brentq(omega2, lo, hi, xtol=xtol))
+
+
 def _construct(ends, slack, rod, N):
-    state = _compress(ends, slack, rod, N)
-    state, residual = _polish(ends, rod, N, state)
+    state, residual = planar_equilibrium(ends, slack, rod, N)
     for _ in range(MAX_BRANCH_SWITCHES):
         stab = stability(ends, rod, state)
         if stab["stable"]:
@@ -239,8 +265,12 @@ def stability(ends: str, rod: Rod, y: np.ndarray, count: int = 6) -> dict:
     mode assigned to the family holding most of its eigenvector), ``neutral``
     (ω² of the FF rotation mode, or None), ``stable`` (all non-neutral ω² ≥ −tol)
     and ``unstable_mode`` (the eigenvector (N+1, 12) of the most unstable mode, or None).
-    Numerically zero ω² (|ω²| T² < 1e-7) are the neutral rotation about e3 of
-    rods whose ends allow it (FF; PF, whose pin is a ball joint) and are set aside.
+    The neutral rotation about e3 (FF; also PF, whose pin is a ball joint) is a
+    defective double λ = 0, which eig resolves only to |ω²| T² ~ 0.1 (measured up
+    to 0.13), and its computed eigenvectors need not look like the mode; so every
+    |ω²| T² < NEUTRAL_OMEGA2 is counted as neutral. A physical mode that soft
+    (growth rate < 0.13/s at Table 1 values) is missed: this only happens within
+    ~1e-4 in slack of a bifurcation.
     """
     import scipy.linalg
 
@@ -254,7 +284,7 @@ def stability(ends: str, rod: Rod, y: np.ndarray, count: int = 6) -> dict:
     weight_out = np.sum(np.abs(modes[:, OUT_OF_PLANE]) ** 2, axis=(0, 1))
     weight_in = np.sum(np.abs(modes[:, PLANAR]) ** 2, axis=(0, 1))
     T2 = rod.time_scale ** 2
-    neutral = np.abs(omega2) * T2 < 1e-7
+    neutral = np.abs(omega2) * T2 < NEUTRAL_OMEGA2
     tol = 1e-7 / T2
     planar, out, unstable = [], [], None
     order = np.argsort(omega2)
