@@ -15,6 +15,8 @@ $(STAMP): pyproject.toml | $(PYBIN)
 	rm -f $(VENV)/.installed-* && touch $@
 
 demo: $(STAMP)
+	$(PYBIN) fmu_build/build.py --if-stale
+	@if [ -f examples/fmu_flapping.py ]; then $(PYBIN) examples/fmu_flapping.py; fi
 	$(PYBIN) examples/demo.py
 
 test: $(STAMP)
