@@ -298,7 +298,15 @@ class Scene:
                 for k in value:
                     if k not in known:
                         raise ValueError(f"unknown key {key}.{k}; allowed: {', '.join(sorted(known))}")
-                kwargs[key] = sections[key](**value)
+                try:
+                    kwargs[key] = sections[key](**value)
+                except ValueError as err:
+                    if sections[key] is not End:
+                        raise
+                    # End cannot know which end it is: say it here (start.kind / end.kind)
+                    raise ValueError(f"{key}.kind: {err}" + (
+                        " (a driven end's motion is a Python callable: use the Python API)"
+                        if value.get("kind") == "driven" else "")) from None
             elif key in ("rotary_inertia", "t_end"):
                 kwargs[key] = value
             else:

@@ -150,9 +150,9 @@ REJECTED_TOML = [
     ("P_tip without a free end", 'ends = "FF"\n[loads]\nP_tip = 5.0\n', ["loads.P_tip", "'free'"]),
     ("both ends free", '[start]\nkind = "free"\n[end]\nkind = "free"\n', ["both ends free"]),
     ("outputs.every zero", "[outputs]\nevery = 0\n", ["outputs.every", "[1, "]),
-    ("unknown start kind", '[start]\nkind = "glued"\n', ["start.kind", END_KINDS], NAMES_ENDS),
-    ("unknown end kind", '[end]\nkind = "glued"\n', ["end.kind", END_KINDS], NAMES_ENDS),
-    ("driven end from TOML", '[end]\nkind = "driven"\n', ["end.kind", "motion"], NAMES_ENDS),
+    ("unknown start kind", '[start]\nkind = "glued"\n', ["start.kind", END_KINDS]),
+    ("unknown end kind", '[end]\nkind = "glued"\n', ["end.kind", END_KINDS]),
+    ("driven end from TOML", '[end]\nkind = "driven"\n', ["end.kind", "motion"]),
 ]
 
 
