@@ -13,11 +13,6 @@ NAN, INF = float("nan"), float("inf")
 END_KINDS = "'clamped', 'pinned', 'free', 'sliding', 'driven'"
 
 # Remove this marker when scene.py names the end: the test then passes and strict makes it fail.
-NAMES_ENDS = pytest.mark.xfail(
-    strict=True, raises=AssertionError,
-    reason="scene.py: End's messages ('end kind must be ...', 'a driven end needs motion') "
-           "do not say which end: start.kind or end.kind")
-
 
 def _motion(t):
     return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
