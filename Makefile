@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml | $(PYBIN)
 	rm -f $(VENV)/.installed-* && touch $@
 
 demo: $(STAMP)
-	$(PYBIN) fmu_build/build.py --if-stale
+	@if [ -f fmu_build/build.py ]; then $(PYBIN) fmu_build/build.py --if-stale; fi
 	@if [ -f examples/fmu_flapping.py ]; then $(PYBIN) examples/fmu_flapping.py; fi
 	$(PYBIN) examples/demo.py
 
