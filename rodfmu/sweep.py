@@ -1,0 +1,585 @@
+"""Parameter sweeps: a grid of scenes run on dask.distributed, results in one crash-safe HDF5 file.
+
+A sweep file (TOML) has four tables::
+
+    [scene]                      # a scene, as for Scene.from_dict / a scene TOML file
+    ends = "CF"
+    t_end = 5.0
+    [scene.numerics]
+    N = 32
+
+    [base_state]                 # optional; slack > 0 starts from rodfmu.base_state (FF, PF)
+    slack = 0.0
+
+    [grid]                       # dotted field -> list of values: the Cartesian product is run
+    "loads.F" = [40.0, 60.0, 80.0]
+    "numerics.N" = [16, 32]      # any scene field ("rod.A", "t_end", "ends", ...)
+    "base_state.slack" = [0.1]   # or the slack of the base state
+
+    [output]
+    path = "sweep.h5"            # relative to the sweep file
+    final = ["E_kin", "r_mid"]   # outputs at t_end
+    frequency = ["omega3_mid", "r_mid[0]"]  # analysis.dominant_frequency of these outputs
+    growth = ["r_mid[0]"]        # analysis.growth_rate
+    swirl = false                # analysis.swirl_and_flip_rates of omega3_mid (and r_mid)
+    series = ["omega3_mid"]      # whole time series ("t" is added)
+    t_start = 0.0                # the analyses ignore t < t_start [s]
+    t_stop = 1e9                 # growth_rate ignores t > t_stop [s] (fit the linear phase)
+
+File layout: ``/points/<key>`` is one group per grid point, ``key`` a hash of everything that
+determines the point (scene, base state, output request), so a point already in the file is
+never recomputed. A group holds attributes ``index``, ``status`` ("ok" or "failed"),
+``error``, ``traceback``, ``started``/``finished`` [unix s], ``elapsed`` [s], ``host``, ``pid``,
+``run`` (which run of the sweep computed it), solver counters, and ``complete`` (written last);
+a subgroup ``params`` with the grid values; ``final/``, ``series/`` datasets; ``frequency/<q>``,
+``growth/<q>``, ``swirl`` groups of attributes (or an ``error`` attribute if the analysis
+found nothing to measure).
+
+Crash safety: workers only compute; the client process alone writes. Each finished point
+is first written atomically to its own small file in the sidecar folder ``<path>.parts/``, then
+copied into the main file, which is closed (flushed) after every point. On start, leftover
+sidecar files are merged (or the main file is rebuilt from them if a crash left it
+unreadable); the sidecar folder is removed once every point of the sweep is in the main file.
+"""
+from __future__ import annotations
+
+import argparse
+import copy
+import hashlib
+import itertools
+import json
+import logging
+import math
+import os
+import re
+import shutil
+import socket
+import sys
+import time
+import traceback
+import uuid
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any, Callable, Mapping, Optional
+
+import h5py
+import numpy as np
+
+FORMAT = "rodfmu-sweep/1"
+N_WORKERS = 2
+SPEC_TABLES = ("scene", "base_state", "grid", "output")
+OUTPUT_KEYS = ("path", "final", "frequency", "growth", "swirl", "series", "t_start", "t_stop")
+SCENE_TOP_LEVEL = ("ends", "t_end", "rotary_inertia")
+SCENE_SECTIONS = {"rod": "Rod", "fluid": "Fluid", "loads": "Loads", "perturbation": "Perturbation",
+                  "numerics": "Numerics", "outputs": "Outputs"}
+_QUANTITY = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
+
+
+@dataclass(frozen=True)
+class SweepReport:
+    """What :func:`run_sweep` did: the file, the number of grid points, the keys computed in
+    this run, the number already in the file (skipped), and the failures as (index, error)."""
+    path: Path
+    n_points: int
+    computed: list = field(default_factory=list)
+    skipped: int = 0
+    failed: list = field(default_factory=list)
+
+
+# --- the spec -----------------------------------------------------------------------------
+def load_sweep_file(path) -> dict:
+    """Read a sweep TOML file; ``[output].path`` is resolved relative to the file (default:
+    the file's name with suffix .h5)."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    path = Path(path)
+    with open(path, "rb") as fh:
+        spec = tomllib.load(fh)
+    spec.setdefault("output", {})
+    out = Path(spec["output"].get("path", path.with_suffix(".h5").name))
+    spec["output"]["path"] = str(out if out.is_absolute() else path.parent / out)
+    return spec
+
+
+def expand_grid(spec: Mapping[str, Any]) -> list[dict]:
+    """Validate a sweep spec and list its points, in grid order (last grid key fastest).
+
+    Each point is a dict: ``index``, ``key`` (hash), ``params`` (grid values by dotted name),
+    ``scene`` (nested dict for Scene.from_dict), ``base_state`` (dict) and ``output``.
+    Raises ValueError naming the offending table or key. Scenes are built on the workers, so
+    a grid value the scene rejects fails only its own points.
+    """
+    if not isinstance(spec, Mapping):
+        raise ValueError(f"a sweep spec must be a table, got {type(spec).__name__}")
+    for key in spec:
+        if key not in SPEC_TABLES:
+            raise ValueError(f"unknown sweep table [{key}]; allowed: {', '.join(SPEC_TABLES)}")
+    scene = _table(spec, "scene", required=True)
+    base = dict(_table(spec, "base_state"))
+    for key in base:
+        if key != "slack":
+            raise ValueError(f"unknown key base_state.{key}; allowed: slack")
+    output = _checked_output(_table(spec, "output"))
+    grid = _table(spec, "grid")
+    for name, values in grid.items():
+        _check_grid_key(name)
+        if not isinstance(values, list) or not values:
+            raise ValueError(f"grid.{name!r} must be a non-empty list of values, got {values!r}")
+    names = list(grid)
+    points = []
+    for index, combo in enumerate(itertools.product(*(grid[n] for n in names))):
+        sc, bs = copy.deepcopy(dict(scene)), dict(base)
+        for name, value in zip(names, combo):
+            _assign(sc, bs, name, value)
+        request = {k: v for k, v in output.items() if k != "path"}
+        blob = json.dumps({"scene": sc, "base_state": bs, "output": request}, sort_keys=True,
+                          default=str)
+        points.append({"index": index, "key": hashlib.sha256(blob.encode()).hexdigest()[:20],
+                       "params": dict(zip(names, combo)), "scene": sc, "base_state": bs,
+                       "output": request})
+    return points
+
+
+def _table(spec, name, required=False) -> Mapping:
+    value = spec.get(name)
+    if value is None:
+        if required:
+            raise ValueError(f"a sweep needs a [{name}] table")
+        return {}
+    if not isinstance(value, Mapping):
+        raise ValueError(f"[{name}] must be a table, got {value!r}")
+    return value
+
+
+def _checked_output(out: Mapping) -> dict:
+    out = dict(out)
+    for key in out:
+        if key not in OUTPUT_KEYS:
+            raise ValueError(f"unknown key output.{key}; allowed: {', '.join(OUTPUT_KEYS)}")
+    for key in ("final", "frequency", "growth", "series"):
+        names = out.setdefault(key, [])
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise ValueError(f"output.{key} must be a list of output names, got {names!r}")
+        for n in names:
+            if key in ("frequency", "growth") and not _QUANTITY.match(n):
+                raise ValueError(f"output.{key}: {n!r} is not an output name or name[i]")
+    if not isinstance(out.setdefault("swirl", False), bool):
+        raise ValueError(f"output.swirl must be true or false, got {out['swirl']!r}")
+    for key, default in (("t_start", 0.0), ("t_stop", math.inf)):
+        value = out.setdefault(key, default)
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
+            raise ValueError(f"output.{key} must be a number >= 0 [s], got {value!r}")
+    if not out["t_stop"] > out["t_start"]:
+        raise ValueError(f"output.t_stop must be > output.t_start, got {out['t_stop']!r} <= "
+                         f"{out['t_start']!r}")
+    return out
+
+
+def _check_grid_key(name: str) -> None:
+    from . import scene as scene_mod
+    if name in SCENE_TOP_LEVEL or name == "base_state.slack":
+        return
+    head, _, tail = name.partition(".")
+    if head in SCENE_SECTIONS and tail:
+        names = [f.name for f in fields(getattr(scene_mod, SCENE_SECTIONS[head]))]
+        if tail in names:
+            return
+        raise ValueError(f"grid key {name!r}: [{head}] has no field {tail!r}; allowed: "
+                         + ", ".join(names))
+    raise ValueError(f"grid key {name!r} must be 'section.field' (sections: "
+                     f"{', '.join(SCENE_SECTIONS)}), 'base_state.slack' or one of "
+                     f"{', '.join(SCENE_TOP_LEVEL)}")
+
+
+def _assign(scene: dict, base: dict, name: str, value) -> None:
+    if name in SCENE_TOP_LEVEL:
+        scene[name] = value
+        return
+    head, _, tail = name.partition(".")
+    if head == "base_state":
+        base[tail] = value
+    else:
+        section = scene.setdefault(head, {})
+        if not isinstance(section, dict):
+            raise ValueError(f"[scene.{head}] must be a table to set grid key {name!r}")
+        section[tail] = value
+
+
+# --- one point, on a worker ---------------------------------------------------------------
+def run_point(point: Mapping[str, Any]) -> dict:
+    """Simulate one grid point and summarise it; never raises (a failure is a record).
+
+    Returns ``{"attrs": {...}, "datasets": {path: array}, "groups": {path: {attr: value}}}``,
+    paths relative to the point's group.
+    """
+    attrs = {"index": point["index"], "key": point["key"], "started": time.time(),
+             "host": socket.gethostname(), "pid": os.getpid(), "status": "ok", "error": ""}
+    rec = {"attrs": attrs, "datasets": {}, "groups": {"params": dict(point["params"])}}
+    try:
+        from .scene import Scene
+        from .simulation import Simulation
+        scene = Scene.from_dict(point["scene"])
+        sim = Simulation(scene, state=initial_state(scene, point["base_state"]))
+        sim.run()
+        attrs.update(t_final=sim.t, n_steps=sim.n_steps, n_newton=sim.n_newton,
+                     n_rejected=sim.n_rejected)
+        _summarise(sim, point["output"], rec)
+    except Exception as exc:  # recorded, the sweep goes on
+        attrs.update(status="failed", error=f"{type(exc).__name__}: {exc}",
+                     traceback=traceback.format_exc())
+    attrs["finished"] = time.time()
+    attrs["elapsed"] = attrs["finished"] - attrs["started"]
+    return rec
+
+
+def initial_state(scene, base: Mapping[str, Any]) -> Optional[np.ndarray]:
+    """Initial state of a point: None (straight rod at rest) for slack 0, else the base state
+    of :func:`rodfmu.base_state.base_state` for the scene's ends, rod and N."""
+    slack = base.get("slack", 0.0) if base else 0.0
+    if isinstance(slack, bool) or not isinstance(slack, (int, float)) or not 0.0 <= slack < 1.0:
+        raise ValueError(f"base_state.slack must be a number in [0, 1), got {slack!r}")
+    if slack == 0.0:
+        return None
+    code = {("clamped", "clamped"): "FF", ("clamped", "pinned"): "PF"}.get(
+        (scene.start.kind, scene.end.kind))
+    if code is None:
+        raise ValueError("base_state.slack needs ends 'FF' or 'PF' (clamped at s = 0, clamped "
+                         f"or pinned at s = L), got {scene.start.kind!r}-{scene.end.kind!r}")
+    try:
+        from .base_state import base_state
+    except ImportError as exc:
+        raise RuntimeError("base_state.slack > 0 needs rodfmu.base_state, which is not "
+                           f"available in this installation ({exc})") from exc
+    return base_state(code, slack, rod=scene.rod, N=scene.numerics.N).state
+
+
+def _summarise(sim, request: Mapping[str, Any], rec: dict) -> None:
+    from . import analysis
+    res = sim.results
+    final = sim.outputs()
+    t, t_start = res["t"], request.get("t_start", 0.0) or None
+    for name in request.get("final", []):
+        if name not in final:
+            rec["groups"][f"final_errors/{name}"] = {"error": _missing(name, final)}
+        else:
+            rec["datasets"][f"final/{name}"] = np.asarray(final[name])
+    for name in request.get("series", []):
+        if name not in res:
+            rec["groups"][f"series_errors/{name}"] = {"error": _missing(name, res)}
+        else:
+            rec["datasets"][f"series/{name}"] = res[name]
+    if request.get("series"):
+        rec["datasets"]["series/t"] = t
+    t_stop = request.get("t_stop", math.inf)
+    t_stop = None if math.isinf(t_stop) else t_stop
+    for name in request.get("frequency", []):
+        rec["groups"][f"frequency/{name}"] = _analyse(analysis.dominant_frequency, t, res, name,
+                                                      t_start=t_start)
+    for name in request.get("growth", []):
+        rec["groups"][f"growth/{name}"] = _analyse(analysis.growth_rate, t, res, name,
+                                                   t_start=t_start, t_stop=t_stop)
+    if request.get("swirl"):
+        rec["groups"]["swirl"] = _swirl(res, t_start)
+
+
+def _missing(name, available) -> str:
+    return (f"output {name!r} is not recorded by this scene (switch it on in [scene.outputs]); "
+            f"recorded: {', '.join(sorted(available))}")
+
+
+def _signal(res, name):
+    m = _QUANTITY.match(name)
+    base, comp = m.group(1), m.group(2)
+    if base not in res:
+        raise KeyError(_missing(base, res))
+    x = np.asarray(res[base])
+    if comp is None:
+        if x.ndim != 1:
+            raise KeyError(f"output {base!r} has {x.shape[1:]} components: name one, "
+                           f"e.g. {base}[0]")
+        return x
+    if x.ndim != 2 or int(comp) >= x.shape[1]:
+        raise KeyError(f"output {base!r} has no component {comp} (shape {x.shape[1:]})")
+    return x[:, int(comp)]
+
+
+def _analyse(func, t, res, name, **window) -> dict:
+    try:
+        est = func(t, _signal(res, name), **window)
+    except (KeyError, ValueError) as exc:   # NoOscillationError is a ValueError
+        return {"error": f"{type(exc).__name__}: {exc.args[0] if exc.args else exc}"}
+    return {f.name: getattr(est, f.name) for f in fields(est)
+            if np.ndim(getattr(est, f.name)) == 0}
+
+
+def _swirl(res, t_start) -> dict:
+    from .analysis import swirl_and_flip_rates
+    try:
+        out = swirl_and_flip_rates(res["t"], _signal(res, "omega3_mid"), r_mid=res.get("r_mid"),
+                                   t_start=t_start)
+    except (KeyError, ValueError) as exc:
+        return {"error": f"{type(exc).__name__}: {exc.args[0] if exc.args else exc}"}
+    return {"omega1": out.omega1, "omega1_geometric": out.omega1_geometric,
+            "omega2": out.omega2, "n_flips": out.n_flips, "flip_times": out.flip_times,
+            "flip_directions": out.flip_directions,
+            "mean_flip_interval": out.mean_flip_interval, "hysteresis": out.hysteresis}
+
+
+# --- the file -----------------------------------------------------------------------------
+def _parts_dir(out: Path) -> Path:
+    return out.with_name(out.name + ".parts")
+
+
+def _set_attrs(attrs, values: Mapping[str, Any]) -> None:
+    for k, v in values.items():
+        if v is None:
+            continue
+        attrs[k] = v.item() if isinstance(v, np.generic) else v
+
+
+def _write_record(grp, rec: dict) -> None:
+    _set_attrs(grp.attrs, rec["attrs"])
+    for path, data in rec["datasets"].items():
+        grp.create_dataset(path, data=data)
+    for path, values in rec["groups"].items():
+        _set_attrs(grp.require_group(path).attrs, values)
+
+
+def _write_point(out: Path, rec: dict, root_attrs: Mapping[str, Any]) -> None:
+    """Sidecar file first (atomic), then the main file (closed, hence flushed, at once)."""
+    from .io import atomic_h5
+    part = _parts_dir(out) / f"{rec['attrs']['key']}.h5"
+    with atomic_h5(part) as fh:
+        _write_record(fh, rec)
+    _merge(out, part, root_attrs)
+
+
+def _merge(out: Path, part: Path, root_attrs: Mapping[str, Any]) -> None:
+    key = part.stem
+    with h5py.File(out, "a") as fh, h5py.File(part, "r") as src:
+        _set_attrs(fh.attrs, root_attrs)
+        points = fh.require_group("points")
+        if key in points:
+            del points[key]
+        src.copy(src["/"], points, name=key)
+        points[key].attrs["complete"] = True
+
+
+def _complete_points(out: Path) -> dict:
+    """{key: status} of the complete groups of the main file; an unreadable main file (a
+    crash while it was being written) is moved aside and counts as empty."""
+    if not out.exists():
+        return {}
+    try:
+        with h5py.File(out, "r") as fh:
+            if "points" not in fh:
+                return {}
+            return {k: str(g.attrs.get("status", "")) for k, g in fh["points"].items()
+                    if g.attrs.get("complete", False)}
+    except OSError as exc:
+        aside = out.with_name(f"{out.name}.unreadable-{int(time.time())}")
+        os.replace(out, aside)
+        logging.getLogger(__name__).warning("sweep file %s was unreadable (%s); moved to %s and "
+                                            "rebuilt from %s", out, exc, aside, _parts_dir(out))
+        return {}
+
+
+def _recover(out: Path, root_attrs: Mapping[str, Any]) -> dict:
+    """Merge sidecar files the main file lacks (a crash between the two writes); return the
+    complete points {key: status}."""
+    done = _complete_points(out)
+    parts = _parts_dir(out)
+    if parts.is_dir():
+        for tmp in parts.glob(".tmp-*"):         # an atomic write that never finished
+            tmp.unlink()
+        for part in sorted(parts.glob("*.h5")):
+            if part.stem not in done:
+                _merge(out, part, root_attrs)
+        done = _complete_points(out)
+    return done
+
+
+def _run_counter(out: Path) -> int:
+    """Number of this run: one more than any before (the points' ``run`` attributes count
+    too, since a main file rebuilt from sidecars has lost its own counter)."""
+    if not out.exists():
+        return 1
+    with h5py.File(out, "r") as fh:
+        runs = [int(fh.attrs.get("runs", 0))]
+        runs += [int(g.attrs.get("run", 0)) for g in fh.get("points", {}).values()]
+    return max(runs) + 1
+
+
+# --- the client ---------------------------------------------------------------------------
+def run_sweep(spec: Mapping[str, Any], out_path, scheduler: Optional[str] = None, *,
+              n_workers: int = N_WORKERS, processes: bool = True, progress: bool = True,
+              retry_failed: bool = False,
+              on_point: Optional[Callable[[dict], None]] = None) -> SweepReport:
+    """Run every grid point of ``spec`` not yet in ``out_path``; write each as it finishes.
+
+    Parameters
+    ----------
+    spec : mapping
+        The sweep tables (see the module docstring); ``[output].path`` is not used here.
+    out_path : path
+        The HDF5 file (created, or resumed if it exists).
+    scheduler : str, optional
+        Address of a running dask scheduler ("tcp://host:port"); default: a LocalCluster of
+        ``n_workers`` single-threaded workers (processes, or threads with processes=False).
+    progress : bool
+        Show a tqdm progress bar (points done / total).
+    retry_failed : bool
+        Recompute points recorded as failed (default: a failure is a result and is kept).
+    on_point : callable, optional
+        Called in the client after each point is written, with the point's attributes
+        (index, key, status, error, ...). An exception it raises stops the sweep (the
+        points already written stay); tests use it to interrupt a sweep.
+
+    Returns
+    -------
+    SweepReport
+    """
+    points = expand_grid(spec)
+    out = Path(out_path)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    root = {"format": FORMAT, "sweep": json.dumps(spec, sort_keys=True, default=str)}
+    done = _recover(out, root)
+    root["runs"] = _run_counter(out)
+    todo = [p for p in points if p["key"] not in done
+            or (retry_failed and done[p["key"]] != "ok")]
+    report = SweepReport(path=out, n_points=len(points), skipped=len(points) - len(todo))
+    if todo:
+        _compute(todo, out, root, report, scheduler, n_workers, processes, progress, on_point)
+    if all(p["key"] in _complete_points(out) for p in points):
+        shutil.rmtree(_parts_dir(out), ignore_errors=True)
+    return report
+
+
+def _compute(todo, out, root, report, scheduler, n_workers, processes, progress, on_point):
+    from distributed import as_completed
+    from tqdm import tqdm
+    with _client(scheduler, n_workers, processes) as client:
+        futures = {client.submit(run_point, p, pure=False,
+                                 key=f"rodfmu-point-{p['index']}-{uuid.uuid4().hex[:8]}"): p
+                   for p in todo}
+        bar = tqdm(total=report.n_points, initial=report.skipped, unit="point", desc="sweep",
+                   disable=not progress)
+        try:
+            for fut in as_completed(futures):
+                rec = _record_of(fut, futures[fut])
+                rec["attrs"]["run"] = root["runs"]
+                _write_point(out, rec, root)
+                report.computed.append(rec["attrs"]["key"])
+                if rec["attrs"]["status"] != "ok":
+                    report.failed.append((rec["attrs"]["index"], rec["attrs"]["error"]))
+                bar.update(1)
+                bar.set_postfix(failed=len(report.failed), refresh=False)
+                if on_point is not None:
+                    on_point(dict(rec["attrs"]))
+        finally:
+            bar.close()
+            client.cancel(list(futures))
+
+
+def _record_of(fut, point) -> dict:
+    """The worker's record, or a failure record if dask itself failed (worker died, ...)."""
+    if fut.status == "finished":
+        return fut.result()
+    exc = fut.exception()
+    now = time.time()
+    return {"attrs": {"index": point["index"], "key": point["key"], "status": "failed",
+                      "error": f"{type(exc).__name__}: {exc}", "started": now,
+                      "finished": now, "elapsed": 0.0},
+            "datasets": {}, "groups": {"params": dict(point["params"])}}
+
+
+class _client:
+    """Context manager: a Client on ``scheduler``, or on a LocalCluster it owns."""
+
+    def __init__(self, scheduler, n_workers, processes):
+        if scheduler is not None and not isinstance(scheduler, str):
+            raise ValueError(f"scheduler must be an address 'tcp://host:port', got {scheduler!r}")
+        if int(n_workers) < 1:
+            raise ValueError(f"n_workers must be >= 1, got {n_workers!r}")
+        self.scheduler, self.n_workers, self.processes = scheduler, int(n_workers), processes
+        self.cluster = None
+
+    def __enter__(self):
+        from distributed import Client, LocalCluster
+        if self.scheduler is not None:
+            self.client = Client(self.scheduler)
+        else:
+            self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1,
+                                        processes=self.processes, dashboard_address=None,
+                                        silence_logs=logging.ERROR)
+            self.client = Client(self.cluster)
+        return self.client
+
+    def __exit__(self, *exc):
+        self.client.close()
+        if self.cluster is not None:
+            self.cluster.close()
+        return False
+
+
+def run_sweep_file(path, scheduler: Optional[str] = None, **kwargs) -> SweepReport:
+    """Run the sweep file ``path`` (TOML) into its ``[output].path``; see :func:`run_sweep`."""
+    spec = load_sweep_file(path)
+    return run_sweep(spec, spec["output"]["path"], scheduler=scheduler, **kwargs)
+
+
+def read_sweep(path) -> list[dict]:
+    """The complete points of a sweep file, sorted by index, as flat dicts: grid values by
+    name, the point's attributes, ``final.<name>`` arrays, ``<analysis>.<quantity>.<field>``."""
+    rows = []
+    with h5py.File(path, "r") as fh:
+        for grp in fh.get("points", {}).values():
+            if not grp.attrs.get("complete", False):
+                continue
+            row = {k: v for k, v in grp.attrs.items() if k != "traceback"}
+            row.update(grp["params"].attrs.items() if "params" in grp else {})
+
+            def visit(name, obj, row=row):
+                if name == "params":
+                    return
+                if isinstance(obj, h5py.Dataset):
+                    row[name.replace("/", ".")] = obj[()]
+                for k, v in obj.attrs.items():
+                    row[f"{name.replace('/', '.')}.{k}"] = v
+            grp.visititems(visit)
+            rows.append(row)
+    return sorted(rows, key=lambda r: r["index"])
+
+
+def main(argv: Optional[list] = None) -> int:
+    """``rodfmu sweep``: run a sweep file (for the CLI; also ``python -m rodfmu.sweep``)."""
+    parser = argparse.ArgumentParser(
+        prog="rodfmu sweep", description="Run a parameter sweep (TOML) on dask.distributed.",
+        epilog="examples:\n  rodfmu sweep examples/sweeps/cantilever_flutter.toml\n"
+               "  rodfmu sweep sweep.toml --scheduler tcp://10.0.0.5:8786\n"
+               "  rodfmu sweep sweep.toml --workers 4 --out /tmp/results.h5",
+        formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("sweep_file")
+    parser.add_argument("--scheduler", help="address of a running dask scheduler")
+    parser.add_argument("--workers", type=int, default=N_WORKERS,
+                        help="workers of the LocalCluster (default %(default)s)")
+    parser.add_argument("--out", help="HDF5 file (default: [output].path of the sweep file)")
+    parser.add_argument("--retry-failed", action="store_true",
+                        help="recompute points recorded as failed")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    spec = load_sweep_file(args.sweep_file)
+    out = args.out or spec["output"]["path"]
+    report = run_sweep(spec, out, scheduler=args.scheduler, n_workers=args.workers,
+                       retry_failed=args.retry_failed, progress=not args.no_progress)
+    print(f"{report.path}: {report.n_points} points, {len(report.computed)} computed, "
+          f"{report.skipped} already done, {len(report.failed)} failed")
+    for index, error in report.failed:
+        print(f"  point {index}: {error}", file=sys.stderr)
+    return 1 if report.failed else 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
