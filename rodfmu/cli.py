@@ -396,9 +396,11 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         result = module.run_sweep_file(args.sweep, scheduler=args.scheduler)
     except ValueError as exc:
         raise CliError(f"{args.sweep}: {exc}") from None
-    if isinstance(result, (str, Path)):
-        print(f"sweep results: {result}")
-    return 0
+    print(f"sweep results: {result.path} ({result.n_points} points: {len(result.computed)} "
+          f"computed, {result.skipped} already done, {len(result.failed)} failed)")
+    for index, error in result.failed:
+        print(f"  point {index} failed: {error}", file=sys.stderr)
+    return 1 if result.failed else 0
 
 
 def cmd_schema(args: argparse.Namespace) -> int:

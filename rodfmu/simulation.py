@@ -100,6 +100,12 @@ class Simulation:
                  rates: Optional[np.ndarray] = None, t0: float = 0.0):
         if not isinstance(scene, Scene):
             raise ValueError(f"scene must be a rodfmu.Scene, got {type(scene).__name__}")
+        held = {"clamped", "pinned", "driven"}
+        if state is None and scene.start.kind in held and scene.end.kind in held:
+            raise ValueError(
+                f"a straight inextensible rod between a {scene.start.kind} and a {scene.end.kind} "
+                "end is taut (its tension is indeterminate and the Jacobian singular): start from a "
+                "base state (rodfmu.base_state.base_state(...).state) or use a 'sliding' end")
         self.scene = scene
         num = scene.numerics
         n = num.N

@@ -239,7 +239,9 @@ def fake_sweep(monkeypatch):
         calls.append((path, scheduler))
         if "bad" in str(path):
             raise ValueError("sweep.values must be a list, got 3")
-        return "sweep.h5"
+        failed = [(1, "SolverError: ...")] if "failing" in str(path) else []
+        return types.SimpleNamespace(path="sweep.h5", n_points=2, computed=[0, 1], skipped=0,
+                                     failed=failed)
 
     module.run_sweep_file = run_sweep_file
     monkeypatch.setitem(sys.modules, "rodfmu.sweep", module)
@@ -252,6 +254,14 @@ def test_sweep_delegates(tmp_path, fake_sweep, capsys):
     assert main(["sweep", str(path), "--scheduler", "tcp://127.0.0.1:8786"]) == 0
     assert fake_sweep == [(str(path), "tcp://127.0.0.1:8786")]
     assert "sweep.h5" in capsys.readouterr().out
+
+
+def test_sweep_with_failed_points_exits_one(tmp_path, fake_sweep, capsys):
+    path = tmp_path / "failing.toml"
+    path.write_text("")
+    assert main(["sweep", str(path)]) == 1
+    captured = capsys.readouterr()
+    assert "1 failed" in captured.out and "point 1 failed" in captured.err
 
 
 def test_sweep_bad_file(tmp_path, fake_sweep, capsys):
