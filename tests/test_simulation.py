@@ -1,0 +1,45 @@
+"""Simulation's contract: counters, refusal of ill-posed starts, rollback, recording."""
+import numpy as np
+import pytest
+
+from rodfmu import Fluid, Loads, Numerics, Outputs, Perturbation, Scene, Simulation
+
+
+@pytest.mark.parametrize("code", ["FF", "PF"])
+def test_straight_taut_rod_is_refused_with_a_pointer_to_base_states(code):
+    with pytest.raises(ValueError, match="base state"):
+        Simulation(Scene.with_ends(code))
+
+
+def _cantilever(**kw):
+    return Scene.with_ends("CF", fluid=Fluid(drag="morison"), loads=Loads(F=1.0),
+                           numerics=Numerics(N=8, dt=0.01),
+                           perturbation=Perturbation(amplitude=0.5, plane="out", duration=0.2),
+                           **kw)
+
+
+def test_counters_and_recording():
+    sim = Simulation(_cantilever(outputs=Outputs(every=3)))
+    for _ in range(9):
+        sim.step()
+    assert sim.n_steps == 9 and sim.n_rejected == 0
+    assert 2 * sim.n_steps <= sim.n_newton <= 12 * sim.n_steps
+    assert len(sim.results["t"]) == 1 + 3                       # initial sample + every 3rd step
+    assert sim.results["t"][-1] == pytest.approx(0.09)
+
+
+def test_rollback_replays_bit_for_bit():
+    sim = Simulation(_cantilever())
+    sim.advance_to(0.1)
+    snap = sim.get_state()
+    sim.advance_to(0.3)
+    first = sim.y.copy(), dict(sim.work)
+    sim.set_state(snap)
+    sim.advance_to(0.3)
+    assert np.array_equal(sim.y, first[0]) and sim.work == first[1]
+
+
+def test_advance_to_lands_exactly():
+    sim = Simulation(_cantilever())
+    sim.advance_to(0.125)                                       # not a multiple of dt
+    assert sim.t == pytest.approx(0.125, abs=1e-15)
