@@ -183,17 +183,27 @@ class Perturbation:
                            _positive("perturbation.duration", self.duration, "s"))
 
 
+CONTROLLERS = ("constant", "pi")
+
+
 @dataclass(frozen=True)
 class Numerics:
-    """N cells; dt [s] step; rho_inf ∈ [0, 1] high-frequency spectral radius;
-    newton_tol [1] on the scaled update; max_newton iterations; min_dt_ratio:
-    the smallest step the halving may reach, as a fraction of dt."""
+    """N cells; dt [s] step (the first step for controller 'pi'); rho_inf ∈ [0, 1]
+    high-frequency spectral radius; newton_tol [1] on the scaled update;
+    max_newton iterations; min_dt_ratio: the smallest step the halving may reach,
+    as a fraction of dt. controller: 'constant' (fixed dt) or 'pi' (adaptive, on
+    a local error estimate with tolerances rtol, atol [1]); dt_max [s]: largest
+    adaptive step (0: no limit)."""
     N: int = 64
     dt: float = 1e-3
     rho_inf: float = 0.5
     newton_tol: float = 1e-10
     max_newton: int = 12
     min_dt_ratio: float = 2.0 ** -12
+    controller: str = "constant"
+    rtol: float = 1e-4
+    atol: float = 1e-4
+    dt_max: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "N", _integer("numerics.N", self.N, 4, 100_000))
@@ -204,6 +214,10 @@ class Numerics:
         object.__setattr__(self, "max_newton", _integer("numerics.max_newton", self.max_newton, 1, 100))
         object.__setattr__(self, "min_dt_ratio",
                            _in_range("numerics.min_dt_ratio", self.min_dt_ratio, 1e-12, 1.0))
+        _choice("numerics.controller", self.controller, CONTROLLERS)
+        object.__setattr__(self, "rtol", _in_range("numerics.rtol", self.rtol, 0.0, 1.0))
+        object.__setattr__(self, "atol", _in_range("numerics.atol", self.atol, 1e-14, 1.0))
+        object.__setattr__(self, "dt_max", _non_negative("numerics.dt_max", self.dt_max, "s"))
 
 
 @dataclass(frozen=True)

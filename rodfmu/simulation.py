@@ -16,7 +16,9 @@ from .core import layout as lay
 from .core.diagnostics import end_loads, end_power, energies, follower_moment, load_powers
 from .core.discretization import KL, KU, NBC, cell_history
 from .core.banded import band_width
-from .core.generalized_alpha import BACKWARD_EULER, generalized_alpha, predict, update_rates
+from .controllers import ConstantStep, PIController
+from .core.generalized_alpha import (BACKWARD_EULER, generalized_alpha, local_error_norm, new_rates,
+                                     predict)
 from .core.kinematics import advance_pose, reconstruct
 from .core.newton import CONVERGED, STATUS_TEXT, newton_solve
 from .scene import Scene
@@ -123,6 +125,16 @@ class Simulation:
         self._s_mid = (np.arange(n) + 0.5) * self._par[lay.P_DS]
         # work arrays, allocated once
         self._y1 = np.empty(shape)
+        self._yd1 = np.empty(shape)
+        self._yd_prev = np.empty(shape)           # rates one step back (error estimate)
+        self._dt_prev = None
+        if num.controller == "pi":
+            self._controller = PIController(num.rtol, num.atol, num.dt,
+                                            num.dt_max if num.dt_max > 0 else math.inf)
+        else:
+            self._controller = ConstantStep(num.dt)
+        self._dt_next = self._controller.initial()
+        self._error_columns = 9 if scene.rotary_inertia else 6   # κ, v (, ω): the differential unknowns
         self._hist = np.empty((n, lay.NVAR))
         self._fext_a = np.zeros((n, 3))
         self._fext_b = np.zeros((n, 3))
@@ -169,34 +181,41 @@ class Simulation:
         self._flags[lay.S_FOLLOW] = F != 0.0
 
     def step(self, dt: Optional[float] = None) -> None:
-        """Advance by ``dt`` (default ``scene.numerics.dt``) [s].
+        """Advance by one step [s]: ``dt`` (default ``numerics.dt``) for the constant
+        controller; for 'pi' the controller's next step, at most ``dt``.
 
         1. Loads are those set now (F is constant over the step).
-        2. The step is tried whole; if Newton fails it is cut in half and retried
-           (``n_rejected`` counts the cuts) down to ``dt · numerics.min_dt_ratio``.
+        2. The step is tried; if Newton fails (or, for 'pi', the error test fails)
+           it is retried shorter (``n_rejected`` counts the retries), down to
+           ``numerics.dt · numerics.min_dt_ratio``.
         3. Below that floor a :class:`SolverError` is raised; the state is left at
            the last accepted step, so nothing computed is lost.
         4. On success ``t``, the state, the work integrals and the counters advance,
            and outputs are recorded every ``outputs.every`` steps.
         """
-        dt = self.scene.numerics.dt if dt is None else float(dt)
-        if not dt > 0.0:
+        if dt is not None and not float(dt) > 0.0:
             raise ValueError(f"dt must be > 0 [s], got {dt!r}")
-        self._advance(dt, floor=dt * self.scene.numerics.min_dt_ratio)
+        floor = self.scene.numerics.dt * self.scene.numerics.min_dt_ratio
+        if self._controller.adaptive:
+            self._advance_adaptive(self._dt_next if dt is None else min(float(dt), self._dt_next),
+                                   floor)
+        else:
+            self._advance(self.scene.numerics.dt if dt is None else float(dt), floor)
         self._steps_since_record += 1
         if self._steps_since_record >= self.scene.outputs.every:
             self.record()
 
     def advance_to(self, t: float, progress: bool = False) -> None:
         """Step until time ``t`` [s]; the last step is shortened to land on ``t`` exactly."""
-        dt = self.scene.numerics.dt
+        dt = self.scene.numerics.dt if not self._controller.adaptive else self._dt_next
         n_left = max(0, math.ceil((t - self.t) / dt - 1e-9))
         bar = None
         if progress:
             from tqdm import tqdm
             bar = tqdm(total=n_left, unit="step", desc=f"t -> {t:g} s")
         while self.t < t - 1e-12 * max(1.0, abs(t)):
-            self.step(min(dt, t - self.t))
+            self.step(min(self.scene.numerics.dt if not self._controller.adaptive
+                          else self._dt_next, t - self.t))
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(t=f"{self.t:.4g}", newton=self.n_newton, cuts=self.n_rejected,
@@ -262,7 +281,8 @@ class Simulation:
     def get_state(self) -> dict:
         """Everything that determines the future: a deep copy (for rollback and FMU states)."""
         keep = ("y", "yd", "t", "_start_with_euler", "_q0", "_r0", "n_steps", "n_newton",
-                "n_rejected", "work", "_records", "_steps_since_record", "_energy0")
+                "n_rejected", "work", "_records", "_steps_since_record", "_energy0",
+                "_yd_prev", "_dt_prev", "_dt_next", "_controller")
         st = {k: copy.deepcopy(getattr(self, k)) for k in keep}
         st["par"] = self._par.copy()
         st["flags"] = self._flags.copy()
@@ -286,22 +306,45 @@ class Simulation:
 
     # --- the work of one step --------------------------------------------------------------
     def _advance(self, dt, floor):
-        if self._attempt(dt):
+        """Constant steps: a failed step becomes two half steps (recursively)."""
+        if self._attempt(dt)[0]:
             return
         if 0.5 * dt < floor:
-            status, t1 = self._failure
-            it, upd, res = self._newton_out
-            raise SolverError(
-                f"Newton failed at t = {t1:.6g} s: {STATUS_TEXT[status]} (scaled residual "
-                f"{res:.3g}, scaled update {upd:.3g} after {int(it)} iterations) with the step "
-                f"already cut to {dt:.3g} s (floor {floor:.3g} s). Try a smaller numerics.dt, a "
-                f"larger numerics.N, a smaller numerics.rho_inf (more numerical damping) or a "
-                f"smaller load.", t=t1, residual=res, status=status)
+            raise self._failure_error(dt, floor)
         self.n_rejected += 1
         self._advance(0.5 * dt, floor)
         self._advance(0.5 * dt, floor)
 
-    def _attempt(self, dt) -> bool:
+    def _advance_adaptive(self, h, floor):
+        """One accepted step of the PI controller; ``h`` shorter than its proposal only to land on a time."""
+        clipped = h < self._dt_next
+        accepted, h_next = self._attempt(h)
+        while not accepted:
+            self.n_rejected += 1
+            if h_next < floor:
+                raise self._failure_error(h, floor)
+            h = h_next
+            accepted, h_next = self._attempt(h)
+        if not clipped or h_next < self._dt_next:
+            self._dt_next = h_next
+
+    def _failure_error(self, dt, floor):
+        status, t1, err = self._failure
+        it, upd, res = self._newton_out
+        if status == "error":
+            what = (f"the local error test failed (scaled error {err:.3g} > 1): numerics.rtol/atol "
+                    f"cannot be met")
+        else:
+            what = (f"{STATUS_TEXT[status]} (scaled residual {res:.3g}, scaled update {upd:.3g} "
+                    f"after {int(it)} iterations)")
+        return SolverError(
+            f"Newton failed at t = {t1:.6g} s: {what} with the step already cut to {dt:.3g} s "
+            f"(floor {floor:.3g} s). Try a smaller numerics.dt, a larger numerics.N, a smaller "
+            f"numerics.rho_inf (more numerical damping) or a smaller load.",
+            t=t1, residual=res, status=status)
+
+    def _attempt(self, dt):
+        """Try one step of ``dt``; commit it if accepted. Returns (accepted, proposed next step)."""
         t1 = self.t + dt
         alpha = BACKWARD_EULER if self._start_with_euler else self._alpha
         coef = alpha.newton_coefficients(dt)
@@ -318,21 +361,34 @@ class Simulation:
                               self._newton_out)
         self.n_newton += int(self._newton_out[0])
         if status != CONVERGED:
-            self._failure = (status, t1)
-            return False
+            self._failure = (status, t1, None)
+            return self._controller.adapt_step_size(dt, None)
+        new_rates(self._y1, self.y, self.yd, coef[0], coef[1], self._yd1)
+        err = 0.0
+        if self._controller.adaptive and self._dt_prev is not None:
+            c = self._controller
+            err = local_error_norm(self._yd_prev, self.yd, self._yd1, self._dt_prev, dt, self._y1,
+                                   self._varscale, c.rtol, c.atol, self._error_columns)
+        accepted, h_next = self._controller.adapt_step_size(dt, err)
+        if not accepted:
+            self._failure = ("error", t1, err)
+            return False, h_next
         if self.scene.outputs.energies:
             self._accumulate_work(dt, external)
         if self._tracks_pose:
             advance_pose(self._q0, self._r0, self.y[0, lay.VEL:lay.VEL + 3],
                          self.y[0, lay.OMG:lay.OMG + 3], self._y1[0, lay.VEL:lay.VEL + 3],
                          self._y1[0, lay.OMG:lay.OMG + 3], dt)
-        update_rates(self._y1, self.y, self.yd, coef[0], coef[1])
+        if self._controller.adaptive:
+            self._yd_prev[:] = self.yd
+            self._dt_prev = None if self._start_with_euler else dt   # BE rates: no history
+        self.yd, self._yd1 = self._yd1, self.yd
         self.y, self._y1 = self._y1, self.y
         self.t = t1
         self.n_steps += 1
         self._start_with_euler = False
         self._kinematics_fresh = False
-        return True
+        return True, h_next
 
     def _accumulate_work(self, dt, external):
         """Trapezoidal rule in time for the powers of the loads (second order, like the stepper)."""

@@ -52,8 +52,26 @@ def predict(y_n, yd_n, dt, out):
 
 
 @njit(cache=True)
-def update_rates(y, y_n, yd_n, c_rate, c_hist):
-    """ẏ_{n+1} = c_rate (y_{n+1} − y_n) − c_hist ẏ_n, written over ``yd_n``."""
+def new_rates(y, y_n, yd_n, c_rate, c_hist, out):
+    """out = ẏ_{n+1} = c_rate (y_{n+1} − y_n) − c_hist ẏ_n."""
     for k in range(y.shape[0]):
         for c in range(y.shape[1]):
-            yd_n[k, c] = c_rate * (y[k, c] - y_n[k, c]) - c_hist * yd_n[k, c]
+            out[k, c] = c_rate * (y[k, c] - y_n[k, c]) - c_hist * yd_n[k, c]
+
+
+@njit(cache=True)
+def local_error_norm(yd_prev, yd_n, yd_new, dt_prev, dt, y_new, varscale, rtol, atol, ncols):
+    """RMS over nodes and the first ``ncols`` columns of dt³ |d³y/dt³| / 12 / (atol·scale + rtol·|y|).
+
+    d³y/dt³ ≈ 2 (s₂ − s₁)/(dt_prev + dt), s₁, s₂ the slopes of ẏ over the last
+    two steps (controllers.py explains the constant).
+    """
+    acc = 0.0
+    c3 = dt ** 3 / 12.0 * 2.0 / (dt_prev + dt)
+    for k in range(y_new.shape[0]):
+        for c in range(ncols):
+            s2 = (yd_new[k, c] - yd_n[k, c]) / dt
+            s1 = (yd_n[k, c] - yd_prev[k, c]) / dt_prev
+            e = c3 * (s2 - s1) / (atol * varscale[c] + rtol * abs(y_new[k, c]))
+            acc += e * e
+    return (acc / (y_new.shape[0] * ncols)) ** 0.5
