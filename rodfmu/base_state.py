@@ -45,7 +45,7 @@ from .core import layout as lay
 from .core.banded import band_width
 from .core.discretization import KL, KU, assemble
 from .io import atomic_h5
-from .scene import End, Fluid, Numerics, Outputs, Rod, Scene, _choice, _in_range
+from .scene import End, Fluid, Loads, Numerics, Outputs, Rod, Scene, _choice, _in_range
 from .simulation import Simulation, characteristic_scales, pack_parameters
 
 METHOD_VERSION = "1"          # bump when the construction changes: old cache entries are ignored
@@ -56,9 +56,13 @@ NEUTRAL_OMEGA2 = 0.5          # |ω²| T² below this is the neutral rotation mo
 MAX_BRANCH_SWITCHES = 4       # unstable equilibria left along an unstable mode before giving up
 RELAX_KINETIC = 1e-9          # relaxation stops when E_K < this × E_S ...
 RELAX_MAX_PERIODS = 3000.0    # ... or after this many bending time scales
-BASE_ENDS = {"FF": "clamped", "PF": "pinned"}
+BASE_ENDS = {"FF": "clamped", "PF": "pinned", "CF": "free"}   # CF: continuation only
 PLANAR = np.array([lay.KAP + 1, lay.VEL, lay.VEL + 2, lay.OMG + 1, lay.FRC, lay.FRC + 2])
 OUT_OF_PLANE = np.array([lay.KAP, lay.KAP + 2, lay.VEL + 1, lay.OMG, lay.OMG + 2, lay.FRC + 1])
+PLANAR_ROWS = np.array([lay.ROW_LM, lay.ROW_LM + 2, lay.ROW_AM + 1, lay.ROW_PC, lay.ROW_PC + 2,
+                        lay.ROW_OC + 1])     # the balance-law components in the e1–e3 plane
+OUT_OF_PLANE_ROWS = np.array([lay.ROW_LM + 1, lay.ROW_AM, lay.ROW_AM + 2, lay.ROW_PC + 1,
+                              lay.ROW_OC, lay.ROW_OC + 2])
 
 
 @dataclass(frozen=True)
@@ -105,7 +109,7 @@ def base_state(ends: str, slack: float, rod: Rod = Rod(), N: int = 64,
     cache : folder for the HDF5 cache, 'default' (``$RODFMU_CACHE`` or
         ``~/.cache/rodfmu``), or None for no cache.
     """
-    _choice("ends", ends, tuple(BASE_ENDS))
+    _choice("ends", ends, ("FF", "PF"))
     slack = _in_range("slack", slack, 1e-4, 0.7)
     Numerics(N=N)                                   # validates N
     folder = _cache_folder(cache)
@@ -175,9 +179,9 @@ def _seed_state(ends, rod, N):
     return y
 
 
-def _construction_scene(ends, rod, N, start, dt, rho_inf=0.0, t_end=0.0):
+def _construction_scene(ends, rod, N, start, dt, rho_inf=0.0, t_end=0.0, F=0.0):
     T = rod.time_scale
-    return Scene(rod=rod, start=start, end=End(BASE_ENDS[ends]),
+    return Scene(rod=rod, start=start, end=End(BASE_ENDS[ends]), loads=Loads(F=F),
                  fluid=Fluid(drag="linear", c_n=RELAX_DRAG * rod.m / T, c_t=RELAX_DRAG * rod.m / T),
                  numerics=Numerics(N=N, dt=dt, rho_inf=rho_inf, newton_tol=1e-11),
                  outputs=Outputs(energies=False, end_loads=False, omega3_mid=False),
@@ -207,22 +211,24 @@ def _compress(ends, slack, rod, N):
 
 
 # --- stage 2: static polish ---------------------------------------------------------------------
-def _polish(ends, rod, N, state, steps=6):
-    """Long ρ∞ = 0 steps to the static equilibrium; then v = ω = 0. Returns (state, residual)."""
+def _polish(ends, rod, N, state, steps=6, F=0.0):
+    """Long ρ∞ = 0 steps to the static equilibrium (under follower force F [N/m]); then
+    v = ω = 0. Returns (state, residual)."""
     T = rod.time_scale
-    sim = Simulation(_construction_scene(ends, rod, N, End("clamped"), dt=20.0 * T),
+    sim = Simulation(_construction_scene(ends, rod, N, End("clamped"), dt=20.0 * T, F=F),
                      state=state)
     for _ in range(steps):
         sim.step()
     y = sim.y.copy()
     y[:, lay.VEL:lay.OMG + 3] = 0.0
-    return y, static_residual(ends, rod, y)
+    return y, static_residual(ends, rod, y, F)
 
 
-def _jacobian_parts(ends, rod, y, want_mass):
-    """Dense static Jacobian A (with end rows) and mass part B (end rows zero) at state y."""
+def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none")):
+    """Dense static Jacobian A (with end rows) and mass part B (end rows zero) at state y,
+    under follower force F [N/m] and drag ``fluid``."""
     N = y.shape[0] - 1
-    scene = Scene.with_ends(ends, rod=rod, fluid=Fluid(drag="none"), numerics=Numerics(N=N))
+    scene = Scene.with_ends(ends, rod=rod, fluid=fluid, loads=Loads(F=F), numerics=Numerics(N=N))
     par, flags = pack_parameters(scene)
     var, row = characteristic_scales(scene)
     from .simulation import _END_COMPONENTS
@@ -252,9 +258,45 @@ def _jacobian_parts(ends, rod, y, want_mass):
     return A, r, B
 
 
-def static_residual(ends: str, rod: Rod, y: np.ndarray) -> float:
-    """Largest scaled residual of the static equations (K y' + G(y) = 0 and the end rows) at ``y``."""
-    return float(_jacobian_parts(ends, rod, y, want_mass=False)[1])
+def static_residual(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0) -> float:
+    """Largest scaled residual of the static equations (K y' + G(y) = 0 and the end rows) at
+    ``y``, under a follower force density F [N/m]."""
+    return float(_jacobian_parts(ends, rod, y, want_mass=False, F=F)[1])
+
+
+def linearized_eigenvalues(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0,
+                           fluid: Fluid = Fluid(drag="none"), family: str = "all"):
+    """Finite eigenvalues λ [1/s] and eigenvectors (N+1, 12, k) of the dynamics linearised at
+    the static state ``y``: ``(A + λ B) x = 0``. Growth where Re λ > 0. Morison drag has a zero
+    Jacobian at rest, so it does not damp the linearisation; linear drag does.
+
+    family: 'all', or for a planar state (in the e1–e3 plane) 'planar' / 'out_of_plane', the
+    two exactly decoupled halves of the problem (the neutral rotation mode is out of plane).
+    """
+    import scipy.linalg
+
+    A, _, B = _jacobian_parts(ends, rod, y, want_mass=True, F=F, fluid=fluid)
+    N = y.shape[0] - 1
+    if family != "all":
+        _choice("family", family, ("all", "planar", "out_of_plane"))
+        cols_c = PLANAR if family == "planar" else OUT_OF_PLANE
+        rows_c = PLANAR_ROWS if family == "planar" else OUT_OF_PLANE_ROWS
+        scene = Scene.with_ends(ends, rod=rod, numerics=Numerics(N=N))
+        from .simulation import _END_COMPONENTS
+        bc = [_END_COMPONENTS[scene.start.kind], _END_COMPONENTS[scene.end.kind]]
+        rows = [k for k in range(6) if bc[0][k] in cols_c]
+        rows += [6 + lay.NVAR * j + r for j in range(N) for r in rows_c]
+        rows += [6 + lay.NVAR * N + k for k in range(6) if bc[1][k] in cols_c]
+        cols = [lay.NVAR * k + c for k in range(N + 1) for c in cols_c]
+        A, B = A[np.ix_(rows, cols)], B[np.ix_(rows, cols)]
+    lam, vec = scipy.linalg.eig(A, -B)
+    finite = np.isfinite(lam) & (np.abs(lam) < 1e6 / rod.time_scale)
+    lam, vec = lam[finite], vec[:, finite]
+    if family != "all":
+        full = np.zeros((N + 1, lay.NVAR, vec.shape[1]), dtype=vec.dtype)
+        full[:, cols_c, :] = vec.reshape(N + 1, len(cols_c), -1)
+        return lam, full
+    return lam, vec.reshape(N + 1, lay.NVAR, -1)
 
 
 # --- stage 3: stability ---------------------------------------------------------------------------
@@ -272,15 +314,10 @@ def stability(ends: str, rod: Rod, y: np.ndarray, count: int = 6) -> dict:
     (growth rate < 0.13/s at Table 1 values) is missed: this only happens within
     ~1e-4 in slack of a bifurcation.
     """
-    import scipy.linalg
-
-    A, _, B = _jacobian_parts(ends, rod, y, want_mass=True)
-    lam, vec = scipy.linalg.eig(A, -B)
-    finite = np.isfinite(lam) & (np.abs(lam) < 1e6 / rod.time_scale)
-    lam, vec = lam[finite], vec[:, finite]
+    lam, vec = linearized_eigenvalues(ends, rod, y)
     omega2 = -(lam ** 2).real
     var = characteristic_scales(Scene(rod=rod, numerics=Numerics(N=y.shape[0] - 1)))[0]
-    modes = vec.reshape(y.shape[0], lay.NVAR, -1) / var[None, :, None]
+    modes = vec / var[None, :, None]
     weight_out = np.sum(np.abs(modes[:, OUT_OF_PLANE]) ** 2, axis=(0, 1))
     weight_in = np.sum(np.abs(modes[:, PLANAR]) ** 2, axis=(0, 1))
     T2 = rod.time_scale ** 2
