@@ -1,0 +1,131 @@
+"""Build ``build/RodFMU.fmu``: the RodFMU slave plus a version-unique copy of rodfmu.
+
+    python fmu_build/build.py [--dest build/RodFMU.fmu] [--if-stale]
+
+The bundled package is renamed ``rodfmu_v<version>_<hash>`` (``<hash>``: the
+first 12 hex digits of a SHA-256 over the package files and the slave source)
+and the slave module ``rodfmu_slave_<same>``; :data:`rodfmu_slave.BUNDLE` is
+stamped with these names and the package hash. All FMUs of a host process share
+one ``sys.modules``: distinct names keep two builds from ever running each
+other's code, and identical builds share one import (the same code).
+
+rodfmu imports its own modules relatively, so renaming the top folder is all the
+renaming there is; the build refuses a package with an absolute
+``import rodfmu`` (it would escape the bundle).
+"""
+from __future__ import annotations
+
+import argparse
+import ast
+import hashlib
+import re
+import shutil
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+ROOT = HERE.parent
+SLAVE = HERE / "rodfmu_slave.py"
+DEFAULT_DEST = ROOT / "build" / "RodFMU.fmu"
+_STAMP_LINE = 'BUNDLE: dict = {"package": None, "version": None, "sha256": None, "tag": None}'
+_ABSOLUTE_IMPORT = re.compile(r"^\s*(from\s+rodfmu[\s.]|import\s+rodfmu\b)", re.M)
+
+sys.path.insert(0, str(HERE))
+from rodfmu_slave import tree_sha256  # noqa: E402  (the FMU checks with the same function)
+
+
+def package_version(package_dir: Path) -> str:
+    """``__version__`` of the package, read from its ``__init__.py`` without importing it."""
+    tree = ast.parse((package_dir / "__init__.py").read_text())
+    for node in tree.body:
+        if isinstance(node, ast.Assign) and any(getattr(t, "id", None) == "__version__"
+                                                for t in node.targets):
+            return ast.literal_eval(node.value)
+    raise ValueError(f"{package_dir}/__init__.py defines no __version__")
+
+
+def bundle_identity(package_dir: Path = ROOT / "rodfmu", slave: Path = SLAVE) -> dict:
+    """Names and hashes of the bundle the current sources give (see the module docstring)."""
+    version = package_version(package_dir)
+    sha = tree_sha256(package_dir)
+    tag_hash = hashlib.sha256(sha.encode() + b"\0" + slave.read_bytes()).hexdigest()[:12]
+    tag = f"v{re.sub(r'[^0-9A-Za-z]', '_', version)}_{tag_hash}"
+    return {"package": f"rodfmu_{tag}", "version": version, "sha256": sha, "tag": tag,
+            "slave_module": f"rodfmu_slave_{tag}"}
+
+
+def _check_relative_imports(package_dir: Path) -> None:
+    for path in sorted(package_dir.rglob("*.py")):
+        if _ABSOLUTE_IMPORT.search(path.read_text()):
+            raise ValueError(f"{path}: absolute 'import rodfmu' would escape the bundle; "
+                             "use a relative import")
+
+
+def _stamped_slave(identity: dict) -> str:
+    source = SLAVE.read_text()
+    if source.count(_STAMP_LINE) != 1:
+        raise ValueError(f"{SLAVE}: the BUNDLE line to stamp was not found exactly once")
+    stamp = {k: identity[k] for k in ("package", "version", "sha256", "tag")}
+    return source.replace(_STAMP_LINE, f"BUNDLE: dict = {stamp!r}")
+
+
+def build_fmu(dest=DEFAULT_DEST, package_dir=ROOT / "rodfmu") -> Path:
+    """Write the FMU to ``dest`` (folder or ``.fmu`` path) and return its path."""
+    from pythonfmu.builder import FmuBuilder
+
+    package_dir = Path(package_dir).resolve()
+    _check_relative_imports(package_dir)
+    identity = bundle_identity(package_dir)
+    dest = Path(dest)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(prefix="rodfmu-build-") as tmp:
+        tmp = Path(tmp)
+        script = tmp / f"{identity['slave_module']}.py"
+        script.write_text(_stamped_slave(identity))
+        bundled = tmp / identity["package"]
+        shutil.copytree(package_dir, bundled,
+                        ignore=shutil.ignore_patterns("__pycache__", "*.pyc", ".*"))
+        if tree_sha256(bundled) != identity["sha256"]:
+            raise RuntimeError("the copied package does not match its hash (files changing "
+                               "during the build?)")
+        try:
+            path = FmuBuilder.build_FMU(script, dest=dest, project_files=[bundled],
+                                        canGetAndSetFMUstate=True, canSerializeFMUstate=True)
+        finally:
+            # the builder imports the slave from tmp and leaves it on sys.path / sys.modules
+            sys.modules.pop(identity["slave_module"], None)
+            while str(tmp) in sys.path:
+                sys.path.remove(str(tmp))
+    return Path(path)
+
+
+def is_current(fmu: Path, package_dir: Path = ROOT / "rodfmu") -> bool:
+    """True if ``fmu`` exists and was built from the current sources."""
+    if not Path(fmu).is_file():
+        return False
+    name = f"resources/{bundle_identity(Path(package_dir))['slave_module']}.py"
+    with zipfile.ZipFile(fmu) as zf:
+        return name in zf.namelist()
+
+
+def ensure_fmu(dest=DEFAULT_DEST) -> Path:
+    """Build ``dest`` unless it is already built from the current sources."""
+    dest = Path(dest)
+    return dest if is_current(dest) else build_fmu(dest)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--dest", default=str(DEFAULT_DEST), help="FMU path (default: %(default)s)")
+    parser.add_argument("--if-stale", action="store_true",
+                        help="do nothing if the FMU is already built from the current sources")
+    args = parser.parse_args(argv)
+    path = ensure_fmu(args.dest) if args.if_stale else build_fmu(args.dest)
+    print(f"{path}  ({bundle_identity()['package']})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
