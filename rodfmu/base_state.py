@@ -35,6 +35,7 @@ import hashlib
 import json
 import math
 import os
+import warnings
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Optional
@@ -120,7 +121,10 @@ def base_state(ends: str, slack: float, rod: Rod = Rod(), N: int = 64,
             return hit
     result = _construct(ends, slack, rod, N)
     if folder is not None:
-        _write_cache(folder / f"{key}.h5", key, result)
+        try:
+            _write_cache(folder / f"{key}.h5", key, result)
+        except OSError as err:      # a read-only or full cache must not cost the result
+            warnings.warn(f"base state not cached in {folder}: {err}", RuntimeWarning)
     return result
 
 

@@ -192,3 +192,11 @@ def test_killed_write_leaves_no_partial_file(tmp_path):
 def test_bad_arguments_are_refused(kwargs, field):
     with pytest.raises(ValueError, match=field):
         base_state(cache=None, **kwargs)
+
+
+def test_unwritable_cache_still_returns_the_state(tmp_path):
+    blocker = tmp_path / "file"
+    blocker.write_text("x")                                      # a file where a folder should be
+    with pytest.warns(RuntimeWarning, match="not cached"):
+        bs = base_state("FF", 0.2, N=16, cache=blocker)
+    assert bs.residual < 1e-10
