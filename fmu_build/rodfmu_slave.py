@@ -349,16 +349,17 @@ class _StateUnpickler(pickle.Unpickler):
         raise pickle.UnpicklingError(f"RodFMU state: {module}.{name} is not allowed")
 
 
-# --- pythonfmu 0.7 reference-count bugs: keep the objects it over-releases alive ---------------
+# --- pythonfmu 0.7 bugs, worked around from this side ---------------------------------------------
 # 1. Every fmi2Instantiate runs pythonfmu's findClass, which Py_DECREFs the *borrowed* dict
-#    of this module: each instance steals one reference, and the dict is freed while still in
-#    use at interpreter exit ("corrupted double-linked list", exit status 134).
+#    of this module: each instance steals one reference to it.
 # 2. A Python exception in a callback makes pythonfmu release its references to the instance,
 #    its class and its log queue (handle_py_exception -> cleanPyObject), and fmi2FreeInstance
-#    releases them again.
-# Each instance therefore adds one reference to this module's dict, and a failing callback one
-# to each of the three objects. Extra references only leak a little memory; missing ones
-# corrupt the host's heap.
+#    releases them again: one reference stolen from each.
+# A stolen reference leaves an object's count one below its holders; the garbage collector
+# then frees it while it is still held (a segfault in a later collection). The compensation
+# is a bare Py_IncRef per theft: a reference no holder owns. (Keeping the object in a list
+# would add a holder too and compensate nothing.) If the theft does not happen after all
+# (no fmi2FreeInstance after an error), the object merely leaks.
 # 3. At process exit the C++ exit handlers destroy the FMU library's static shared_ptr
 #    `pyState`, then the library's destructor function assigns it again: a double release
 #    ("free(): corrupted unsorted chunks", exit status 134). The library is never unloaded
@@ -366,7 +367,16 @@ class _StateUnpickler(pickle.Unpickler):
 #    exports finalizePythonInterpreter(), which empties that pointer; registered with libc's
 #    __cxa_atexit after the library's own exit handler, it runs first, and both later
 #    releases then see null. Works whether the host or pythonfmu started Python.
-_KEEP_ALIVE: list = []
+_Py_IncRef = ctypes.pythonapi.Py_IncRef
+_Py_IncRef.argtypes, _Py_IncRef.restype = [ctypes.py_object], None
+
+
+def _compensate_theft(*objects) -> None:
+    """One bare reference to each object, for one that pythonfmu will release unowned."""
+    for obj in objects:
+        _Py_IncRef(obj)
+
+
 _GUARDED_LIBRARIES: set = set()     # FMU libraries whose exit is guarded (bug 3)
 
 
@@ -389,13 +399,13 @@ def _guard_library_exit(resources, model_identifier: str) -> None:
 
 
 def _reported(method):
-    """Wrap an FMI callback: on an exception, compensate pythonfmu's extra releases (bug 2)."""
+    """Wrap an FMI callback: on an exception, compensate pythonfmu's thefts (bug 2)."""
     @functools.wraps(method)
     def wrapper(self, *args):
         try:
             return method(self, *args)
         except BaseException:
-            _KEEP_ALIVE.extend((self, type(self), self.log_queue))
+            _compensate_theft(self, type(self), self.log_queue)     # bug 2
             raise
     return wrapper
 
@@ -412,7 +422,7 @@ class RodFMU(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        _KEEP_ALIVE.append(globals())       # pythonfmu bug 1, see above
+        _compensate_theft(globals())        # pythonfmu bug 1, see above
         if self.resources:
             _guard_library_exit(self.resources, self.modelName)
         self._params = {p.name: p.default for p in PARAMETERS}

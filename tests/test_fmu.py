@@ -1,0 +1,505 @@
+"""RodFMU through fmpy: the FMU face adds nothing and loses nothing.
+
+Oracles: the Python API on the same scene, written out here by hand from the
+parameter list (not through the slave's mapping); the FF elastica in closed form
+and a shooting solution for PF (extrapolated in N at the scheme's order 2); the
+energy balance converging at order 2 in dt; bit-identical replays.
+
+The FMU is built once per session into a temporary folder, with its cache
+(``RODFMU_CACHE_DIR``) there too, so the first instance compiles cold.
+"""
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+import math
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from fmpy import calloc, extract, free, read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.logging import addLoggerProxy
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Terminated)
+from fmpy.validation import validate_fmu
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq, fsolve
+from scipy.special import ellipe, ellipk
+
+import rodfmu
+from rodfmu import Fluid, Loads, Numerics, Outputs, Perturbation, Rod, Scene, Simulation
+from rodfmu.base_state import base_state
+
+ROOT = Path(__file__).resolve().parents[1]
+FATAL, DISCARD = 4, 2
+
+
+def _load(name, path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module
+    spec.loader.exec_module(module)
+    return module
+
+
+fmu_build = _load("rodfmu_fmu_build", ROOT / "fmu_build" / "build.py")
+slave = _load("rodfmu_slave_table", ROOT / "fmu_build" / "rodfmu_slave.py")
+OUTPUT_NAMES = [o.name for o in slave.OUTPUTS]
+
+# Small scenes (N = 16, 100 steps): every drag law, both planes, P_tip, all three end codes.
+SCENES = {
+    "FF": dict(bc="FF", slack=0.3, F=10.0, drag="morison", perturbation=0.05,
+               perturbation_plane="in", N=16, dt=0.01),
+    "PF": dict(bc="PF", slack=0.3, F=10.0, drag="linear", perturbation=0.05,
+               perturbation_plane="out", N=16, dt=0.01),
+    "CF": dict(bc="CF", slack=0.0, F=5.0, P_tip=3.0, drag="none", perturbation=0.05, N=16,
+               dt=0.01),
+}
+H = 0.01          # communication step [s]
+T_END = 1.0
+
+
+# --- the built FMU (shared with test_fmu_hosts.py) ------------------------------------------
+@pytest.fixture(scope="session")
+def fmu_cache(tmp_path_factory):
+    """The FMU's cache folder for this session: private (0700), as a temp fallback must be."""
+    path = tmp_path_factory.getbasetemp() / "tmp" / f"rodfmu-cache-{os.getuid()}"
+    path.mkdir(mode=0o700, parents=True, exist_ok=True)
+    old = os.environ.get("RODFMU_CACHE_DIR")
+    os.environ["RODFMU_CACHE_DIR"] = str(path)
+    yield path
+    if old is None:
+        os.environ.pop("RODFMU_CACHE_DIR", None)
+    else:
+        os.environ["RODFMU_CACHE_DIR"] = old
+
+
+@pytest.fixture(scope="session")
+def fmu(tmp_path_factory, fmu_cache):
+    path = tmp_path_factory.getbasetemp() / "fmu" / "RodFMU.fmu"
+    if not path.exists():
+        fmu_build.build_fmu(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def unzipped(fmu):
+    return extract(fmu)
+
+
+@pytest.fixture(scope="session")
+def refs(fmu):
+    return {v.name: v.valueReference for v in read_model_description(fmu).modelVariables}
+
+
+@pytest.fixture(scope="session")
+def bundle_cache(fmu_cache):
+    """Where the FMU keeps its base states (the Python API reads the same cache files)."""
+    return fmu_cache / f"bundle-{fmu_build.bundle_identity()['tag']}"
+
+
+class Instance:
+    """An fmpy FMU2Slave on the extracted FMU, with a logger that keeps every message."""
+
+    def __init__(self, unzipped, refs, name="rod", logging=True):
+        md = read_model_description(unzipped)
+        self.refs = refs
+        self.messages: list[tuple[int, str]] = []
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(
+            lambda env, inst, status, cat, msg: self.messages.append((status, msg.decode())))
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(ctypes.byref(self._callbacks))    # the FMI logger is variadic
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
+                             modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging)
+        self.t = 0.0
+
+    def set(self, **values):
+        for name, value in values.items():
+            vr = [self.refs[name]]
+            if isinstance(value, str):
+                self.fmu.setString(vr, [value])
+            elif isinstance(value, bool):
+                self.fmu.setBoolean(vr, [value])
+            elif isinstance(value, int):
+                self.fmu.setInteger(vr, [value])
+            else:
+                self.fmu.setReal(vr, [value])
+
+    def init(self, **values):
+        self.fmu.setupExperiment(startTime=0.0)
+        self.set(**values)
+        self.fmu.enterInitializationMode()
+        self.fmu.exitInitializationMode()
+        return self
+
+    def step(self, h=H):
+        self.fmu.doStep(currentCommunicationPoint=self.t, communicationStepSize=h)
+        self.t += h
+
+    def outputs(self):
+        reals = [n for n in OUTPUT_NAMES if n not in ("newton_iterations", "step_rejections")]
+        values = dict(zip(reals, self.fmu.getReal([self.refs[n] for n in reals])))
+        ints = self.fmu.getInteger([self.refs["newton_iterations"], self.refs["step_rejections"]])
+        values.update(newton_iterations=ints[0], step_rejections=ints[1])
+        return np.array([values[n] for n in OUTPUT_NAMES], dtype=float)
+
+    def run(self, n):
+        rows = []
+        for _ in range(n):
+            self.step()
+            rows.append(self.outputs())
+        return np.array(rows)
+
+    def free(self):
+        self.fmu.terminate()
+        self.fmu.freeInstance()
+
+
+# --- the Python API on the same scene, written out from the parameter list -------------------
+def python_simulation(values: dict, cache) -> Simulation:
+    v = {p.name: p.default for p in slave.PARAMETERS} | values
+    rod = Rod(EI=v["EI"], A=v["A"], m=v["m"], L=v["L"], d=v["d"])
+    kwargs = dict(rod=rod, fluid=Fluid(drag=v["drag"], rho_f=v["rho_f"], C_n=v["C_n"],
+                                       C_t=v["C_t"], c_n=v["c_n"], c_t=v["c_t"]),
+                  loads=Loads(F=v["F"], P_tip=v["P_tip"]),
+                  perturbation=Perturbation(amplitude=v["perturbation"],
+                                            plane=v["perturbation_plane"],
+                                            duration=v["perturbation_duration"]),
+                  numerics=Numerics(N=v["N"], dt=v["dt"], rho_inf=v["rho_inf"]),
+                  outputs=Outputs(follower_moment=True), rotary_inertia=v["rotary_inertia"])
+    if v["slack"] == 0.0:
+        return Simulation(Scene.with_ends(v["bc"], **kwargs))
+    bs = base_state(v["bc"], v["slack"], rod=rod, N=v["N"], cache=cache)
+    return Simulation(Scene.with_ends(v["bc"], **kwargs), state=bs.state,
+                      rates=np.zeros_like(bs.state))
+
+
+def python_outputs(sim: Simulation) -> np.ndarray:
+    out = sim.outputs()
+    row = []
+    for name in OUTPUT_NAMES:
+        key, _, axis = name.rpartition("_")
+        row.append(out[key]["xyz".index(axis)] if axis in "xyz" and key in out else out[name])
+    return np.array(row, dtype=float)
+
+
+def assert_round_off(a, b):
+    """Equal up to round-off: 1e-10 of each output's scale over the run."""
+    scale = np.maximum(np.abs(b).max(axis=0), 1e-300)
+    worst = (np.abs(a - b).max(axis=0) / scale)
+    bad = {OUTPUT_NAMES[i]: worst[i] for i in np.flatnonzero(worst > 1e-10)}
+    assert not bad, f"FMU and Python API differ (relative to scale): {bad}"
+
+
+def fmpy_run(fmu, values, stop=T_END, **kwargs):
+    r = simulate_fmu(fmu, start_values=values, stop_time=stop, output_interval=H,
+                     output=OUTPUT_NAMES, **kwargs)
+    return r["time"], np.column_stack([r[n] for n in OUTPUT_NAMES]).astype(float)
+
+
+# --- model description ------------------------------------------------------------------------
+def test_fmpy_validate_reports_no_problems(fmu):
+    assert validate_fmu(str(fmu)) == []
+
+
+def test_parameters_causality_variability_and_units(fmu):
+    md = read_model_description(fmu)
+    var = {v.name: v for v in md.modelVariables}
+    assert {p.name for p in slave.PARAMETERS} | set(OUTPUT_NAMES) == set(var)
+    assert {n for n, v in var.items() if v.variability == "tunable"} == {"F", "P_tip"}
+    assert all(var[n].causality == "output" and var[n].initial == "exact" for n in OUTPUT_NAMES)
+    assert (var["EI"].unit, var["F"].unit, var["M0_y"].unit, var["E_kin"].unit) == (
+        "N.m2", "N/m", "N.m", "J")
+
+
+def test_defaults_are_rodfmus(fmu):
+    """The FMU's start values are the Python API's defaults (the paper's Table 1)."""
+    start = {v.name: v.start for v in read_model_description(fmu).modelVariables}
+    rod, fluid, num, pert = Rod(), Fluid(), Numerics(), Perturbation()
+    expected = dict(EI=rod.EI, A=rod.A, m=rod.m, L=rod.L, d=rod.d, rho_f=fluid.rho_f,
+                    C_n=fluid.C_n, C_t=fluid.C_t, c_n=fluid.c_n, c_t=fluid.c_t,
+                    drag=fluid.drag, N=num.N, dt=num.dt, rho_inf=num.rho_inf,
+                    perturbation=pert.amplitude, perturbation_plane=pert.plane,
+                    perturbation_duration=pert.duration, bc="FF", F=0.0, P_tip=0.0)
+    for name, value in expected.items():
+        assert type(value)(start[name]) == value, name
+
+
+# --- the FMU equals the Python API ------------------------------------------------------------
+@pytest.mark.parametrize("bc", list(SCENES))
+def test_fmpy_equals_python_api(fmu, bundle_cache, bc):
+    times, got = fmpy_run(fmu, SCENES[bc])
+    sim = python_simulation(SCENES[bc], bundle_cache)
+    want = []
+    for t in times:
+        sim.advance_to(t)
+        want.append(python_outputs(sim))
+    assert times[-1] == pytest.approx(T_END)
+    assert np.abs(got).max() > 0 and got[-1, OUTPUT_NAMES.index("newton_iterations")] > 0
+    assert_round_off(got, np.array(want))
+
+
+# --- end loads at rest: the elastica ------------------------------------------------------------
+def _ff_elastica(slack, rod=Rod()):
+    """FF elastica (first mode): P L²/EI = 16 K(m)², slack = 2 (1 − E(m)/K(m))."""
+    m = brentq(lambda m: 2 * (1 - ellipe(m) / ellipk(m)) - slack, 1e-12, 1 - 1e-12)
+    return 16 * ellipk(m) ** 2 * rod.EI / rod.L ** 2, 0.0
+
+
+def _pf_elastica(slack, rod=Rod()):
+    """PF elastica by shooting: clamped at s = 0, pinned on the axis at s = L.
+
+    Returns (axial P, transverse H) of the uniform internal force; θ from e3 toward
+    e1, EI θ'' = sin θ n_3 − cos θ n_1, θ(0) = 0, θ'(L) = 0, x1(L) = 0, x3(L) = L_ee.
+    """
+    L, EI = rod.L, rod.EI
+
+    def mismatch(p):
+        n3, n1, k0 = p
+        rhs = lambda s, u: [math.sin(u[2]), math.cos(u[2]), u[3],
+                            (math.sin(u[2]) * n3 - math.cos(u[2]) * n1) / EI]
+        u = solve_ivp(rhs, (0, L), [0, 0, 0, k0], rtol=1e-12, atol=1e-12).y[:, -1]
+        return [u[3] * L, u[0] / L, u[1] / L - (1 - slack)]
+
+    scale = EI / L ** 2
+    for k0 in (2.0, 1.0, 0.5, 3.0):       # [1/L]; keep the first buckled root found
+        p, _, ok, _ = fsolve(mismatch, [-20 * scale, -4 * scale, k0 / L], full_output=True,
+                             xtol=1e-13)
+        if ok == 1 and np.abs(mismatch(p)).max() < 1e-9 and p[0] < 0:
+            return -p[0], abs(p[1])
+    raise AssertionError("PF shooting did not converge")
+
+
+@pytest.mark.parametrize("bc, elastica", [("FF", _ff_elastica), ("PF", _pf_elastica)])
+def test_end_loads_at_rest_match_the_elastica(unzipped, refs, bc, elastica):
+    """F = 0, no kick: the rest state's end load, Richardson-extrapolated from N = 16, 32
+    (the box scheme is second order), is the elastica's to 0.2 %."""
+    loads = {}
+    for N in (16, 32):
+        inst = Instance(unzipped, refs).init(bc=bc, slack=0.3, N=N, dt=0.05)
+        inst.step(0.5)          # at rest it stays at rest
+        F0 = inst.fmu.getReal([refs["F0_x"], refs["F0_z"]])
+        inst.free()
+        loads[N] = np.array([-F0[1], abs(F0[0])])
+    P, H_ = (4 * loads[32] - loads[16]) / 3
+    P_ref, H_ref = elastica(0.3)
+    assert abs(P / P_ref - 1) < 2e-3
+    if H_ref:
+        assert abs(H_ / H_ref - 1) < 2e-3
+
+
+# --- energy balance on the FMU outputs -----------------------------------------------------------
+def test_energy_balance_of_fmu_outputs_converges_at_order_two(fmu):
+    """E_strain + E_kin − E0 − W_follower − W_drag − W_applied → 0 as dt², from outputs only."""
+    worst = []
+    for dt in (0.01, 0.005):
+        _, y = fmpy_run(fmu, SCENES["FF"] | {"dt": dt})
+        col = {n: y[:, i] for i, n in enumerate(OUTPUT_NAMES)}
+        e = col["E_strain"] + col["E_kin"]          # row 0: t = 0, the base state at rest
+        balance = e - e[0] - col["W_follower"] - col["W_drag"] - col["W_applied"]
+        worst.append(np.abs(balance).max() / np.abs(col["W_follower"]).max())
+    assert math.log2(worst[0] / worst[1]) > 1.7
+
+
+# --- a master changes F mid-run -------------------------------------------------------------------
+T_SWITCH, F_ON = 0.3, 25.0
+
+
+def test_f_changed_through_fmpy_input_follows_python_api(fmu, bundle_cache):
+    values = SCENES["FF"] | {"F": 0.0, "perturbation": 0.0}
+    signal = np.array([(0.0, 0.0), (T_SWITCH, 0.0), (T_SWITCH, F_ON), (T_END, F_ON)],
+                      dtype=[("time", float), ("F", float)])
+    times, got = fmpy_run(fmu, values, input=signal)
+    sim = python_simulation(values, bundle_cache)
+    want = []
+    for t in times:
+        if abs(sim.t - T_SWITCH) < 1e-9:
+            sim.set_follower_force(F_ON)
+        sim.advance_to(t)
+        want.append(python_outputs(sim))
+    assert_round_off(got, np.array(want))
+    w = got[:, OUTPUT_NAMES.index("W_follower")]
+    assert np.all(w[times <= T_SWITCH + 1e-9] == 0.0) and np.all(w[times > T_SWITCH + 0.05] != 0)
+
+
+def test_f_changed_by_set_real_equals_fmpy_input(fmu, unzipped, refs):
+    values = SCENES["FF"] | {"F": 0.0, "perturbation": 0.0}
+    signal = np.array([(0.0, 0.0), (T_SWITCH, 0.0), (T_SWITCH, F_ON), (T_END, F_ON)],
+                      dtype=[("time", float), ("F", float)])
+    _, via_input = fmpy_run(fmu, values, input=signal)
+    inst = Instance(unzipped, refs).init(**values)
+    n_switch = round(T_SWITCH / H)
+    rows = inst.run(n_switch)
+    inst.set(F=F_ON)
+    rows = np.vstack([rows, inst.run(round(T_END / H) - n_switch)])
+    inst.free()
+    assert_round_off(rows, via_input[1:])
+
+
+# --- bad parameters, Newton failure: status, message, the host survives ------------------------
+BAD = [
+    ("EI", dict(EI=float("nan")), "EI"),
+    ("EI", dict(EI=-1.0), "EI"),
+    ("A", dict(A=-0.5), "A"),
+    ("slack", dict(slack=1.0), "slack"),
+    ("slack", dict(slack=0.2, bc="CF"), "slack"),
+    ("slack", dict(slack=0.0, bc="FF"), "slack"),
+    ("bc", dict(bc="XX"), "bc"),
+    ("drag", dict(drag="quadratic"), "drag"),
+    ("N", dict(N=3), "N"),
+    ("dt", dict(dt=0.0), "dt"),
+    ("rho_inf", dict(rho_inf=2.0), "rho_inf"),
+    ("P_tip", dict(P_tip=1.0, bc="FF"), "P_tip"),
+]
+
+
+def _alive(unzipped, refs):
+    """A fresh instance in this process still works."""
+    inst = Instance(unzipped, refs, name="after").init(**SCENES["CF"])
+    inst.step()
+    assert inst.outputs()[OUTPUT_NAMES.index("newton_iterations")] > 0
+    inst.free()
+
+
+@pytest.mark.parametrize("name, values, named", BAD, ids=[f"{b[0]}-{i}" for i, b in enumerate(BAD)])
+def test_bad_parameter_is_fatal_with_a_message_naming_it(unzipped, refs, name, values, named):
+    inst = Instance(unzipped, refs)
+    with pytest.raises(FMICallException) as err:
+        inst.init(**values)
+    assert err.value.status == FATAL and err.value.function == "fmi2ExitInitializationMode"
+    assert any(f"RodFMU parameter {named}:" in m for _, m in inst.messages), inst.messages
+    inst.fmu.freeInstance()
+    _alive(unzipped, refs)
+
+
+@pytest.mark.parametrize("values, message", [
+    (dict(L=4.0), "parameter L is fixed"),
+    (dict(bc="PF"), "parameter bc is fixed"),
+    (dict(F=float("nan")), "RodFMU parameter F: F must be finite"),
+])
+def test_refused_changes_after_initialization(unzipped, refs, values, message):
+    inst = Instance(unzipped, refs).init(**SCENES["CF"])
+    inst.step()
+    with pytest.raises(FMICallException) as err:
+        inst.set(**values)
+    assert err.value.status == FATAL
+    assert any(message in m for _, m in inst.messages), inst.messages
+    inst.fmu.freeInstance()
+    _alive(unzipped, refs)
+
+
+def test_newton_failure_discards_the_step_and_the_instance_can_roll_back(unzipped, refs):
+    inst = Instance(unzipped, refs).init(**SCENES["CF"] | {"perturbation": 0.0})
+    inst.run(3)
+    saved, t_saved, before = inst.fmu.getFMUstate(), inst.t, inst.outputs()
+    inst.set(F=1e5)                                    # far past flutter: Newton cannot follow
+    with pytest.raises(FMICallException) as err:
+        inst.step()
+    assert err.value.status == DISCARD
+    assert inst.fmu.getBooleanStatus(fmi2Terminated)
+    text = " ".join(m for status, m in inst.messages if status == 3)
+    assert "Newton failed" in text and "t = 0.03" in text and "residual" in text
+    inst.fmu.setFMUstate(saved)                        # a master may roll back and go on
+    inst.t = t_saved
+    np.testing.assert_array_equal(inst.outputs(), before)
+    inst.set(F=SCENES["CF"]["F"])
+    inst.run(2)
+    inst.free()
+    _alive(unzipped, refs)
+
+
+def test_newton_failure_under_simulate_fmu_ends_the_run_early(fmu):
+    signal = np.array([(0.0, 5.0), (0.05, 5.0), (0.05, 1e5), (T_END, 1e5)],
+                      dtype=[("time", float), ("F", float)])
+    times, _ = fmpy_run(fmu, SCENES["CF"], input=signal)
+    assert times[-1] == pytest.approx(0.05)
+
+
+# --- two instances, reset, FMU states --------------------------------------------------------------
+def test_two_instances_stepped_alternately_equal_each_alone(unzipped, refs):
+    alone = {}
+    for bc in ("FF", "CF"):
+        inst = Instance(unzipped, refs, name=bc).init(**SCENES[bc])
+        alone[bc] = inst.run(30)
+        inst.free()
+    a = Instance(unzipped, refs, name="a").init(**SCENES["FF"])
+    b = Instance(unzipped, refs, name="b").init(**SCENES["CF"])
+    rows = {"FF": [], "CF": []}
+    for _ in range(30):
+        for bc, inst in (("FF", a), ("CF", b)):
+            inst.step()
+            rows[bc].append(inst.outputs())
+    a.free()
+    b.free()
+    for bc in rows:
+        np.testing.assert_array_equal(np.array(rows[bc]), alone[bc])
+
+
+def test_reset_restores_defaults_and_replays(unzipped, refs):
+    inst = Instance(unzipped, refs).init(**SCENES["CF"])
+    first = inst.run(10)
+    inst.fmu.reset()
+    assert inst.fmu.getReal([refs["F"]]) == [0.0] and inst.fmu.getString([refs["bc"]]) == [b"FF"]
+    inst.t = 0.0
+    inst.init(**SCENES["CF"])
+    np.testing.assert_array_equal(inst.run(10), first)
+    inst.free()
+
+
+def test_state_rollback_replays_bit_for_bit(unzipped, refs):
+    inst = Instance(unzipped, refs).init(**SCENES["FF"])
+    inst.run(10)
+    state, t0 = inst.fmu.getFMUstate(), inst.t
+    blob = inst.fmu.serializeFMUstate(state)
+    first = inst.run(15)
+    inst.fmu.setFMUstate(state)
+    inst.t = t0
+    np.testing.assert_array_equal(inst.run(15), first)
+    inst.fmu.setFMUstate(inst.fmu.deSerializeFMUstate(blob))
+    inst.t = t0
+    np.testing.assert_array_equal(inst.run(15), first)
+    inst.fmu.freeFMUstate(state)
+    inst.free()
+
+
+def test_serialized_state_restores_into_a_fresh_instance(unzipped, refs):
+    """The state carries the parameters: a default-initialised instance becomes the saved one."""
+    inst = Instance(unzipped, refs, name="src").init(**SCENES["CF"])
+    inst.run(10)
+    blob, t_saved = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()), inst.t
+    first = inst.run(10)
+    inst.free()
+    other = Instance(unzipped, refs, name="dst")
+    other.fmu.setupExperiment(startTime=0.0)
+    other.fmu.enterInitializationMode()
+    other.fmu.exitInitializationMode()                 # defaults: FF, N = 64
+    other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(blob))
+    other.t = t_saved
+    np.testing.assert_array_equal(other.run(10), first)
+    other.free()
+
+
+def test_foreign_bytes_are_refused_as_a_state(unzipped, refs):
+    inst = Instance(unzipped, refs).init(**SCENES["CF"])
+    bad = inst.fmu.deSerializeFMUstate(b"RodFMU-state-1\n" + b"cos\nsystem\n(S'true'\ntR.")
+    with pytest.raises(FMICallException) as err:
+        inst.fmu.setFMUstate(bad)
+    assert err.value.status == FATAL
+    assert any("posix.system is not allowed" in m or "os.system is not allowed" in m
+               for _, m in inst.messages), inst.messages
+    inst.fmu.freeInstance()
+    _alive(unzipped, refs)
+
+
+def test_fmu_runs_the_bundled_copy_not_the_installed_rodfmu(fmu, fmu_cache):
+    simulate_fmu(fmu, start_values=SCENES["CF"], stop_time=2 * H, output_interval=H)
+    ident = fmu_build.bundle_identity()
+    bundled = sys.modules[ident["package"]]
+    assert bundled is not rodfmu and bundled.__version__ == rodfmu.__version__
+    assert Path(bundled.__file__).is_relative_to(fmu_cache / f"bundle-{ident['tag']}")
