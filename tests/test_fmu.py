@@ -469,16 +469,14 @@ def test_state_rollback_replays_bit_for_bit(unzipped, refs):
 
 
 def test_serialized_state_restores_into_a_fresh_instance(unzipped, refs):
-    """The state carries the parameters: a default-initialised instance becomes the saved one."""
+    """The state carries the parameters: an instance initialised as another scene (FF, its
+    own base state) becomes the saved CF one."""
     inst = Instance(unzipped, refs, name="src").init(**SCENES["CF"])
     inst.run(10)
     blob, t_saved = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()), inst.t
     first = inst.run(10)
     inst.free()
-    other = Instance(unzipped, refs, name="dst")
-    other.fmu.setupExperiment(startTime=0.0)
-    other.fmu.enterInitializationMode()
-    other.fmu.exitInitializationMode()                 # defaults: FF, N = 64
+    other = Instance(unzipped, refs, name="dst").init(**SCENES["FF"])
     other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(blob))
     other.t = t_saved
     np.testing.assert_array_equal(other.run(10), first)
