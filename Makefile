@@ -22,6 +22,9 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(PYBIN) -m pytest -q
 
+fmu: $(STAMP)
+	$(PYBIN) fmu_build/build.py --dest build/RodFMU.fmu
+
 bench: $(STAMP)
 	$(PYBIN) benchmarks/bench_core.py
 
