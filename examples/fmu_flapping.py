@@ -1,0 +1,128 @@
+"""The flapping FF scene through the FMU: build RodFMU.fmu if needed, simulate it with fmpy.
+
+The scene of examples/demo.py (FF base state at slack 0.3, follower force F = 25 N/m,
+Morison drag in water, a 0.5 s kick), driven through the FMI 2.0 co-simulation
+interface. With the default out-of-plane kick the flapping turns three-dimensional,
+so the mid-span twist rate ω3 moves; ``--plane in`` keeps it planar (ω3 = 0).
+Writes results/fmu_flapping.csv, .h5 and .png (ω3_mid, energies, end moments).
+
+    .venv/bin/python examples/fmu_flapping.py [--F 25] [--t-end 20] [--plane out|in]
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+
+import matplotlib
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt
+import numpy as np
+from fmpy import read_model_description, simulate_fmu
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "fmu_build"))
+from build import DEFAULT_DEST, ensure_fmu  # noqa: E402
+
+from rodfmu.io import atomic_h5  # noqa: E402
+
+
+def parse_args(argv=None):
+    p = argparse.ArgumentParser(description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--F", type=float, default=25.0, help="follower force density [N/m]")
+    p.add_argument("--slack", type=float, default=0.3, help="pre-stress 1 - L_ee/L")
+    p.add_argument("--plane", choices=("in", "out"), default="out", help="kick plane")
+    p.add_argument("--t-end", type=float, default=20.0, help="simulated time [s]")
+    p.add_argument("--interval", type=float, default=0.05, help="communication step [s]")
+    p.add_argument("--N", type=int, default=32)
+    p.add_argument("--dt", type=float, default=0.01, help="internal step [s]")
+    p.add_argument("--fmu", type=Path, default=DEFAULT_DEST)
+    p.add_argument("--out", type=Path, default=Path("results"))
+    return p.parse_args(argv)
+
+
+def simulate(args) -> tuple[np.ndarray, dict]:
+    """fmpy run of the scene; returns the result table and the parameters used."""
+    params = {"bc": "FF", "slack": args.slack, "F": args.F, "drag": "morison",
+              "perturbation": 0.05, "perturbation_plane": args.plane,
+              "perturbation_duration": 0.5, "N": args.N, "dt": args.dt}
+    outputs = [v.name for v in read_model_description(args.fmu).modelVariables
+               if v.causality == "output"]
+    result = simulate_fmu(args.fmu, start_values=params, stop_time=args.t_end,
+                          output_interval=args.interval, output=outputs)
+    if result["time"][-1] < args.t_end - 1e-9:
+        raise RuntimeError(f"the FMU stopped at t = {result['time'][-1]:.3f} s (Newton "
+                           "failure: rerun with a smaller --dt or a larger --N)")
+    return result, params
+
+
+def save(result, params, folder: Path) -> None:
+    """CSV (one column per output) and HDF5 (one dataset per output, parameters as JSON)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    names = result.dtype.names
+    with open(folder / "fmu_flapping.csv", "w", newline="") as fh:
+        writer = csv.writer(fh)
+        writer.writerow(names)
+        writer.writerows(result.tolist())
+    with atomic_h5(folder / "fmu_flapping.h5") as fh:
+        for name in names:
+            fh.create_dataset(name, data=result[name])
+        fh.attrs["parameters"] = json.dumps(params)
+        fh.attrs["source"] = "RodFMU.fmu via fmpy.simulate_fmu"
+
+
+def plot(result, params, path: Path) -> None:
+    t = result["time"]
+    fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
+    axes[0].plot(t, result["omega3_mid"])
+    axes[0].set_ylabel(r"$\omega_3(L/2)$ [rad/s]")
+    e0 = result["E_strain"][0] + result["E_kin"][0]
+    net = result["W_follower"] + result["W_drag"] + result["W_applied"]
+    axes[1].plot(t, result["E_strain"] - result["E_strain"][0], label="$E_S - E_{S,0}$")
+    axes[1].plot(t, result["E_kin"], label="$E_K$")
+    axes[1].plot(t, net, "--", label="$W_F + W_{drag} + W_{kick}$")
+    axes[1].plot(t, result["E_strain"] + result["E_kin"] - e0 - net, "k:",
+                 label="balance (should be ~0)")
+    axes[1].set_ylabel("energy [J]")
+    axes[1].legend(fontsize=8, ncol=3)
+    for name in ("M0_x", "M0_y", "M0_z", "ML_y"):
+        axes[2].plot(t, result[name], label=name)
+    axes[2].set_ylabel("end moments [N m]")
+    axes[2].set_xlabel("t [s]")
+    axes[2].legend(fontsize=8, ncol=4)
+    fig.suptitle(f"RodFMU via fmpy: FF, slack {params['slack']}, F = {params['F']} N/m, "
+                 f"{params['perturbation_plane']}-of-plane kick".replace("in-of-plane", "in-plane"))
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> int:
+    args = parse_args(argv)
+    fmu = ensure_fmu(args.fmu)
+    print(f"FMU: {fmu}")
+    start = time.perf_counter()
+    result, params = simulate(args)
+    wall = time.perf_counter() - start
+    save(result, params, args.out)
+    plot(result, params, args.out / "fmu_flapping.png")
+    print(f"{'t [s]':>7} {'omega3_mid':>11} {'r_mid_x':>9} {'r_mid_y':>9} {'E_strain':>9} "
+          f"{'E_kin':>8} {'M0_y':>8}")
+    for i in np.linspace(0, len(result) - 1, 9).astype(int):
+        row = result[i]
+        print(f"{row['time']:7.2f} {row['omega3_mid']:11.4f} {row['r_mid_x']:9.4f} "
+              f"{row['r_mid_y']:9.4f} {row['E_strain']:9.4f} {row['E_kin']:8.4f} "
+              f"{row['M0_y']:8.3f}")
+    steps = result["newton_iterations"][-1]
+    print(f"{len(result) - 1} communication steps in {wall:.1f} s (init included); "
+          f"Newton iterations {steps}, step cuts {result['step_rejections'][-1]}")
+    print(f"wrote {args.out}/fmu_flapping.csv, .h5 and .png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
