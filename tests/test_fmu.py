@@ -307,6 +307,28 @@ def test_energy_balance_of_fmu_outputs_converges_at_order_two(fmu):
     assert math.log2(worst[0] / worst[1]) > 1.7
 
 
+@pytest.mark.parametrize("switch", [False, True], ids=["P_tip-from-start", "P_tip-switched-on"])
+def test_energy_balance_with_a_tip_follower_force(unzipped, refs, switch):
+    """Beck's column below flutter; P_tip set from the start, or switched on by a master
+    mid-run (the tip's work must then be counted from the switch on)."""
+    worst = []
+    for dt in (0.01, 0.005):
+        inst = Instance(unzipped, refs).init(**SCENES["CF"] | {"dt": dt, "P_tip": 0.0 if switch
+                                                                else SCENES["CF"]["P_tip"]})
+        rows = [inst.outputs()]
+        for k in range(100):
+            if switch and k == 30:
+                inst.set(P_tip=SCENES["CF"]["P_tip"])
+            inst.step()
+            rows.append(inst.outputs())
+        inst.free()
+        col = dict(zip(OUTPUT_NAMES, np.array(rows).T))
+        e = col["E_strain"] + col["E_kin"]
+        balance = e - e[0] - col["W_follower"] - col["W_drag"] - col["W_applied"]
+        worst.append(np.abs(balance).max() / np.abs(col["W_follower"]).max())
+    assert math.log2(worst[0] / worst[1]) > 1.7
+
+
 # --- a master changes F mid-run -------------------------------------------------------------------
 T_SWITCH, F_ON = 0.3, 25.0
 
