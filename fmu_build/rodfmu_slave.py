@@ -12,12 +12,15 @@ time beyond the bundled package is in it:
   module itself is bundled under a matching unique name. Python shares
   ``sys.modules`` between all FMUs of a process, so a unique name is what keeps
   an FMU of one rodfmu version from running another version's code.
-- numba's on-disk cache is keyed on the path *and* the modification time of
-  each source file, and importers extract an FMU to a fresh temporary folder
-  each time. So the package is imported, not from ``resources/``, but from a
-  stable copy in a per-user cache folder (:func:`cache_root`), verified against
-  the content hash stamped at build time. numba then caches next to that copy
-  and the second process finds a warm cache, whatever the extraction folder.
+- numba (0.68) finds a function's on-disk cache by the folder of its source
+  file (``__pycache__`` next to it, or a sub-folder of ``NUMBA_CACHE_DIR`` named
+  by a hash of that folder's path), and importers extract an FMU to a fresh
+  temporary folder each time: a new folder, a cold cache. So the package is
+  imported, not from ``resources/``, but from a stable copy in a per-user cache
+  folder (:func:`cache_root`), verified against the content hash stamped at
+  build time. numba then caches next to that copy (or under ``NUMBA_CACHE_DIR``
+  if the host set it, still keyed by the stable path), and the second process
+  finds a warm cache, whatever the extraction folder.
 
 Failures and the FMI status they give (pythonfmu 0.7 turns every Python
 exception into ``fmi2Fatal``; only ``do_step`` returning False gives a softer

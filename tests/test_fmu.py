@@ -416,6 +416,17 @@ def test_refused_changes_after_initialization(unzipped, refs, values, message):
     _alive(unzipped, refs)
 
 
+def test_step_from_a_wrong_time_is_refused(unzipped, refs):
+    inst = Instance(unzipped, refs).init(**SCENES["CF"])
+    inst.step()
+    with pytest.raises(FMICallException) as err:
+        inst.fmu.doStep(currentCommunicationPoint=0.5, communicationStepSize=H)
+    assert err.value.status == FATAL
+    assert any("doStep at t = 0.5 s but the rod is at t = 0.01 s" in m for _, m in inst.messages)
+    inst.fmu.freeInstance()
+    _alive(unzipped, refs)
+
+
 def test_newton_failure_discards_the_step_and_the_instance_can_roll_back(unzipped, refs):
     inst = Instance(unzipped, refs).init(**SCENES["CF"] | {"perturbation": 0.0})
     inst.run(3)

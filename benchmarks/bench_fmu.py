@@ -1,0 +1,256 @@
+"""FMU benchmark (issue 4): the cost of the FMI face, and the time to initialise RodFMU.
+
+1. **Cost per doStep.** The same internal steps (FF base state at slack 0.3,
+   N = 32, dt = 1 ms, F = 25 N/m, Morison drag, a kick) advanced over 1 s, in
+   communication steps of 1, 10 and 100 internal steps, through
+
+   - the Python API: ``Simulation.advance_to`` (bare), and with ``outputs()``
+     read after each communication step (what the FMU computes in every doStep);
+   - fmpy's ``FMU2Slave``: ``doStep`` alone, and with ``getReal`` of every
+     Real output after each step (what a master does).
+
+   CPU time of this thread (the FMU runs in it), minimum over ``--repeats``
+   interleaved repetitions from the same state (rolled back with
+   ``Simulation.set_state`` and ``fmi2SetFMUstate``). The ratio FMU / Python
+   API, like for like, is the FMI overhead.
+
+2. **Time to initialise**, each in a fresh process, with the FMU extracted to a
+   fresh folder by ``simulate_fmu`` (as any host does), for three cache states:
+   cold (empty cache: numba compiles, the base state is built), warm numba cache
+   (base state removed from the cache), and warm numba cache with a cached base
+   state. Wall time of ``fmi2Instantiate``, ``fmi2ExitInitializationMode``
+   (bundle import, base state, Simulation) and the first ``fmi2DoStep`` (where the
+   stepping kernels compile when cold), and of the whole process.
+
+Run from the repository root (the FMU is built first if missing or stale)::
+
+    .venv/bin/python benchmarks/bench_fmu.py               # ≈ 2 min
+    .venv/bin/python benchmarks/bench_fmu.py --quick       # smoke run
+
+Writes ``benchmarks/results/bench_fmu.md`` and ``bench_fmu.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+HERE = Path(__file__).resolve().parent
+REPO = HERE.parent
+RESULTS = HERE / "results"
+sys.path.insert(0, str(REPO / "fmu_build"))
+from build import DEFAULT_DEST, bundle_identity, ensure_fmu  # noqa: E402
+
+from rodfmu import Fluid, Loads, Numerics, Outputs, Perturbation, Simulation  # noqa: E402
+from rodfmu.base_state import base_state  # noqa: E402
+
+SCENE = {"bc": "FF", "slack": 0.3, "F": 25.0, "drag": "morison", "perturbation": 0.05,
+         "perturbation_plane": "out", "N": 32, "dt": 1e-3}
+SPAN = 1.0                        # simulated time per timing [s]
+BLOCKS = (1, 10, 100)             # internal steps per communication step
+
+INIT_PROBE = r"""
+import json, sys, time
+t_start = time.perf_counter()
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path, values = sys.argv[1], json.loads(sys.argv[2])
+md = read_model_description(path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+t0 = time.perf_counter()
+fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="RodFMU",
+                instanceName="bench")
+fmu.instantiate()
+t1 = time.perf_counter()
+fmu.setupExperiment(startTime=0.0)
+for k, v in values.items():
+    {str: fmu.setString, int: fmu.setInteger}.get(type(v), fmu.setReal)([vr[k]], [v])
+fmu.enterInitializationMode()
+fmu.exitInitializationMode()
+t2 = time.perf_counter()
+fmu.doStep(0.0, values["dt"])
+t3 = time.perf_counter()
+fmu.terminate()
+fmu.freeInstance()
+print(json.dumps({"imports": t0 - t_start, "instantiate": t1 - t0, "initialize": t2 - t1,
+                  "first_step": t3 - t2}))
+"""
+
+
+# --- 1. cost per doStep --------------------------------------------------------------------------
+def python_api(cache_dir):
+    """A Simulation of SCENE (its base state read from the FMU's cache: the same numbers)."""
+    bs = base_state("FF", SCENE["slack"], N=SCENE["N"], cache=cache_dir)
+    scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=SCENE["F"]),
+                     perturbation=Perturbation(amplitude=SCENE["perturbation"],
+                                               plane=SCENE["perturbation_plane"]),
+                     numerics=Numerics(N=SCENE["N"], dt=SCENE["dt"]),
+                     outputs=Outputs(follower_moment=True, every=10 ** 9))
+    return Simulation(scene, state=bs.state, rates=np.zeros_like(bs.state))
+
+
+def fmu_slave(fmu_path):
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    md = read_model_description(fmu_path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu_path), modelIdentifier="RodFMU",
+                    instanceName="bench")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    for k, v in SCENE.items():
+        {str: fmu.setString, int: fmu.setInteger}.get(type(v), fmu.setReal)([vr[k]], [v])
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    reals = [v.valueReference for v in md.modelVariables
+             if v.causality == "output" and v.type == "Real"]
+    return fmu, reals
+
+
+def _timed(run):
+    c0, w0 = time.thread_time(), time.perf_counter()
+    run()
+    return time.thread_time() - c0, time.perf_counter() - w0
+
+
+def doStep_costs(fmu_path, repeats):
+    """{(block, variant): min CPU seconds per communication step}."""
+    cache_dir = fmu_cache_folder()
+    sim = python_api(cache_dir)
+    start_py = sim.get_state()
+    fmu, reals = fmu_slave(fmu_path)
+    start_fmu = fmu.getFMUstate()
+    dt = SCENE["dt"]
+    best = {}
+    for _ in range(repeats):
+        for block in BLOCKS:
+            h = block * dt
+            n = round(SPAN / h)
+
+            def py(read):
+                sim.set_state(start_py)
+                for k in range(1, n + 1):
+                    sim.advance_to(k * h)
+                    if read:
+                        sim.outputs()
+
+            def fm(read):
+                fmu.setFMUstate(start_fmu)
+                t = 0.0
+                for _ in range(n):
+                    fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+                    t += h
+                    if read:
+                        fmu.getReal(reals)
+
+            for variant, run in (("python", lambda: py(False)), ("python+outputs", lambda: py(True)),
+                                 ("fmu", lambda: fm(False)), ("fmu+getReal", lambda: fm(True))):
+                cpu, _ = _timed(run)
+                key = (block, variant)
+                best[key] = min(best.get(key, np.inf), cpu / n)
+    fmu.freeFMUstate(start_fmu)
+    fmu.terminate()
+    fmu.freeInstance()
+    return best
+
+
+def fmu_cache_folder() -> Path:
+    """The bundle folder of the FMU's cache in this process (RODFMU_CACHE_DIR or per user)."""
+    sys.path.insert(0, str(REPO / "fmu_build"))
+    import rodfmu_slave
+    return rodfmu_slave.cache_root() / f"bundle-{bundle_identity()['tag']}"
+
+
+# --- 2. time to initialise -----------------------------------------------------------------------
+def init_times(fmu_path, repeats):
+    """{state: [timings...]} for cold, warm numba, warm numba + cached base state."""
+    root = Path(tempfile.mkdtemp(prefix="rodfmu-bench-cache-"))
+    bundle = root / f"bundle-{bundle_identity()['tag']}"
+    out = {"cold": [], "warm numba": [], "warm numba + base state": []}
+    try:
+        for _ in range(repeats):
+            shutil.rmtree(root, ignore_errors=True)
+            root.mkdir(mode=0o700)
+            out["cold"].append(_probe(fmu_path, root))
+            shutil.rmtree(bundle / "base_states", ignore_errors=True)
+            out["warm numba"].append(_probe(fmu_path, root))
+            out["warm numba + base state"].append(_probe(fmu_path, root))
+    finally:
+        shutil.rmtree(root, ignore_errors=True)
+    return out
+
+
+def _probe(fmu_path, cache_root):
+    env = dict(os.environ, RODFMU_CACHE_DIR=str(cache_root))
+    w0 = time.perf_counter()
+    done = subprocess.run([sys.executable, "-c", INIT_PROBE, str(fmu_path), json.dumps(SCENE)],
+                          env=env, capture_output=True, text=True, check=True)
+    result = json.loads(done.stdout.strip().splitlines()[-1])
+    result["process"] = time.perf_counter() - w0
+    return result
+
+
+# --- report ---------------------------------------------------------------------------------------
+def report(costs, inits, args) -> str:
+    lines = [f"# bench_fmu ({platform.processor() or platform.machine()}, "
+             f"{os.cpu_count()} cores, python {platform.python_version()})", "",
+             f"`{' '.join(['.venv/bin/python', 'benchmarks/bench_fmu.py', *args])}`", "",
+             f"Scene: FF, slack {SCENE['slack']}, N = {SCENE['N']}, dt = {SCENE['dt']} s, "
+             f"F = {SCENE['F']} N/m, Morison drag, out-of-plane kick; {SPAN:g} s simulated.", "",
+             "## Cost per communication step (CPU ms, min over repeats)", "",
+             "| internal steps / doStep | Python API | + outputs() | FMU doStep | + getReal | "
+             "FMU / API (bare) | FMU+getReal / API+outputs |",
+             "|---:|---:|---:|---:|---:|---:|---:|"]
+    for block in BLOCKS:
+        c = {v: costs[(block, v)] * 1e3 for v in
+             ("python", "python+outputs", "fmu", "fmu+getReal")}
+        lines.append(f"| {block} | {c['python']:.3f} | {c['python+outputs']:.3f} | "
+                     f"{c['fmu']:.3f} | {c['fmu+getReal']:.3f} | "
+                     f"{c['fmu'] / c['python']:.2f} | {c['fmu+getReal'] / c['python+outputs']:.2f} |")
+    lines += ["", "## Time to initialise, fresh process, fresh extraction (wall s, median)", "",
+              "| cache | instantiate | exitInitializationMode | first doStep | "
+              "instantiate → first step | whole process |", "|---|---:|---:|---:|---:|---:|"]
+    for state, runs in inits.items():
+        med = {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
+        total = med["instantiate"] + med["initialize"] + med["first_step"]
+        lines.append(f"| {state} | {med['instantiate']:.2f} | {med['initialize']:.2f} | "
+                     f"{med['first_step']:.2f} | {total:.2f} | {med['process']:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--repeats", type=int, default=5, help="timing repetitions (default 5)")
+    p.add_argument("--init-repeats", type=int, default=2, help="fresh-process repetitions")
+    p.add_argument("--quick", action="store_true", help="1 repetition of each")
+    p.add_argument("--fmu", type=Path, default=DEFAULT_DEST)
+    argv = sys.argv[1:] if argv is None else argv
+    args = p.parse_args(argv)
+    if args.quick:
+        args.repeats = args.init_repeats = 1
+    fmu_path = ensure_fmu(args.fmu)
+    print("time to initialise (fresh processes) ...", flush=True)
+    inits = init_times(fmu_path, args.init_repeats)
+    print("cost per doStep ...", flush=True)
+    costs = doStep_costs(fmu_path, args.repeats)
+    text = report(costs, inits, argv)
+    print(text)
+    RESULTS.mkdir(exist_ok=True)
+    (RESULTS / "bench_fmu.md").write_text(text)
+    (RESULTS / "bench_fmu.json").write_text(json.dumps(
+        {"costs_ms": {f"{b}/{v}": c * 1e3 for (b, v), c in costs.items()}, "init_s": inits},
+        indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
