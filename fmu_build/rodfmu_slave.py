@@ -194,8 +194,8 @@ def _usable_folder(path: Path, private: bool = False) -> bool:
     """True if ``path`` exists or can be made, and a file can be written in it."""
     try:
         path.mkdir(mode=0o700, parents=True, exist_ok=True)
-        if private:     # a shared temp folder: only a folder we own and nobody else can write
-            st = path.stat()
+        if private and hasattr(os, "getuid"):   # a shared temp folder (POSIX): only one we
+            st = path.stat()                   # own and nobody else can write
             if st.st_uid != os.getuid() or st.st_mode & 0o022:
                 return False
         fd, probe = tempfile.mkstemp(dir=path, prefix=".probe-")
@@ -218,11 +218,15 @@ def cache_root() -> Path:
     if os.environ.get(_CACHE_ENV):
         candidates.append(Path(os.environ[_CACHE_ENV]))
     xdg = os.environ.get("XDG_CACHE_HOME")
-    candidates.append(Path(xdg) / "rodfmu" if xdg else Path.home() / ".cache" / "rodfmu")
+    try:
+        candidates.append(Path(xdg) / "rodfmu" if xdg else Path.home() / ".cache" / "rodfmu")
+    except RuntimeError:        # no HOME and no password entry
+        pass
     for path in candidates:
         if _usable_folder(path):
             return path
-    shared_tmp = Path(tempfile.gettempdir()) / f"rodfmu-cache-{os.getuid()}"
+    user = os.getuid() if hasattr(os, "getuid") else os.environ.get("USERNAME", "user")
+    shared_tmp = Path(tempfile.gettempdir()) / f"rodfmu-cache-{user}"
     if _usable_folder(shared_tmp, private=True):
         return shared_tmp
     return Path(tempfile.mkdtemp(prefix="rodfmu-cache-"))
