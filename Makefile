@@ -15,8 +15,8 @@ $(STAMP): pyproject.toml | $(PYBIN)
 	rm -f $(VENV)/.installed-* && touch $@
 
 demo: $(STAMP)
-	@if [ -f fmu_build/build.py ]; then $(PYBIN) fmu_build/build.py --if-stale; fi
-	@if [ -f examples/fmu_flapping.py ]; then $(PYBIN) examples/fmu_flapping.py; fi
+	$(PYBIN) fmu_build/build.py --if-stale
+	$(PYBIN) examples/fmu_flapping.py
 	$(PYBIN) examples/demo.py
 
 test: $(STAMP)

@@ -16,6 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 
 from rodfmu import Fluid, Loads, Numerics, Outputs, Perturbation, Simulation
+from rodfmu.analysis import dominant_frequency
 from rodfmu.base_state import base_state
 
 
@@ -34,20 +35,28 @@ def main():
     scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=args.F),
                      numerics=Numerics(N=args.N, dt=args.dt),
                      perturbation=Perturbation(amplitude=0.05, plane="in", duration=0.5),
-                     outputs=Outputs(every=5), t_end=args.t_end)
+                     outputs=Outputs(every=1), t_end=args.t_end)
     sim = Simulation(scene, state=bs.state, rates=np.zeros_like(bs.state))
     r = sim.run(progress=True)
     out = Path("results")
     out.mkdir(exist_ok=True)
     sim.save(out / "demo.h5")
 
+    rows = np.searchsorted(r["t"], np.linspace(0.0, r["t"][-1], 13))   # 13 samples, not in step
+    rows = np.minimum(rows, len(r["t"]) - 1)                           # with the flapping period
     print(f"\n{'t [s]':>7} {'r_mid_x [m]':>12} {'E_strain [J]':>13} {'E_kin [J]':>10} "
           f"{'W_F [J]':>9} {'W_drag [J]':>11} {'balance [J]':>12}")
-    for i in np.linspace(0, len(r["t"]) - 1, 11).astype(int):
+    for i in rows:
         print(f"{r['t'][i]:7.2f} {r['r_mid'][i, 0]:12.4f} {r['E_strain'][i]:13.4f} "
               f"{r['E_kin'][i]:10.4f} {r['W_follower'][i]:9.3f} {r['W_drag'][i]:11.3f} "
               f"{r['E_balance'][i]:12.2e}")
-    print(f"\nsteps {sim.n_steps}, Newton iterations {sim.n_newton} "
+    try:
+        est = dominant_frequency(r["t"], r["r_mid"][:, 0])
+        print(f"\nflapping: ω = {est.omega:.4f} rad/s (period {est.period:.4f} s), amplitude "
+              f"{est.amplitude:.3f} m, FFT check {est.omega_fft:.4f} rad/s")
+    except ValueError as err:
+        print(f"\nno flapping frequency: {err}")
+    print(f"steps {sim.n_steps}, Newton iterations {sim.n_newton} "
           f"({sim.n_newton / max(1, sim.n_steps):.2f}/step), step cuts {sim.n_rejected}")
 
     fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
