@@ -122,6 +122,8 @@ PARAMETERS = (
     Parameter("dt", Real, 1e-3, "s", "numerics.dt", "largest internal time step"),
     Parameter("rho_inf", Real, 0.5, "1", "numerics.rho_inf",
               "generalized-alpha high-frequency spectral radius in [0, 1]"),
+    Parameter("max_newton", Integer, 12, None, "numerics.max_newton",
+              "Newton iterations allowed per internal step (1 to 100)"),
     Parameter("perturbation", Real, 0.0, "N/m", "perturbation.amplitude",
               "amplitude of the kick amplitude*sin(pi s/L)*sin^2(pi t/duration); 0 = none"),
     Parameter("perturbation_plane", String, "in", None, "perturbation.plane",
@@ -520,7 +522,8 @@ class RodFMU(Fmi2Slave):
             perturbation=R.Perturbation(amplitude=p["perturbation"],
                                         plane=p["perturbation_plane"],
                                         duration=p["perturbation_duration"]),
-            numerics=R.Numerics(N=p["N"], dt=p["dt"], rho_inf=p["rho_inf"]),
+            numerics=R.Numerics(N=p["N"], dt=p["dt"], rho_inf=p["rho_inf"],
+                                max_newton=p["max_newton"]),
             outputs=R.Outputs(energies=True, end_loads=True, omega3_mid=True,
                               follower_moment=True, every=_RECORD_NEVER),
             rotary_inertia=p["rotary_inertia"]))

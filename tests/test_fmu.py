@@ -171,7 +171,8 @@ def python_simulation(values: dict, cache) -> Simulation:
                   perturbation=Perturbation(amplitude=v["perturbation"],
                                             plane=v["perturbation_plane"],
                                             duration=v["perturbation_duration"]),
-                  numerics=Numerics(N=v["N"], dt=v["dt"], rho_inf=v["rho_inf"]),
+                  numerics=Numerics(N=v["N"], dt=v["dt"], rho_inf=v["rho_inf"],
+                                    max_newton=v["max_newton"]),
                   outputs=Outputs(follower_moment=True), rotary_inertia=v["rotary_inertia"])
     if v["slack"] == 0.0:
         return Simulation(Scene.with_ends(v["bc"], **kwargs))
@@ -225,6 +226,7 @@ def test_defaults_are_rodfmus(fmu):
     expected = dict(EI=rod.EI, A=rod.A, m=rod.m, L=rod.L, d=rod.d, rho_f=fluid.rho_f,
                     C_n=fluid.C_n, C_t=fluid.C_t, c_n=fluid.c_n, c_t=fluid.c_t,
                     drag=fluid.drag, N=num.N, dt=num.dt, rho_inf=num.rho_inf,
+                    max_newton=num.max_newton,
                     perturbation=pert.amplitude, perturbation_plane=pert.plane,
                     perturbation_duration=pert.duration, bc="FF", F=0.0, P_tip=0.0)
     for name, value in expected.items():
@@ -377,6 +379,7 @@ BAD = [
     ("N", dict(N=3), "N"),
     ("dt", dict(dt=0.0), "dt"),
     ("rho_inf", dict(rho_inf=2.0), "rho_inf"),
+    ("max_newton", dict(max_newton=0), "max_newton"),
     ("P_tip", dict(P_tip=1.0, bc="FF"), "P_tip"),
 ]
 
@@ -427,11 +430,15 @@ def test_step_from_a_wrong_time_is_refused(unzipped, refs):
     _alive(unzipped, refs)
 
 
+# One Newton iteration per step suffices for a rod at rest; once F is switched on it cannot.
+NEWTON_STARVED = SCENES["CF"] | {"F": 0.0, "P_tip": 0.0, "perturbation": 0.0, "max_newton": 1}
+
+
 def test_newton_failure_discards_the_step_and_the_instance_can_roll_back(unzipped, refs):
-    inst = Instance(unzipped, refs).init(**SCENES["CF"] | {"perturbation": 0.0})
+    inst = Instance(unzipped, refs).init(**NEWTON_STARVED)
     inst.run(3)
     saved, t_saved, before = inst.fmu.getFMUstate(), inst.t, inst.outputs()
-    inst.set(F=1e5)                                    # far past flutter: Newton cannot follow
+    inst.set(F=5.0)
     with pytest.raises(FMICallException) as err:
         inst.step()
     assert err.value.status == DISCARD
@@ -441,16 +448,16 @@ def test_newton_failure_discards_the_step_and_the_instance_can_roll_back(unzippe
     inst.fmu.setFMUstate(saved)                        # a master may roll back and go on
     inst.t = t_saved
     np.testing.assert_array_equal(inst.outputs(), before)
-    inst.set(F=SCENES["CF"]["F"])
+    inst.set(F=0.0)
     inst.run(2)
     inst.free()
     _alive(unzipped, refs)
 
 
 def test_newton_failure_under_simulate_fmu_ends_the_run_early(fmu):
-    signal = np.array([(0.0, 5.0), (0.05, 5.0), (0.05, 1e5), (T_END, 1e5)],
+    signal = np.array([(0.0, 0.0), (0.05, 0.0), (0.05, 5.0), (T_END, 5.0)],
                       dtype=[("time", float), ("F", float)])
-    times, _ = fmpy_run(fmu, SCENES["CF"], input=signal)
+    times, _ = fmpy_run(fmu, NEWTON_STARVED, input=signal)
     assert times[-1] == pytest.approx(0.05)
 
 
