@@ -46,7 +46,6 @@ import hashlib
 import importlib
 import importlib.util
 import io
-import math
 import os
 import pickle
 import shutil
@@ -352,6 +351,8 @@ class _StateUnpickler(pickle.Unpickler):
         if (module, name) in self._NUMPY:
             return super().find_class(module, name)
         if ours:
+            if package not in sys.modules:     # a new process: this module sits in resources/
+                load_bundle(Path(__file__).resolve().parent)
             found = super().find_class(module, name)
             if isinstance(found, type):
                 return found

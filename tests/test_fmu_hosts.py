@@ -111,6 +111,57 @@ def test_damaged_bundle_is_refused(fmu, tmp_path):
     assert "does not match the hash stamped at build time" in done.stdout
 
 
+CHECKPOINT = r"""
+import json, sys
+import numpy as np
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path, folder, mode = sys.argv[1], sys.argv[2], sys.argv[3]
+md = read_model_description(path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+outs = [v.valueReference for v in md.modelVariables if v.causality == "output"
+        and v.type == "Real"]
+fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="RodFMU",
+                instanceName=mode)
+fmu.instantiate()
+fmu.setupExperiment(startTime=0.0)
+if mode == "save":
+    for k, v in json.loads(sys.argv[4]).items():
+        {str: fmu.setString, int: fmu.setInteger}.get(type(v), fmu.setReal)([vr[k]], [v])
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    t = 0.0
+    for _ in range(5):
+        fmu.doStep(t, 0.01)
+        t += 0.01
+    open(folder + "/state.bin", "wb").write(fmu.serializeFMUstate(fmu.getFMUstate()))
+    json.dump(t, open(folder + "/t.json", "w"))
+else:               # restart: no initialization, the state brings everything
+    fmu.setFMUstate(fmu.deSerializeFMUstate(open(folder + "/state.bin", "rb").read()))
+    t = json.load(open(folder + "/t.json"))
+rows = []
+for _ in range(5):
+    fmu.doStep(t, 0.01)
+    t += 0.01
+    rows.append(fmu.getReal(outs))
+np.save(folder + f"/{mode}.npy", np.array(rows))
+fmu.terminate()
+fmu.freeInstance()
+"""
+
+
+def test_serialized_state_restarts_in_a_new_process(fmu, fmu_cache, tmp_path):
+    """Checkpoint/restart: a state saved by one process continues bit for bit in another
+    that never initialised (the state carries parameters and rod)."""
+    env = {"RODFMU_CACHE_DIR": str(fmu_cache)}
+    for mode in ("save", "restart"):
+        done = _python(["-c", CHECKPOINT, str(fmu), str(tmp_path), mode, json.dumps(SMALL)],
+                       env, tmp_path)
+        assert done.returncode == 0, done.stderr[-3000:]
+    np.testing.assert_array_equal(np.load(tmp_path / "restart.npy"),
+                                  np.load(tmp_path / "save.npy"))
+
+
 # --- two builds in one process ----------------------------------------------------------------------
 def test_two_builds_in_one_process_each_run_their_own_code(fmu, unzipped, refs, tmp_path):
     source = tmp_path / "rodfmu"
