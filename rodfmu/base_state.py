@@ -49,7 +49,7 @@ from .io import atomic_h5
 from .scene import End, Fluid, Loads, Numerics, Outputs, Rod, Scene, _choice, _in_range
 from .simulation import Simulation, characteristic_scales, pack_parameters
 
-METHOD_VERSION = "1"          # bump when the construction changes: old cache entries are ignored
+METHOD_VERSION = "2"          # bump when the construction changes: old cache entries are ignored
 SEED_AMPLITUDE = 1e-3         # initial Euler-mode rotation amplitude [rad]
 COMPRESSION_PERIODS = 8.0     # compression time in bending time scales √(mL⁴/EI)
 RELAX_DRAG = 2.0              # linear drag during construction, times m/T [N s/m²]
