@@ -180,6 +180,18 @@ class Simulation:
         self._par[lay.P_FOLLOW] = F
         self._flags[lay.S_FOLLOW] = F != 0.0
 
+    def set_tip_force(self, P: float) -> None:
+        """Change P_tip [N] between steps: the force −P a3 on a free or sliding end s = L."""
+        P = float(P)
+        if not math.isfinite(P):
+            raise ValueError(f"P_tip must be finite [N], got {P!r}")
+        if P != 0.0 and self.scene.end.kind not in ("free", "sliding"):
+            raise ValueError(f"P_tip needs a 'free' or 'sliding' end at s = L, got {self.scene.end.kind!r}")
+        self.scene = self.scene.replace(loads=self.scene.loads.__class__(F=self.scene.loads.F,
+                                                                          P_tip=P))
+        self._ends_do_work = ("driven" in (self.scene.start.kind, self.scene.end.kind)
+                              or self.scene.end.kind in ("free", "sliding"))
+
     def step(self, dt: Optional[float] = None) -> None:
         """Advance by one step [s]: ``dt`` (default ``numerics.dt``) for the constant
         controller; for 'pi' the controller's next step, at most ``dt``.

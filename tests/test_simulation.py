@@ -43,3 +43,32 @@ def test_advance_to_lands_exactly():
     sim = Simulation(_cantilever())
     sim.advance_to(0.125)                                       # not a multiple of dt
     assert sim.t == pytest.approx(0.125, abs=1e-15)
+
+
+def test_tip_force_switched_on_mid_run_keeps_the_energy_balance():
+    """Beck's column load applied at t = 0.5 s: its work enters W_follower, E − E0 − ΣW stays
+    small beside the work done."""
+    scene = Scene.with_ends("CF", fluid=Fluid(drag="morison"), numerics=Numerics(N=8, dt=0.01),
+                            perturbation=Perturbation(amplitude=0.5, plane="out", duration=0.3),
+                            t_end=3.0)
+    sim = Simulation(scene)
+    sim.advance_to(0.5)
+    sim.set_tip_force(40.0 * scene.rod.EI / scene.rod.L ** 2)
+    sim.advance_to(3.0)
+    out = sim.outputs()
+    assert abs(out["W_follower"]) > 1e-3
+    assert abs(out["E_balance"]) < 1e-2 * (abs(out["W_follower"]) + abs(out["W_applied"]))
+    with pytest.raises(ValueError, match="P_tip"):
+        sim.set_tip_force(float("nan"))
+
+
+def test_saved_file_follows_the_umask(tmp_path):
+    import os
+    sim = Simulation(_cantilever())
+    sim.step()
+    old = os.umask(0o022)
+    try:
+        sim.save(tmp_path / "r.h5")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "r.h5").stat().st_mode & 0o777 == 0o644

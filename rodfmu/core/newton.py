@@ -5,7 +5,8 @@ O(N)). Converged when the largest scaled update is below ``tol``, or when the
 scaled residual is below ``RESIDUAL_FLOOR · tol`` before an update: near a
 gauge mode (the indeterminate tension of a taut rod, the neutral rotation of
 clamped–clamped equilibria) the Jacobian is nearly singular and updates along
-that mode are round-off, not progress. Stops early
+that mode are round-off, not progress (likewise updates that stop shrinking
+within ``STALL · tol``). Stops early
 when the updates stop contracting (rate ≥ 1 from the third iteration on), so
 that the caller can cut the step instead of iterating in vain.
 """
@@ -19,6 +20,7 @@ from .discretization import KL, KU, assemble
 from .layout import NVAR
 
 RESIDUAL_FLOOR = 1e-3
+STALL = 100.0
 CONVERGED, MAX_ITERATIONS, DIVERGED, SINGULAR, NOT_FINITE = 0, 1, 2, 3, 4
 STATUS_TEXT = {
     CONVERGED: "converged",
@@ -64,6 +66,7 @@ def newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
         if dnorm <= tol:
             return CONVERGED
         if it >= 3 and dnorm >= prev:
-            return DIVERGED
+            # updates that stall within STALL·tol are round-off of an ill-conditioned system
+            return CONVERGED if dnorm <= STALL * tol else DIVERGED
         prev = dnorm
     return MAX_ITERATIONS
