@@ -35,9 +35,9 @@ reference.
 
 Run (from the repository root)::
 
-    nice .venv/bin/python benchmarks/work_precision.py --scene flapping   # ≈ 15 min, with PyElastica
-    nice .venv/bin/python benchmarks/work_precision.py --scene swirling   # ≈ 10 min
-    nice .venv/bin/python benchmarks/work_precision.py --scene static     # ≈ 2 min
+    nice .venv/bin/python benchmarks/work_precision.py --scene flapping   # ≈ 12 min, with PyElastica
+    nice .venv/bin/python benchmarks/work_precision.py --scene swirling   # ≈ 8 min
+    nice .venv/bin/python benchmarks/work_precision.py --scene static     # 0.5–4 min
     nice .venv/bin/python benchmarks/work_precision.py --scene flapping --quick   # smoke run
 
 Writes docs/img/wp_<scene>.png and benchmarks/results/work_precision_<scene>.{md,json}.
@@ -438,7 +438,7 @@ def peer_runs(spec, snap, ref, args) -> list:
         out.append(row)
     if not args.quick:
         # The real section (stiffness × 1): only its stable step and cost per step (a 10 s run
-        # would take ~10 min); its extensibility error is below that of ×0.01 and ×0.1.
+        # would take ≈ 3.5 min of CPU); its extensibility error is below that of ×0.01 and ×0.1.
         est = pe.stiff_dt_estimate(sc.rod, 1.0)
         dt_ok, dt_bad, probes = pe.largest_stable_dt(snap, sc, 32, 1.0, 0.5 * est, est,
                                                      probe_time=0.02)
