@@ -127,7 +127,8 @@ class Simulation:
         self._y1 = np.empty(shape)
         self._yd1 = np.empty(shape)
         self._yd_prev = np.empty(shape)           # rates one step back (error estimate)
-        self._dt_prev = None
+        self._dt_prev = None                      # set once two steps of rates are the integrator's
+        self._rates_trusted = False               # given or zero initial rates may not fit the loads
         if num.controller == "pi":
             self._controller = PIController(num.rtol, num.atol, num.dt,
                                             num.dt_max if num.dt_max > 0 else math.inf)
@@ -294,7 +295,7 @@ class Simulation:
         """Everything that determines the future: a deep copy (for rollback and FMU states)."""
         keep = ("y", "yd", "t", "_start_with_euler", "_q0", "_r0", "n_steps", "n_newton",
                 "n_rejected", "work", "_records", "_steps_since_record", "_energy0",
-                "_yd_prev", "_dt_prev", "_dt_next", "_controller")
+                "_yd_prev", "_dt_prev", "_dt_next", "_controller", "_rates_trusted")
         st = {k: copy.deepcopy(getattr(self, k)) for k in keep}
         st["par"] = self._par.copy()
         st["flags"] = self._flags.copy()
@@ -393,7 +394,11 @@ class Simulation:
                          self._y1[0, lay.OMG:lay.OMG + 3], dt)
         if self._controller.adaptive:
             self._yd_prev[:] = self.yd
-            self._dt_prev = None if self._start_with_euler else dt   # BE rates: no history
+            # the error estimate needs ẏ at both ends of the previous step from generalized-α
+            # itself: initial rates (given, or zero while a load is switched on) and the rates of
+            # a backward-Euler start are not, and would make the estimate refuse every step
+            self._dt_prev = dt if self._rates_trusted else None
+            self._rates_trusted = not self._start_with_euler
         self.yd, self._yd1 = self._yd1, self.yd
         self.y, self._y1 = self._y1, self.y
         self.t = t1

@@ -50,3 +50,15 @@ def test_dt_max_bounds_every_step():
 def test_bad_controller_settings_are_refused(field, value):
     with pytest.raises(ValueError, match=f"numerics.{field}"):
         Numerics(**{field: value})
+
+
+def test_pi_starts_from_a_base_state_with_zero_rates_and_a_sudden_load():
+    """Zero initial rates do not fit the follower force switched on at t = 0; the error test
+    must not trust them (it used to refuse every step until the floor)."""
+    from rodfmu.base_state import base_state
+    bs = base_state("FF", 0.3, N=16, cache=None)
+    scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=25.0), t_end=1.0,
+                     numerics=Numerics(N=16, dt=1e-3, controller="pi", rtol=3e-5, atol=3e-5))
+    sim = Simulation(scene, state=bs.state, rates=np.zeros_like(bs.state))
+    sim.run()                      # raised SolverError at t = 1e-3 s before the fix
+    assert sim.t == pytest.approx(1.0)
