@@ -48,7 +48,8 @@ def staircase(rng, ncell, density=0.6, diag_scale=1e-8):
     for j in range(ncell):
         rows = slice(NBC + NBLOCK * j, NBC + NBLOCK * (j + 1))
         cols = slice(NBLOCK * j, NBLOCK * (j + 2))
-        A[rows, cols] = rng.normal(size=(NBLOCK, 2 * NBLOCK)) * (rng.random((NBLOCK, 2 * NBLOCK)) < density)
+        shape = (NBLOCK, 2 * NBLOCK)
+        A[rows, cols] = rng.normal(size=shape) * (rng.random(shape) < density)
     A[n - NBC:, n - NBLOCK:] = rng.normal(size=(NBC, NBLOCK))
     A[np.diag_indices(n)] *= diag_scale
     return A

@@ -7,11 +7,11 @@ columns: the first ``kl`` hold the fill-in that row interchanges create and
 must be zero on entry (``assemble`` clears the whole array).
 
 The rod's Jacobian has ``kl = ku = 17`` but is much sparser than its band: a
-cell's twelve rows touch only the 24 columns of its two nodes, and about 60 %
-of those entries stay zero through the elimination (benchmarks/README.md,
-docs/performance.md). :func:`band_lu` therefore does only the work that the
-nonzeros need, with the same pivots and the same arithmetic, operation for
-operation, as the textbook band algorithm (LAPACK ``dgbtf2``):
+cell's twelve rows touch only the 24 columns of its two nodes, and about half
+of the stored band stays zero through the elimination (docs/performance.md).
+:func:`band_lu` therefore does only the work that the nonzeros need, with the
+same pivots and the same arithmetic, operation for operation, as the textbook
+band algorithm (LAPACK ``dgbtf2``):
 
 * the true last nonzero column of every row is tracked (``rowend``; LAPACK's
   ``ju`` is only an upper bound, ``k + ku + p``), so row interchanges and
@@ -19,7 +19,7 @@ operation, as the textbook band algorithm (LAPACK ``dgbtf2``):
 * the nonzero multipliers of a column are gathered into a short list, and a
   column whose pivot-row entry is zero is skipped;
 * offsets are unsigned, which spares numba's negative-index wraparound test in
-  the inner loops.
+  the inner loops (of :func:`band_solve` too).
 
 Skipped operations are exactly those that would add ``0 · x``; NaN and inf in
 the matrix still reach the factors (a NaN multiplier is nonzero, a NaN pivot
@@ -42,7 +42,7 @@ def band_add(ab, kl, ku, i, j, value):
 
 @njit(cache=True)
 def _row_end(ab, kl, ku, i):
-    """Last column with a nonzero in row ``i`` of the unfactored band (its first stored one if none)."""
+    """Last column with a nonzero in row ``i`` of the unfactored band (its first if none)."""
     n = ab.shape[0]
     d = kl + ku
     c = min(n - 1, i + ku)
@@ -127,7 +127,8 @@ def band_solve(ab, kl, ku, ipiv, b):
     """Solve A x = b in place with the factors of :func:`band_lu`; ``b`` (n,)."""
     n = ab.shape[0]
     d = kl + ku
-    for k in range(n):
+    ud = uint64(d)
+    for k in range(n):                     # L: interchanges and multipliers, in order
         p = ipiv[k]
         if p != k:
             t = b[k]
@@ -135,11 +136,19 @@ def band_solve(ab, kl, ku, ipiv, b):
             b[p] = t
         bk = b[k]
         if bk != 0.0:
+            colk = ab[k]
+            uk = uint64(k)
             for i in range(1, min(kl, n - 1 - k) + 1):
-                b[k + i] -= ab[k, d + i] * bk
-    for k in range(n - 1, -1, -1):
-        b[k] /= ab[k, d]
-        bk = b[k]
+                ui = uint64(i)
+                b[uk + ui] -= colk[ud + ui] * bk
+    for k in range(n - 1, -1, -1):         # U, column by column from the last
+        colk = ab[k]
+        bk = b[k] / colk[d]
+        b[k] = bk
         if bk != 0.0:
-            for i in range(1, min(d, k) + 1):
-                b[k - i] -= ab[k, d - i] * bk
+            m = min(d, k)
+            top = uint64(k - m)
+            off = uint64(d - m)
+            for i in range(m):
+                ui = uint64(i)
+                b[top + ui] -= colk[off + ui] * bk
