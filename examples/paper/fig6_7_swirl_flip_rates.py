@@ -179,6 +179,16 @@ def main(argv=None):
         lam_inf, c = np.linalg.lstsq(A[1:], lam[1:], rcond=None)[0]
         print(f"modulation growth rate ~ N^{slope:.2f}; fit lambda = lambda_inf + c/N^2 over "
               f"N >= {int(Ns[1])}: lambda_inf = {lam_inf:+.5f} 1/s, c = {c:.3f}")
+        # the same case with half the time step: the flip time is set by N, not by dt
+        dt2 = args.dt / 2
+        for r in sweep(f"flips_slack{fc['slack']}_F{fc['F']:g}_dt{dt2:g}",
+                       spec({"A": 0.8}, [fc["slack"]], [fc["F"]], args.N, dt2, fc["t_end"],
+                            Ns=[args.N]), args.workers):
+            s = r["summary"]
+            rate, _ = modulation_rate(r["series.t"], r["series.E_twist"])
+            t_flip = s["flips_omega3"][0] if s["flips_omega3"].size else math.nan
+            print(f"dt = {dt2:g} s, N = {args.N}: first flip {t_flip:.1f} s, modulation growth rate "
+                  f"{rate:.5f} 1/s, omega1 geometric {s['omega1_geometric']:.4f} rad/s")
     plot(rates, flips, "fig6_7_rates")
 
 

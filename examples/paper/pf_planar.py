@@ -47,9 +47,11 @@ def out_of_plane(centerline) -> np.ndarray:
     return out
 
 
-def simulate(ends, slack, F, plane, t_end, N, dt):
+def simulate(ends, slack, F, plane, t_end, N, dt, amplitude=KICK["amplitude"]):
     scene, y0, yd0 = base_scene(ends, slack, N=N, dt=dt, loads=Loads(F=F), outputs=OUTPUTS,
-                                perturbation=Perturbation(plane=plane, **KICK), t_end=t_end)
+                                perturbation=Perturbation(plane=plane, amplitude=amplitude,
+                                                          duration=KICK["duration"]),
+                                t_end=t_end)
     with timed(f"{ends} slack {slack} F = {F:g} N/m, kick {plane}, {t_end:g} s"):
         res, _ = run(scene, y0, yd0)
     res["out_of_plane"] = out_of_plane(res["centerline"])
@@ -94,6 +96,12 @@ def main(argv=None):
         describe(f"PF slack {s}, F = {F_FLAP:g}, kick out of plane", flap[("PF", s)])
     flap[("FF", 0.3)] = simulate("FF", 0.3, F_FLAP, "out", 2.0 * t_end, N, dt)
     describe(f"FF slack 0.3, F = {F_FLAP:g}, kick out of plane", flap[("FF", 0.3)])
+    if not args.quick:    # the whirl does not depend on the kick's size or on the resolution
+        for label, kw in (("kick 1e-6 N/m", dict(amplitude=1e-6)),
+                          ("N = 32, dt = dt/2", dict(N=32, dt=dt / 2))):
+            r = simulate("PF", 0.3, F_FLAP, "out", 0.3 * t_end, kw.get("N", N), kw.get("dt", dt),
+                         amplitude=kw.get("amplitude", KICK["amplitude"]))
+            describe(f"PF slack 0.3, F = {F_FLAP:g}, kick out of plane, {label}", r)
     pin = {}
     for F in (F_PIN[1:3] if args.quick else F_PIN):
         for plane in ("in", "out"):
