@@ -88,6 +88,9 @@ examples:
   rodfmu base-state --ends FF --slack 0.3             end loads of a buckled clamped-clamped rod
   rodfmu sweep sweep.toml --scheduler tcp://host:8786
   rodfmu schema > table.md                            every scene key, unit, default, range
+  rodfmu animate cf_beck.h5 -o beck.mp4 --color curvature   a movie (outputs.shape = true)
+  rodfmu plot cf_beck.h5                              energies + work, end loads, omega3_mid
+  rodfmu export-xdmf cf_beck.h5                       cf_beck.xmf for ParaView / VisIt
 
 'rodfmu <command> --help' shows the options of one command.
 """
@@ -460,6 +463,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "  rodfmu sweep sweep.toml --scheduler tcp://10.0.0.5:8786\n")
     p.add_argument("sweep", help="sweep file (TOML)")
     p.add_argument("--scheduler", help="address of a dask distributed scheduler")
+
+    from .viz.commands import add_subcommands as add_viz_subcommands   # animate, plot, export-xdmf
+    add_viz_subcommands(sub, _subparser)
 
     _subparser(sub, "schema", cmd_schema, "print every scene key: default, unit, allowed range",
                "  rodfmu schema > table.md\n")

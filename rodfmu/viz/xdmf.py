@@ -1,0 +1,131 @@
+"""An XDMF sidecar (``run.xmf`` next to ``run.h5``) that ParaView and VisIt open directly.
+
+The sidecar is a temporal collection of polylines (one 2-node segment per cell); every
+time step points into the results file itself, so nothing recorded is copied:
+
+- Geometry and the node attribute ``position``: ``results/centerline[k]``;
+- ``curvature`` (κ1, κ2, κ3, body frame; κ3 is the twist) and ``speed`` |v|: derived from the
+  recorded frames and centerline (:func:`rodfmu.viz.results.nodal_field`), stored once in
+  ``xdmf/fields`` of the results file because they are not recorded by the solver;
+- ``s``, the arc length of each node.
+
+XDMF's own way to address row k of a 3-D array is a HyperSlab, which not every reader
+understands; so each row is exposed as an HDF5 *virtual dataset* ``xdmf/<name>/<k>`` that maps
+onto that row (no data is copied; HDF5 ≥ 1.10 resolves it for any reader) and the XML
+refers to those with plain ``file.h5:/path`` references.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+from xml.sax.saxutils import escape
+
+import h5py
+import numpy as np
+
+from .results import Results, ResultsError, curvature_vector, nodal_field
+
+GROUP = "xdmf"
+
+
+def _virtual_rows(fh: h5py.File, source: str, target: str) -> None:
+    """``target/<k>`` = row k of dataset ``source`` (same file), as virtual datasets."""
+    src = fh[source]
+    vsrc = h5py.VirtualSource(".", source, shape=src.shape, dtype=src.dtype)
+    grp = fh.require_group(target)
+    for k in range(src.shape[0]):
+        layout = h5py.VirtualLayout(shape=src.shape[1:], dtype=src.dtype)
+        layout[...] = vsrc[k]
+        grp.create_virtual_dataset(f"{k:06d}", layout)
+
+
+def _add_views(path: Path) -> tuple[int, int, list[str]]:
+    """Write the ``xdmf`` group into the results file; returns (samples, nodes, field names)."""
+    with Results.open(path) as res:
+        res.require_shape("an XDMF file")
+        n, nodes = res.shape_of("centerline")[:2]
+        fields = {"curvature": curvature_vector(res), "speed": nodal_field(res, "speed")}
+        if "state" in res and res.shape_of("state")[-1] == 12:
+            fields["tension"] = nodal_field(res, "tension")
+        s = np.arange(nodes) * res.ds
+    with h5py.File(path, "r+") as fh:
+        if GROUP in fh:
+            del fh[GROUP]
+        g = fh.create_group(GROUP)
+        g.attrs["about"] = ("views for the XDMF sidecar: virtual rows of results/*, fields "
+                            "derived from the recorded shape")
+        cells = np.arange(nodes - 1, dtype=np.int64)
+        g.create_dataset("topology", data=np.stack([cells, cells + 1], axis=1))
+        g.create_dataset("s", data=s)
+        for name, data in fields.items():
+            g.create_dataset(f"fields/{name}", data=data)
+        _virtual_rows(fh, "results/centerline", f"{GROUP}/centerline")
+        for name in fields:
+            _virtual_rows(fh, f"{GROUP}/fields/{name}", f"{GROUP}/{name}")
+    return n, nodes, list(fields)
+
+
+def _item(h5name: str, path: str, dims, number="Float", precision=8) -> str:
+    d = " ".join(str(x) for x in dims)
+    return (f'<DataItem Dimensions="{d}" NumberType="{number}" Precision="{precision}" '
+            f'Format="HDF">{escape(h5name)}:{path}</DataItem>')
+
+
+def _attribute(name: str, kind: str, item: str) -> str:
+    return (f'      <Attribute Name="{name}" AttributeType="{kind}" Center="Node">\n'
+            f'        {item}\n      </Attribute>\n')
+
+
+def write_xdmf(results, xmf=None) -> Path:
+    """Write the sidecar of the results file ``results`` (default ``<results>.xmf`` beside it)
+    and the ``xdmf`` group it points at; returns the sidecar's path. Rewriting is safe: the
+    group is rebuilt and the sidecar replaced atomically."""
+    path = Path(results)
+    xmf = path.with_suffix(".xmf") if xmf is None else Path(xmf)
+    n, nodes, fields = _add_views(path)
+    with Results.open(path) as res:
+        t = res.t
+    try:
+        rel = os.path.relpath(path.resolve(), xmf.resolve().parent)
+    except ValueError:            # another drive (Windows)
+        rel = str(path.resolve())
+    ncell = nodes - 1
+    kinds = {"curvature": ("Vector", (nodes, 3)), "speed": ("Scalar", (nodes,)),
+             "tension": ("Scalar", (nodes,))}
+    out = ['<?xml version="1.0" encoding="utf-8"?>\n<Xdmf Version="3.0">\n  <Domain>\n',
+           '  <Grid Name="rod" GridType="Collection" CollectionType="Temporal">\n']
+    topo = _item(rel, f"/{GROUP}/topology", (ncell, 2), "Int", 8)
+    s_item = _item(rel, f"/{GROUP}/s", (nodes,))
+    for k in range(n):
+        row = f"{k:06d}"
+        geo = _item(rel, f"/{GROUP}/centerline/{row}", (nodes, 3))
+        out.append(f'    <Grid Name="rod_{row}" GridType="Uniform">\n'
+                   f'      <Time Value="{float(t[k])!r}"/>\n'
+                   f'      <Topology TopologyType="Polyline" NumberOfElements="{ncell}" '
+                   f'NodesPerElement="2">\n        {topo}\n      </Topology>\n'
+                   f'      <Geometry GeometryType="XYZ">\n        {geo}\n      </Geometry>\n')
+        out.append(_attribute("position", "Vector", geo))
+        for name in fields:
+            kind, dims = kinds[name]
+            out.append(_attribute(name, kind, _item(rel, f"/{GROUP}/{name}/{row}", dims)))
+        out.append(_attribute("s", "Scalar", s_item))
+        out.append("    </Grid>\n")
+    out.append("  </Grid>\n  </Domain>\n</Xdmf>\n")
+    xmf.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".xmf", dir=xmf.parent)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write("".join(out))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, xmf)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        raise
+    return xmf
+
+
+__all__ = ["write_xdmf", "ResultsError"]
