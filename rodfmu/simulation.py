@@ -312,10 +312,17 @@ class Simulation:
                 setattr(self, k, copy.deepcopy(v))
         self._kinematics_fresh = False
 
-    def save(self, path) -> None:
-        """Write results, final state and scene to HDF5 atomically (temp file + rename)."""
+    def save(self, path, xdmf: Optional[bool] = None) -> None:
+        """Write results, final state and scene to HDF5 atomically (temp file + rename).
+
+        When the shape is recorded (``outputs.shape``; ``xdmf=None``) or ``xdmf=True``, an XDMF
+        sidecar ``<path>.xmf`` for ParaView/VisIt is written too (:mod:`rodfmu.viz.xdmf`).
+        """
         from .io import save_simulation
         save_simulation(self, path)
+        if xdmf or (xdmf is None and self.scene.outputs.shape):
+            from .viz.xdmf import write_xdmf
+            write_xdmf(path)
 
     # --- the work of one step --------------------------------------------------------------
     def _advance(self, dt, floor):
