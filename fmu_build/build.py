@@ -12,13 +12,21 @@ other's code, and identical builds share one import (the same code).
 rodfmu imports its own modules relatively, so renaming the top folder is all the
 renaming there is; the build refuses a package with an absolute
 ``import rodfmu`` (it would escape the bundle).
+
+The FMU's binary is RodFMU's own FMI 2.0 face (``fmu_build/native``), compiled here with
+the system C compiler for the Python running this script; pythonfmu's export library is
+not shipped (see docs/fmu.md, "The native FMI face"). ``--warm`` then runs the new FMU
+once so that numba compiles its kernels into the user's cache at build time.
 """
 from __future__ import annotations
 
 import argparse
 import ast
 import hashlib
+import json
+import os
 import re
+import subprocess
 import shutil
 import sys
 import tempfile
@@ -34,6 +42,9 @@ _ABSOLUTE_IMPORT = re.compile(r"^\s*(from\s+rodfmu[\s.]|import\s+rodfmu\b)", re.
 
 sys.path.insert(0, str(HERE))
 from rodfmu_slave import tree_sha256  # noqa: E402  (the FMU checks with the same function)
+from native import compile as native  # noqa: E402  (the FMI face: fmu_build/native)
+
+NATIVE_STAMP = "resources/native_build.json"    # what the FMU's binaries were built for
 
 
 def package_version(package_dir: Path) -> str:
@@ -77,6 +88,7 @@ def build_fmu(dest=DEFAULT_DEST, package_dir=ROOT / "rodfmu") -> Path:
 
     package_dir = Path(package_dir).resolve()
     _check_relative_imports(package_dir)
+    native.compiler(), native.python_facts()     # say what is missing before anything else
     identity = bundle_identity(package_dir)
     dest = Path(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)
@@ -98,7 +110,45 @@ def build_fmu(dest=DEFAULT_DEST, package_dir=ROOT / "rodfmu") -> Path:
             sys.modules.pop(identity["slave_module"], None)
             while str(tmp) in sys.path:
                 sys.path.remove(str(tmp))
+    install_native_face(Path(path))
     return Path(path)
+
+
+def install_native_face(fmu: Path) -> None:
+    """Replace pythonfmu's export libraries in ``fmu`` by RodFMU's FMI face, compiled here."""
+    with zipfile.ZipFile(fmu) as zf:
+        kept = [(info, zf.read(info)) for info in zf.infolist()
+                if not info.filename.startswith("binaries/") and info.filename != NATIVE_STAMP]
+        guid = re.search(rb'\bguid="([^"]+)"', zf.read("modelDescription.xml")).group(1)
+    with tempfile.TemporaryDirectory(prefix="rodfmu-native-") as tmp:
+        libraries = native.compile_face(tmp, guid.decode())
+        folder = native.platform_folder()
+        partial = fmu.with_name(fmu.name + ".partial")
+        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
+            for info, data in kept:
+                zf.writestr(info, data)
+            for library in libraries:
+                zf.write(library, f"binaries/{folder}/{library.name}")
+            zf.writestr(NATIVE_STAMP, json.dumps(native.describe(), indent=1) + "\n")
+        os.replace(partial, fmu)
+
+
+WARM_SCENE = {"N": 8, "dt": 0.01}    # the default scene, coarse: same kernels, quick
+
+
+def warm_cache(fmu: Path) -> float:
+    """Run ``fmu`` once in a new process (default cache folder): numba compiles its kernels
+    now, not in a user's first fmi2ExitInitializationMode. Returns the wall time [s]."""
+    import time
+    code = ("import sys, json; from fmpy import simulate_fmu; "
+            "simulate_fmu(sys.argv[1], start_values=json.loads(sys.argv[2]), stop_time=0.02, "
+            "output_interval=0.01)")
+    start = time.perf_counter()
+    done = subprocess.run([sys.executable, "-c", code, str(fmu), json.dumps(WARM_SCENE)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"warming the cache with {fmu} failed:\n{done.stderr[-3000:]}")
+    return time.perf_counter() - start
 
 
 def is_current(fmu: Path, package_dir: Path = ROOT / "rodfmu") -> bool:
@@ -107,7 +157,11 @@ def is_current(fmu: Path, package_dir: Path = ROOT / "rodfmu") -> bool:
         return False
     name = f"resources/{bundle_identity(Path(package_dir))['slave_module']}.py"
     with zipfile.ZipFile(fmu) as zf:
-        return name in zf.namelist()
+        if name not in zf.namelist() or NATIVE_STAMP not in zf.namelist():
+            return False
+        stamp = json.loads(zf.read(NATIVE_STAMP))
+    return (stamp.get("native_sha256") == native.sources_sha256()
+            and stamp.get("python_full") == sys.version.split()[0])
 
 
 def ensure_fmu(dest=DEFAULT_DEST) -> Path:
@@ -121,9 +175,19 @@ def main(argv=None) -> int:
     parser.add_argument("--dest", default=str(DEFAULT_DEST), help="FMU path (default: %(default)s)")
     parser.add_argument("--if-stale", action="store_true",
                         help="do nothing if the FMU is already built from the current sources")
+    parser.add_argument("--warm", action="store_true",
+                        help="after building, run the FMU once so numba's cache is warm")
     args = parser.parse_args(argv)
-    path = ensure_fmu(args.dest) if args.if_stale else build_fmu(args.dest)
+    try:
+        stale = not (args.if_stale and is_current(Path(args.dest)))
+        path = build_fmu(args.dest) if stale else Path(args.dest)
+    except native.NativeBuildError as err:
+        print(err, file=sys.stderr)
+        return 2
     print(f"{path}  ({bundle_identity()['package']})")
+    if args.warm and stale:
+        print(f"warming numba's cache (compiles once, 20-40 s) ...", flush=True)
+        print(f"  done in {warm_cache(path):.1f} s")
     return 0
 
 
