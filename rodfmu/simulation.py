@@ -44,6 +44,77 @@ class SolverError(RuntimeError):
         self.status = status
 
 
+# --- budgets (in the spirit of CVODE's mxstep): every call of advance_to/run is bounded ---------
+MAX_STEPS_PER_CALL = 1_000_000      # internal steps one advance_to/run may take (max_steps=)
+MAX_WORK_PER_CALL = 1e10            # steps × (N + 1) nodes one call may take
+MAX_RECORD_BYTES = 2 ** 30          # memory the recorded samples of one Simulation may hold
+_SAMPLE_OVERHEAD = 112              # bytes of a numpy array object around a recorded value
+
+
+class BudgetError(SolverError):
+    """A call would exceed (or did exceed) its step, work or recording budget; the message
+    gives the numbers and what to change. Raised before any step when the estimate is over
+    budget, else at a step boundary: the state is that of the last accepted step."""
+
+    def __init__(self, message, t):
+        super().__init__(message, t=t, residual=math.nan, status="budget")
+
+
+class Interrupted(RuntimeError):
+    """:meth:`Simulation.request_stop` was called (a signal, a timeout): the run stopped at
+    a step boundary, so the state is that of the last accepted step at time ``t``."""
+
+    def __init__(self, message, t):
+        super().__init__(message)
+        self.t = t
+
+
+def work_estimate(scene: Scene, t0: float, t1: float, dt: Optional[float] = None,
+                  max_steps: Optional[int] = None, bytes_per_sample: float = 0.0) -> dict:
+    """Steps, node-steps and recording bytes to go from ``t0`` to ``t1`` [s] with steps of
+    ``dt`` (default ``numerics.dt``); raises :class:`BudgetError` if over budget.
+
+    The one rule for ``Simulation.advance_to``/``run``, ``rodfmu run`` and ``rodfmu validate``.
+    """
+    dt = scene.numerics.dt if dt is None else dt
+    limit = MAX_STEPS_PER_CALL if max_steps is None else max_steps
+    span = max(0.0, t1 - t0)
+    steps = span / dt if span > 0 else 0.0
+    nodes = scene.numerics.N + 1
+    work = steps * nodes
+    samples = steps / scene.outputs.every
+    est = {"steps": steps, "work": work, "record_bytes": samples * bytes_per_sample}
+    where = (f"going from t = {t0:.6g} s to t = {t1:.6g} s with steps of {dt:.3g} s needs "
+             f"{steps:.3g} steps")
+    if steps > limit:
+        raise BudgetError(f"{where}, more than the budget of one call, max_steps = {limit:.6g} "
+                          "(rodfmu.simulation.MAX_STEPS_PER_CALL): shorten t_end, lengthen "
+                          "numerics.dt, or pass max_steps= to advance_to/run", t=t0)
+    if max_steps is None and work > MAX_WORK_PER_CALL:
+        raise BudgetError(f"{where} × {nodes} nodes = {work:.3g} node-steps, more than the "
+                          f"budget of one call, {MAX_WORK_PER_CALL:.3g} "
+                          "(rodfmu.simulation.MAX_WORK_PER_CALL): shorten t_end, lower "
+                          "numerics.N, or pass max_steps= to advance_to/run", t=t0)
+    if est["record_bytes"] > MAX_RECORD_BYTES:
+        raise BudgetError(f"{where}; recording every {scene.outputs.every} steps would hold "
+                          f"{est['record_bytes'] / 2 ** 20:.4g} MiB of samples, more than "
+                          f"{MAX_RECORD_BYTES / 2 ** 20:.4g} MiB "
+                          "(rodfmu.simulation.MAX_RECORD_BYTES): raise outputs.every or turn "
+                          "outputs off (outputs.shape is the large one)", t=t0)
+    return est
+
+
+def _finite_time(name: str, value) -> float:
+    """A time [s] argument as a finite float, or a ValueError naming it."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number [s], got {value!r}") from None
+    if not math.isfinite(value):
+        raise ValueError(f"{name} must be finite [s], got {value!r}")
+    return value
+
+
 def pack_parameters(scene: Scene):
     """(par, flags) arrays of :mod:`rodfmu.core.layout` for ``scene``."""
     rod, fluid = scene.rod, scene.fluid
@@ -206,8 +277,12 @@ class Simulation:
         4. On success ``t``, the state, the work integrals and the counters advance,
            and outputs are recorded every ``outputs.every`` steps.
         """
-        if dt is not None and not float(dt) > 0.0:
-            raise ValueError(f"dt must be > 0 [s], got {dt!r}")
+        if dt is not None:
+            dt = _finite_time("dt", dt)
+            if not dt > 0.0:
+                raise ValueError(f"dt must be > 0 [s], got {dt!r}")
+            if self.t + dt == self.t:
+                raise ValueError(f"dt = {dt!r} s is below the resolution of t = {self.t!r} s")
         floor = self.scene.numerics.dt * self.scene.numerics.min_dt_ratio
         if self._controller.adaptive:
             self._advance_adaptive(self._dt_next if dt is None else min(float(dt), self._dt_next),
@@ -218,15 +293,39 @@ class Simulation:
         if self._steps_since_record >= self.scene.outputs.every:
             self.record()
 
-    def advance_to(self, t: float, progress: bool = False) -> None:
-        """Step until time ``t`` [s]; the last step is shortened to land on ``t`` exactly."""
+    def advance_to(self, t: float, progress: bool = False,
+                   max_steps: Optional[int] = None) -> None:
+        """Step until time ``t`` [s]; the last step is shortened to land on ``t`` exactly.
+
+        Bounded: before the first step the number of steps is estimated and a call over
+        budget (``max_steps``, default :data:`MAX_STEPS_PER_CALL`; node-steps
+        :data:`MAX_WORK_PER_CALL`; recorded bytes :data:`MAX_RECORD_BYTES`) is refused with
+        the numbers (:class:`BudgetError`); a call whose steps shrink (halving, the 'pi'
+        controller) stops with :class:`BudgetError` once it has taken ``max_steps``.
+        After :meth:`request_stop` it stops at the next step boundary (:class:`Interrupted`).
+        """
+        t = _finite_time("t", t)
+        if max_steps is not None and (isinstance(max_steps, bool) or not max_steps >= 1):
+            raise ValueError(f"max_steps must be >= 1, got {max_steps!r}")
         dt = self.scene.numerics.dt if not self._controller.adaptive else self._dt_next
+        work_estimate(self.scene, self.t, t, dt, max_steps, self._sample_bytes())
+        limit = MAX_STEPS_PER_CALL if max_steps is None else max_steps
+        first = self.n_steps
         n_left = max(0, math.ceil((t - self.t) / dt - 1e-9))
         bar = None
         if progress:
             from tqdm import tqdm
             bar = tqdm(total=n_left, unit="step", desc=f"t -> {t:g} s")
         while self.t < t - 1e-12 * max(1.0, abs(t)):
+            if getattr(self, "_stop_requested", False):
+                self._stop_requested = False
+                raise Interrupted(f"stopped on request at t = {self.t:.9g} s "
+                                  "(the last accepted step)", t=self.t)
+            if self.n_steps - first >= limit:
+                raise BudgetError(f"advance_to(t = {t:.9g} s) took {limit} steps (max_steps) "
+                                  f"and is only at t = {self.t:.9g} s: the steps shrank "
+                                  "(halving or the 'pi' controller); pass a larger max_steps "
+                                  "or change the scene", t=self.t)
             self.step(min(self.scene.numerics.dt if not self._controller.adaptive
                           else self._dt_next, t - self.t))
             if bar is not None:
@@ -236,10 +335,15 @@ class Simulation:
         if bar is not None:
             bar.close()
 
-    def run(self, progress: bool = False) -> dict:
-        """Integrate to ``scene.t_end``; returns :attr:`results`."""
-        self.advance_to(self.scene.t_end, progress=progress)
+    def run(self, progress: bool = False, max_steps: Optional[int] = None) -> dict:
+        """Integrate to ``scene.t_end``; returns :attr:`results` (budget: :meth:`advance_to`)."""
+        self.advance_to(self.scene.t_end, progress=progress, max_steps=max_steps)
         return self.results
+
+    def request_stop(self) -> None:
+        """Ask a running :meth:`advance_to` to stop at the next step boundary (safe from a
+        signal handler or another thread); it raises :class:`Interrupted`."""
+        self._stop_requested = True
 
     def outputs(self) -> dict:
         """Current values of the outputs the scene asks for (a dict of floats and arrays)."""
@@ -271,10 +375,24 @@ class Simulation:
         return out
 
     def record(self) -> None:
-        """Append the current outputs to :attr:`results`."""
-        for key, value in self.outputs().items():
-            self._records.setdefault(key, []).append(np.copy(value))
+        """Append the current outputs to :attr:`results` (at most :data:`MAX_RECORD_BYTES`)."""
+        row = {key: np.copy(value) for key, value in self.outputs().items()}
+        size = sum(v.nbytes + _SAMPLE_OVERHEAD for v in row.values())
+        held = getattr(self, "_record_bytes", 0)
+        if held + size > MAX_RECORD_BYTES:
+            raise BudgetError(f"recording stopped at t = {self.t:.9g} s: the samples would hold "
+                              f"more than {MAX_RECORD_BYTES / 2 ** 20:.4g} MiB "
+                              "(rodfmu.simulation.MAX_RECORD_BYTES); raise outputs.every or "
+                              "turn outputs off", t=self.t)
+        for key, value in row.items():
+            self._records.setdefault(key, []).append(value)
+        self._record_bytes = held + size
         self._steps_since_record = 0
+
+    def _sample_bytes(self) -> int:
+        """Bytes one recorded sample holds (from the last sample)."""
+        return sum(np.asarray(v[-1]).nbytes + _SAMPLE_OVERHEAD
+                   for v in self._records.values() if v)
 
     @property
     def results(self) -> dict:
@@ -302,7 +420,14 @@ class Simulation:
         return st
 
     def set_state(self, st: dict) -> None:
-        """Restore a :meth:`get_state` snapshot (copied, so the snapshot stays reusable)."""
+        """Restore a :meth:`get_state` snapshot (copied, so the snapshot stays reusable).
+
+        Checked first (:func:`rodfmu.snapshot_io.check_simulation_state`: known fields,
+        shapes for this N, finiteness, the packed parameters of this scene); a snapshot that
+        does not fit raises :class:`rodfmu.snapshot_io.StateError` and changes nothing.
+        """
+        from .snapshot_io import check_simulation_state
+        st = check_simulation_state(self, st)
         for k, v in st.items():
             if k == "par":
                 self._par[:] = v
@@ -311,6 +436,8 @@ class Simulation:
             else:
                 setattr(self, k, copy.deepcopy(v))
         self._kinematics_fresh = False
+        self._record_bytes = sum(np.asarray(r).nbytes + _SAMPLE_OVERHEAD
+                                 for rows in self._records.values() for r in rows)
 
     def save(self, path, xdmf: Optional[bool] = None) -> None:
         """Write results, final state and scene to HDF5 atomically (temp file + rename).
@@ -442,11 +569,15 @@ class Simulation:
         """Perturbation pulse at time ``t`` into ``out`` (N, 3); False (and zeros) when inactive."""
         p = self.scene.perturbation
         out[:] = 0.0
-        if p.amplitude == 0.0 or not 0.0 <= t <= p.duration:
+        if p.amplitude == 0.0:
             return False
-        shape = p.amplitude * np.sin(np.pi * self._s_mid / self.scene.rod.L)
-        out[:, 0 if p.plane == "in" else 1] = shape * np.sin(np.pi * t / p.duration) ** 2
-        return True
+        active = False
+        for k, (weight, start) in enumerate(zip(p.direction, (0.0, p.lag))):   # a1, a2
+            if weight != 0.0 and start <= t <= start + p.duration:
+                shape = p.amplitude * np.sin(np.pi * self._s_mid / self.scene.rod.L)
+                out[:, k] = weight * shape * np.sin(np.pi * (t - start) / p.duration) ** 2
+                active = True
+        return active
 
     def _update_kinematics(self):
         if not self._kinematics_fresh:
