@@ -60,6 +60,8 @@ FIELD_HELP = {
     "perturbation.amplitude": "peak of the kick amplitude·sin(πs/L)·sin²(πt/duration); 0 = none",
     "perturbation.plane": "in: along a1 (plane of a planar base state); out: along a2",
     "perturbation.duration": "length of the kick",
+    "perturbation.angle": "turns the kick about a3, from the plane's director toward the next",
+    "perturbation.lag": "delay of the kick's a2 component (a turning kick, e.g. to start a swirl)",
     "numerics.N": "number of cells",
     "numerics.dt": "time step",
     "numerics.rho_inf": "generalized-α high-frequency spectral radius (1: no numerical damping)",

@@ -170,10 +170,19 @@ class Loads:
 class Perturbation:
     """A small kick: the force density ``amplitude · sin(π s/L) · sin²(π t/duration)``
     along a1 ('in': in the plane of a planar base state) or a2 ('out'), for
-    0 ≤ t ≤ duration. amplitude [N/m], duration [s]; amplitude 0 = no kick."""
+    0 ≤ t ≤ duration. amplitude [N/m], duration [s]; amplitude 0 = no kick.
+
+    Any direction: ``angle`` [rad] turns the kick about the rod's axis a3, from the
+    plane's director toward the next one (a1 toward a2, a2 toward −a1); the kick's
+    components along a1 and a2 are then ``cos θ`` and ``sin θ`` of it (θ = angle, plus
+    π/2 for 'out'). ``lag`` [s] ≥ 0 delays the a2 component: its pulse acts for
+    lag ≤ t ≤ lag + duration, so the kick turns and can start a swirl (angle = π/4,
+    lag = duration: a kick along a1, then one along a2, each amplitude/√2)."""
     amplitude: float = 0.0
     plane: str = "in"
     duration: float = 0.5
+    angle: float = 0.0
+    lag: float = 0.0
 
     def __post_init__(self):
         object.__setattr__(self, "amplitude",
@@ -181,6 +190,16 @@ class Perturbation:
         _choice("perturbation.plane", self.plane, PLANES)
         object.__setattr__(self, "duration",
                            _positive("perturbation.duration", self.duration, "s"))
+        object.__setattr__(self, "angle", _number("perturbation.angle", self.angle, "rad"))
+        object.__setattr__(self, "lag", _non_negative("perturbation.lag", self.lag, "s"))
+
+    @property
+    def direction(self) -> tuple[float, float]:
+        """Weights (c1, c2) of the kick along a1 and a2 (exact for angle = 0)."""
+        if self.angle == 0.0:
+            return (1.0, 0.0) if self.plane == "in" else (0.0, 1.0)
+        theta = self.angle + (0.0 if self.plane == "in" else 0.5 * math.pi)
+        return (math.cos(theta), math.sin(theta))
 
 
 CONTROLLERS = ("constant", "pi")

@@ -5,6 +5,8 @@ One parametrized case per rejected input, built both through the dataclasses
 every range are checked too, so a range that is too tight fails as well.
 The defaults are checked against the reference paper's Table 1.
 """
+import math
+
 import pytest
 
 from rodfmu import End, Fluid, Loads, Numerics, Outputs, Perturbation, Rod, Scene
@@ -103,6 +105,10 @@ REJECTED = [
      ["outputs.follower_moment", "true or false"]),
     ("outputs.shape float", lambda: Outputs(shape=1.0), ["outputs.shape", "true or false"]),
     ("rotary_inertia int", lambda: Scene(rotary_inertia=1), ["rotary_inertia", "true or false"]),
+    ("perturbation.angle nan", lambda: Perturbation(angle=NAN),
+     ["perturbation.angle", "finite", "rad"]),
+    ("perturbation.lag negative", lambda: Perturbation(lag=-0.1),
+     ["perturbation.lag", ">= 0", "[s]"]),
     ("t_end negative", lambda: Scene(t_end=-1.0), ["t_end", ">= 0", "[s]"]),
     ("t_end nan", lambda: Scene(t_end=NAN), ["t_end", "finite"]),
     ("section of the wrong type", lambda: Scene(rod=Fluid()), ["rod", "Rod"]),
@@ -192,6 +198,14 @@ ACCEPTED = [
     ("driven end with motion", lambda: End("driven", motion=_motion),
      lambda s: s.motion is _motion),
     ("every 1", lambda: Outputs(every=1), lambda s: s.every == 1),
+    ("kick along a2 at angle 0 is exactly a2", lambda: Perturbation(plane="out"),
+     lambda s: s.direction == (0.0, 1.0)),
+    ("kick turned by 90 degrees from a1 is a2", lambda: Perturbation(angle=math.pi / 2),
+     lambda s: abs(s.direction[0]) < 1e-16 and s.direction[1] == 1.0),
+    ("kick turned by 90 degrees from a2 is -a1",
+     lambda: Perturbation(plane="out", angle=math.pi / 2),
+     lambda s: s.direction[0] == -1.0 and abs(s.direction[1]) < 1e-15),
+    ("lag 0", lambda: Perturbation(lag=0.0), lambda s: s.lag == 0.0),
 ]
 
 

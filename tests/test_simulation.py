@@ -72,3 +72,31 @@ def test_saved_file_follows_the_umask(tmp_path):
     finally:
         os.umask(old)
     assert (tmp_path / "r.h5").stat().st_mode & 0o777 == 0o644
+
+
+def test_a_kick_turned_about_the_axis_turns_the_response_of_a_straight_rod():
+    """A straight isotropic cantilever is symmetric about its axis: the response to a kick
+    turned by an angle is the response to the unturned kick, turned by that angle; a lagged
+    a2 component makes the kick turn, and the mid-span then circles the axis (ω3 ≠ 0)."""
+    import math
+
+    def mid_span(**kick):
+        scene = Scene.with_ends("CF", loads=Loads(P_tip=5.0), numerics=Numerics(N=8, dt=0.02),
+                                perturbation=Perturbation(amplitude=0.05, **kick), t_end=1.5)
+        res = Simulation(scene).run()
+        return res["r_mid"], res["omega3_mid"], res["W_applied"]
+
+    base, _, w_base = mid_span()
+    angle = 0.7
+    turned, w3, w_turned = mid_span(angle=angle)
+    c, s = math.cos(angle), math.sin(angle)
+    rotated = np.column_stack([c * base[:, 0] - s * base[:, 1], s * base[:, 0] + c * base[:, 1],
+                               base[:, 2]])
+    scale = np.abs(base).max()
+    assert np.abs(turned - rotated).max() < 1e-9 * scale
+    assert np.abs(w3).max() < 1e-9 and np.allclose(w_turned, w_base, rtol=1e-9, atol=1e-15)
+    off_line = lambda r: np.abs(r[:, 0] - r[:, 1]).max() / np.hypot(r[:, 0], r[:, 1]).max()
+    planar, _, _ = mid_span(angle=math.pi / 4)
+    swirl, w3, _ = mid_span(angle=math.pi / 4, lag=0.5)
+    assert off_line(planar) < 1e-9                       # stays on the line x = y
+    assert off_line(swirl) > 0.1 and np.abs(w3).max() > 1e-6    # 3D: it twists
