@@ -163,28 +163,28 @@ def parse_component(spec: str, res: Results) -> tuple[str, int | None]:
 def cell_curvature(quats: np.ndarray, ds: float) -> np.ndarray:
     """Body-frame curvature κ̄ (..., N, 3) of each cell from the frames at its two nodes.
 
-    The frame of node j+1 is that of node j turned by the rotation vector κ̄ ds, so
-    κ̄ = log(q_j* ⊗ q_{j+1}) / ds (the same relation the centerline was built with).
+    rodfmu relates the frames of a cell by the Cayley map of x = (ds/2) κ̄: the relative
+    rotation q_j* ⊗ q_{j+1} is ∝ (1, x), so κ̄ = (2/ds) · vector part / scalar part. (For
+    frames made with the exponential map the difference is a relative (ds|κ|)²/12.)
     """
     q0, q1 = quats[..., :-1, :], quats[..., 1:, :]
     w0, v0 = q0[..., :1], -q0[..., 1:]                 # conjugate of q_j
     w1, v1 = q1[..., :1], q1[..., 1:]
     w = w0 * w1 - np.sum(v0 * v1, axis=-1, keepdims=True)
     v = w0 * v1 + w1 * v0 + np.cross(v0, v1)
-    sign = np.where(w < 0.0, -1.0, 1.0)                # the shorter of the two rotations
-    w, v = w * sign, v * sign
-    nv = np.linalg.norm(v, axis=-1, keepdims=True)
-    angle = 2.0 * np.arctan2(nv, w)
-    scale = np.where(nv > 1e-15, angle / np.maximum(nv, 1e-300), 2.0)
-    return v * scale / ds
+    return 2.0 * v / (np.maximum(np.abs(w), 1e-12) * np.sign(w + (w == 0)) * ds)
 
 
 def _to_nodes(cells: np.ndarray) -> np.ndarray:
-    """Cell values (..., N, k) → node values (..., N+1, k): mean of the neighbours, ends copied."""
+    """Cell values (..., N, k) → node values (..., N+1, k): mean of the two neighbours, linear
+    extrapolation at the ends (both second order in ds)."""
     out = np.empty(cells.shape[:-2] + (cells.shape[-2] + 1,) + cells.shape[-1:])
     out[..., 1:-1, :] = 0.5 * (cells[..., 1:, :] + cells[..., :-1, :])
-    out[..., 0, :] = cells[..., 0, :]
-    out[..., -1, :] = cells[..., -1, :]
+    if cells.shape[-2] == 1:
+        out[..., 0, :] = out[..., -1, :] = cells[..., 0, :]
+        return out
+    out[..., 0, :] = 1.5 * cells[..., 0, :] - 0.5 * cells[..., 1, :]
+    out[..., -1, :] = 1.5 * cells[..., -1, :] - 0.5 * cells[..., -2, :]
     return out
 
 
