@@ -97,6 +97,9 @@ class RodFigure:
         for setter, c, hw in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), centre, half):
             setter(c - hw, c + hw)
         ax.set_box_aspect(tuple(2 * half))
+        from matplotlib.ticker import MaxNLocator
+        for axis, hw in zip((ax.xaxis, ax.yaxis, ax.zaxis), half):
+            axis.set_major_locator(MaxNLocator(nbins=5 if hw > 0.2 * span else 2))
         ax.set_xlabel("x [m]", labelpad=-6)
         ax.set_ylabel("y [m]", labelpad=-6)
         ax.set_zlabel("z [m]", labelpad=-6)
@@ -114,9 +117,9 @@ class RodFigure:
             self.rod.set_array(self._cells[self.indices[0] - lo])
             label, unit = FIELDS[field]
             box = grid[0].get_position(self.fig)
-            cax = self.fig.add_axes([0.89, box.y0 + 0.2 * box.height, 0.025, 0.6 * box.height])
+            cax = self.fig.add_axes([0.87, box.y0 + 0.2 * box.height, 0.025, 0.6 * box.height])
             cb = self.fig.colorbar(self.rod, cax=cax)
-            cb.set_label(f"{label} [{unit}]", fontsize=8)
+            cb.set_label(f"{label} [{unit}]", fontsize=8, labelpad=1)
             cb.ax.tick_params(labelsize=7)
         else:
             self.rod.set_color("tab:orange")
@@ -142,7 +145,7 @@ class RodFigure:
             y, label = res.series(name)
             pax.plot(t, y[lo:hi], lw=1.0, color=f"C{row}")
             pax.set_xlim(t[self.indices[0] - lo], t[self.indices[-1] - lo] + 1e-12)
-            pax.set_ylabel(_pretty(label), fontsize=8, labelpad=2)
+            pax.set_ylabel(_pretty(label), fontsize=7, labelpad=2)
             pax.tick_params(labelsize=7, pad=1)
             pax.grid(alpha=0.3)
             if row < len(self.panel) - 1:

@@ -1,0 +1,57 @@
+"""Movie: swirling of a bent and twisted clamped-clamped rod (the paper's swirling movie, Figs. 4-5).
+
+FF rod at slack 0.60 (past the secondary bifurcation at 0.595: a bent *and twisted* base state
+at N = 24), follower force F = 1 N/m switched on at t = 0, no kick, Morison drag. The shape
+turns steadily about the end-to-end axis e3 (0.239 rad/s at N = 24, docs/paper.md); the
+movie runs 10 times faster than real time. Coloured by the curvature |κ| (κ3 is nearly uniform along the rod); below: the twisting
+energy E_T, ω3 at mid-span and the axial follower moment M3 that drives the swirl.
+
+    .venv/bin/python examples/paper/movie_swirl.py            # N = 24, 150 s shown in 15 s
+    .venv/bin/python examples/paper/movie_swirl.py --stills   # + README frames
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import movie_common as mc  # noqa: E402
+from common import Fluid, Loads, Outputs, Simulation, azimuth, base_scene  # noqa: E402
+
+F = 1.0
+SPEED = 10.0                 # simulated seconds per second of movie
+
+
+def main(argv=None):
+    args = mc.parse(__doc__, argv, dt=0.02)
+    clock = mc.Clock()
+    slack = 0.62 if args.N <= 16 else 0.60    # at N = 16 the state at 0.60 is still planar
+    t_end = 30.0 if args.quick else 150.0
+    scene, state, rates = base_scene(
+        "FF", slack, N=args.N, dt=args.dt, fluid=Fluid(drag="morison"), loads=Loads(F=F),
+        outputs=Outputs(shape=True, follower_moment=True, every=max(1, round(0.1 / args.dt))),
+        t_end=t_end)
+    clock.mark("base state")
+    sim = Simulation(scene, state=state, rates=rates)
+    sim.run()
+    args.out.mkdir(parents=True, exist_ok=True)
+    h5 = args.out / "swirl.h5"
+    sim.save(h5)
+    res = sim.results
+    phi = azimuth(res["r_mid"])
+    late = res["t"] >= 20.0
+    rate = np.polyfit(res["t"][late], phi[late], 1)[0] if late.sum() > 2 else float("nan")
+    print(f"FF slack {slack}, F = {F} N/m, N = {args.N}, dt = {args.dt} s: E_T(0) = "
+          f"{res['E_twist'][0]:.3f} J; the mid-span turns about e3 at {rate:+.4f} rad/s "
+          f"(t >= 20 s), {abs(phi[-1] - phi[0]) / (2 * np.pi):.2f} turns in {t_end:g} s")
+    clock.mark(f"simulation ({sim.n_steps} steps) and save")
+    mc.movie(h5, "swirl", args, clock, still_times=(0.0, 10.0, 20.0) if args.quick else (20.0, 35.0, 50.0),
+             field="curvature", panel=["E_twist", "omega3_mid", "Mf.z"], speed=SPEED,
+             title=f"FF, slack {slack}, F = {F:g} N/m, ×{SPEED:g}", elev=25.0)
+    clock.total()
+
+
+if __name__ == "__main__":
+    main()
