@@ -107,12 +107,14 @@ def base_state(ends: str, slack: float, rod: Rod = Rod(), N: int = 64,
     slack : float in (0, 0.7]
     rod : Rod
     N : cells
-    cache : folder for the HDF5 cache, 'default' (``$RODFMU_CACHE`` or
-        ``~/.cache/rodfmu``), or None for no cache.
+    cache : folder for the HDF5 cache, 'default' (``rodfmu.io.cache_root()/base_states``:
+        ``$RODFMU_CACHE_DIR``, else XDG or ``~/.cache/rodfmu``), or None for no cache.
     """
     _choice("ends", ends, ("FF", "PF"))
-    slack = _in_range("slack", slack, 1e-4, 0.7)
+    from .scene import check_slack
+    slack = check_slack(slack)                      # the one rule (CLI, sweeps, FMU)
     Numerics(N=N)                                   # validates N
+    _check_dense_budget(N)
     folder = _cache_folder(cache)
     key = _cache_key(ends, slack, rod, N)
     if folder is not None:
@@ -126,6 +128,21 @@ def base_state(ends: str, slack: float, rod: Rod = Rod(), N: int = 64,
         except OSError as err:      # a read-only or full cache must not cost the result
             warnings.warn(f"base state not cached in {folder}: {err}", RuntimeWarning)
     return result
+
+
+MAX_DENSE_BYTES = 2 ** 31      # memory budget of the dense stability analysis
+
+
+def _check_dense_budget(N: int) -> None:
+    """Refuse up front an N whose dense eigenproblem (12(N+1))² would not fit the budget."""
+    rows = lay.NVAR * (N + 1)
+    need = 4 * 8 * rows ** 2        # A, B, ggev's copies and eigenvectors, 8 bytes each
+    if need > MAX_DENSE_BYTES:
+        n_max = int(math.sqrt(MAX_DENSE_BYTES / 32)) // lay.NVAR - 1
+        raise ValueError(f"N = {N}: the stability analysis of a base state uses dense "
+                         f"matrices of 12(N+1) = {rows} rows, about {need / 2 ** 30:.3g} GiB, "
+                         f"more than the budget of {MAX_DENSE_BYTES / 2 ** 30:.3g} GiB "
+                         f"(rodfmu.base_state.MAX_DENSE_BYTES): use N <= {n_max}")
 
 
 def planar_equilibrium(ends: str, slack: float, rod: Rod = Rod(), N: int = 64):
@@ -375,11 +392,15 @@ def _finish(ends, slack, rod, N, y, branch, stab, residual):
 
 
 # --- cache -------------------------------------------------------------------------------------
+CACHE_FORMAT = "rodfmu-base-state/2"   # the checksum covers every dataset and the metadata
+
+
 def _cache_folder(cache):
     if cache is None:
         return None
     if cache == "default":
-        cache = os.environ.get("RODFMU_CACHE") or Path.home() / ".cache" / "rodfmu"
+        from .io import cache_root     # the one cache folder of the API, the CLI and the FMU
+        cache = cache_root()
     return Path(cache) / "base_states"
 
 
@@ -389,43 +410,75 @@ def _cache_key(ends, slack, rod, N):
     return hashlib.sha256(ident.encode()).hexdigest()[:32]
 
 
-def _checksum(arr):
-    return hashlib.sha256(np.ascontiguousarray(arr).tobytes()).hexdigest()
+def _checksum(key: str, meta: str, arrays: dict) -> str:
+    """SHA-256 over the key, the metadata JSON and every array served (name, shape, bytes)."""
+    digest = hashlib.sha256(f"{CACHE_FORMAT}\0{key}\0{meta}\0".encode())
+    for name in sorted(arrays):
+        arr = np.ascontiguousarray(arrays[name], dtype="<f8")
+        digest.update(f"{name}\0{arr.shape}\0".encode() + arr.tobytes())
+    return digest.hexdigest()
+
+
+def _served_arrays(bs: BaseState) -> dict:
+    return {"state": bs.state, "centerline": bs.centerline,
+            **{f"end_loads/{k}": v for k, v in bs.end_loads.items()}}
 
 
 def _write_cache(path, key, bs: BaseState):
-    meta = {"ends": bs.ends, "slack": bs.slack, "rod": asdict(bs.rod), "N": bs.N,
-            "branch": bs.branch, "stability": bs.stability, "residual": bs.residual,
-            "energies": bs.energies}
+    meta = json.dumps({"ends": bs.ends, "slack": bs.slack, "rod": asdict(bs.rod), "N": bs.N,
+                       "branch": bs.branch, "stability": bs.stability, "residual": bs.residual,
+                       "energies": bs.energies})
+    arrays = _served_arrays(bs)
     with atomic_h5(path) as fh:
-        fh.create_dataset("state", data=bs.state)
-        fh.create_dataset("centerline", data=bs.centerline)
-        for k, v in bs.end_loads.items():
-            fh.create_dataset(f"end_loads/{k}", data=v)
+        for name, value in arrays.items():
+            fh.create_dataset(name, data=np.asarray(value, dtype="<f8"))
+        fh.attrs["format"] = CACHE_FORMAT
         fh.attrs["key"] = key
-        fh.attrs["meta"] = json.dumps(meta)
-        fh.attrs["checksum"] = _checksum(bs.state)
+        fh.attrs["meta"] = meta
+        fh.attrs["checksum"] = _checksum(key, meta, arrays)
+
+
+_LOAD_NAMES = ("F0", "M0", "FL", "ML")
 
 
 def _read_cache(path, key, ends, slack, rod, N):
-    """The cached base state, or None if absent, corrupt or not for these parameters."""
+    """The cached base state, or None if absent, damaged, of another structure or not for
+    these parameters (then it is built again and the file replaced). Everything served is
+    covered by the checksum."""
     if not path.exists():
         return None
     import h5py
     try:
         with h5py.File(path, "r") as fh:
-            if fh.attrs["key"] != key:
-                return None
-            state = fh["state"][()]
-            if _checksum(state) != fh.attrs["checksum"] or state.shape != (N + 1, lay.NVAR):
-                return None
-            meta = json.loads(fh.attrs["meta"])
-            loads = {k: fh[f"end_loads/{k}"][()] for k in ("F0", "M0", "FL", "ML")}
-            centerline = fh["centerline"][()]
-    except (OSError, KeyError, ValueError):
+            if fh.attrs.get("format") != CACHE_FORMAT or fh.attrs.get("key") != key:
+                raise ValueError("another format or key")
+            meta_text = fh.attrs["meta"]
+            meta_text = meta_text.decode() if isinstance(meta_text, bytes) else str(meta_text)
+            arrays = {"state": fh["state"][()], "centerline": fh["centerline"][()],
+                      **{f"end_loads/{k}": fh[f"end_loads/{k}"][()] for k in _LOAD_NAMES}}
+            if set(fh.keys()) != {"state", "centerline", "end_loads"} \
+                    or set(fh["end_loads"].keys()) != set(_LOAD_NAMES):
+                raise ValueError("unexpected datasets")
+            checksum = fh.attrs["checksum"]
+        shapes = {"state": (N + 1, lay.NVAR), "centerline": (N + 1, 3),
+                  **{f"end_loads/{k}": (3,) for k in _LOAD_NAMES}}
+        for name, shape in shapes.items():
+            arr = arrays[name]
+            if arr.shape != shape or arr.dtype != np.float64 or not np.all(np.isfinite(arr)):
+                raise ValueError(f"{name}: shape {arr.shape}, dtype {arr.dtype}")
+        if _checksum(key, meta_text, arrays) != checksum:
+            raise ValueError("checksum mismatch")
+        meta = json.loads(meta_text)
+        if meta["ends"] != ends or meta["slack"] != slack or meta["N"] != N \
+                or meta["rod"] != asdict(rod):
+            return None
+        result = BaseState(ends=ends, slack=slack, rod=rod, N=N, state=arrays["state"],
+                           centerline=arrays["centerline"],
+                           end_loads={k: arrays[f"end_loads/{k}"] for k in _LOAD_NAMES},
+                           branch=str(meta["branch"]), stability=dict(meta["stability"]),
+                           residual=float(meta["residual"]), energies=dict(meta["energies"]))
+    except Exception as err:            # any damage or structure: rebuild, say so once
+        warnings.warn(f"base-state cache file {path} is not usable ({type(err).__name__}: "
+                      f"{err}); building the base state again", RuntimeWarning)
         return None
-    if meta["ends"] != ends or meta["slack"] != slack or meta["N"] != N or meta["rod"] != asdict(rod):
-        return None
-    return BaseState(ends=ends, slack=slack, rod=rod, N=N, state=state, centerline=centerline,
-                     end_loads=loads, branch=meta["branch"], stability=meta["stability"],
-                     residual=meta["residual"], energies=meta["energies"])
+    return result

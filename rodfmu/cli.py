@@ -19,11 +19,14 @@ read from the dataclasses and their validators so that it cannot drift;
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
 import math
 import re
+import signal
 import sys
+import threading
 import time
 from dataclasses import MISSING, dataclass, fields
 from pathlib import Path
@@ -32,7 +35,8 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from . import Rod, Scene, Simulation, SolverError, __version__
-from .scene import END_CODES
+from .simulation import Interrupted
+from .scene import END_CODES, SLACK_RANGE, check_slack, taut_without_state
 
 # Fields of the dataclasses that TOML cannot express (callables).
 PYTHON_ONLY = ("start.motion", "end.motion")
@@ -111,9 +115,19 @@ def read_toml(path) -> dict:
         import tomli as tomllib
     try:
         with open(path, "rb") as fh:
-            return tomllib.load(fh)
+            raw = fh.read()
     except OSError as exc:
         raise CliError(f"cannot read {path}: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise CliError(f"{path}: not a text file in UTF-8 (byte {exc.start}: "
+                       f"{raw[exc.start:exc.start + 1]!r}); TOML files are UTF-8") from None
+    if not text.strip() or all(not line.strip() or line.lstrip().startswith("#")
+                               for line in text.splitlines()):
+        raise CliError(f"{path}: the file is empty (no keys); see `rodfmu schema` for the keys")
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise CliError(f"{path}: invalid TOML: {exc}") from None
 
@@ -129,6 +143,10 @@ def load_scene_file(path) -> tuple[Scene, Optional[float]]:
         raise CliError(f"{path}: {exc}") from None
     if slack is not None:
         _base_state_ends(scene, path)
+    else:
+        taut = taut_without_state(scene)     # the rule Simulation applies: validate == run
+        if taut:
+            raise CliError(f"{path}: {taut}; add [base_state] slack = 0.3 (for example)")
     return scene, slack
 
 
@@ -139,17 +157,17 @@ def _base_state_slack(table: Any, path) -> float:
         if key != "slack":
             raise CliError(f"{path}: unknown key base_state.{key}; allowed: slack")
     if "slack" not in table:
-        raise CliError(f"{path}: base_state.slack is missing (a number in (0, 1), 1 - L_ee/L)")
+        raise CliError(f"{path}: base_state.slack is missing (a number in "
+                       f"[{SLACK_RANGE[0]}, {SLACK_RANGE[1]}], 1 - L_ee/L)")
     return _checked_slack(table["slack"], f"{path}: base_state.slack")
 
 
 def _checked_slack(value: Any, name: str) -> float:
-    # (0, 1) is what geometry allows; base_state() may accept less and says so itself.
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if not (ok and math.isfinite(value) and 0.0 < value < 1.0):
-        raise CliError(f"{name} must be a number in (0, 1) [1] (slack = 1 - L_ee/L), "
-                       f"got {value!r}")
-    return float(value)
+    # the one rule of rodfmu.scene.check_slack (base_state() applies the same)
+    try:
+        return check_slack(value, name)
+    except ValueError as exc:
+        raise CliError(f"{exc} (slack = 1 - L_ee/L)") from None
 
 
 def _base_state_ends(scene: Scene, path) -> str:
@@ -260,8 +278,8 @@ def scene_schema() -> list[SchemaRow]:
             unit, allowed = _probe(key, lambda v, c=cls, n=g.name: c(**{n: v}))
             value = _toml_value(getattr(getattr(default, section), g.name))
             rows.append(SchemaRow(key, value, unit, allowed, FIELD_HELP[key]))
-    rows.append(SchemaRow("base_state.slack", "(none: straight rod)", "1", "(0, 1)",
-                          FIELD_HELP["base_state.slack"]))
+    rows.append(SchemaRow("base_state.slack", "(none: straight rod)", "1",
+                          f"[{SLACK_RANGE[0]}, {SLACK_RANGE[1]}]", FIELD_HELP["base_state.slack"]))
     return rows
 
 
@@ -306,6 +324,8 @@ def cmd_run(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise CliError(f"--t-end: {exc}") from None
     output = Path(args.output) if args.output else Path(Path(args.scene).stem + ".h5")
+    _checked_output(output)              # before the run, not after it
+    _checked_budget(scene, args.scene)
     state = rates = None
     if slack is not None:
         base = compute_base_state(_base_state_ends(scene, args.scene), slack, scene.rod,
@@ -316,9 +336,16 @@ def cmd_run(args: argparse.Namespace) -> int:
     sim = Simulation(scene, state=state, rates=rates)
     start = time.perf_counter()
     try:
-        sim.run(progress=not args.quiet)
+        with _stop_on_signals(sim) as received:
+            sim.run(progress=not args.quiet)
+    except Interrupted:
+        name = received[0] if received else "a stop request"
+        _save_partial(sim, output, f"{name} at t = {sim.t:.9g} s")
+        print(f"rodfmu: interrupted by {name}: results up to t = {sim.t:.6g} s (of t_end = "
+              f"{scene.t_end:g} s) saved to {output}", file=sys.stderr)
+        return 128 + _SIGNALS.get(name, signal.SIGINT)
     except SolverError as exc:
-        sim.save(output)   # keep everything up to the failure
+        _save_partial(sim, output)   # keep everything up to the failure
         print(f"rodfmu: error: {_one_line(exc)} (results up to t = {sim.t:.6g} s saved to "
               f"{output})", file=sys.stderr)
         return 1
@@ -326,6 +353,55 @@ def cmd_run(args: argparse.Namespace) -> int:
     sim.save(output)
     print(summary_table(sim, wall, output))
     return 0
+
+
+_SIGNALS = {"SIGINT": signal.SIGINT, "SIGTERM": signal.SIGTERM}
+
+
+@contextlib.contextmanager
+def _stop_on_signals(sim):
+    """SIGINT and SIGTERM ask ``sim`` to stop at the next step boundary (a second SIGINT
+    interrupts at once); yields the list of the signal names received."""
+    received: list = []
+
+    def handler(signum, frame):
+        name = signal.Signals(signum).name
+        if received and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        received.append(name)
+        sim.request_stop()
+
+    if threading.current_thread() is not threading.main_thread():
+        yield received
+        return
+    old = {s: signal.signal(s, handler) for s in _SIGNALS.values()}
+    try:
+        yield received
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _save_partial(sim, output, interrupted: str = "") -> None:
+    from .io import save_simulation
+    save_simulation(sim, output, interrupted=interrupted)
+
+
+def _checked_output(output: Path) -> None:
+    from .io import check_output_path
+    try:
+        check_output_path(output)
+    except ValueError as exc:
+        raise CliError(str(exc)) from None
+
+
+def _checked_budget(scene: Scene, where) -> None:
+    """The work, step and recording budget of a run to t_end (the rule Simulation.run applies)."""
+    from .simulation import BudgetError, work_estimate
+    try:
+        work_estimate(scene, 0.0, scene.t_end)
+    except BudgetError as exc:
+        raise CliError(f"{where}: t_end = {scene.t_end:g} s: {exc}") from None
 
 
 def summary_table(sim: Simulation, wall: float, output) -> str:
@@ -348,6 +424,7 @@ def summary_table(sim: Simulation, wall: float, output) -> str:
 def cmd_validate(args: argparse.Namespace) -> int:
     """Parse a scene file; print it complete (defaults filled in), or the error."""
     scene, slack = load_scene_file(args.scene)
+    _checked_budget(scene, args.scene)
     print(f"# {args.scene}: valid scene")
     print(scene_toml(scene, slack), end="")
     return 0
@@ -401,15 +478,31 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     if not Path(args.sweep).is_file():
         raise CliError(f"cannot read {args.sweep}: no such file")
     module = _lazy_module("rodfmu.sweep", "a sweep")
+    options = {"out": args.out, "n_workers": args.workers, "retry_failed": args.retry_failed,
+               "timeout": args.timeout, "progress": not args.no_progress}
+    defaults = {"out": None, "n_workers": None, "retry_failed": False, "timeout": None,
+                "progress": True}
     try:
-        result = module.run_sweep_file(args.sweep, scheduler=args.scheduler)
+        result = module.run_sweep_file(args.sweep, scheduler=args.scheduler,
+                                       **{k: v for k, v in options.items() if v != defaults[k]})
     except ValueError as exc:
         raise CliError(f"{args.sweep}: {exc}") from None
+    # the counts of the file, not of this run: a resumed sweep that computed nothing still
+    # reports the points that failed before, or are missing
+    failed_in_file = getattr(result, "failed_in_file", result.failed)
+    missing = getattr(result, "missing", [])
     print(f"sweep results: {result.path} ({result.n_points} points: {len(result.computed)} "
-          f"computed, {result.skipped} already done, {len(result.failed)} failed)")
-    for index, error in result.failed:
+          f"computed now, {result.skipped} already done; in the file: "
+          f"{result.n_points - len(failed_in_file) - len(missing)} ok, "
+          f"{len(failed_in_file)} failed, {len(missing)} missing)")
+    for index, error in failed_in_file:
         print(f"  point {index} failed: {error}", file=sys.stderr)
-    return 1 if result.failed else 0
+    for index, why in missing:
+        print(f"  point {index} not computed ({why}): run the sweep again to compute it",
+              file=sys.stderr)
+    if failed_in_file:
+        print("  `rodfmu sweep --retry-failed` computes the failed points again", file=sys.stderr)
+    return 1 if failed_in_file or missing else 0
 
 
 def cmd_schema(args: argparse.Namespace) -> int:
@@ -462,9 +555,19 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = _subparser(sub, "sweep", cmd_sweep, "run a parameter sweep file (rodfmu.sweep)",
                    "  rodfmu sweep sweep.toml                            local processes\n"
-                   "  rodfmu sweep sweep.toml --scheduler tcp://10.0.0.5:8786\n")
+                   "  rodfmu sweep sweep.toml --scheduler tcp://10.0.0.5:8786\n"
+                   "  rodfmu sweep sweep.toml --retry-failed --timeout 600\n")
     p.add_argument("sweep", help="sweep file (TOML)")
-    p.add_argument("--scheduler", help="address of a dask distributed scheduler")
+    p.add_argument("--scheduler", help="address of a running dask scheduler (tcp://host:port); "
+                   "default: a local cluster")
+    p.add_argument("--workers", type=int, help="workers of the local cluster (default 2)")
+    p.add_argument("--out", help="HDF5 file (default: [output].path of the sweep file)")
+    p.add_argument("--retry-failed", action="store_true",
+                   help="compute the points recorded as failed again")
+    p.add_argument("--timeout", type=float,
+                   help="wall-clock limit of one point [s]; a point over it is recorded as "
+                   "failed (default: none; the step budget still bounds every point)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
     from .viz.commands import add_subcommands as add_viz_subcommands   # animate, plot, export-xdmf
     add_viz_subcommands(sub, _subparser)

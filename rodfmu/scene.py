@@ -73,6 +73,55 @@ def _flag(name: str, value: Any) -> bool:
     return value
 
 
+SLACK_RANGE = (1e-4, 0.7)      # slack = 1 - L_ee/L of a base state (FF, PF)
+
+
+def check_slack(value: Any, name: str = "slack") -> float:
+    """The one rule for the slack of a base state (rodfmu.base_state, the CLI, sweeps, FMU)."""
+    return _in_range(name, value, *SLACK_RANGE)
+
+
+HELD_ENDS = ("clamped", "pinned", "driven")
+
+
+def taut_without_state(scene) -> Optional[str]:
+    """Why ``scene`` cannot start from the straight rod (None if it can): between two held
+    ends a straight inextensible rod is taut, its tension indeterminate. The rule of
+    :class:`rodfmu.Simulation` (no initial state) and of ``rodfmu validate``/``run``."""
+    if scene.start.kind in HELD_ENDS and scene.end.kind in HELD_ENDS:
+        return (f"a straight inextensible rod between a {scene.start.kind} and a "
+                f"{scene.end.kind} end is taut (its tension is indeterminate and the Jacobian "
+                "singular): start from a base state")
+    return None
+
+
+# Magnitudes a rod field may have, and the dimensionless groups it may form: outside them the
+# characteristic scales (time √(mL⁴/EI), force EI/L², ...) overflow or lose every digit, and
+# the solver would fail with a message naming the wrong thing.
+ROD_MAGNITUDE = (1e-30, 1e30)
+ROD_GROUPS = {"A": (1e-6, 1e6), "d/L": (1e-9, 1.0), "time scale": (1e-9, 1e9)}
+
+
+def _checked_rod_scales(rod) -> None:
+    units = {"EI": "N m^2", "A": "1", "m": "kg/m", "L": "m", "d": "m"}
+    lo, hi = ROD_MAGNITUDE
+    for name, unit in units.items():
+        value = getattr(rod, name)
+        if not lo <= value <= hi:
+            raise ValueError(f"rod.{name} must be in [{lo:g}, {hi:g}] [{unit}], got {value!r}: "
+                             "outside, the rod's characteristic scales overflow")
+    checks = (("A", rod.A, "rod.A = GJ/EI", "torsion and bending stiffness differ by more than "
+               "the solver's precision can carry"),
+              ("d/L", rod.d / rod.L, "rod.d / rod.L", "a Kirchhoff rod is slender (d < L)"),
+              ("time scale", math.sqrt(rod.m / rod.EI) * rod.L ** 2,
+               "the bending time scale sqrt(rod.m rod.L^4 / rod.EI) [s]",
+               "set rod.EI, rod.m and rod.L to physical values"))
+    for key, value, what, why in checks:
+        a, b = ROD_GROUPS[key]
+        if not a <= value <= b:
+            raise ValueError(f"{what} must be in [{a:g}, {b:g}], got {value:.3g}: {why}")
+
+
 # --- the sections -----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Rod:
@@ -90,6 +139,7 @@ class Rod:
     def __post_init__(self):
         for name, unit in (("EI", "N m^2"), ("A", "1"), ("m", "kg/m"), ("L", "m"), ("d", "m")):
             object.__setattr__(self, name, _positive(f"rod.{name}", getattr(self, name), unit))
+        _checked_rod_scales(self)
 
     @property
     def GJ(self) -> float:

@@ -43,7 +43,6 @@ unreadable); the sidecar folder is removed once every point of the sweep is in t
 """
 from __future__ import annotations
 
-import argparse
 import copy
 import hashlib
 import itertools
@@ -77,13 +76,31 @@ _QUANTITY = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
 
 @dataclass(frozen=True)
 class SweepReport:
-    """What :func:`run_sweep` did: the file, the number of grid points, the keys computed in
-    this run, the number already in the file (skipped), and the failures as (index, error)."""
+    """What :func:`run_sweep` did and what the file holds.
+
+    ``computed``: keys computed in this run; ``skipped``: points already in the file;
+    ``failed``: (index, error) of the points that failed in this run; ``lost``: (index,
+    reason) of points the infrastructure lost in this run (a worker or the scheduler died,
+    a future was cancelled): they are not results and are not written, a resume computes
+    them. ``failed_in_file`` and ``missing`` are the file's counts after the run: every
+    point recorded as failed (this run or before), every point not in the file."""
     path: Path
     n_points: int
     computed: list = field(default_factory=list)
     skipped: int = 0
     failed: list = field(default_factory=list)
+    lost: list = field(default_factory=list)
+    failed_in_file: list = field(default_factory=list)
+    missing: list = field(default_factory=list)
+
+    @property
+    def complete(self) -> bool:
+        """True if every point is in the file and none failed."""
+        return not self.failed_in_file and not self.missing
+
+
+class SchedulerUnreachable(ValueError):
+    """The dask scheduler given cannot be reached (refused, no route, timed out)."""
 
 
 # --- the spec -----------------------------------------------------------------------------
@@ -208,8 +225,12 @@ def _assign(scene: dict, base: dict, name: str, value) -> None:
 
 
 # --- one point, on a worker ---------------------------------------------------------------
-def run_point(point: Mapping[str, Any]) -> dict:
+def run_point(point: Mapping[str, Any], timeout: Optional[float] = None) -> dict:
     """Simulate one grid point and summarise it; never raises (a failure is a record).
+
+    ``timeout`` [s]: wall-clock limit of the time stepping; past it the point stops at a
+    step boundary and is recorded as failed ("Timeout: ..."). The step budget of
+    :meth:`rodfmu.Simulation.advance_to` bounds every point in any case.
 
     Returns ``{"attrs": {...}, "datasets": {path: array}, "groups": {path: {attr: value}}}``,
     paths relative to the point's group.
@@ -222,7 +243,7 @@ def run_point(point: Mapping[str, Any]) -> dict:
         from .simulation import Simulation
         scene = Scene.from_dict(point["scene"])
         sim = Simulation(scene, state=initial_state(scene, point["base_state"]))
-        sim.run()
+        _run_with_timeout(sim, timeout)
         attrs.update(t_final=sim.t, n_steps=sim.n_steps, n_newton=sim.n_newton,
                      n_rejected=sim.n_rejected)
         _summarise(sim, point["output"], rec)
@@ -234,14 +255,33 @@ def run_point(point: Mapping[str, Any]) -> dict:
     return rec
 
 
+def _run_with_timeout(sim, timeout: Optional[float]) -> None:
+    from .simulation import Interrupted
+    if timeout is None:
+        sim.run()
+        return
+    import threading
+    timer = threading.Timer(timeout, sim.request_stop)
+    timer.daemon = True
+    timer.start()
+    try:
+        sim.run()
+    except Interrupted:
+        raise TimeoutError(f"the point ran longer than its timeout of {timeout:g} s and was "
+                           f"stopped at t = {sim.t:.6g} s of t_end = {sim.scene.t_end:g} s"
+                           ) from None
+    finally:
+        timer.cancel()
+
+
 def initial_state(scene, base: Mapping[str, Any]) -> Optional[np.ndarray]:
     """Initial state of a point: None (straight rod at rest) for slack 0, else the base state
     of :func:`rodfmu.base_state.base_state` for the scene's ends, rod and N."""
     slack = base.get("slack", 0.0) if base else 0.0
-    if isinstance(slack, bool) or not isinstance(slack, (int, float)) or not 0.0 <= slack < 1.0:
-        raise ValueError(f"base_state.slack must be a number in [0, 1), got {slack!r}")
-    if slack == 0.0:
+    if slack == 0.0 and not isinstance(slack, bool):
         return None
+    from .scene import check_slack
+    slack = check_slack(slack, "base_state.slack")     # the one rule (CLI, API, FMU)
     code = {("clamped", "clamped"): "FF", ("clamped", "pinned"): "PF"}.get(
         (scene.start.kind, scene.end.kind))
     if code is None:
@@ -377,13 +417,38 @@ def _complete_points(out: Path) -> dict:
             if "points" not in fh:
                 return {}
             return {k: str(g.attrs.get("status", "")) for k, g in fh["points"].items()
-                    if g.attrs.get("complete", False)}
+                    if g.attrs.get("complete", False) and not _infrastructure_record(g.attrs)}
     except OSError as exc:
         aside = out.with_name(f"{out.name}.unreadable-{int(time.time())}")
         os.replace(out, aside)
         logging.getLogger(__name__).warning("sweep file %s was unreadable (%s); moved to %s and "
                                             "rebuilt from %s", out, exc, aside, _parts_dir(out))
         return {}
+
+
+def _infrastructure_record(attrs) -> bool:
+    """A failure record without a worker traceback: an older rodfmu wrote a lost future
+    (scheduler or worker died: "NoneType: None", KilledWorker) as a point failure. Such a
+    record is not a result; the point is computed again."""
+    return str(attrs.get("status", "")) != "ok" and "traceback" not in attrs
+
+
+def _file_counts(out: Path, points) -> tuple[list, list]:
+    """(failed, missing) of the file: (index, error) of the points recorded as failed,
+    (index, reason) of the points not in it."""
+    done = _complete_points(out)
+    failed, missing = [], []
+    errors = {}
+    if out.exists():
+        with h5py.File(out, "r") as fh:
+            grp = fh.get("points", {})
+            errors = {k: str(grp[k].attrs.get("error", "")) for k in done if done[k] != "ok"}
+    for p in points:
+        if p["key"] not in done:
+            missing.append((p["index"], "not computed yet"))
+        elif done[p["key"]] != "ok":
+            failed.append((p["index"], errors.get(p["key"], "")))
+    return failed, missing
 
 
 def _recover(out: Path, root_attrs: Mapping[str, Any]) -> dict:
@@ -415,7 +480,7 @@ def _run_counter(out: Path) -> int:
 # --- the client ---------------------------------------------------------------------------
 def run_sweep(spec: Mapping[str, Any], out_path, scheduler: Optional[str] = None, *,
               n_workers: int = N_WORKERS, processes: bool = True, progress: bool = True,
-              retry_failed: bool = False,
+              retry_failed: bool = False, timeout: Optional[float] = None,
               on_point: Optional[Callable[[dict], None]] = None) -> SweepReport:
     """Run every grid point of ``spec`` not yet in ``out_path``; write each as it finishes.
 
@@ -428,10 +493,13 @@ def run_sweep(spec: Mapping[str, Any], out_path, scheduler: Optional[str] = None
     scheduler : str, optional
         Address of a running dask scheduler ("tcp://host:port"); default: a LocalCluster of
         ``n_workers`` single-threaded workers (processes, or threads with processes=False).
+        An address that cannot be reached raises :class:`SchedulerUnreachable` at once.
     progress : bool
         Show a tqdm progress bar (points done / total).
     retry_failed : bool
         Recompute points recorded as failed (default: a failure is a result and is kept).
+    timeout : float, optional
+        Wall-clock limit of one point [s] (recorded as failed past it).
     on_point : callable, optional
         Called in the client after each point is written, with the point's attributes
         (index, key, status, error, ...). An exception it raises stops the sweep (the
@@ -439,9 +507,13 @@ def run_sweep(spec: Mapping[str, Any], out_path, scheduler: Optional[str] = None
 
     Returns
     -------
-    SweepReport
+    SweepReport (points lost by the infrastructure are in ``lost`` and not in the file;
+    ``failed_in_file``/``missing`` count the whole file)
     """
     points = expand_grid(spec)
+    if timeout is not None and not (isinstance(timeout, (int, float)) and timeout > 0
+                                    and math.isfinite(timeout)):
+        raise ValueError(f"timeout must be a number of seconds > 0, got {timeout!r}")
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     root = {"format": FORMAT, "sweep": json.dumps(spec, sort_keys=True, default=str)}
@@ -451,48 +523,109 @@ def run_sweep(spec: Mapping[str, Any], out_path, scheduler: Optional[str] = None
             or (retry_failed and done[p["key"]] != "ok")]
     report = SweepReport(path=out, n_points=len(points), skipped=len(points) - len(todo))
     if todo:
-        _compute(todo, out, root, report, scheduler, n_workers, processes, progress, on_point)
-    if all(p["key"] in _complete_points(out) for p in points):
+        _compute(todo, out, root, report, scheduler, n_workers, processes, progress, on_point,
+                 timeout)
+    failed, missing = _file_counts(out, points)
+    report.failed_in_file.extend(failed)
+    report.missing.extend((i, why) for i, why in missing)
+    lost = dict(report.lost)
+    report.missing[:] = [(i, lost.get(i, why)) for i, why in report.missing]
+    if not missing:
         shutil.rmtree(_parts_dir(out), ignore_errors=True)
     return report
 
 
-def _compute(todo, out, root, report, scheduler, n_workers, processes, progress, on_point):
+def _compute(todo, out, root, report, scheduler, n_workers, processes, progress, on_point,
+             timeout=None):
     from distributed import as_completed
     from tqdm import tqdm
-    with _client(scheduler, n_workers, processes) as client:
-        futures = {client.submit(run_point, p, pure=False,
+    with _quiet_reconnects(), _client(scheduler, n_workers, processes) as client:
+        futures = {client.submit(run_point, p, timeout, pure=False,
                                  key=f"rodfmu-point-{p['index']}-{uuid.uuid4().hex[:8]}"): p
                    for p in todo}
         bar = tqdm(total=report.n_points, initial=report.skipped, unit="point", desc="sweep",
                    disable=not progress)
+        seen = set()
         try:
-            for fut in as_completed(futures):
-                rec = _record_of(fut, futures[fut])
-                rec["attrs"]["run"] = root["runs"]
-                _write_point(out, rec, root)
-                report.computed.append(rec["attrs"]["key"])
-                if rec["attrs"]["status"] != "ok":
-                    report.failed.append((rec["attrs"]["index"], rec["attrs"]["error"]))
-                bar.update(1)
-                bar.set_postfix(failed=len(report.failed), refresh=False)
-                if on_point is not None:
-                    on_point(dict(rec["attrs"]))
+            try:
+                for fut in as_completed(futures):
+                    seen.add(fut.key)
+                    rec = _record_of(fut, futures[fut])
+                    if rec is None:            # lost by the infrastructure: not a result
+                        report.lost.append((futures[fut]["index"], _lost_reason(fut)))
+                        continue
+                    rec["attrs"]["run"] = root["runs"]
+                    _write_point(out, rec, root)
+                    report.computed.append(rec["attrs"]["key"])
+                    if rec["attrs"]["status"] != "ok":
+                        report.failed.append((rec["attrs"]["index"], rec["attrs"]["error"]))
+                    bar.update(1)
+                    bar.set_postfix(failed=len(report.failed), refresh=False)
+                    if on_point is not None:
+                        on_point(dict(rec["attrs"]))
+            except (OSError, TimeoutError) as exc:      # the scheduler went away
+                logging.getLogger(__name__).warning("dask connection lost: %s", exc)
+            for fut, p in futures.items():
+                if fut.key not in seen:
+                    report.lost.append((p["index"], "the dask connection was lost"))
         finally:
             bar.close()
-            client.cancel(list(futures))
+            try:
+                client.cancel(list(futures))
+            except Exception:       # the scheduler is gone: nothing left to cancel
+                pass
 
 
-def _record_of(fut, point) -> dict:
-    """The worker's record, or a failure record if dask itself failed (worker died, ...)."""
-    if fut.status == "finished":
-        return fut.result()
-    exc = fut.exception()
-    now = time.time()
-    return {"attrs": {"index": point["index"], "key": point["key"], "status": "failed",
-                      "error": f"{type(exc).__name__}: {exc}", "started": now,
-                      "finished": now, "elapsed": 0.0},
-            "datasets": {}, "groups": {"params": dict(point["params"])}}
+class _quiet_reconnects:
+    """dask logs a traceback for every failed reconnect to a dead scheduler; the report says
+    which points were lost, so these are kept to CRITICAL while the sweep runs."""
+    NAMES = ("distributed.client", "distributed.utils", "distributed.comm", "distributed.core")
+
+    def __enter__(self):
+        self.levels = {n: logging.getLogger(n).level for n in self.NAMES}
+        for n in self.NAMES:
+            logging.getLogger(n).setLevel(logging.CRITICAL)
+
+    def __exit__(self, *exc):
+        for n, level in self.levels.items():
+            logging.getLogger(n).setLevel(level)
+        return False
+
+
+def _record_of(fut, point) -> Optional[dict]:
+    """The worker's record, or None if dask itself failed (a worker or the scheduler died,
+    the future was cancelled): run_point never raises, so any error is the infrastructure's."""
+    if fut.status != "finished":
+        return None
+    try:
+        rec = fut.result(timeout=60)
+    except Exception:
+        return None
+    if not isinstance(rec, dict) or "attrs" not in rec:
+        return None
+    return rec
+
+
+def _lost_reason(fut) -> str:
+    try:
+        exc = fut.exception(timeout=1) if fut.status == "error" else None
+    except Exception:
+        exc = None
+    return (f"{type(exc).__name__}: {exc}" if exc is not None
+            else f"the future was {fut.status} (a worker or the scheduler went away)")
+
+
+def _check_reachable(address: str, wait: float = 5.0) -> None:
+    """Refuse at once an address no scheduler listens on (dask would retry for 30 s)."""
+    m = re.match(r"^(?:tcp|tls)://\[?([^\]/]+?)\]?:(\d+)/?$", address)
+    if m is None:
+        raise SchedulerUnreachable(f"scheduler address {address!r} is not tcp://host:port")
+    try:
+        socket.create_connection((m.group(1), int(m.group(2))), timeout=wait).close()
+    except OSError as exc:
+        raise SchedulerUnreachable(f"cannot reach the dask scheduler at {address}: "
+                                   f"{exc.strerror or exc} (is `dask scheduler` running "
+                                   "there? omit --scheduler for a local cluster)") from None
 
 
 class _client:
@@ -501,6 +634,8 @@ class _client:
     def __init__(self, scheduler, n_workers, processes):
         if scheduler is not None and not isinstance(scheduler, str):
             raise ValueError(f"scheduler must be an address 'tcp://host:port', got {scheduler!r}")
+        if n_workers is None:
+            n_workers = N_WORKERS
         if int(n_workers) < 1:
             raise ValueError(f"n_workers must be >= 1, got {n_workers!r}")
         self.scheduler, self.n_workers, self.processes = scheduler, int(n_workers), processes
@@ -509,7 +644,12 @@ class _client:
     def __enter__(self):
         from distributed import Client, LocalCluster
         if self.scheduler is not None:
-            self.client = Client(self.scheduler)
+            _check_reachable(self.scheduler)
+            try:
+                self.client = Client(self.scheduler, timeout=10)
+            except (OSError, TimeoutError) as exc:
+                raise SchedulerUnreachable(f"cannot connect to the dask scheduler at "
+                                           f"{self.scheduler}: {exc}") from None
         else:
             self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1,
                                         processes=self.processes, dashboard_address=None,
@@ -518,16 +658,20 @@ class _client:
         return self.client
 
     def __exit__(self, *exc):
-        self.client.close()
+        try:
+            self.client.close(timeout=10)
+        except Exception:       # a dead scheduler: the client is closed as far as it can be
+            pass
         if self.cluster is not None:
             self.cluster.close()
         return False
 
 
-def run_sweep_file(path, scheduler: Optional[str] = None, **kwargs) -> SweepReport:
-    """Run the sweep file ``path`` (TOML) into its ``[output].path``; see :func:`run_sweep`."""
+def run_sweep_file(path, scheduler: Optional[str] = None, out=None, **kwargs) -> SweepReport:
+    """Run the sweep file ``path`` (TOML) into ``out`` (default: its ``[output].path``);
+    see :func:`run_sweep`."""
     spec = load_sweep_file(path)
-    return run_sweep(spec, spec["output"]["path"], scheduler=scheduler, **kwargs)
+    return run_sweep(spec, out or spec["output"]["path"], scheduler=scheduler, **kwargs)
 
 
 def read_sweep(path) -> list[dict]:
@@ -554,31 +698,9 @@ def read_sweep(path) -> list[dict]:
 
 
 def main(argv: Optional[list] = None) -> int:
-    """``rodfmu sweep``: run a sweep file (for the CLI; also ``python -m rodfmu.sweep``)."""
-    parser = argparse.ArgumentParser(
-        prog="rodfmu sweep", description="Run a parameter sweep (TOML) on dask.distributed.",
-        epilog="examples:\n  rodfmu sweep examples/sweeps/cantilever_flutter.toml\n"
-               "  rodfmu sweep sweep.toml --scheduler tcp://10.0.0.5:8786\n"
-               "  rodfmu sweep sweep.toml --workers 4 --out /tmp/results.h5",
-        formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("sweep_file")
-    parser.add_argument("--scheduler", help="address of a running dask scheduler")
-    parser.add_argument("--workers", type=int, default=N_WORKERS,
-                        help="workers of the LocalCluster (default %(default)s)")
-    parser.add_argument("--out", help="HDF5 file (default: [output].path of the sweep file)")
-    parser.add_argument("--retry-failed", action="store_true",
-                        help="recompute points recorded as failed")
-    parser.add_argument("--no-progress", action="store_true")
-    args = parser.parse_args(argv)
-    spec = load_sweep_file(args.sweep_file)
-    out = args.out or spec["output"]["path"]
-    report = run_sweep(spec, out, scheduler=args.scheduler, n_workers=args.workers,
-                       retry_failed=args.retry_failed, progress=not args.no_progress)
-    print(f"{report.path}: {report.n_points} points, {len(report.computed)} computed, "
-          f"{report.skipped} already done, {len(report.failed)} failed")
-    for index, error in report.failed:
-        print(f"  point {index}: {error}", file=sys.stderr)
-    return 1 if report.failed else 0
+    """``python -m rodfmu.sweep ARGS`` is ``rodfmu sweep ARGS``: one sweep command line."""
+    from .cli import main as cli_main
+    return cli_main(["sweep", *(sys.argv[1:] if argv is None else argv)])
 
 
 if __name__ == "__main__":

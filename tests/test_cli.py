@@ -180,7 +180,8 @@ def test_run_base_state_error_is_one_line(tmp_path, fake_base, capsys):
     path = tmp_path / "ff.toml"
     path.write_text('ends = "PF"\n[numerics]\nN = 8\n[base_state]\nslack = 0.9\n')
     assert main(["run", str(path)]) == 2
-    assert "slack must be in (0, 0.7]" in _error_line(capsys)
+    assert "base_state.slack must be in [0.0001, 0.7]" in _error_line(capsys)
+    assert fake_base.calls == []        # the one slack rule refuses it before any work
 
 
 @pytest.mark.parametrize("argv", [["run", "SCENE"],
@@ -219,7 +220,7 @@ def test_base_state_command_bad_input(fake_base, capsys, argv, key):
 def test_run_with_the_real_base_state_module(tmp_path, monkeypatch):
     # The stand-in above must match the real signature: run once through the real module.
     module = pytest.importorskip("rodfmu.base_state")
-    monkeypatch.setenv("RODFMU_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setenv("RODFMU_CACHE_DIR", str(tmp_path / "cache"))
     path = tmp_path / "pf.toml"
     path.write_text('ends = "PF"\nt_end = 0.0\n[numerics]\nN = 8\n[base_state]\nslack = 0.2\n')
     out = tmp_path / "pf.h5"
