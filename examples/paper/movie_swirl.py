@@ -3,8 +3,10 @@
 FF rod at slack 0.60 (past the secondary bifurcation at 0.595: a bent *and twisted* base state
 at N = 24), follower force F = 1 N/m switched on at t = 0, no kick, Morison drag. The shape
 turns steadily about the end-to-end axis e3 (0.239 rad/s at N = 24, docs/paper.md); the
-movie runs 10 times faster than real time. Coloured by the curvature |κ| (κ3 is nearly uniform along the rod); below: the twisting
-energy E_T, ω3 at mid-span and the axial follower moment M3 that drives the swirl.
+movie runs 10 times faster than real time. Coloured by the curvature |κ| (the twist κ3 is
+nearly uniform along the rod); below: the two lateral components M1, M2 of the follower
+moment, which turn with the shape a quarter period apart (paper Fig. 4), and the twisting
+energy E_T.
 
     .venv/bin/python examples/paper/movie_swirl.py            # N = 24, 150 s shown in 15 s
     .venv/bin/python examples/paper/movie_swirl.py --stills   # + README frames
@@ -48,7 +50,7 @@ def main(argv=None):
           f"(t >= 20 s), {abs(phi[-1] - phi[0]) / (2 * np.pi):.2f} turns in {t_end:g} s")
     clock.mark(f"simulation ({sim.n_steps} steps) and save")
     mc.movie(h5, "swirl", args, clock, still_times=(0.0, 10.0, 20.0) if args.quick else (20.0, 35.0, 50.0),
-             field="curvature", panel=["E_twist", "omega3_mid", "Mf.z"], speed=SPEED,
+             field="curvature", panel=["Mf.x", "Mf.y", "E_twist"], speed=SPEED,
              title=f"FF, slack {slack}, F = {F:g} N/m, ×{SPEED:g}", elev=25.0)
     clock.total()
 
