@@ -111,6 +111,8 @@ def build_fmu(dest=DEFAULT_DEST, package_dir=ROOT / "rodfmu") -> Path:
             while str(tmp) in sys.path:
                 sys.path.remove(str(tmp))
     install_native_face(Path(path))
+    from cross_check import add_documentation   # documentation/index.html, from the XML
+    add_documentation(Path(path))
     return Path(path)
 
 

@@ -1,4 +1,4 @@
-"""RodFMU: the rod of :mod:`rodfmu` as an FMI 2.0 co-simulation slave (pythonfmu).
+"""RodFMU: the rod of :mod:`rodfmu` as an FMI 2.0 co-simulation slave.
 
 The slave is an adapter and nothing more: FMI parameters build a
 :class:`rodfmu.Scene`, ``doStep`` calls :meth:`rodfmu.Simulation.advance_to`,
@@ -22,36 +22,38 @@ time beyond the bundled package is in it:
   if the host set it, still keyed by the stable path), and the second process
   finds a warm cache, whatever the extraction folder.
 
-Failures and the FMI status they give (pythonfmu 0.7 turns every Python
-exception into ``fmi2Fatal``; only ``do_step`` returning False gives a softer
-``fmi2Discard``):
+The slave is a pythonfmu ``Fmi2Slave`` called by RodFMU's own FMI face
+(``fmu_build/native``), which turns an exception's ``fmi2_status`` attribute into
+the FMI status (none: ``fmi2Error``) and sends every message to the host's logger.
+Failures and the status they give:
 
-- bad parameter (at ``fmi2ExitInitializationMode``), a fixed parameter set after
-  initialization, a non-finite tunable (at ``fmi2SetReal``), a communication point
-  that is not the slave's time (at ``fmi2DoStep``): ``fmi2Fatal``, message naming
-  the parameter;
-- Newton failure inside ``fmi2DoStep``: ``fmi2Discard`` (the slave could not
-  complete the step; ``fmi2Terminated`` becomes true), an ``fmi2Error`` log
-  message with the time and the residual; the state stays at the last accepted
-  internal step, and a master may roll back with ``fmi2SetFMUstate``.
+- a bad parameter or input (at ``fmi2ExitInitializationMode`` or ``fmi2SetReal``),
+  a fixed parameter changed after initialization, ``fmi2SetReal`` on an output, a
+  call out of order: :class:`FmuError`, ``fmi2Error``, with a message naming the
+  FMU variable, its allowed range and unit; the instance can be freed or reset;
+- a fixed parameter set again to its current value: accepted (``fmi2OK``);
+- Newton failure inside ``fmi2DoStep``: ``do_step`` returns False (``fmi2Discard``)
+  and logs an error with the time and the residual; the rod stays at its last
+  accepted internal step (:meth:`RodFMU.last_successful_time`), and a master may
+  roll back with ``fmi2SetFMUstate``.
 
-Messages reach the host's logger only when logging is on (pythonfmu forwards
-nothing otherwise). The process survives all of these and can instantiate again.
+Nothing here is ``fmi2Fatal``: no failure of the rod leaves the process in an
+unknown state.
 """
 from __future__ import annotations
 
-import ctypes
-import functools
 import hashlib
 import importlib
 import importlib.util
 import io
+import math
 import os
-import pickle
+import re
 import shutil
 import sys
 import tempfile
 import threading
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
@@ -66,95 +68,205 @@ from pythonfmu.enums import Fmi2Initial, Fmi2Status, Fmi2Variability
 # Stamped by fmu_build/build.py into the bundled copy of this file; None here = not built.
 BUNDLE: dict = {"package": None, "version": None, "sha256": None, "tag": None}
 
-STATE_MAGIC = b"RodFMU-state-1\n"    # first bytes of a serialized FMU state
-_CACHE_ENV = "RODFMU_CACHE_DIR"      # overrides the per-user cache folder
+STATE_MAGIC = b"RodFMU-state-2\n"    # first bytes of a serialized FMU state (snapshot_io.MAGIC)
+_CACHE_ENV = "RODFMU_CACHE_DIR"      # the per-user cache folder (rodfmu.io.CACHE_ENV)
 _RECORD_NEVER = 10 ** 9              # Outputs.every: the FMU keeps no history in memory
 
 
 # --- the one table of variables ---------------------------------------------------------------
 @dataclass(frozen=True)
 class Parameter:
-    """An FMI parameter and the scene field it fills (``field`` names it in error messages)."""
+    """An FMI input or parameter and the scene field it fills.
+
+    ``field`` is the Python name (``numerics.dt``) that rodfmu's own messages use; the slave
+    rewrites it to ``name`` in every message. ``lo``/``hi`` are the range rodfmu.scene
+    validates (``lo_open``: the bound itself is refused); they become ``min``/``max`` in the
+    model description (FMI bounds are inclusive: an open bound is written as its value and
+    said in the description). ``choices``: an Enumeration, item values 1, 2, ... in order.
+    """
     name: str
     kind: type
     default: Any
     unit: Optional[str]
     field: str
     description: str
-    tunable: bool = False
+    tunable: bool = False          # True: causality input (continuous), set between steps
+    quantity: Optional[str] = None
+    lo: Optional[float] = None
+    hi: Optional[float] = None
+    lo_open: bool = False
+    choices: tuple = ()            # ((item, description), ...) for an Enumeration
+    type_name: Optional[str] = None
+
+    def range_text(self) -> str:
+        """The allowed values, in FMU terms (for messages and documentation)."""
+        if self.choices:
+            return ", ".join(f"{i} = {item}" for i, (item, _) in enumerate(self.choices, 1))
+        unit = f" [{self.unit}]" if self.unit not in (None, "1") else ""
+        if self.lo is None and self.hi is None:
+            return f"any finite value{unit}" if self.kind is Real else "true or false"
+        if self.hi is None:
+            return f"{self.name} {'>' if self.lo_open else '>='} {_num(self.lo)}{unit}"
+        return f"{_num(self.lo)} <= {self.name} <= {_num(self.hi)}{unit}"
 
 
 @dataclass(frozen=True)
 class Output:
-    """An FMI output read from ``Simulation.outputs()[key]`` (component ``index`` of a vector)."""
+    """An FMI output read from ``Simulation.outputs()[key]`` (component ``index`` of a vector).
+
+    ``initial``: the parameters (and inputs) its value right after initialization depends on
+    (ModelStructure/InitialUnknowns); ``()`` = none (zero at rest).
+    """
     name: str
     kind: type
     unit: Optional[str]
     key: str
     index: Optional[int]
     description: str
+    quantity: Optional[str] = None
+    initial: tuple = ()
 
 
-# Defaults are the paper's Table 1 (= rodfmu's Rod, Fluid, Numerics defaults; a test checks).
+def _num(x) -> str:
+    """Shortest text that reads back as the same number (0.0096, not 0.009599999999999999)."""
+    return repr(int(x)) if isinstance(x, int) and not isinstance(x, bool) else repr(float(x))
+
+
+# The start values are the paper's Table 1 (= rodfmu's Rod, Fluid defaults; a test checks),
+# the flapping scene of examples/demo.py (F = 25 N/m ≈ 2 F_cr, an out-of-plane kick), and
+# numerics chosen from the work–precision table in docs/accuracy.md (N = 32, dt = 25 ms:
+# flapping frequency within about 1 %, about 50× faster than real time; docs/fmu.md).
+BC_CHOICES = (("FF", "clamped at s = 0, clamped at s = L"),
+              ("PF", "clamped at s = 0, pinned at s = L"),
+              ("CF", "clamped at s = 0, free at s = L (cantilever)"))
+DRAG_CHOICES = (("none", "no fluid"),
+                ("morison", "Morison drag (quadratic, rho_f, C_n, C_t, d)"),
+                ("linear", "linear (resistive-force) drag (c_n, c_t)"))
+PLANE_CHOICES = (("in", "along a1: in the plane of a planar base state"),
+                 ("out", "along a2: out of that plane"))
+STEP_CHOICES = (("fixed", "internal steps of dt, halved only where Newton fails; the tolerance "
+                          "of fmi2SetupExperiment is not used"),
+                ("tolerance", "error-controlled internal steps <= dt (PI controller) with rtol = "
+                              "atol = the tolerance of fmi2SetupExperiment (1e-3 if none)"))
+DEFAULT_N, DEFAULT_DT, DEFAULT_TOLERANCE = 32, 0.025, 1e-3
 PARAMETERS = (
-    Parameter("F", Real, 0.0, "N/m", "loads.F",
-              "follower force density along the tangent, toward s = 0 for F > 0", tunable=True),
+    Parameter("F", Real, 25.0, "N/m", "loads.F",
+              "follower force density along the tangent, toward s = 0 for F > 0 (input: "
+              "a new value acts from the next doStep on)", tunable=True,
+              quantity="ForcePerLength"),
     Parameter("P_tip", Real, 0.0, "N", "loads.P_tip",
-              "tip follower force -P_tip a3 at a free end s = L (bc = CF: Beck's column)",
-              tunable=True),
+              "tip follower force -P_tip a3 at the free end s = L; only with bc = CF (Beck's "
+              "column); input: a new value acts from the next doStep on", tunable=True,
+              quantity="Force"),
     Parameter("slack", Real, 0.3, "1", "slack",
-              "pre-stress 1 - L_ee/L of the base state, in (0, 0.7] for FF and PF; 0 for CF"),
-    Parameter("A", Real, 0.8, "1", "rod.A", "torsional-to-bending stiffness ratio GJ/EI"),
-    Parameter("C_n", Real, 0.1, "1", "fluid.C_n", "Morison normal drag coefficient C_perp"),
-    Parameter("C_t", Real, 0.01, "1", "fluid.C_t", "Morison tangential drag coefficient C_par"),
-    Parameter("c_n", Real, 1.0, "N.s/m2", "fluid.c_n", "linear drag, normal (drag = linear)"),
-    Parameter("c_t", Real, 0.5, "N.s/m2", "fluid.c_t", "linear drag, tangential (drag = linear)"),
-    Parameter("EI", Real, 29.231, "N.m2", "rod.EI", "bending stiffness"),
-    Parameter("m", Real, 0.2019, "kg/m", "rod.m", "mass per unit length"),
-    Parameter("L", Real, 8.0, "m", "rod.L", "length"),
-    Parameter("d", Real, 0.0096, "m", "rod.d", "diameter (drag and rotary inertia)"),
-    Parameter("rho_f", Real, 1000.0, "kg/m3", "fluid.rho_f", "fluid density (Morison drag)"),
-    Parameter("bc", String, "FF", None, "ends",
-              "ends: FF clamped-clamped, PF clamped-pinned, CF clamped-free"),
-    Parameter("drag", String, "morison", None, "fluid.drag", "drag law: morison, linear or none"),
-    Parameter("N", Integer, 64, None, "numerics.N", "number of cells along the rod (>= 4)"),
-    Parameter("dt", Real, 1e-3, "s", "numerics.dt", "largest internal time step"),
+              "pre-stress 1 - L_ee/L of the base state: 1e-4 <= slack <= 0.7 for bc = FF or "
+              "PF, slack = 0 for bc = CF (the straight rod)", quantity="Strain", lo=0.0, hi=0.7),
+    Parameter("A", Real, 0.8, "1", "rod.A", "torsional-to-bending stiffness ratio GJ/EI (> 0)",
+              quantity="StiffnessRatio", lo=0.0, lo_open=True),
+    Parameter("C_n", Real, 0.1, "1", "fluid.C_n",
+              "Morison normal drag coefficient C_perp (drag = morison)",
+              quantity="DragCoefficient", lo=0.0),
+    Parameter("C_t", Real, 0.01, "1", "fluid.C_t",
+              "Morison tangential drag coefficient C_par (drag = morison)",
+              quantity="DragCoefficient", lo=0.0),
+    Parameter("c_n", Real, 1.0, "N.s/m2", "fluid.c_n",
+              "linear drag per length and speed, normal (drag = linear)",
+              quantity="DampingPerLength", lo=0.0),
+    Parameter("c_t", Real, 0.5, "N.s/m2", "fluid.c_t",
+              "linear drag per length and speed, tangential (drag = linear)",
+              quantity="DampingPerLength", lo=0.0),
+    Parameter("EI", Real, 29.231, "N.m2", "rod.EI", "bending stiffness (> 0)",
+              quantity="BendingStiffness", lo=0.0, lo_open=True),
+    Parameter("m", Real, 0.2019, "kg/m", "rod.m", "mass per unit length (> 0)",
+              quantity="LinearDensity", lo=0.0, lo_open=True),
+    Parameter("L", Real, 8.0, "m", "rod.L", "length (> 0)", quantity="Length",
+              lo=0.0, lo_open=True),
+    Parameter("d", Real, 0.0096, "m", "rod.d", "diameter, for drag and rotary inertia (> 0)",
+              quantity="Diameter", lo=0.0, lo_open=True),
+    Parameter("rho_f", Real, 1000.0, "kg/m3", "fluid.rho_f", "fluid density (Morison drag)",
+              quantity="Density", lo=0.0),
+    Parameter("bc", Integer, "FF", None, "ends", "end conditions", choices=BC_CHOICES,
+              type_name="RodFMU.BoundaryConditions"),
+    Parameter("drag", Integer, "morison", None, "fluid.drag", "drag law", choices=DRAG_CHOICES,
+              type_name="RodFMU.DragLaw"),
+    Parameter("N", Integer, DEFAULT_N, None, "numerics.N",
+              "number of cells along the rod. Buys accuracy at order 2 (space error dominates:"
+              " flapping frequency 1 % off at N = 24, 0.6 % at 32, 0.2 % at 48); cost per step "
+              "about proportional to N",
+              lo=4, hi=100_000),
+    Parameter("dt", Real, DEFAULT_DT, "s", "numerics.dt",
+              "largest internal time step (> 0); doStep takes steps of at most dt. Time error "
+              "order 2, small next to the space error down to dt = 0.04 s for the flapping; "
+              "cost proportional to 1/dt", quantity="Time", lo=0.0, lo_open=True),
     Parameter("rho_inf", Real, 0.5, "1", "numerics.rho_inf",
-              "generalized-alpha high-frequency spectral radius in [0, 1]"),
+              "generalized-alpha high-frequency spectral radius (0: most damping, 1: none)",
+              quantity="SpectralRadius", lo=0.0, hi=1.0),
+    Parameter("step_control", Integer, "fixed", None, "numerics.controller",
+              "internal step control. fixed: reproducible in every host, the cheapest for a "
+              "given accuracy (docs/accuracy.md: the PI controller costs 2.4-4x a fixed step at "
+              "equal error). tolerance: honours the host's tolerance, at the cost of more steps",
+              choices=STEP_CHOICES, type_name="RodFMU.StepControl"),
     Parameter("max_newton", Integer, 12, None, "numerics.max_newton",
-              "Newton iterations allowed per internal step (1 to 100)"),
-    Parameter("perturbation", Real, 0.0, "N/m", "perturbation.amplitude",
-              "amplitude of the kick amplitude*sin(pi s/L)*sin^2(pi t/duration); 0 = none"),
-    Parameter("perturbation_plane", String, "in", None, "perturbation.plane",
-              "kick along a1 (in: in-plane) or a2 (out: out-of-plane)"),
+              "Newton iterations allowed per internal step before the step is halved",
+              lo=1, hi=100),
+    Parameter("perturbation", Real, 0.05, "N/m", "perturbation.amplitude",
+              "amplitude of the kick amplitude*sin(pi s/L)*sin^2(pi t/duration); 0 = none",
+              quantity="ForcePerLength"),
+    Parameter("perturbation_plane", Integer, "out", None, "perturbation.plane",
+              "direction of the kick at perturbation_angle = 0", choices=PLANE_CHOICES,
+              type_name="RodFMU.KickPlane"),
+    Parameter("perturbation_angle", Real, 0.0, "rad", "perturbation.angle",
+              "turns the kick about the rod's axis a3, from the plane's director toward the "
+              "next one (a1 toward a2)", quantity="Angle"),
+    Parameter("perturbation_lag", Real, 0.0, "s", "perturbation.lag",
+              "delay of the kick's a2 component, which then acts for lag <= t <= lag + "
+              "duration: with a lag the kick turns about the rod's axis and can start a swirl",
+              quantity="Time", lo=0.0),
     Parameter("perturbation_duration", Real, 0.5, "s", "perturbation.duration",
-              "the kick acts for 0 <= t <= duration"),
+              "each component of the kick acts for duration seconds (> 0), from t = 0 "
+              "(absolute time) or from t = lag", quantity="Time", lo=0.0, lo_open=True),
     Parameter("rotary_inertia", Boolean, True, None, "rotary_inertia",
               "include the rotary inertia of the cross-sections"),
 )
+PARAMETER = {p.name: p for p in PARAMETERS}
+
+# What each output is at t = start time, right after initialization: the base state at rest,
+# which rodfmu.base_state computes from the ends, the slack, N and the whole rod (its Newton
+# iteration is scaled with m too, so the converged state moves with m at round-off level)
+_SHAPE = ("bc", "slack", "EI", "A", "m", "L", "d", "N")
+_LOADED = _SHAPE
 
 
-def _vector(name, unit, key, description):
-    return tuple(Output(f"{name}_{c}", Real, unit, key, i, f"{description}, global {c}")
+def _vector(name, unit, key, description, quantity, initial):
+    return tuple(Output(f"{name}_{c}", Real, unit, key, i, f"{description}, global {c}",
+                        quantity, initial)
                  for i, c in enumerate("xyz"))
 
 
 OUTPUTS = (
-    *_vector("M0", "N.m", "M0", "moment the rod exerts on its support at s = 0"),
-    *_vector("ML", "N.m", "ML", "moment the rod exerts on its support at s = L"),
-    *_vector("F0", "N", "F0", "force the rod exerts on its support at s = 0"),
-    *_vector("FL", "N", "FL", "force the rod exerts on its support at s = L"),
-    Output("E_bend", Real, "J", "E_bend", None, "bending energy"),
-    Output("E_twist", Real, "J", "E_twist", None, "twisting energy"),
-    Output("E_strain", Real, "J", "E_strain", None, "strain energy E_bend + E_twist"),
-    Output("E_kin", Real, "J", "E_kin", None, "kinetic energy, translation + rotation"),
+    *_vector("M0", "N.m", "M0", "moment the rod exerts on its support at s = 0", "Torque",
+             _LOADED),
+    *_vector("ML", "N.m", "ML", "moment the rod exerts on its support at s = L", "Torque",
+             _LOADED),
+    *_vector("F0", "N", "F0", "force the rod exerts on its support at s = 0", "Force", _LOADED),
+    *_vector("FL", "N", "FL", "force the rod exerts on its support at s = L", "Force", _LOADED),
+    Output("E_bend", Real, "J", "E_bend", None, "bending energy", "Energy", _LOADED),
+    Output("E_twist", Real, "J", "E_twist", None, "twisting energy", "Energy", _LOADED),
+    Output("E_strain", Real, "J", "E_strain", None, "strain energy E_bend + E_twist", "Energy",
+           _LOADED),
+    Output("E_kin", Real, "J", "E_kin", None, "kinetic energy, translation + rotation",
+           "Energy"),
     Output("W_follower", Real, "J", "W_follower", None,
-           "work done by the follower forces (F and P_tip) since the start"),
-    Output("W_drag", Real, "J", "W_drag", None, "work done by the drag since the start (<= 0)"),
-    Output("W_applied", Real, "J", "W_applied", None, "work done by the perturbation kick"),
-    Output("omega3_mid", Real, "rad/s", "omega3_mid", None, "twist rate omega.a3 at s = L/2"),
-    *_vector("Mf", "N.m", "Mf", "moment of the follower force about the midpoint"),
-    *_vector("r_mid", "m", "r_mid", "centerline position at s = L/2"),
+           "work done by the follower forces (F and P_tip) since the start", "Energy"),
+    Output("W_drag", Real, "J", "W_drag", None, "work done by the drag since the start (<= 0)",
+           "Energy"),
+    Output("W_applied", Real, "J", "W_applied", None, "work done by the perturbation kick",
+           "Energy"),
+    Output("omega3_mid", Real, "rad/s", "omega3_mid", None, "twist rate omega.a3 at s = L/2",
+           "AngularVelocity"),
+    *_vector("Mf", "N.m", "Mf", "moment of the follower force about the midpoint", "Torque",
+             (*_SHAPE, "F")),
+    *_vector("r_mid", "m", "r_mid", "centerline position at s = L/2", "Position", _SHAPE),
     Output("newton_iterations", Integer, None, "newton_iterations", None,
            "Newton iterations since the start (cumulative)"),
     Output("step_rejections", Integer, None, "step_rejections", None,
@@ -167,7 +279,35 @@ UNITS = {
     "N/m": {"kg": 1, "s": -2}, "N.m": {"kg": 1, "m": 2, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2},
     "N.m2": {"kg": 1, "m": 3, "s": -2}, "N.s/m2": {"kg": 1, "m": -1, "s": -1},
     "kg/m": {"kg": 1, "m": -1}, "kg/m3": {"kg": 1, "m": -3}, "rad/s": {"rad": 1, "s": -1},
+    "rad": {"rad": 1},
 }
+
+
+# --- errors the host sees ------------------------------------------------------------------
+class FmuError(Exception):
+    """An error of one call: the FMI face returns ``fmi2_status`` ("error": this call
+    failed, the instance can be freed or reset and the process is sound)."""
+
+    def __init__(self, message: str, fmi2_status: str = "error"):
+        super().__init__(message)
+        self.fmi2_status = fmi2_status
+
+
+# rodfmu's Python field names -> FMU variable names, longest first ("numerics.rtol/atol" is
+# the tolerance of fmi2SetupExperiment)
+_RENAMES = sorted([(p.field, p.name) for p in PARAMETERS if p.field != p.name]
+                  + [("numerics.rtol/atol", "the tolerance of fmi2SetupExperiment"),
+                     ("numerics.rtol", "the tolerance of fmi2SetupExperiment"),
+                     ("numerics.atol", "the tolerance of fmi2SetupExperiment"),
+                     ("numerics.min_dt_ratio", "dt"),
+                     ("end kind", "bc")], key=lambda kv: -len(kv[0]))
+_RENAME_RE = re.compile("|".join(rf"(?<![\w.]){re.escape(f)}(?![\w])" for f, _ in _RENAMES))
+_RENAME = dict(_RENAMES)
+
+
+def fmu_names(text: str) -> str:
+    """``text`` with rodfmu's field names (``numerics.dt``) replaced by FMU variable names."""
+    return _RENAME_RE.sub(lambda m: _RENAME[m.group(0)], text)
 
 
 # --- the bundled package: a stable, verified copy in a per-user cache folder -------------------
@@ -191,50 +331,104 @@ def tree_sha256(folder) -> str:
     return digest.hexdigest()
 
 
-def _usable_folder(path: Path, private: bool = False) -> bool:
-    """True if ``path`` exists or can be made, and a file can be written in it."""
-    try:
-        path.mkdir(mode=0o700, parents=True, exist_ok=True)
-        if private and hasattr(os, "getuid"):   # a shared temp folder (POSIX): only one we
-            st = path.stat()                   # own and nobody else can write
-            if st.st_uid != os.getuid() or st.st_mode & 0o022:
-                return False
-        fd, probe = tempfile.mkstemp(dir=path, prefix=".probe-")
-        os.close(fd)
-        os.remove(probe)
-        return True
-    except OSError:
-        return False
+_RULE: dict = {}
+
+
+def _cache_rule():
+    """The bundled ``rodfmu.io`` (standard library only at import), loaded by its path: the
+    one cache-folder rule of the API, the CLI and the FMU, before the bundle is imported.
+    An unbuilt slave (tests) uses ``rodfmu/io.py`` of the source tree next to fmu_build/."""
+    if "module" not in _RULE:
+        here = Path(__file__).resolve().parent
+        files = ([here / BUNDLE["package"] / "io.py"] if BUNDLE["package"] else []) + [
+            here.parent / "rodfmu" / "io.py"]
+        path = next((f for f in files if f.is_file()), None)
+        if path is None:
+            raise RuntimeError(f"RodFMU: the cache rule (rodfmu/io.py) is missing from {here}: "
+                               "the FMU is damaged; rebuild it (make fmu)")
+        name = f"_rodfmu_cache_rule_{BUNDLE['tag'] or 'unbuilt'}"
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        _RULE["module"] = module
+    return _RULE["module"]
 
 
 def cache_root() -> Path:
-    """Per-user folder for bundled code, numba's cache and base states.
+    """Per-user folder for bundled code, numba's cache and base states: ``rodfmu.io.cache_root``
+    (``$RODFMU_CACHE_DIR``, else ``$XDG_CACHE_HOME/rodfmu`` or ``~/.cache/rodfmu``, else a
+    private folder in the temp folder; as a last resort a fresh temporary folder, and then
+    every process compiles again)."""
+    return _cache_rule().cache_root()
 
-    ``$RODFMU_CACHE_DIR`` if set, else ``$XDG_CACHE_HOME/rodfmu`` or
-    ``~/.cache/rodfmu``; if none of these is writable (e.g. HOME read-only),
-    ``<tempdir>/rodfmu-cache-<uid>`` (private to the user), and as a last resort
-    a fresh temporary folder (then every process compiles again).
+
+def _discard_damaged_numba_cache(package_dir: Path) -> list:
+    """Remove numba cache files (``*.nbi`` index, ``*.nbc`` data) of the bundle that are not
+    whole pickles, so that numba compiles those functions again instead of failing.
+
+    The check walks the opcodes (``pickletools.genops``): it executes nothing, and it finds
+    truncation and garbled opcodes or strings (numba raises EOFError, UnpicklingError or
+    UnicodeDecodeError on these). Damage inside the compiled code's bytes is not seen here.
+    Returns the files removed.
     """
-    candidates = []
-    if os.environ.get(_CACHE_ENV):
-        candidates.append(Path(os.environ[_CACHE_ENV]))
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    try:
-        candidates.append(Path(xdg) / "rodfmu" if xdg else Path.home() / ".cache" / "rodfmu")
-    except RuntimeError:        # no HOME and no password entry
-        pass
-    for path in candidates:
-        if _usable_folder(path):
-            return path
-    user = os.getuid() if hasattr(os, "getuid") else os.environ.get("USERNAME", "user")
-    shared_tmp = Path(tempfile.gettempdir()) / f"rodfmu-cache-{user}"
-    if _usable_folder(shared_tmp, private=True):
-        return shared_tmp
-    return Path(tempfile.mkdtemp(prefix="rodfmu-cache-"))
+    import pickletools
+    folders = [d / "__pycache__" for d in [package_dir, *package_dir.rglob("*")] if d.is_dir()]
+    numba_dir = os.environ.get("NUMBA_CACHE_DIR")
+    if numba_dir:       # numba's user cache: a sub-folder per source folder (numba 0.5x-0.6x)
+        try:
+            from numba.core.caching import _CacheLocator
+            folders += [Path(numba_dir) / _CacheLocator.get_suitable_cache_subpath(
+                str(d / "x.py")) for d in [package_dir, *package_dir.rglob("*")] if d.is_dir()]
+        except (ImportError, AttributeError):
+            pass
+
+    def whole(data: bytes, count: int) -> bool:
+        stream = io.BytesIO(data)
+        try:
+            for _ in range(count):
+                for _op in pickletools.genops(stream):
+                    pass
+        except Exception:
+            return False
+        return stream.tell() == len(data) if count == 2 else True
+
+    removed = []
+    for folder in folders:
+        if not folder.is_dir():
+            continue
+        for index in folder.glob("*.nbi"):
+            base = index.name[:-len(".nbi")]
+            data_files = list(folder.glob(glob_escape(base) + ".*.nbc"))
+            try:
+                ok = whole(index.read_bytes(), 2) and all(whole(f.read_bytes(), 1)
+                                                          for f in data_files)
+            except OSError:
+                continue
+            if not ok:
+                for f in [index, *data_files]:
+                    try:
+                        f.unlink()
+                        removed.append(f)
+                    except OSError:
+                        pass
+    return removed
+
+
+def glob_escape(text: str) -> str:
+    return "".join(f"[{c}]" if c in "*?[" else c for c in text)
 
 
 def _install_copy(src: Path, dest: Path, sha: str) -> None:
-    """Copy the package ``src`` to ``dest`` atomically (temp folder + rename), verified."""
+    """Copy the package ``src`` to ``dest`` atomically (temp folder + rename), verified.
+
+    Temporary and stale folders that killed installers left behind (older than an hour)
+    are removed first."""
+    for left in [*dest.parent.glob(".tmp-*"), *dest.parent.glob(".stale-*")]:
+        try:
+            if left.is_dir() and time.time() - left.stat().st_mtime > 3600:
+                shutil.rmtree(left, ignore_errors=True)
+        except OSError:
+            pass
     tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=dest.parent))
     try:
         shutil.copytree(src, tmp / "pkg", ignore=shutil.ignore_patterns("__pycache__"))
@@ -271,6 +465,7 @@ def load_bundle(resources) -> Any:
             dest.parent.mkdir(parents=True, exist_ok=True)
             if not dest.is_dir() or tree_sha256(dest) != sha:
                 _install_copy(Path(resources) / package, dest, sha)
+            _discard_damaged_numba_cache(dest)      # damaged cache files: compile again
             module = _import_from(package, dest)
         if getattr(module, "__version__", None) != BUNDLE["version"]:
             raise RuntimeError(f"RodFMU: module {package} reports rodfmu version "
@@ -336,219 +531,248 @@ def set_tip_force(sim, P_tip: float) -> None:
     sim._ends_do_work = "driven" in ends or P_tip != 0.0
 
 
-# --- serialized states: pickle restricted to numpy arrays and rodfmu's own classes ------------
-class _StateUnpickler(pickle.Unpickler):
-    """Unpickles what Simulation.get_state holds (arrays, numbers, containers, the step
-    controller) and refuses any other global, so a state blob cannot run arbitrary code."""
-    _NUMPY = {("numpy", "ndarray"), ("numpy", "dtype"), *(
-        (f"numpy.{core}.{mod}", name) for core in ("core", "_core")
-        for mod, name in (("multiarray", "_reconstruct"), ("multiarray", "scalar"),
-                          ("numeric", "_frombuffer")))}
-
-    def find_class(self, module, name):
-        package = BUNDLE["package"]
-        ours = package is not None and (module == package or module.startswith(package + "."))
-        if (module, name) in self._NUMPY:
-            return super().find_class(module, name)
-        if ours:
-            if package not in sys.modules:     # a new process: this module sits in resources/
-                load_bundle(Path(__file__).resolve().parent)
-            found = super().find_class(module, name)
-            if isinstance(found, type):
-                return found
-        raise pickle.UnpicklingError(f"RodFMU state: {module}.{name} is not allowed")
-
-
-# --- pythonfmu 0.7 bugs, worked around from this side ---------------------------------------------
-# 1. Every fmi2Instantiate runs pythonfmu's findClass, which Py_DECREFs the *borrowed* dict
-#    of this module: each instance steals one reference to it.
-# 2. A Python exception in a callback makes pythonfmu release its references to the instance,
-#    its class and its log queue (handle_py_exception -> cleanPyObject), and fmi2FreeInstance
-#    releases them again: one reference stolen from each.
-# A stolen reference leaves an object's count one below its holders; the garbage collector
-# then frees it while it is still held (a segfault in a later collection). The compensation
-# is a bare Py_IncRef per theft: a reference no holder owns. (Keeping the object in a list
-# would add a holder too and compensate nothing.) If the theft does not happen after all
-# (no fmi2FreeInstance after an error), the object merely leaks.
-# 3. At process exit the C++ exit handlers destroy the FMU library's static shared_ptr
-#    `pyState`, then the library's destructor function assigns it again: a double release
-#    ("free(): corrupted unsorted chunks", exit status 134). The library is never unloaded
-#    before exit (it has GNU-unique symbols), so every host hits this at exit. The library
-#    exports finalizePythonInterpreter(), which empties that pointer; registered with libc's
-#    __cxa_atexit after the library's own exit handler, it runs first, and both later
-#    releases then see null. Works whether the host or pythonfmu started Python.
-_Py_IncRef = ctypes.pythonapi.Py_IncRef
-_Py_IncRef.argtypes, _Py_IncRef.restype = [ctypes.py_object], None
-
-
-def _compensate_theft(*objects) -> None:
-    """One bare reference to each object, for one that pythonfmu will release unowned."""
-    for obj in objects:
-        _Py_IncRef(obj)
-
-
-_GUARDED_LIBRARIES: set = set()     # FMU libraries whose exit is guarded (bug 3)
-
-
-def _guard_library_exit(resources, model_identifier: str) -> None:
-    """Register the FMU library's finalizePythonInterpreter to run at exit (bug 3; Linux)."""
-    if not sys.platform.startswith("linux"):
-        return
-    library = os.path.realpath(Path(resources).parent / "binaries" / "linux64"
-                               / f"{model_identifier}.so")
-    if library in _GUARDED_LIBRARIES or not os.path.isfile(library):
-        return
-    try:    # dlopen of a loaded library returns that same library: the host's copy
-        finalize = ctypes.CDLL(library).finalizePythonInterpreter
-        cxa_atexit = ctypes.CDLL(None).__cxa_atexit
-    except (OSError, AttributeError):
-        return
-    cxa_atexit.argtypes = [ctypes.c_void_p, ctypes.c_void_p, ctypes.c_void_p]
-    if cxa_atexit(ctypes.cast(finalize, ctypes.c_void_p), None, None) == 0:
-        _GUARDED_LIBRARIES.add(library)
-
-
-def _reported(method):
-    """Wrap an FMI callback: on an exception, compensate pythonfmu's thefts (bug 2)."""
-    @functools.wraps(method)
-    def wrapper(self, *args):
-        try:
-            return method(self, *args)
-        except BaseException:
-            _compensate_theft(self, type(self), self.log_queue)     # bug 2
-            raise
-    return wrapper
+# --- serialized states: data only (rodfmu.snapshot_io), no pickle ---------------------------------
+def _snapshot_io():
+    """The bundled rodfmu.snapshot_io (loads the bundle in a process that has not yet)."""
+    return importlib.import_module(
+        f"{load_bundle(Path(__file__).resolve().parent).__name__}.snapshot_io")
 
 
 # --- the slave ---------------------------------------------------------------------------------
+_STOP, _START, _STEP = 20.0, 0.0, 0.05     # DefaultExperiment: 20 s of 3D flapping, 400 doSteps
+
+
 class RodFMU(Fmi2Slave):
     """Nonlinear 3D dynamics of a pre-stressed active Kirchhoff rod (rodfmu), FMI 2.0 CS."""
 
     author = "rodfmu developers"
-    description = ("3D nonlinear dynamics of a pre-stressed active Kirchhoff rod (follower "
-                   "forces, Morison/linear drag), generalized-alpha in time, box scheme in space")
+    description = (
+        "3D nonlinear dynamics of a pre-stressed active Kirchhoff rod (follower forces, "
+        "Morison/linear drag), generalized-alpha in time, box scheme in space. Inputs F, P_tip. "
+        f"Defaults N = {DEFAULT_N}, dt = {DEFAULT_DT} s: flapping frequency, clamp moment and "
+        "force within about 1 %, about 50x faster than real time on one core; N = 48, "
+        "dt = 0.02 s: within 0.5 %, 35x (docs/fmu.md). step_control = tolerance uses the tolerance of "
+        "fmi2SetupExperiment for error-controlled steps (<= dt): costlier. Needs Python with "
+        "numpy and numba (scipy, h5py for slack > 0).")
     version = BUNDLE["version"] or "unbuilt"
-    default_experiment = DefaultExperiment(start_time=0.0, stop_time=2.0, step_size=0.01)
+    default_experiment = DefaultExperiment(start_time=_START, stop_time=_STOP, step_size=_STEP)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        _compensate_theft(globals())        # pythonfmu bug 1, see above
-        if self.resources:
-            _guard_library_exit(self.resources, self.modelName)
-        self._params = {p.name: p.default for p in PARAMETERS}
+        # item names for Enumerations; "_tolerance" travels with FMU states
+        self._params = {p.name: p.default for p in PARAMETERS} | {"_tolerance": None}
         self._values = {o.name: 0 if o.kind is Integer else 0.0 for o in OUTPUTS}
         self._t0 = 0.0
         self._pkg = None
         self._sim = None
+        self._terminated = False
         for p in PARAMETERS:
             self.register_variable(p.kind(
-                p.name, causality=Fmi2Causality.parameter,
-                variability=Fmi2Variability.tunable if p.tunable else Fmi2Variability.fixed,
+                p.name,
+                causality=Fmi2Causality.input if p.tunable else Fmi2Causality.parameter,
+                variability=(Fmi2Variability.continuous if p.tunable
+                             else Fmi2Variability.fixed),
                 description=p.description,
-                getter=lambda name=p.name: self._params[name],
+                getter=lambda p=p: self._get_parameter(p),
                 setter=lambda value, p=p: self._set_parameter(p, value)))
         for o in OUTPUTS:
             self.register_variable(o.kind(
-                o.name, causality=Fmi2Causality.output, initial=Fmi2Initial.exact,
+                o.name, causality=Fmi2Causality.output, initial=Fmi2Initial.calculated,
                 variability=(Fmi2Variability.discrete if o.kind is Integer
                              else Fmi2Variability.continuous),
-                description=o.description, getter=lambda name=o.name: self._values[name]))
+                description=o.description, getter=lambda name=o.name: self._values[name],
+                setter=lambda value, o=o: self._set_output(o, value)))
 
     # --- FMI callbacks -----------------------------------------------------------------------
-    @_reported
     def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
+        if not math.isfinite(start_time):
+            raise FmuError(f"RodFMU: the start time of fmi2SetupExperiment must be finite [s], "
+                           f"got {start_time!r}")
         self._t0 = float(start_time)
+        # used with step_control = tolerance only (0 or absent: DEFAULT_TOLERANCE)
+        self._params["_tolerance"] = (float(tolerance) if tolerance is not None and tolerance
+                                      else None)
 
-    @_reported
     def exit_initialization_mode(self):
         self._pkg = load_bundle(self.resources)
         scene = self._scene()
         p = self._params
         cache = cache_root() / f"bundle-{BUNDLE['tag']}"    # base_state adds base_states/
-        state = self._checked("slack", initial_state, self._pkg, p["bc"], p["slack"], scene.rod,
-                              scene.numerics.N, cache)
-        # a base state is at rest: zero rates are exact (as examples/demo.py does)
-        rates = None if state is None else np.zeros_like(state)
+        try:
+            state = initial_state(self._pkg, p["bc"], p["slack"], scene.rod, scene.numerics.N,
+                                  cache)
+        except ValueError as err:
+            raise self._refusal(err, PARAMETER["slack"]) from None
+        # A base state is at rest: zero rates (as examples/demo.py does). With a tolerance
+        # (the PI controller) no rates: a backward-Euler first step, as zero rates do not fit
+        # the loads and the error estimate would refuse every step (docs/accuracy.md).
+        rates = (None if state is None or scene.numerics.controller == "pi"
+                 else np.zeros_like(state))
+        if p["_tolerance"] is not None and p["step_control"] == "fixed":
+            self.log(f"RodFMU: the tolerance {p['_tolerance']!r} of fmi2SetupExperiment is not "
+                     "used: step_control = 1 (fixed steps of dt); set step_control = 2 "
+                     "(tolerance) for error-controlled steps", Fmi2Status.ok)
         self._sim = self._pkg.Simulation(scene, state=state, rates=rates, t0=self._t0)
+        self._terminated = False
         self._refresh_outputs()
 
-    @_reported
     def do_step(self, current_time: float, step_size: float) -> bool:
-        sim = self._initialized("doStep")
-        if not step_size > 0.0:
-            raise ValueError(f"RodFMU: communication step must be > 0 [s], got {step_size!r}")
+        sim = self._initialized("fmi2DoStep")
+        if self._terminated:
+            raise FmuError("RodFMU: fmi2DoStep after fmi2Terminate; call fmi2Reset and "
+                           "initialize again, or fmi2FreeInstance")
+        if not (math.isfinite(step_size) and step_size > 0.0):
+            raise FmuError(f"RodFMU: the communication step size of fmi2DoStep must be finite "
+                           f"and > 0 [s], got {step_size!r}")
         if abs(current_time - sim.t) > 1e-9 * max(1.0, abs(current_time)):
-            raise ValueError(f"RodFMU: doStep at t = {current_time!r} s but the rod is at "
-                             f"t = {sim.t!r} s (use fmi2SetFMUstate to go back in time)")
+            raise FmuError(f"RodFMU: fmi2DoStep at t = {current_time!r} s but the rod is at "
+                           f"t = {sim.t!r} s (use fmi2SetFMUstate to go back in time)")
         try:
             sim.advance_to(current_time + step_size)
         except self._pkg.SolverError as err:
             self._refresh_outputs()
-            self.log(f"RodFMU: Newton failed in doStep(t = {current_time:.9g} s, step = "
-                     f"{step_size:.6g} s) at t = {err.t:.9g} s, scaled residual {err.residual:.3g}."
-                     f" The rod stays at t = {sim.t:.9g} s (last accepted internal step). {err}",
-                     Fmi2Status.error)
+            self.log(f"RodFMU: Newton failed in fmi2DoStep(t = {current_time:.9g} s, step = "
+                     f"{step_size:.6g} s) at t = {err.t:.9g} s, scaled residual "
+                     f"{err.residual:.3g}. The rod stays at t = {sim.t:.9g} s (last accepted "
+                     f"internal step). {fmu_names(str(err))}", Fmi2Status.error)
             return False
         self._refresh_outputs()
         return True
 
-    set_real = _reported(Fmi2Slave.set_real)
-    set_integer = _reported(Fmi2Slave.set_integer)
-    set_boolean = _reported(Fmi2Slave.set_boolean)
-    set_string = _reported(Fmi2Slave.set_string)
-    terminate = _reported(Fmi2Slave.terminate)
+    def terminate(self):
+        self._terminated = True
+
+    def last_successful_time(self):
+        """Where the rod is [s] (after a discarded doStep: its last accepted internal step),
+        for fmi2GetRealStatus(fmi2LastSuccessfulTime); None before initialization."""
+        return None if self._sim is None else float(self._sim.t)
+
+    # Clear refusals for a wrong type or an unknown value reference (pythonfmu's own say
+    # "NoneType is not callable" or raise a KeyError).
+    def set_real(self, vrs, values):
+        self._set(Real, "fmi2SetReal", vrs, values)
+
+    def set_integer(self, vrs, values):
+        self._set(Integer, "fmi2SetInteger", vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._set(Boolean, "fmi2SetBoolean", vrs, values)
+
+    def set_string(self, vrs, values):
+        self._set(String, "fmi2SetString", vrs, values)
+
+    def _set(self, kind, function, vrs, values):
+        for vr, value in zip(vrs, values):
+            var = self.vars.get(vr)
+            if var is None:
+                raise FmuError(f"RodFMU: {function}: no variable has value reference {vr}")
+            if not isinstance(var, kind):
+                spec = PARAMETER.get(var.name)
+                right = ("fmi2SetInteger (an Enumeration: " + spec.range_text() + ")"
+                         if spec is not None and spec.choices else
+                         f"fmi2Set{type(var).__name__}")
+                raise FmuError(f"RodFMU: {function} on {var.name}, which is of type "
+                               f"{'Enumeration' if spec and spec.choices else type(var).__name__}"
+                               f": use {right}")
+            var.setter(value)
 
     # --- parameters --------------------------------------------------------------------------
+    def _get_parameter(self, p: Parameter):
+        value = self._params[p.name]
+        if p.choices and isinstance(value, str):
+            return [item for item, _ in p.choices].index(value) + 1
+        return value
+
     def _set_parameter(self, p: Parameter, value) -> None:
+        if p.choices:       # an Enumeration: store the item name (unknown values stay raw)
+            items = [item for item, _ in p.choices]
+            value = items[value - 1] if 1 <= value <= len(items) else value
         if self._sim is not None and not p.tunable:
-            raise ValueError(f"RodFMU: parameter {p.name} is fixed: it cannot change after "
-                             f"initialization (got {value!r}, keeps {self._params[p.name]!r}); "
-                             "use fmi2Reset and initialize again")
+            if value == self._params[p.name] and type(value) is type(self._params[p.name]):
+                return          # set again to its value (e.g. by a compliance checker): fine
+            raise FmuError(
+                f"RodFMU parameter {p.name} is fixed after initialization: it keeps "
+                f"{self._describe(p, self._params[p.name])}, refused "
+                f"{self._describe(p, value)}. Setting it to its current value is accepted; to "
+                f"change it, fmi2Reset, set {p.name} and initialize again")
         if self._sim is not None:
             if p.name == "F":
-                self._checked("F", self._sim.set_follower_force, value)
+                self._tunable(p, self._sim.set_follower_force, value)
             else:
-                self._checked("P_tip", set_tip_force, self._sim, value)
+                self._check_tip_force(value)
+                self._tunable(p, set_tip_force, self._sim, value)
         self._params[p.name] = value
 
-    def _scene(self):
-        """The Scene of the current parameters; errors name the FMU parameter."""
-        R, p = self._pkg, self._params
-        return self._checked(None, lambda: R.Scene.with_ends(
-            p["bc"],
-            rod=R.Rod(EI=p["EI"], A=p["A"], m=p["m"], L=p["L"], d=p["d"]),
-            fluid=R.Fluid(drag=p["drag"], rho_f=p["rho_f"], C_n=p["C_n"], C_t=p["C_t"],
-                          c_n=p["c_n"], c_t=p["c_t"]),
-            loads=R.Loads(F=p["F"], P_tip=p["P_tip"]),
-            perturbation=R.Perturbation(amplitude=p["perturbation"],
-                                        plane=p["perturbation_plane"],
-                                        duration=p["perturbation_duration"]),
-            numerics=R.Numerics(N=p["N"], dt=p["dt"], rho_inf=p["rho_inf"],
-                                max_newton=p["max_newton"]),
-            outputs=R.Outputs(energies=True, end_loads=True, omega3_mid=True,
-                              follower_moment=True, every=_RECORD_NEVER),
-            rotary_inertia=p["rotary_inertia"]))
+    def _set_output(self, o: Output, value) -> None:
+        raise FmuError(f"RodFMU: {o.name} is an output (causality output, computed by "
+                       f"fmi2DoStep): it cannot be set (got {value!r})")
 
     @staticmethod
-    def _checked(name: Optional[str], func, *args):
-        """Call ``func``; a ValueError is raised again naming the FMU parameter.
+    def _describe(p: Parameter, value) -> str:
+        if p.choices and isinstance(value, str):
+            return f"{[i for i, _ in p.choices].index(value) + 1} ({value})"
+        unit = f" {p.unit}" if p.unit not in (None, "1") else ""
+        return f"{value!r}{unit}"
 
-        With ``name`` None the parameter is found from the scene field the message
-        starts with ("rod.EI must be > 0 ..." -> EI).
-        """
+    def _check_tip_force(self, P_tip) -> None:
+        if P_tip != 0.0 and self._params["bc"] != "CF":
+            raise FmuError(f"RodFMU input P_tip = {P_tip!r} N needs a free end at s = L, i.e. "
+                           f"bc = 3 (CF); this rod has bc = {self._describe(PARAMETER['bc'], self._params['bc'])}."
+                           " Keep P_tip = 0 or choose bc = CF")
+
+    def _tunable(self, p: Parameter, func, *args):
         try:
-            return func(*args)
+            func(*args)
         except ValueError as err:
-            text = str(err)
-            if name is None:
-                fields = sorted(PARAMETERS, key=lambda q: -len(q.field))
-                name = next((q.name for q in fields if text.startswith(q.field + " ")), "?")
-            raise ValueError(f"RodFMU parameter {name}: {text}") from None
+            raise self._refusal(err, p) from None
+
+    def _refusal(self, err: Exception, p: Optional[Parameter] = None) -> FmuError:
+        """A rodfmu ValueError as an FmuError naming the FMU variable and its range."""
+        text = str(err)
+        if p is None:   # find the parameter from the scene field the message starts with
+            p = next((q for q in sorted(PARAMETERS, key=lambda q: -len(q.field))
+                      if text.startswith(q.field + " ")), None)
+        if p is None:
+            return FmuError(f"RodFMU: {fmu_names(text)}")
+        kind = "input" if p.tunable else "parameter"
+        return FmuError(f"RodFMU {kind} {p.name}: {fmu_names(text)} (allowed: "
+                        f"{p.range_text()})")
+
+    def _scene(self):
+        """The Scene of the current parameters; errors name the FMU variable and its range."""
+        R, p = self._pkg, self._params
+        for q in PARAMETERS:
+            if q.choices and not isinstance(p[q.name], str):
+                raise FmuError(f"RodFMU parameter {q.name} = {p[q.name]!r} is not one of its "
+                               f"Enumeration items (allowed: {q.range_text()})")
+        self._check_tip_force(p["P_tip"])
+        numerics = dict(N=p["N"], dt=p["dt"], rho_inf=p["rho_inf"], max_newton=p["max_newton"])
+        if p["step_control"] == "tolerance":
+            tol = p.get("_tolerance") or DEFAULT_TOLERANCE
+            numerics.update(controller="pi", rtol=tol, atol=tol, dt_max=p["dt"])
+        try:
+            return R.Scene.with_ends(
+                p["bc"],
+                rod=R.Rod(EI=p["EI"], A=p["A"], m=p["m"], L=p["L"], d=p["d"]),
+                fluid=R.Fluid(drag=p["drag"], rho_f=p["rho_f"], C_n=p["C_n"], C_t=p["C_t"],
+                              c_n=p["c_n"], c_t=p["c_t"]),
+                loads=R.Loads(F=p["F"], P_tip=p["P_tip"]),
+                perturbation=R.Perturbation(amplitude=p["perturbation"],
+                                            plane=p["perturbation_plane"],
+                                            duration=p["perturbation_duration"],
+                                            angle=p["perturbation_angle"],
+                                            lag=p["perturbation_lag"]),
+                numerics=R.Numerics(**numerics),
+                outputs=R.Outputs(energies=True, end_loads=True, omega3_mid=True,
+                                  follower_moment=True, every=_RECORD_NEVER),
+                rotary_inertia=p["rotary_inertia"])
+        except ValueError as err:
+            raise self._refusal(err) from None
 
     # --- outputs and state -------------------------------------------------------------------
     def _initialized(self, what: str):
         if self._sim is None:
-            raise RuntimeError(f"RodFMU: {what} before fmi2ExitInitializationMode")
+            raise FmuError(f"RodFMU: {what} before fmi2ExitInitializationMode")
         return self._sim
 
     def _refresh_outputs(self) -> None:
@@ -558,59 +782,167 @@ class RodFMU(Fmi2Slave):
             self._values[o.name] = int(value) if o.kind is Integer else float(value)
 
     def _get_fmu_state(self):
+        # F and P_tip are tunable parameters: the loads travel with params
         return {"bundle": BUNDLE["sha256"], "params": dict(self._params), "t0": self._t0,
                 "sim": None if self._sim is None else self._sim.get_state()}
 
-    @_reported
     def _set_fmu_state(self, state) -> None:
+        """Restore a state, all or nothing: checked against this build, the parameter table
+        and the simulation it describes before anything of this instance changes."""
         if "invalid" in state:
-            raise ValueError(state["invalid"])
+            raise FmuError(state["invalid"])
         if state.get("bundle") != BUNDLE["sha256"]:
-            raise ValueError("RodFMU: this FMU state was made by a different RodFMU build")
-        fixed_changed = any(state["params"][p.name] != self._params[p.name]
-                            for p in PARAMETERS if not p.tunable)
-        self._params, self._t0 = dict(state["params"]), state["t0"]
+            raise FmuError("RodFMU: this FMU state was made by a different RodFMU build "
+                           f"(bundle {str(state.get('bundle'))[:16]}, this one is "
+                           f"{str(BUNDLE['sha256'])[:16]})")
+        params, t0 = state.get("params"), state.get("t0")
+        names = {p.name for p in PARAMETERS}
+        if (not isinstance(params, dict) or not names <= set(params)
+                or not set(params) <= names | {"_tolerance"}
+                or not all(v is None or isinstance(v, (int, float, str))
+                           for v in params.values())):
+            raise FmuError("RodFMU: this FMU state does not hold the parameters of this FMU")
+        if isinstance(t0, bool) or not isinstance(t0, (int, float)) or not math.isfinite(t0):
+            raise FmuError(f"RodFMU: FMU state: start time {t0!r} is not a finite number")
         if state["sim"] is None:
-            self._sim = None
+            self._params, self._t0, self._sim = dict(params), float(t0), None
             return
-        if self._sim is None or fixed_changed:
-            # Only the scene matters here: set_state below replaces every array.
-            self._pkg = self._pkg or load_bundle(self.resources)
-            scene = self._scene()
-            blank = np.zeros_like(state["sim"]["y"])
-            self._sim = self._pkg.Simulation(scene, state=blank, rates=blank, t0=self._t0)
-        self._sim.set_state(state["sim"])
-        set_tip_force(self._sim, self._params["P_tip"])
+        old = self._params
+        fixed_changed = any(params.get(k) != old.get(k) for k in set(params) | set(old)
+                            if k not in ("F", "P_tip"))
+        self._pkg = self._pkg or load_bundle(self.resources)
+        try:
+            self._params = dict(params)
+            scene = self._scene()           # validates every parameter, names the bad one
+            sim = self._sim
+            if sim is None or fixed_changed:
+                # Only the scene matters here: set_state below replaces every array.
+                blank = np.zeros((scene.numerics.N + 1, 12))
+                sim = self._pkg.Simulation(scene, state=blank, rates=blank, t0=float(t0))
+            saved = sim.get_state() if sim is self._sim else None
+            try:
+                sim.set_state(state["sim"])     # checked first: shapes, finiteness, par
+                set_tip_force(sim, self._params["P_tip"])
+            except BaseException:
+                if saved is not None:
+                    sim.set_state(saved)
+                raise
+        except ValueError as err:           # snapshot_io.StateError, a bad parameter
+            self._params = old
+            raise FmuError(f"RodFMU: FMU state refused: {fmu_names(str(err))}") from None
+        except BaseException:
+            self._params = old
+            raise
+        self._sim, self._t0 = sim, float(t0)
         self._refresh_outputs()
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
-        return STATE_MAGIC + pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        snap = _snapshot_io()
+        fields = {"bundle": state["bundle"], "params": state["params"], "t0": state["t0"],
+                  "initialized": state["sim"] is not None}
+        if state["sim"] is not None:
+            fields.update(snap.simulation_fields(state["sim"], prefix="sim."))
+        return snap.encode(fields, kind="fmu")
 
     @staticmethod
     def _fmu_state_from_bytes(data: bytes):
         # No exception may leave here (pythonfmu bug 2, and no instance to compensate for):
-        # a bad state is refused when it is set.
-        if not data.startswith(STATE_MAGIC):
+        # a bad state is refused when it is set. Nothing here runs code from the bytes:
+        # snapshot_io parses JSON and raw little-endian numbers; format 1 (a pickle) is
+        # refused unread.
+        data = bytes(data)
+        if not data.startswith(b"RodFMU-state-"):
             return {"invalid": "RodFMU: these bytes are not a serialized RodFMU state"}
         try:
-            return _StateUnpickler(io.BytesIO(data[len(STATE_MAGIC):])).load()
+            snap = _snapshot_io()
+            fields = snap.decode(data, kind="fmu")
+            initialized = fields.get("initialized")
+            if not isinstance(initialized, bool):
+                raise snap.StateError("field 'initialized' missing")
+            return {"bundle": fields.get("bundle"), "params": fields.get("params"),
+                    "t0": fields.get("t0"),
+                    "sim": snap.simulation_snapshot(fields, prefix="sim.") if initialized
+                    else None}
         except Exception as err:
             return {"invalid": f"RodFMU: cannot read this FMU state: {err}"}
 
-    # --- modelDescription: units -------------------------------------------------------------
+    # --- modelDescription ----------------------------------------------------------------------
     def to_xml(self, model_options=dict()) -> Element:
-        """pythonfmu's modelDescription plus units (pythonfmu 0.7 has no unit attribute)."""
+        """pythonfmu's modelDescription, completed: units and quantities, min/max, shortest
+        round-trip numbers, Enumerations (TypeDefinitions), outputs ``calculated`` with their
+        InitialUnknowns, inputs without direct feedthrough (pythonfmu 0.7 has none of these)."""
         root = super().to_xml(model_options)
-        units = {v.name: v.unit for v in (*PARAMETERS, *OUTPUTS) if v.unit is not None}
-        for sv in root.find("ModelVariables"):
-            unit = units.get(sv.get("name"))
-            if unit is not None and sv.find("Real") is not None:
-                sv.find("Real").set("unit", unit)
+        spec = {v.name: v for v in (*PARAMETERS, *OUTPUTS)}
+        index = {}                              # variable name -> 1-based index
+        for i, sv in enumerate(root.find("ModelVariables"), 1):
+            name = sv.get("name")
+            index[name] = i
+            v = spec[name]
+            child = next(iter(sv))
+            if isinstance(v, Parameter):
+                child.set("start", self._start_text(v))
+                if v.choices:
+                    child.tag = "Enumeration"
+                    child.set("declaredType", v.type_name)
+            if v.kind is Real:
+                for key, value in (("quantity", v.quantity), ("unit", v.unit)):
+                    if value is not None:
+                        child.set(key, value)
+            if isinstance(v, Parameter) and not v.choices:
+                for key, value in (("min", v.lo), ("max", v.hi)):
+                    if value is not None:
+                        child.set(key, _num(value))
+            # attribute order as the schema lists them (cosmetic; readers do not care)
+            ordered = sorted(child.attrib.items(), key=lambda kv: _ATTR_ORDER.get(kv[0], 99))
+            child.attrib.clear()
+            child.attrib.update(ordered)
+
         definitions = Element("UnitDefinitions")
-        for name in sorted(set(units.values())):
+        for name in sorted({v.unit for v in spec.values() if v.unit is not None}):
             unit = SubElement(definitions, "Unit", name=name)
-            SubElement(unit, "BaseUnit", {k: str(v) for k, v in UNITS[name].items()})
-        # the schema wants UnitDefinitions right after CoSimulation
-        root.insert(list(root).index(root.find("CoSimulation")) + 1, definitions)
+            SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
+        types = Element("TypeDefinitions")
+        for p in PARAMETERS:
+            if p.choices:
+                simple = SubElement(types, "SimpleType", name=p.type_name,
+                                    description=p.description)
+                enum = SubElement(simple, "Enumeration")
+                for value, (item, text) in enumerate(p.choices, 1):
+                    SubElement(enum, "Item", name=item, value=str(value), description=text)
+        # the schema's order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
+        at = list(root).index(root.find("CoSimulation")) + 1
+        root.insert(at, definitions)
+        root.insert(at + 1, types)
+
+        experiment = root.find("DefaultExperiment")
+        if experiment is not None:
+            for key, value in (("startTime", _START), ("stopTime", _STOP), ("stepSize", _STEP)):
+                experiment.set(key, _num(value))
+
+        structure = root.find("ModelStructure")
+        for child in list(structure):
+            structure.remove(child)
+        outputs = SubElement(structure, "Outputs")
+        initial = SubElement(structure, "InitialUnknowns")
+        for o in OUTPUTS:
+            # a communication point's outputs come from the step before it: an input set
+            # now acts from the next doStep on, so no output depends directly on an input
+            SubElement(outputs, "Unknown", index=str(index[o.name]), dependencies="")
+            SubElement(initial, "Unknown", index=str(index[o.name]),
+                       dependencies=" ".join(str(index[n]) for n in sorted(
+                           o.initial, key=index.get)))
         return root
+
+    @staticmethod
+    def _start_text(p: Parameter) -> str:
+        if p.choices:
+            return str([item for item, _ in p.choices].index(p.default) + 1)
+        if p.kind is Boolean:
+            return "true" if p.default else "false"
+        return _num(p.default)
+
+
+_ATTR_ORDER = {k: i for i, k in enumerate(
+    ("declaredType", "quantity", "unit", "displayUnit", "relativeQuantity", "min", "max",
+     "nominal", "unbounded", "start", "derivative", "reinit"))}

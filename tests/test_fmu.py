@@ -7,6 +7,9 @@ energy balance converging at order 2 in dt; bit-identical replays.
 
 The FMU is built once per session into a temporary folder, with its cache
 (``RODFMU_CACHE_DIR``) there too, so the first instance compiles cold.
+
+Enumerations (``bc``, ``drag``, ``perturbation_plane``, ``step_control``) take their item
+numbers (``bc = 1`` is FF); :func:`item` gives them by name.
 """
 from __future__ import annotations
 
@@ -14,7 +17,10 @@ import ctypes
 import importlib.util
 import math
 import os
+import subprocess
 import sys
+import xml.etree.ElementTree as ET
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -23,7 +29,8 @@ from fmpy import calloc, extract, free, read_model_description, simulate_fmu
 from fmpy.fmi1 import FMICallException
 from fmpy.logging import addLoggerProxy
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Terminated)
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2LastSuccessfulTime,
+                       fmi2Terminated)
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq, fsolve
@@ -34,7 +41,7 @@ from rodfmu import Fluid, Loads, Numerics, Outputs, Perturbation, Rod, Scene, Si
 from rodfmu.base_state import base_state
 
 ROOT = Path(__file__).resolve().parents[1]
-FATAL, DISCARD = 4, 2
+DISCARD, ERROR, FATAL = 2, 3, 4
 
 
 def _load(name, path):
@@ -48,15 +55,24 @@ def _load(name, path):
 fmu_build = _load("rodfmu_fmu_build", ROOT / "fmu_build" / "build.py")
 slave = _load("rodfmu_slave_table", ROOT / "fmu_build" / "rodfmu_slave.py")
 OUTPUT_NAMES = [o.name for o in slave.OUTPUTS]
+ENUMS = {p.name: [name for name, _ in p.choices] for p in slave.PARAMETERS if p.choices}
+
+
+def item(variable: str, name: str) -> int:
+    """The value of Enumeration item ``name`` of ``variable`` (1, 2, ...)."""
+    return ENUMS[variable].index(name) + 1
+
 
 # Small scenes (N = 16, 100 steps): every drag law, both planes, P_tip, all three end codes.
 SCENES = {
-    "FF": dict(bc="FF", slack=0.3, F=10.0, drag="morison", perturbation=0.05,
-               perturbation_plane="in", N=16, dt=0.01),
-    "PF": dict(bc="PF", slack=0.3, F=10.0, drag="linear", perturbation=0.05,
-               perturbation_plane="out", N=16, dt=0.01),
-    "CF": dict(bc="CF", slack=0.0, F=5.0, P_tip=3.0, drag="none", perturbation=0.05, N=16,
+    "FF": dict(bc=item("bc", "FF"), slack=0.3, F=10.0, drag=item("drag", "morison"),
+               perturbation=0.05, perturbation_plane=item("perturbation_plane", "in"), N=16,
                dt=0.01),
+    "PF": dict(bc=item("bc", "PF"), slack=0.3, F=10.0, drag=item("drag", "linear"),
+               perturbation=0.05, perturbation_plane=item("perturbation_plane", "out"), N=16,
+               dt=0.01),
+    "CF": dict(bc=item("bc", "CF"), slack=0.0, F=5.0, P_tip=3.0, drag=item("drag", "none"),
+               perturbation=0.05, N=16, dt=0.01),
 }
 H = 0.01          # communication step [s]
 T_END = 1.0
@@ -93,6 +109,19 @@ def unzipped(fmu):
 @pytest.fixture(scope="session")
 def refs(fmu):
     return {v.name: v.valueReference for v in read_model_description(fmu).modelVariables}
+
+
+def _pythonfmu(unzipped) -> bool:
+    """True if the FMU's binary is pythonfmu 0.7's export library, not RodFMU's own face."""
+    library = Path(unzipped) / "binaries" / "linux64" / "RodFMU.so"
+    return b"_ZN9pythonfmu" in library.read_bytes()
+
+
+@pytest.fixture(scope="session")
+def error_status(unzipped):
+    """fmi2Error from RodFMU's own FMI face (fmu_build/native); pythonfmu 0.7's export
+    library made every exception fmi2Fatal."""
+    return FATAL if _pythonfmu(unzipped) else ERROR
 
 
 @pytest.fixture(scope="session")
@@ -162,23 +191,28 @@ class Instance:
 
 
 # --- the Python API on the same scene, written out from the parameter list -------------------
-def python_simulation(values: dict, cache) -> Simulation:
+def python_simulation(values: dict, cache, tolerance=None) -> Simulation:
     v = {p.name: p.default for p in slave.PARAMETERS} | values
+    v |= {k: ENUMS[k][v[k] - 1] for k in ENUMS if isinstance(v[k], int)}
     rod = Rod(EI=v["EI"], A=v["A"], m=v["m"], L=v["L"], d=v["d"])
+    steps = ({} if v["step_control"] == "fixed" else
+             dict(controller="pi", rtol=tolerance, atol=tolerance, dt_max=v["dt"]))
     kwargs = dict(rod=rod, fluid=Fluid(drag=v["drag"], rho_f=v["rho_f"], C_n=v["C_n"],
                                        C_t=v["C_t"], c_n=v["c_n"], c_t=v["c_t"]),
                   loads=Loads(F=v["F"], P_tip=v["P_tip"]),
                   perturbation=Perturbation(amplitude=v["perturbation"],
                                             plane=v["perturbation_plane"],
-                                            duration=v["perturbation_duration"]),
+                                            duration=v["perturbation_duration"],
+                                            angle=v["perturbation_angle"],
+                                            lag=v["perturbation_lag"]),
                   numerics=Numerics(N=v["N"], dt=v["dt"], rho_inf=v["rho_inf"],
-                                    max_newton=v["max_newton"]),
+                                    max_newton=v["max_newton"], **steps),
                   outputs=Outputs(follower_moment=True), rotary_inertia=v["rotary_inertia"])
     if v["slack"] == 0.0:
         return Simulation(Scene.with_ends(v["bc"], **kwargs))
     bs = base_state(v["bc"], v["slack"], rod=rod, N=v["N"], cache=cache)
     return Simulation(Scene.with_ends(v["bc"], **kwargs), state=bs.state,
-                      rates=np.zeros_like(bs.state))
+                      rates=None if steps else np.zeros_like(bs.state))
 
 
 def python_outputs(sim: Simulation) -> np.ndarray:
@@ -209,28 +243,194 @@ def test_fmpy_validate_reports_no_problems(fmu):
     assert validate_fmu(str(fmu)) == []
 
 
-def test_parameters_causality_variability_and_units(fmu):
+def test_fmu_manipulation_toolbox_checker_is_clean(fmu):
+    fmutool = Path(sys.executable).with_name("fmutool")
+    if not fmutool.exists():
+        pytest.skip("fmu-manipulation-toolbox is not installed (pip install -e '.[test]')")
+    done = subprocess.run([str(fmutool), "-input", str(fmu), "-check"], capture_output=True,
+                          text=True, timeout=300)
+    text = done.stdout + done.stderr
+    assert done.returncode == 0, text
+    assert "compliant with FMI-2.0" in text and "No semantic error" in text, text
+    assert "ERROR" not in text and "WARNING" not in text, text
+
+
+def _xml(fmu):
+    with zipfile.ZipFile(fmu) as zf:
+        return ET.fromstring(zf.read("modelDescription.xml"))
+
+
+def test_causality_variability_units_and_calculated_outputs(fmu):
     md = read_model_description(fmu)
     var = {v.name: v for v in md.modelVariables}
     assert {p.name for p in slave.PARAMETERS} | set(OUTPUT_NAMES) == set(var)
-    assert {n for n, v in var.items() if v.variability == "tunable"} == {"F", "P_tip"}
-    assert all(var[n].causality == "output" and var[n].initial == "exact" for n in OUTPUT_NAMES)
+    assert {n for n, v in var.items() if v.causality == "input"} == {"F", "P_tip"}
+    assert all(var[n].variability == "continuous" and var[n].start is not None
+               for n in ("F", "P_tip"))
+    assert {v.variability for v in var.values() if v.causality == "parameter"} == {"fixed"}
+    assert all(var[n].causality == "output" and var[n].initial == "calculated"
+               and var[n].start is None for n in OUTPUT_NAMES)
     assert (var["EI"].unit, var["F"].unit, var["M0_y"].unit, var["E_kin"].unit) == (
         "N.m2", "N/m", "N.m", "J")
+    assert all(v.quantity for v in var.values() if v.type == "Real")
+    # ModelStructure: every output, no direct feedthrough of the inputs; at t0 the outputs
+    # depend on parameters only (checked against the FMU itself below)
+    assert [u.variable.name for u in md.outputs] == OUTPUT_NAMES
+    assert all(u.dependencies == [] for u in md.outputs)
+    assert [u.variable.name for u in md.initialUnknowns] == OUTPUT_NAMES
 
 
-def test_defaults_are_rodfmus(fmu):
-    """The FMU's start values are the Python API's defaults (the paper's Table 1)."""
-    start = {v.name: v.start for v in read_model_description(fmu).modelVariables}
+def test_min_max_are_the_ranges_rodfmu_validates(fmu):
+    """Every range rodfmu.scene validates appears as min/max; `rodfmu schema` reads the
+    ranges from the validators' own messages (an independent reading)."""
+    from rodfmu.cli import scene_schema
+    schema = {r.key: r.allowed for r in scene_schema()}
+    var = {v.name: v for v in read_model_description(fmu).modelVariables}
+    for p in slave.PARAMETERS:
+        allowed = schema.get(p.field)
+        if p.choices or allowed in (None, "true or false") or p.name == "slack":
+            continue
+        v = var[p.name]
+        lo = None if v.min is None else float(v.min)
+        hi = None if v.max is None else float(v.max)
+        if allowed in ("> 0", ">= 0"):
+            assert (lo, hi) == (0.0, None), p.name
+        elif allowed.startswith("integer in ["):
+            assert f"integer in [{int(lo)}, {int(hi)}]" == allowed, p.name
+        elif allowed.startswith("["):
+            assert f"[{lo}, {hi}]" == allowed, p.name
+        else:
+            assert (allowed, lo, hi) == ("any finite number", None, None), p.name
+    # slack: (0, 0.7] for held ends (rodfmu.base_state), exactly 0 for CF
+    assert (float(var["slack"].min), float(var["slack"].max)) == (0.0, 0.7)
+
+
+def test_enumerations_are_rodfmus_choices_and_numbers_read_back(fmu):
+    from rodfmu.scene import DRAG_LAWS, END_CODES, PLANES
+    md = read_model_description(fmu)
+    var = {v.name: v for v in md.modelVariables}
+    items = {name: [i.name for i in var[name].declaredType.items]
+             for name in ("bc", "drag", "perturbation_plane", "step_control")}
+    assert all(var[n].type == "Enumeration" for n in items)
+    assert items["bc"] == list(END_CODES) and set(items["drag"]) == set(DRAG_LAWS)
+    assert items["perturbation_plane"] == list(PLANES)
+    assert items["step_control"] == ["fixed", "tolerance"]
+    assert [int(i.value) for i in var["drag"].declaredType.items] == [1, 2, 3]
+    # shortest round-trip numbers in the XML text: d is 0.0096, not 0.009599999999999999
+    starts = {sv.get("name"): next(iter(sv)).get("start") for sv in _xml(fmu).iter("ScalarVariable")}
+    assert (starts["d"], starts["EI"], starts["dt"]) == ("0.0096", "29.231", "0.025")
+    assert all(float(repr(float(x))) == float(x) and repr(float(x)) == x
+               for n, x in starts.items() if x and var[n].type == "Real")
+
+
+def test_defaults_are_rodfmus_and_the_default_experiment_flaps(fmu):
+    """Physical start values are the Python API's (the paper's Table 1); the scene is the
+    flapping FF rod of examples/demo.py, so that the default experiment shows it flap."""
+    md = read_model_description(fmu)
+    start = {v.name: v.start for v in md.modelVariables}
     rod, fluid, num, pert = Rod(), Fluid(), Numerics(), Perturbation()
     expected = dict(EI=rod.EI, A=rod.A, m=rod.m, L=rod.L, d=rod.d, rho_f=fluid.rho_f,
                     C_n=fluid.C_n, C_t=fluid.C_t, c_n=fluid.c_n, c_t=fluid.c_t,
-                    drag=fluid.drag, N=num.N, dt=num.dt, rho_inf=num.rho_inf,
-                    max_newton=num.max_newton,
-                    perturbation=pert.amplitude, perturbation_plane=pert.plane,
-                    perturbation_duration=pert.duration, bc="FF", F=0.0, P_tip=0.0)
+                    drag=item("drag", fluid.drag), rho_inf=num.rho_inf,
+                    max_newton=num.max_newton, perturbation_duration=pert.duration,
+                    perturbation_angle=0.0, perturbation_lag=0.0,
+                    # the FMU's scene and numerics (docs/fmu.md)
+                    bc=item("bc", "FF"), slack=0.3, F=25.0, P_tip=0.0, perturbation=0.05,
+                    perturbation_plane=item("perturbation_plane", "out"), N=32, dt=0.025,
+                    step_control=item("step_control", "fixed"))
     for name, value in expected.items():
         assert type(value)(start[name]) == value, name
+    ex = md.defaultExperiment
+    assert (float(ex.startTime), float(ex.stopTime), float(ex.stepSize)) == (0.0, 20.0, 0.05)
+    r = simulate_fmu(fmu, stop_time=6.0, output=["r_mid_x", "r_mid_y", "omega3_mid"])
+    assert np.ptp(r["r_mid_x"]) > 1.0 and np.ptp(r["r_mid_y"]) > 0.1      # it flaps, in 3D
+    assert np.abs(r["omega3_mid"]).max() > 0.01
+
+
+T0_PROBES = dict(m=0.3, d=0.02, rho_f=500.0, C_n=0.3, C_t=0.05, dt=0.02, rho_inf=0.8,
+                 max_newton=20, perturbation=0.3, perturbation_duration=0.7,
+                 perturbation_angle=0.4, rotary_inertia=False, F=7.0, EI=40.0, L=6.0)
+
+
+def test_initial_unknowns_list_what_the_outputs_at_t0_depend_on(fmu, unzipped, refs):
+    """Change one parameter at a time: an output at t0 (right after initialization) may
+    change only if its InitialUnknowns dependencies list that parameter (EI, L and F do
+    change some)."""
+    md = read_model_description(fmu)
+    deps = {u.variable.name: {d.name for d in u.dependencies} for u in md.initialUnknowns}
+    base = SCENES["FF"] | {"N": 8}
+
+    def at_t0(**changes):
+        inst = Instance(unzipped, refs).init(**base | changes)
+        out = inst.outputs()
+        inst.free()
+        return out
+
+    ref = at_t0()
+    for name, value in T0_PROBES.items():
+        changed = {OUTPUT_NAMES[i] for i in np.flatnonzero(at_t0(**{name: value}) != ref)}
+        listed = {o for o in OUTPUT_NAMES if name in deps[o]}
+        assert changed <= listed, (name, changed - listed)
+        if name in ("EI", "L", "F"):        # the test can see a dependency
+            assert changed, (name, "listed but changes nothing")
+
+
+# --- fixed parameters, outputs, calls: what is refused and what is accepted ----------------------
+def test_fixed_parameters_set_again_to_their_value_are_accepted(unzipped, refs):
+    """As the FMU Compliance Checker does before every step: each fixed parameter set to its
+    current value changes nothing; a changed value is refused with fmi2Error."""
+    md = read_model_description(unzipped)
+    fixed = [v for v in md.modelVariables if v.variability == "fixed"]
+    alone = Instance(unzipped, refs, name="alone").init(**SCENES["CF"])
+    want = alone.run(5)
+    alone.free()
+    inst = Instance(unzipped, refs).init(**SCENES["CF"])
+    rows = []
+    for _ in range(5):
+        for v in fixed:
+            kind = {"Enumeration": "Integer"}.get(v.type, v.type)
+            getattr(inst.fmu, f"set{kind}")([v.valueReference],
+                                            getattr(inst.fmu, f"get{kind}")([v.valueReference]))
+        rows.append(inst.run(1)[0])
+    inst.free()
+    np.testing.assert_array_equal(np.array(rows), want)
+    assert not [m for s, m in inst.messages if s >= 2], inst.messages
+
+
+@pytest.mark.parametrize("values, words", [
+    (dict(L=4.0), ["parameter L is fixed", "keeps 8.0 m", "refused 4.0 m", "fmi2Reset"]),
+    (dict(bc=item("bc", "PF")), ["parameter bc is fixed", "keeps 3 (CF)", "refused 2 (PF)"]),
+    (dict(N=17), ["parameter N is fixed", "keeps 16", "refused 17"]),
+    (dict(F=float("nan")), ["RodFMU input F: F must be finite", "allowed: any finite value"]),
+    (dict(E_kin=1.0), ["E_kin is an output", "cannot be set"]),
+    (dict(N=16.0), ["fmi2SetReal on N, which is of type Integer: use fmi2SetInteger"]),
+], ids=["L", "bc", "N", "F-nan", "output", "wrong-type"])
+def test_refused_changes_after_initialization(unzipped, refs, error_status, values, words):
+    inst = Instance(unzipped, refs).init(**SCENES["CF"])
+    inst.step()
+    with pytest.raises(FMICallException) as err:
+        inst.set(**values)
+    assert err.value.status == error_status
+    text = " ".join(m for _, m in inst.messages)
+    assert all(w in text for w in words), inst.messages
+    inst.fmu.freeInstance()
+    _alive(unzipped, refs)
+
+
+@pytest.mark.parametrize("t, h, words", [
+    (0.5, H, "at t = 0.5 s but the rod is at t = 0.01 s"),
+    (0.01, float("inf"), "finite"),
+], ids=["wrong-time", "infinite-step"])
+def test_step_from_a_wrong_time_or_of_infinite_size_is_refused(unzipped, refs, error_status,
+                                                               t, h, words):
+    inst = Instance(unzipped, refs).init(**SCENES["CF"])
+    inst.step()
+    with pytest.raises(FMICallException) as err:
+        inst.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+    assert err.value.status == error_status
+    assert any(words in m for _, m in inst.messages), inst.messages
+    inst.fmu.freeInstance()
+    _alive(unzipped, refs)
 
 
 # --- the FMU equals the Python API ------------------------------------------------------------
@@ -284,7 +484,8 @@ def test_end_loads_at_rest_match_the_elastica(unzipped, refs, bc, elastica):
     (the box scheme is second order), is the elastica's to 0.2 %."""
     loads = {}
     for N in (16, 32):
-        inst = Instance(unzipped, refs).init(bc=bc, slack=0.3, N=N, dt=0.05)
+        inst = Instance(unzipped, refs).init(bc=item("bc", bc), slack=0.3, N=N, dt=0.05, F=0.0,
+                                             perturbation=0.0)
         inst.step(0.5)          # at rest it stays at rest
         F0 = inst.fmu.getReal([refs["F0_x"], refs["F0_z"]])
         inst.free()
@@ -367,21 +568,24 @@ def test_f_changed_by_set_real_equals_fmpy_input(fmu, unzipped, refs):
 
 
 # --- bad parameters, Newton failure: status, message, the host survives ------------------------
+# (variable, values, words the message must hold: the FMU variable and its allowed range)
 BAD = [
-    ("EI", dict(EI=float("nan")), "EI"),
-    ("EI", dict(EI=-1.0), "EI"),
-    ("A", dict(A=-0.5), "A"),
-    ("slack", dict(slack=1.0), "slack"),
-    ("slack", dict(slack=0.2, bc="CF"), "slack"),
-    ("slack", dict(slack=0.0, bc="FF"), "slack"),
-    ("bc", dict(bc="XX"), "bc"),
-    ("drag", dict(drag="quadratic"), "drag"),
-    ("N", dict(N=3), "N"),
-    ("dt", dict(dt=0.0), "dt"),
-    ("rho_inf", dict(rho_inf=2.0), "rho_inf"),
-    ("max_newton", dict(max_newton=0), "max_newton"),
-    ("P_tip", dict(P_tip=1.0, bc="FF"), "P_tip"),
+    ("EI", dict(EI=float("nan")), ["parameter EI", "finite", "EI > 0.0 [N.m2]"]),
+    ("EI", dict(EI=-1.0), ["parameter EI", "> 0", "EI > 0.0 [N.m2]"]),
+    ("A", dict(A=-0.5), ["parameter A", "A > 0.0"]),
+    ("slack", dict(slack=1.0), ["parameter slack", "0.0 <= slack <= 0.7"]),
+    ("slack", dict(slack=0.2, bc=item("bc", "CF")), ["parameter slack", "must be 0 for bc"]),
+    ("slack", dict(slack=0.0, bc=item("bc", "FF")), ["parameter slack", "must be > 0 for bc"]),
+    ("bc", dict(bc=7), ["parameter bc = 7", "1 = FF, 2 = PF, 3 = CF"]),
+    ("drag", dict(drag=0), ["parameter drag = 0", "1 = none, 2 = morison, 3 = linear"]),
+    ("N", dict(N=3), ["parameter N", "4 <= N <= 100000"]),
+    ("dt", dict(dt=0.0), ["parameter dt", "dt > 0.0 [s]"]),
+    ("rho_inf", dict(rho_inf=2.0), ["parameter rho_inf", "0.0 <= rho_inf <= 1.0"]),
+    ("max_newton", dict(max_newton=0), ["parameter max_newton", "1 <= max_newton <= 100"]),
+    ("perturbation_lag", dict(perturbation_lag=-1.0), ["parameter perturbation_lag", ">= 0"]),
+    ("P_tip", dict(P_tip=1.0, bc=item("bc", "FF")), ["input P_tip = 1.0 N", "bc = 3 (CF)"]),
 ]
+PYTHON_FIELDS = ("rod.", "fluid.", "loads.", "numerics.", "perturbation.", "ends ")
 
 
 def _alive(unzipped, refs):
@@ -392,40 +596,17 @@ def _alive(unzipped, refs):
     inst.free()
 
 
-@pytest.mark.parametrize("name, values, named", BAD, ids=[f"{b[0]}-{i}" for i, b in enumerate(BAD)])
-def test_bad_parameter_is_fatal_with_a_message_naming_it(unzipped, refs, name, values, named):
-    inst = Instance(unzipped, refs)
+@pytest.mark.parametrize("name, values, words", BAD, ids=[f"{b[0]}-{i}" for i, b in enumerate(BAD)])
+def test_bad_parameter_is_an_error_naming_the_fmu_variable_and_its_range(
+        unzipped, refs, error_status, name, values, words):
+    inst = Instance(unzipped, refs, logging=False)      # errors are logged all the same
     with pytest.raises(FMICallException) as err:
         inst.init(**values)
-    assert err.value.status == FATAL and err.value.function == "fmi2ExitInitializationMode"
-    assert any(f"RodFMU parameter {named}:" in m for _, m in inst.messages), inst.messages
-    inst.fmu.freeInstance()
-    _alive(unzipped, refs)
-
-
-@pytest.mark.parametrize("values, message", [
-    (dict(L=4.0), "parameter L is fixed"),
-    (dict(bc="PF"), "parameter bc is fixed"),
-    (dict(F=float("nan")), "RodFMU parameter F: F must be finite"),
-])
-def test_refused_changes_after_initialization(unzipped, refs, values, message):
-    inst = Instance(unzipped, refs).init(**SCENES["CF"])
-    inst.step()
-    with pytest.raises(FMICallException) as err:
-        inst.set(**values)
-    assert err.value.status == FATAL
-    assert any(message in m for _, m in inst.messages), inst.messages
-    inst.fmu.freeInstance()
-    _alive(unzipped, refs)
-
-
-def test_step_from_a_wrong_time_is_refused(unzipped, refs):
-    inst = Instance(unzipped, refs).init(**SCENES["CF"])
-    inst.step()
-    with pytest.raises(FMICallException) as err:
-        inst.fmu.doStep(currentCommunicationPoint=0.5, communicationStepSize=H)
-    assert err.value.status == FATAL
-    assert any("doStep at t = 0.5 s but the rod is at t = 0.01 s" in m for _, m in inst.messages)
+    assert err.value.status == error_status and err.value.function == "fmi2ExitInitializationMode"
+    text = " ".join(m for _, m in inst.messages)
+    if error_status == ERROR:
+        assert all(w in text for w in words), inst.messages
+        assert not any(f in text for f in PYTHON_FIELDS), inst.messages
     inst.fmu.freeInstance()
     _alive(unzipped, refs)
 
@@ -445,6 +626,11 @@ def test_newton_failure_discards_the_step_and_the_instance_can_roll_back(unzippe
     assert inst.fmu.getBooleanStatus(fmi2Terminated)
     text = " ".join(m for status, m in inst.messages if status == 3)
     assert "Newton failed" in text and "t = 0.03" in text and "residual" in text
+    assert "smaller dt, a larger N" in text and "numerics." not in text   # FMU variables
+    reached = float(text.split("The rod stays at t = ")[1].split(" s")[0])
+    assert t_saved <= reached < t_saved + H
+    if not _pythonfmu(unzipped):      # pythonfmu 0.7 has no fmi2GetRealStatus
+        assert inst.fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(reached, abs=1e-9)
     inst.fmu.setFMUstate(saved)                        # a master may roll back and go on
     inst.t = t_saved
     np.testing.assert_array_equal(inst.outputs(), before)
@@ -485,7 +671,7 @@ def test_reset_restores_defaults_and_replays(unzipped, refs):
     inst = Instance(unzipped, refs).init(**SCENES["CF"])
     first = inst.run(10)
     inst.fmu.reset()
-    assert inst.fmu.getReal([refs["F"]]) == [0.0] and inst.fmu.getString([refs["bc"]]) == [b"FF"]
+    assert inst.fmu.getReal([refs["F"]]) == [25.0] and inst.fmu.getInteger([refs["bc"]]) == [1]
     inst.t = 0.0
     inst.init(**SCENES["CF"])
     np.testing.assert_array_equal(inst.run(10), first)
@@ -525,19 +711,108 @@ def test_serialized_state_restores_into_a_fresh_instance(unzipped, refs):
 
 def test_foreign_bytes_are_refused_as_a_state(unzipped, refs):
     inst = Instance(unzipped, refs).init(**SCENES["CF"])
-    bad = inst.fmu.deSerializeFMUstate(b"RodFMU-state-1\n" + b"cos\nsystem\n(S'true'\ntR.")
-    with pytest.raises(FMICallException) as err:
+    with pytest.raises(FMICallException) as err:    # refused when read or when set
+        bad = inst.fmu.deSerializeFMUstate(b"RodFMU-state-1\n" + b"cos\nsystem\n(S'true'\ntR.")
         inst.fmu.setFMUstate(bad)
-    assert err.value.status == FATAL
-    assert any("posix.system is not allowed" in m or "os.system is not allowed" in m
-               for _, m in inst.messages), inst.messages
+    assert err.value.status in (ERROR, FATAL)
+    assert any(w in m for _, m in inst.messages for w in (
+        "posix.system is not allowed", "os.system is not allowed",
+        "not a serialized RodFMU state")), inst.messages
     inst.fmu.freeInstance()
     _alive(unzipped, refs)
 
 
 def test_fmu_runs_the_bundled_copy_not_the_installed_rodfmu(fmu, fmu_cache):
     simulate_fmu(fmu, start_values=SCENES["CF"], stop_time=2 * H, output_interval=H)
-    ident = fmu_build.bundle_identity()
-    bundled = sys.modules[ident["package"]]
+    with zipfile.ZipFile(fmu) as zf:        # the package the FMU was built with (rodfmu's
+        package = next(n.split("/")[1] for n in zf.namelist()   # sources may have moved on)
+                       if n.startswith("resources/rodfmu_v") and n.count("/") > 1)
+    bundled = sys.modules[package]
     assert bundled is not rodfmu and bundled.__version__ == rodfmu.__version__
-    assert Path(bundled.__file__).is_relative_to(fmu_cache / f"bundle-{ident['tag']}")
+    assert Path(bundled.__file__).is_relative_to(
+        fmu_cache / f"bundle-{package.removeprefix('rodfmu_')}")
+
+
+# --- inputs, tolerance, disturbances in any direction ---------------------------------------------
+def test_tip_force_input_from_fmpy_follows_the_python_api(fmu, bundle_cache):
+    """P_tip is an input: a master's signal switches it on mid-run, as set_tip_force does."""
+    values = SCENES["CF"] | {"P_tip": 0.0}
+    signal = np.array([(0.0, 0.0), (T_SWITCH, 0.0), (T_SWITCH, 4.0), (T_END, 4.0)],
+                      dtype=[("time", float), ("P_tip", float)])
+    times, got = fmpy_run(fmu, values, input=signal)
+    sim = python_simulation(values, bundle_cache)
+    want = []
+    for t in times:
+        if abs(sim.t - T_SWITCH) < 1e-9:
+            sim.set_tip_force(4.0)
+        sim.advance_to(t)
+        want.append(python_outputs(sim))
+    assert_round_off(got, np.array(want))
+
+
+def test_step_control_tolerance_uses_the_hosts_tolerance(fmu, bundle_cache):
+    """step_control = tolerance: the PI controller with rtol = atol = the tolerance given to
+    fmi2SetupExperiment and steps <= dt; fixed (the default) ignores the tolerance."""
+    values = SCENES["FF"] | {"step_control": item("step_control", "tolerance")}
+    times, got = fmpy_run(fmu, values, stop=0.3, relative_tolerance=1e-3)
+    sim = python_simulation(values, bundle_cache, tolerance=1e-3)
+    want = []
+    for t in times:
+        sim.advance_to(t)
+        want.append(python_outputs(sim))
+    assert_round_off(got, np.array(want))
+    _, fixed = fmpy_run(fmu, SCENES["FF"], stop=0.3)
+    _, fixed_tol = fmpy_run(fmu, SCENES["FF"], stop=0.3, relative_tolerance=1e-3)
+    np.testing.assert_array_equal(fixed_tol, fixed)
+    n = OUTPUT_NAMES.index("newton_iterations")
+    assert got[-1, n] != fixed[-1, n]
+
+
+SWIRL = dict(bc=item("bc", "CF"), slack=0.0, F=0.0, P_tip=22.8, perturbation=0.05,
+             perturbation_angle=math.pi / 4, perturbation_duration=0.5, N=12, dt=0.02)
+
+
+def test_a_turning_kick_through_the_fmu_starts_a_swirl(fmu):
+    """Beck's column above flutter (the paper's Fig. 8 cantilever): a kick along one
+    direction gives planar flapping (the mid-span stays on that line, ω3 = 0); with the a2
+    component lagging, the mid-span circles the axis one way, on and on, and the rod twists."""
+    def mid_span(lag):
+        r = simulate_fmu(fmu, start_values=SWIRL | {"perturbation_lag": lag}, stop_time=8.0,
+                         output_interval=0.05, output=["r_mid_x", "r_mid_y", "omega3_mid"])
+        return r["time"], r["r_mid_x"], r["r_mid_y"], r["omega3_mid"]
+
+    t, x, y, w3 = mid_span(0.0)
+    sv = np.linalg.svd(np.column_stack([x, y]), compute_uv=False)
+    assert sv[1] < 1e-9 * sv[0] and np.abs(w3).max() < 1e-9       # on one line: planar
+    t, x, y, w3 = mid_span(0.5)
+    late = t > 1.0
+    turn = np.diff(np.unwrap(np.arctan2(y[late], x[late])))
+    assert (np.all(turn > 0) or np.all(turn < 0)) and abs(turn.sum()) > 2 * math.pi
+    assert np.hypot(x[late], y[late]).min() > 0.02       # it never passes through the axis
+    assert np.abs(w3).max() > 0.1
+
+
+# --- what goes with the FMU: its documentation, the cross-check folder -------------------------------
+def test_the_fmu_carries_its_documentation(fmu):
+    from html.parser import HTMLParser
+    with zipfile.ZipFile(fmu) as zf:
+        page = zf.read("documentation/index.html").decode()
+    HTMLParser().feed(page)
+    for name in [p.name for p in slave.PARAMETERS] + OUTPUT_NAMES:
+        assert f"<code>{name}</code>" in page, name
+    for words in ("fmi2Discard", "fmi2Error", "numpy and numba", "RodFMU.BoundaryConditions",
+                  "N.m2", "[0.0, 0.7]"):
+        assert words in page, words
+
+
+def test_cross_check_folder_validates(fmu, tmp_path):
+    """fmpy's vendor-repository check finds the FMU and no problem; the reference is the
+    default experiment with at most 10 signals, and the rod flaps in it."""
+    cross_check = _load("rodfmu_cross_check", ROOT / "fmu_build" / "cross_check.py")
+    folder = cross_check.write_cross_check(fmu, tmp_path)
+    assert cross_check.validate(tmp_path) == (1, [])
+    ref = np.genfromtxt(folder / "RodFMU_ref.csv", delimiter=",", names=True)
+    assert ref.dtype.names[0] == "time" and len(ref.dtype.names) <= 11
+    assert ref["time"][-1] == 20.0 and np.ptp(ref["r_mid_x"]) > 1.0
+    inputs = np.genfromtxt(folder / "RodFMU_in.csv", delimiter=",", names=True)
+    assert inputs.dtype.names == ("time", "F", "P_tip")
