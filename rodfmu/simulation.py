@@ -69,14 +69,31 @@ class Interrupted(RuntimeError):
         self.t = t
 
 
+def sample_bytes(scene: Scene) -> int:
+    """Bytes one recorded sample of ``scene`` holds, from the outputs it asks for (an
+    estimate for :func:`work_estimate` before a Simulation exists)."""
+    o, nodes = scene.outputs, scene.numerics.N + 1
+    sizes = [1, 1, 1]                                    # t, newton_iterations, step_rejections
+    sizes += [1] * 10 if o.energies else []
+    sizes += [1] if o.omega3_mid else []
+    sizes += [3] if o.kinematics else []
+    sizes += [3] * 4 if o.end_loads else []
+    sizes += [3] if o.follower_moment else []
+    sizes += [3 * nodes, 4 * nodes] if o.shape else []
+    return sum(8 * n + _SAMPLE_OVERHEAD for n in sizes)
+
+
 def work_estimate(scene: Scene, t0: float, t1: float, dt: Optional[float] = None,
-                  max_steps: Optional[int] = None, bytes_per_sample: float = 0.0) -> dict:
+                  max_steps: Optional[int] = None,
+                  bytes_per_sample: Optional[float] = None) -> dict:
     """Steps, node-steps and recording bytes to go from ``t0`` to ``t1`` [s] with steps of
     ``dt`` (default ``numerics.dt``); raises :class:`BudgetError` if over budget.
 
     The one rule for ``Simulation.advance_to``/``run``, ``rodfmu run`` and ``rodfmu validate``.
     """
     dt = scene.numerics.dt if dt is None else dt
+    if bytes_per_sample is None:
+        bytes_per_sample = sample_bytes(scene)
     limit = MAX_STEPS_PER_CALL if max_steps is None else max_steps
     span = max(0.0, t1 - t0)
     steps = span / dt if span > 0 else 0.0
