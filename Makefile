@@ -15,15 +15,17 @@ $(STAMP): pyproject.toml | $(PYBIN)
 	rm -f $(VENV)/.installed-* && touch $@
 
 demo: $(STAMP)
-	$(PYBIN) fmu_build/build.py --if-stale
+	$(PYBIN) fmu_build/build.py --if-stale --warm
 	$(PYBIN) examples/fmu_flapping.py
 	$(PYBIN) examples/demo.py
 
 test: $(STAMP)
 	$(PYBIN) -m pytest -q
 
+# the FMU's FMI face is C (fmu_build/native), compiled here with gcc for the venv's Python;
+# --warm runs the new FMU once so numba compiles its kernels now, not in a user's first run
 fmu: $(STAMP)
-	$(PYBIN) fmu_build/build.py --dest build/RodFMU.fmu
+	$(PYBIN) fmu_build/build.py --dest build/RodFMU.fmu --warm
 
 bench: $(STAMP)
 	$(PYBIN) benchmarks/bench_core.py

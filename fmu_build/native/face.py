@@ -96,9 +96,19 @@ def _install_hint(err: ImportError) -> str:
         return ""
     python = BUILD_PYTHON if EMBEDDED or not sys.executable else sys.executable
     dist = _DISTRIBUTIONS.get(name, name)
-    return (f" The Python package {dist!r} is missing in the Python that runs this FMU "
+    hint = (f" The Python package {dist!r} is missing in the Python that runs this FMU "
             f"(Python {sys.version.split()[0]}, {sys.prefix}); install it with: "
             f"{python} -m pip install {dist}")
+    try:
+        import sysconfig
+        managed = os.path.isfile(os.path.join(sysconfig.get_path("stdlib"), "EXTERNALLY-MANAGED"))
+    except Exception:       # noqa: BLE001  (a hint must never fail)
+        managed = False
+    if managed and sys.prefix == sys.base_prefix:
+        hint += (f" (this Python is managed by the system, which may refuse pip: then run the "
+                 f"host in a virtual environment, or install the system's package, e.g. "
+                 f"apt-get install python3-{dist})")
+    return hint
 
 
 def describe(exc_type, exc, tb, where: str):
@@ -116,7 +126,7 @@ def describe(exc_type, exc, tb, where: str):
         status = ERROR
     text = str(exc) or type(exc).__name__
     if isinstance(exc, ImportError):
-        text += _install_hint(exc)
+        text = text.rstrip(".") + "." + _install_hint(exc)
     if not text.startswith("RodFMU"):
         where_in = ""
         frames = traceback.extract_tb(tb) if tb is not None else []

@@ -77,10 +77,10 @@ static int find_python(int *was_running, char *msg, size_t size) {
         size_t n = strlen(RODFMU_PY_VERSION);
         if (strncmp(v, RODFMU_PY_VERSION, n) != 0 || (v[n] != '.' && v[n] != ' ' && v[n] != '+')) {
             snprintf(msg, size,
-                     "RodFMU was built for CPython %s, but this process runs Python %.20s; "
+                     "RodFMU was built for CPython %s, but this process runs Python %.*s; "
                      "rebuild the FMU with the host's Python (make fmu, or "
                      "<that python> fmu_build/build.py), or run it in a host on CPython %s",
-                     RODFMU_PY_VERSION, v, RODFMU_PY_VERSION);
+                     RODFMU_PY_VERSION, (int)strcspn(v, " "), v, RODFMU_PY_VERSION);
             return -1;
         }
         *was_running = initialized();

@@ -631,7 +631,13 @@ RODFMU_EXPORT fmi2Status face_fmi2ExitInitializationMode(fmi2Component p) {
 }
 
 RODFMU_EXPORT fmi2Status face_fmi2Terminate(fmi2Component p) {
-    BEGIN("fmi2Terminate", BIT(S_STEP_COMPLETE) | BIT(S_STEP_FAILED));
+    /* also after an error (hosts end a failed run with it; the standard only needs
+     * fmi2Reset or fmi2FreeInstance there): accepted, nothing more to report */
+    BEGIN("fmi2Terminate", BIT(S_STEP_COMPLETE) | BIT(S_STEP_FAILED) | BIT(S_ERROR));
+    if (c->fsm == S_ERROR) {
+        c->fsm = S_TERMINATED;
+        return fmi2OK;
+    }
     fmi2Status s = call0(c, "terminate", "fmi2Terminate", 1);
     if (s <= fmi2Warning) c->fsm = S_TERMINATED;
     return s;
@@ -690,7 +696,7 @@ static fmi2Status get_values(fmi2Component p, value_type t, const fmi2ValueRefer
     PyObject *list = vr_list(vr, n);
     PyObject *r = list ? (t == T_REAL ? PyObject_CallMethodObjArgs(c->slave, s_get_real, list,
                                                                    NULL)
-                                      : PyObject_CallMethod(c->slave, GETTER[t], "O", list))
+                                      : PyObject_CallMethod(c->slave, GETTER[t], "(O)", list))
                        : NULL;
     Py_XDECREF(list);
     fmi2Status s = fmi2OK;
@@ -1026,7 +1032,7 @@ RODFMU_EXPORT fmi2Status face_fmi2SetFMUstate(fmi2Component p, fmi2FMUstate stat
         return fmi2Error;
     }
     PyGILState_STATE g = PyGILState_Ensure();
-    PyObject *r = PyObject_CallMethod(c->slave, "_set_fmu_state", "O", b->py);
+    PyObject *r = PyObject_CallMethod(c->slave, "_set_fmu_state", "(O)", b->py);
     fmi2Status s = fmi2OK;
     if (r == NULL) s = python_failure(c, &c->cb, c->name, "fmi2SetFMUstate");
     else drain(c);
@@ -1064,7 +1070,7 @@ RODFMU_EXPORT fmi2Status face_fmi2FreeFMUstate(fmi2Component p, fmi2FMUstate *st
 #define HEADER_SIZE (sizeof BLOB_HEADER + 2 + sizeof(double))
 
 static PyObject *state_bytes(component *c, state_box *b) {     /* GIL held */
-    PyObject *r = PyObject_CallMethod(c->slave, "_fmu_state_to_bytes", "O", b->py);
+    PyObject *r = PyObject_CallMethod(c->slave, "_fmu_state_to_bytes", "(O)", b->py);
     if (r != NULL && !PyBytes_Check(r)) {
         PyErr_Format(PyExc_TypeError, "_fmu_state_to_bytes returned %.80s, not bytes",
                      Py_TYPE(r)->tp_name);
@@ -1139,7 +1145,7 @@ RODFMU_EXPORT fmi2Status face_fmi2DeSerializeFMUstate(fmi2Component p, const fmi
     PyGILState_STATE g = PyGILState_Ensure();
     PyObject *data = PyBytes_FromStringAndSize(bytes + HEADER_SIZE,
                                                (Py_ssize_t)(size - HEADER_SIZE));
-    PyObject *r = data ? PyObject_CallMethod(c->slave, "_fmu_state_from_bytes", "O", data)
+    PyObject *r = data ? PyObject_CallMethod(c->slave, "_fmu_state_from_bytes", "(O)", data)
                        : NULL;
     Py_XDECREF(data);
     fmi2Status s = fmi2OK;
