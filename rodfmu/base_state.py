@@ -9,9 +9,11 @@ discrete equations the dynamics integrate:
    clamp is driven toward s = L along e3 with a smooth velocity profile, under
    heavy linear drag and ρ∞ = 0, until the requested slack is reached. By
    symmetry the state stays exactly planar.
-2. **Static polish**: a few implicit steps of length ≫ the slowest bending
-   period, with ρ∞ = 0 (every mode is annihilated), converge to the static
-   equilibrium; v and ω are then set to zero and the static residual is reported.
+2. **Static polish**: implicit steps of length ≫ the slowest bending period,
+   with ρ∞ = 0 (every mode is annihilated) and the far support held at its
+   exact nominal pose (``L (1 − slack)`` along e3, frame of the s = 0 clamp;
+   core/supports.py), repeated until the static residual — the box rows *and*
+   the support's pose — meets ``POLISH_TOL``; v and ω are then set to zero.
 3. **Stability and branch switching**: the linearised dynamics
    ``(A + λ B) x = 0`` at the equilibrium (drag off, so the spectrum is that of
    the conservative rod) give the squared frequencies ω² = −λ² of the slowest
@@ -45,11 +47,15 @@ import numpy as np
 from .core import layout as lay
 from .core.banded import band_width
 from .core.discretization import KL, KU, assemble
+from .core.kinematics import reconstruct
+from .core.supports import (SUPPORT_CLAMP, SUPPORT_NONE, SUPPORT_PIN, SUPPORT_SLIDE, support_error,
+                            support_jacobian, support_rows)
 from .io import atomic_h5
 from .scene import End, Fluid, Loads, Numerics, Outputs, Rod, Scene, _choice, _in_range
-from .simulation import Simulation, characteristic_scales, pack_parameters
+from .simulation import (_END_COMPONENTS, _SUPPORT_CODES, Simulation, characteristic_scales,
+                         pack_parameters)
 
-METHOD_VERSION = "2"          # bump when the construction changes: old cache entries are ignored
+METHOD_VERSION = "3"          # bump when the construction changes: old cache entries are ignored
 SEED_AMPLITUDE = 1e-3         # initial Euler-mode rotation amplitude [rad]
 COMPRESSION_PERIODS = 8.0     # compression time in bending time scales √(mL⁴/EI)
 RELAX_DRAG = 2.0              # linear drag during construction, times m/T [N s/m²]
@@ -57,6 +63,8 @@ NEUTRAL_OMEGA2 = 0.5          # |ω²| T² below this is the neutral rotation mo
 MAX_BRANCH_SWITCHES = 4       # unstable equilibria left along an unstable mode before giving up
 RELAX_KINETIC = 1e-9          # relaxation stops when E_K < this × E_S ...
 RELAX_MAX_PERIODS = 3000.0    # ... or after this many bending time scales
+POLISH_TOL = 1e-12           # scaled static residual a polished equilibrium must reach
+POLISH_MAX_STEPS = 400       # ... within this many long implicit steps
 BASE_ENDS = {"FF": "clamped", "PF": "pinned", "CF": "free"}   # CF: continuation only
 PLANAR = np.array([lay.KAP + 1, lay.VEL, lay.VEL + 2, lay.OMG + 1, lay.FRC, lay.FRC + 2])
 OUT_OF_PLANE = np.array([lay.KAP, lay.KAP + 2, lay.VEL + 1, lay.OMG, lay.OMG + 2, lay.FRC + 1])
@@ -147,7 +155,7 @@ def _check_dense_budget(N: int) -> None:
 
 def planar_equilibrium(ends: str, slack: float, rod: Rod = Rod(), N: int = 64):
     """The planar buckled equilibrium (stable or not) and its static residual: stages 1–2."""
-    return _polish(ends, rod, N, _compress(ends, slack, rod, N))
+    return _polish(ends, rod, N, _compress(ends, slack, rod, N), slack=slack)
 
 
 def secondary_bifurcation_slack(rod: Rod = Rod(), N: int = 32, bracket=(0.3, 0.7),
@@ -178,7 +186,7 @@ def _construct(ends, slack, rod, N):
         if stab["stable"]:
             break
         state = _relax(ends, rod, N, state, stab["unstable_mode"])
-        state, residual = _polish(ends, rod, N, state)
+        state, residual = _polish(ends, rod, N, state, slack=slack)
     else:
         raise RuntimeError(f"no stable {ends} base state found at slack {slack} after "
                            f"{MAX_BRANCH_SWITCHES} branch switches; try a larger N")
@@ -232,27 +240,88 @@ def _compress(ends, slack, rod, N):
 
 
 # --- stage 2: static polish ---------------------------------------------------------------------
-def _polish(ends, rod, N, state, steps=6, F=0.0):
-    """Long ρ∞ = 0 steps to the static equilibrium (under follower force F [N/m]); then
-    v = ω = 0. Returns (state, residual)."""
+def far_support(rod: Rod, slack: float):
+    """Nominal pose of the s = L support of a base state, relative to the s = 0 clamp:
+    ``L (1 − slack)`` along e3, the clamp's own orientation."""
+    return np.array([0.0, 0.0, rod.L * (1.0 - slack)]), np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def _polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None):
+    """Long ρ∞ = 0 steps to the static equilibrium (under follower force F [N/m]) with the
+    far support at its nominal pose for ``slack`` (None: where ``state`` puts it), at least
+    ``steps`` of them (``support``: an explicit far pose instead) and until the static residual is below POLISH_TOL (at most
+    POLISH_MAX_STEPS); then v = ω = 0. Returns (state, residual)."""
     T = rod.time_scale
+    if support is None and slack is not None:
+        support = far_support(rod, slack)
     sim = Simulation(_construction_scene(ends, rod, N, End("clamped"), dt=20.0 * T, F=F),
-                     state=state)
-    for _ in range(steps):
+                     state=state, far_support=support)
+    if support is None:
+        support = (sim.centerline()[-1] - sim.centerline()[0], sim.frames()[-1])
+    residual = np.inf
+    for k in range(POLISH_MAX_STEPS):
         sim.step()
-    y = sim.y.copy()
-    y[:, lay.VEL:lay.OMG + 3] = 0.0
-    return y, static_residual(ends, rod, y, F)
+        if k + 1 >= steps:
+            y = sim.y.copy()
+            y[:, lay.VEL:lay.OMG + 3] = 0.0
+            residual = static_residual(ends, rod, y, F, support=support)
+            if residual <= POLISH_TOL:
+                break
+    return y, residual
 
 
-def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none")):
-    """Dense static Jacobian A (with end rows) and mass part B (end rows zero) at state y,
-    under follower force F [N/m] and drag ``fluid``."""
+# Which end-condition slot at s = L each position-level support row takes over in the static
+# problem: at rest the far velocity rows are implied by the others (the compatibility rows
+# carry v = ω = 0 from s = 0 to s = L), so the support's pose rows replace them and the
+# static system stays square, with only the physical null space left.
+_SUPPORT_SLOTS = {SUPPORT_CLAMP: (0, 1, 2, 3, 4, 5), SUPPORT_PIN: (0, 1, 2),
+                  SUPPORT_SLIDE: (0, 1, 3, 4, 5)}
+
+
+def _support_rows(ends, rod, y, support, want_jacobian):
+    """(kind, slots, g scaled (m,), J scaled (m, 12(N+1)) or None) of the far support of ``ends``.
+
+    ``support``: (position, quaternion) of the far support relative to the s = 0 clamp, or
+    None (then g = 0: only the Jacobian is wanted)."""
+    N = y.shape[0] - 1
+    scene = Scene.with_ends(ends, rod=rod, numerics=Numerics(N=N))
+    kind = _SUPPORT_CODES.get(scene.end.kind, SUPPORT_NONE)
+    m = support_rows(kind)
+    if m == 0:
+        return kind, (), np.zeros(0), None
+    ds = rod.L / N
+    q0, r0 = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)
+    quats, cl = np.empty((N + 1, 4)), np.empty((N + 1, 3))
+    g = np.zeros(6)
+    if support is None:
+        reconstruct(y, ds, q0, r0, quats, cl)
+        r_s, q_s = cl[-1].copy(), quats[-1].copy()
+    else:
+        r_s, q_s = np.asarray(support[0], float), np.asarray(support[1], float)
+    support_error(y, ds, q0, r0, q_s, r_s, kind, quats, cl, g)
+    scale = np.ones(m)
+    scale[:3 if kind != SUPPORT_SLIDE else 2] = 1.0 / rod.L
+    J = None
+    if want_jacobian:
+        Jk = np.zeros((6, 3 * (N + 1)))
+        support_jacobian(y, ds, q_s, kind, quats, cl, Jk)
+        J = np.zeros((m, lay.NVAR * (N + 1)))
+        for k in range(N + 1):
+            J[:, lay.NVAR * k + lay.KAP:lay.NVAR * k + lay.KAP + 3] = Jk[:m, 3 * k:3 * k + 3]
+        J *= scale[:, None]
+    return kind, _SUPPORT_SLOTS[kind], g[:m] * scale, J
+
+
+def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none"), support=None,
+                    want_jacobian=True):
+    """Static residual r, dense static Jacobian A and mass part B (end rows zero) at state y,
+    under follower force F [N/m] and drag ``fluid``. The far support's position-level rows
+    (against ``support``, see :func:`_support_rows`) take the place of its velocity rows.
+    Returns (A or None, max |r|, B or None)."""
     N = y.shape[0] - 1
     scene = Scene.with_ends(ends, rod=rod, fluid=fluid, loads=Loads(F=F), numerics=Numerics(N=N))
     par, flags = pack_parameters(scene)
     var, row = characteristic_scales(scene)
-    from .simulation import _END_COMPONENTS
     bc_idx = np.array([_END_COMPONENTS[scene.start.kind], _END_COMPONENTS[scene.end.kind]])
     n = lay.NVAR * (N + 1)
     res = np.empty(n)
@@ -260,29 +329,50 @@ def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none")):
     zero_hist = np.zeros((N, lay.NVAR))
     fext = np.zeros((N, 3))
     zeros = np.zeros_like(y)
+    kind, slots, g, G = _support_rows(ends, rod, y, support, want_jacobian)
+    far_rows = [n - 6 + k for k in slots]
 
-    def dense(coef):
-        r = assemble(y, y, zeros, zero_hist, par, flags, fext, coef, bc_idx, np.zeros((2, 6)),
-                     row, var, res, ab, True)
+    def system(coef, jac):
+        assemble(y, y, zeros, zero_hist, par, flags, fext, coef, bc_idx, np.zeros((2, 6)),
+                 row, var, res, ab, jac)
+        r = res.copy()
+        r[far_rows] = g
+        if not jac:
+            return None, r
         J = np.zeros((n, n))
         for j in range(n):
             lo, hi = max(0, j - KU), min(n, j + KL + 1)
             J[lo:hi, j] = ab[j, KL + KU + np.arange(lo, hi) - j]
         return J, r
 
-    A, r = dense(np.array([1.0, 0.0, 1.0, 0.0]))          # wm = 0, wk = 1: K Δy + G(ȳ)
+    A, r = system(np.array([1.0, 0.0, 1.0, 0.0]), want_jacobian)   # wm = 0, wk = 1: K Δy + G(ȳ)
+    rmax = float(np.abs(r).max())
+    if A is not None and far_rows:
+        A[far_rows] = G
     if not want_mass:
-        return A, r, None
-    B, _ = dense(np.array([1.0, 0.0, 0.0, 1.0]))          # wm = 1, wk = 0, c_rate = 1: M ẏ̄
+        return A, rmax, None
+    B, _ = system(np.array([1.0, 0.0, 0.0, 1.0]), True)           # wm = 1, wk = 0: M ẏ̄
     B[:6] = 0.0
     B[-6:] = 0.0
-    return A, r, B
+    return A, rmax, B
 
 
-def static_residual(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0) -> float:
-    """Largest scaled residual of the static equations (K y' + G(y) = 0 and the end rows) at
-    ``y``, under a follower force density F [N/m]."""
-    return float(_jacobian_parts(ends, rod, y, want_mass=False, F=F)[1])
+def static_jacobian(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0) -> np.ndarray:
+    """Dense Jacobian (12(N+1) square) of the static problem at ``y``: the box rows, the s = 0
+    end rows and the far support's position-level rows. Its null space is the equilibrium's
+    physical neutral directions (FF: one, the rotation about e3; see docs/supports.md)."""
+    return _jacobian_parts(ends, rod, y, want_mass=False, F=F)[0]
+
+
+def static_residual(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0, slack=None,
+                    support=None) -> float:
+    """Largest scaled residual of the static equations at ``y`` under a follower force density
+    F [N/m]: the box rows K y' + G(y) = 0, the end rows, and — given ``slack`` (or an explicit
+    far ``support`` pose) — the far support's pose error (position/L, angle [rad])."""
+    if support is None and slack is not None:
+        support = far_support(rod, slack)
+    return _jacobian_parts(ends, rod, y, want_mass=False, F=F, support=support,
+                           want_jacobian=False)[1]
 
 
 def linearized_eigenvalues(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0,
@@ -303,7 +393,6 @@ def linearized_eigenvalues(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0,
         cols_c = PLANAR if family == "planar" else OUT_OF_PLANE
         rows_c = PLANAR_ROWS if family == "planar" else OUT_OF_PLANE_ROWS
         scene = Scene.with_ends(ends, rod=rod, numerics=Numerics(N=N))
-        from .simulation import _END_COMPONENTS
         bc = [_END_COMPONENTS[scene.start.kind], _END_COMPONENTS[scene.end.kind]]
         rows = [k for k in range(6) if bc[0][k] in cols_c]
         rows += [6 + lay.NVAR * j + r for j in range(N) for r in rows_c]

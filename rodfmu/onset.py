@@ -29,7 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .base_state import _polish, linearized_eigenvalues, planar_equilibrium
+from .base_state import _polish, far_support, linearized_eigenvalues, planar_equilibrium
 from .scene import Rod
 from .simulation import SolverError
 
@@ -84,7 +84,7 @@ class BranchLost(RuntimeError):
     """The continuation could not stay on the branch: it ends (a fold) or turns back."""
 
 
-def _track(ends, rod, history, F_to):
+def _track(ends, rod, history, F_to, support=None):
     """Continue from the last equilibrium of ``history`` [(F, y), ...] to F_to with step control.
 
     Each step starts the polish from a secant predictor and is accepted only if the
@@ -102,7 +102,7 @@ def _track(ends, rod, history, F_to):
         else:
             guess = y0
         try:
-            y1, res = _polish(ends, rod, N, guess, F=F1)
+            y1, res = _polish(ends, rod, N, guess, F=F1, support=support)
             scale = np.abs(y0[:, :3]).max() + 1.0 / rod.L
             ok = res < 1e-8 and np.abs(y1[:, :3] - guess[:, :3]).max() < JUMP * scale
         except SolverError:
@@ -126,12 +126,14 @@ def follower_branch(ends: str, slack: float, F_values: Sequence[float], rod: Rod
         y = np.zeros((N + 1, 12))
     else:
         y, _ = planar_equilibrium(ends, slack, rod, N)
+    # the predictor's guesses are off the supports: every polish holds the base state's own
+    support = None if ends == "CF" else far_support(rod, slack)
     history = [(0.0, y)]
     points = []
     for F in F_values:
         try:
-            y, res = _track(ends, rod, history, float(F)) if F != history[-1][0] else (
-                y, _polish(ends, rod, N, y, F=F)[1])
+            y, res = _track(ends, rod, history, float(F), support) if F != history[-1][0] else (
+                y, _polish(ends, rod, N, y, F=F, support=support)[1])
         except BranchLost:
             break
         points.append(_analyse(ends, rod, y, F, res))

@@ -20,6 +20,8 @@ from .controllers import ConstantStep, PIController
 from .core.generalized_alpha import (BACKWARD_EULER, generalized_alpha, local_error_norm, new_rates,
                                      predict)
 from .core.kinematics import advance_pose, reconstruct
+from .core.supports import (SUPPORT_CLAMP, SUPPORT_NONE, SUPPORT_PIN, SUPPORT_SLIDE,
+                            project_onto_support)
 from .core.newton import CONVERGED, STATUS_TEXT, newton_solve
 from .scene import Scene
 
@@ -31,6 +33,12 @@ _END_COMPONENTS = {
     "free": (lay.FRC, lay.FRC + 1, lay.FRC + 2, lay.KAP, lay.KAP + 1, lay.KAP + 2),
     "sliding": (lay.VEL, lay.VEL + 1, lay.FRC + 2, lay.OMG, lay.OMG + 1, lay.OMG + 2),
 }
+# The position-level constraints each end kind at s = L imposes (core/supports.py); a driven
+# or free end has none, and the s = 0 end is held by its velocities alone (its pose is the
+# reference every rebuild starts from).
+_SUPPORT_CODES = {"clamped": SUPPORT_CLAMP, "pinned": SUPPORT_PIN, "sliding": SUPPORT_SLIDE}
+SUPPORT_TOL = 1e-13          # scaled pose error (position/L, angle) the projection leaves
+SUPPORT_MAX_ITER = 8         # Gauss–Newton iterations of one projection
 _DRAG_CODES = {"none": lay.DRAG_NONE, "morison": lay.DRAG_MORISON, "linear": lay.DRAG_LINEAR}
 
 
@@ -181,13 +189,17 @@ class Simulation:
         for a given ``state`` without rates, the first step is backward Euler.
     t0 : float
         Initial time [s].
+    far_support : (position (3,) [m], quaternion (4,)), optional
+        Pose of the s = L support relative to the s = 0 support (in its frame). Default:
+        where ``state`` puts the far end. A clamped, pinned or sliding end at s = L is held
+        there at position level (see :mod:`rodfmu.core.supports`).
 
     Counters: ``n_steps`` (accepted steps, halved ones included),
     ``n_newton`` (Newton iterations), ``n_rejected`` (steps cut in half).
     """
 
     def __init__(self, scene: Scene, state: Optional[np.ndarray] = None,
-                 rates: Optional[np.ndarray] = None, t0: float = 0.0):
+                 rates: Optional[np.ndarray] = None, t0: float = 0.0, far_support=None):
         if not isinstance(scene, Scene):
             raise ValueError(f"scene must be a rodfmu.Scene, got {type(scene).__name__}")
         held = {"clamped", "pinned", "driven"}
@@ -239,7 +251,20 @@ class Simulation:
         self._quats = np.empty((n + 1, 4))
         self._centerline = np.empty((n + 1, 3))
         reconstruct(self.y, self._par[lay.P_DS], self._q0, self._r0, self._quats, self._centerline)
-        self._r0[:] = -0.5 * (self._centerline[-1] - self._centerline[0])
+        r_far, q_far = self._centerline[-1].copy(), self._quats[-1].copy()
+        if far_support is not None:
+            r_far = self._checked_array("far_support position", far_support[0], (3,))
+            q_far = self._checked_array("far_support quaternion", far_support[1], (4,))
+            q_far /= np.linalg.norm(q_far)
+        self._r0[:] = -0.5 * r_far                 # origin midway between the supports
+        self._support = _SUPPORT_CODES.get(scene.end.kind, SUPPORT_NONE)
+        self._q_far = q_far
+        self._r_far = r_far + self._r0
+        self._stiff = self._par[[lay.P_EI1, lay.P_EI2, lay.P_GJ]].copy()
+        self._support_J = np.empty((6, 3 * (n + 1)) if self._support != SUPPORT_NONE else (0, 0))
+        self.support_error = 0.0
+        if self._support != SUPPORT_NONE:
+            self._hold_supports(self.y)
         self._kinematics_fresh = False
         self._tracks_pose = scene.start.kind != "clamped"
         self._ends_do_work = "driven" in (scene.start.kind, scene.end.kind) or scene.loads.P_tip != 0
@@ -543,6 +568,8 @@ class Simulation:
             advance_pose(self._q0, self._r0, self.y[0, lay.VEL:lay.VEL + 3],
                          self.y[0, lay.OMG:lay.OMG + 3], self._y1[0, lay.VEL:lay.VEL + 3],
                          self._y1[0, lay.OMG:lay.OMG + 3], dt)
+        if self._support != SUPPORT_NONE:
+            self._hold_supports(self._y1)
         if self._controller.adaptive:
             self._yd_prev[:] = self.yd
             # the error estimate needs ẏ at both ends of the previous step from generalized-α
@@ -555,8 +582,15 @@ class Simulation:
         self.t = t1
         self.n_steps += 1
         self._start_with_euler = False
-        self._kinematics_fresh = False
+        self._kinematics_fresh = self._support != SUPPORT_NONE   # the projection rebuilt the rod
         return True, h_next
+
+    def _hold_supports(self, y):
+        """Project ``y``'s κ onto the far support's pose constraints (in place)."""
+        self.support_error = project_onto_support(
+            y, self._par[lay.P_DS], self._stiff, self._q0, self._r0, self._q_far, self._r_far,
+            self._support, SUPPORT_TOL, SUPPORT_MAX_ITER, self._quats, self._centerline,
+            self._support_J)
 
     def _accumulate_work(self, dt, external):
         """Trapezoidal rule in time for the powers of the loads (second order, like the stepper)."""

@@ -19,6 +19,7 @@ import numpy as np
 from numba import njit
 
 from .balance import balance, balance_jacobian, mass_times, stiffness_times
+from .compatibility import add_compatibility, compatibility_jacobian
 from .banded import band_add
 from .layout import NVAR, P_DS, S_ROTARY, FRC, KAP, OMG, VEL, P_EI1, P_EI2, P_GJ, P_M, P_J1, P_J2, P_J3
 
@@ -46,6 +47,7 @@ def cell_history(y_n, yd_n, par, flags, fext_n, a_m, a_k, out):
             dy[c] = (y_n[j + 1, c] - y_n[j, c]) / ds
         stiffness_times(dy, par, tmp)
         balance(yb, par, flags, fext_n[j], g)
+        add_compatibility(yb, dy, ds, g)
         for c in range(NVAR):
             out[j, c] += a_k * (tmp[c] + g[c])
 
@@ -102,6 +104,8 @@ def assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
         mm = np.empty((NVAR, NVAR))
         kk = np.empty((NVAR, NVAR))
         dg = np.empty((NVAR, NVAR))
+        jb = np.empty((NVAR, NVAR))
+        jd = np.empty((NVAR, NVAR))
         _mass_matrix(par, flags, mm)
         _stiffness_matrix(par, kk)
     # end conditions
@@ -127,16 +131,18 @@ def assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
         for c in range(NVAR):
             tmp[c] = wm * tmp[c] + wk * g[c]
         balance(yb, par, flags, fext[j], g)
+        add_compatibility(yb, dy, ds, g)
         row0 = NBC + NVAR * j
         for c in range(NVAR):
             res[row0 + c] = (tmp[c] + wk * g[c] + hist[j, c]) * rowscale[c]
         if want_jacobian:
             balance_jacobian(yb, par, flags, dg)
+            compatibility_jacobian(yb, dy, ds, jb, jd)
             for i in range(NVAR):
                 s = rowscale[i]
                 for c in range(NVAR):
-                    common = 0.5 * (wm * c_rate * mm[i, c] + wk * dg[i, c])
-                    step = wk * kk[i, c] / ds
+                    common = 0.5 * (wm * c_rate * mm[i, c] + wk * (dg[i, c] + jb[i, c]))
+                    step = wk * (kk[i, c] + jd[i, c]) / ds
                     if common != 0.0 or step != 0.0:
                         band_add(ab, KL, KU, row0 + i, NVAR * j + c, (common - step) * s)
                         band_add(ab, KL, KU, row0 + i, NVAR * (j + 1) + c, (common + step) * s)

@@ -1,10 +1,23 @@
-"""Orientation and centerline, reconstructed from κ (outputs only; the dynamics never need them).
+"""Frames and centerline of the discrete rod, rebuilt from κ by the box scheme's own cell map.
 
-Quaternions are (w, x, y, z), body-to-global. Along s the frame obeys
-``dq/ds = ½ q ⊗ (0, κ)``; on each cell κ is taken constant (its mean), so a
-cell is an exact rotation by ``κ̄ ds`` and the centerline step is ``ds`` along
-the tangent of the mid-cell frame: second order in ds, and every chord has
-length ds exactly.
+Quaternions are (w, x, y, z), body-to-global. On cell j the box scheme averages
+κ, and its orientation-compatibility and momentum rows are, for a rod at rest,
+exactly the statements that the nodal frames are related by the **Cayley map**
+of ``x = (ds/2) κ̄_j``:
+
+    R_{j+1} = R_j cay(x),    cay(x) = (I − x̂)⁻¹ (I + x̂),    quaternion ∝ (1, x),
+
+and that the nodal positions are related by the chord
+
+    r_{j+1} − r_j = ds R_j (e3 + x × e3) / (1 + |x|²).
+
+With these two maps (and only with them) the static box rows are a discrete
+conservation law: the internal force R_j f_j is the same at every node of an
+unloaded cell, and the internal moment changes by exactly the moment of that
+force about the chord, so the support reactions of any discrete equilibrium
+balance to round-off. Both maps are second order in ds. (The exponential map
+per cell, used before, is second order too but fits none of the box rows
+exactly; its error was the far support's drift.)
 """
 import math
 
@@ -36,6 +49,15 @@ def quat_exp(theta, scale, out):
 
 
 @njit(cache=True)
+def quat_cayley(x, out):
+    """Unit quaternion of cay(x) = (I − x̂)⁻¹(I + x̂): (1, x)/√(1 + |x|²)."""
+    s = 1.0 / math.sqrt(1.0 + x[0] ** 2 + x[1] ** 2 + x[2] ** 2)
+    out[0] = s
+    for i in range(3):
+        out[i + 1] = s * x[i]
+
+
+@njit(cache=True)
 def rotate(q, v, out):
     """out = R(q) v (body components → global)."""
     w, x, y, z = q[0], q[1], q[2], q[3]
@@ -48,24 +70,37 @@ def rotate(q, v, out):
 
 
 @njit(cache=True)
+def cell_chord(x, out):
+    """Body-frame chord per unit length of a cell, (e3 + x × e3)/(1 + |x|²)."""
+    s = 1.0 + x[0] ** 2 + x[1] ** 2 + x[2] ** 2
+    out[0] = x[1] / s
+    out[1] = -x[0] / s
+    out[2] = 1.0 / s
+
+
+@njit(cache=True)
+def cell_parameter(y, j, ds, out):
+    """out (3,) = x_j = (ds/2) κ̄_j, the Cayley parameter of cell j."""
+    for i in range(3):
+        out[i] = 0.25 * ds * (y[j, i] + y[j + 1, i])
+
+
+@njit(cache=True)
 def reconstruct(y, ds, q0, r0, quats, centerline):
-    """Frames ``quats`` (N+1, 4) and positions ``centerline`` (N+1, 3) from the pose (q0, r0) at s = 0."""
+    """Frames ``quats`` (N+1, 4) and positions ``centerline`` (N+1, 3) [m] from the pose (q0, r0) at s = 0."""
     quats[0, :] = q0
     centerline[0, :] = r0
-    kb = np.empty(3)
+    x = np.empty(3)
+    c = np.empty(3)
     dq = np.empty(4)
-    qm = np.empty(4)
-    e3 = np.array([0.0, 0.0, 1.0])
     t = np.empty(3)
     for j in range(y.shape[0] - 1):
-        for i in range(3):
-            kb[i] = 0.5 * (y[j, i] + y[j + 1, i])
-        quat_exp(kb, 0.5 * ds, dq)
-        quat_mul(quats[j], dq, qm)
-        rotate(qm, e3, t)
+        cell_parameter(y, j, ds, x)
+        cell_chord(x, c)
+        rotate(quats[j], c, t)
         for i in range(3):
             centerline[j + 1, i] = centerline[j, i] + ds * t[i]
-        quat_exp(kb, ds, dq)
+        quat_cayley(x, dq)
         quat_mul(quats[j], dq, quats[j + 1])
         nrm = math.sqrt(quats[j + 1, 0] ** 2 + quats[j + 1, 1] ** 2 + quats[j + 1, 2] ** 2
                         + quats[j + 1, 3] ** 2)

@@ -1,0 +1,230 @@
+"""Supports held at position level: the far end's pose as a function of κ, and the projection onto it.
+
+The dynamics hold the ends through velocities (v = ω = 0 at a clamp). The far
+support's *pose* is the rebuilt end of the rod (kinematics.py), a function of
+every κ̄_j, so nothing in the velocity conditions keeps it where it belongs:
+time-stepping error moves it along the directions that the velocity
+conditions cannot see. After each accepted step the nodal κ are therefore
+projected onto the support constraints g(κ) = 0 — six for a clamp (position and
+orientation), three for a pin, five for a sliding clamp (lateral position and
+orientation) — by the correction that changes the elastic energy norm
+½ Σ w_k δκ_k·B δκ_k least (Gauss–Newton, O(N) per iteration). This is
+coordinate projection onto the constraint manifold (Hairer, Lubich & Wanner,
+*Geometric Numerical Integration*, §IV.4); it keeps the integrator's order.
+
+The same g and its Jacobian J = ∂g/∂κ close the static problem of a base state
+(the far velocity rows, redundant at rest, give way to g = 0).
+
+Shapes: y (N+1, 12); J (6, 3(N+1)), columns κ of node k at 3k..3k+2; g (6,).
+Rows: position error [m] (pin: 3; clamp: 3; sliding: 2 lateral), then
+orientation error [rad] (clamp, sliding: 3), all global components.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+from .kinematics import cell_chord, cell_parameter, reconstruct, rotate
+
+SUPPORT_NONE, SUPPORT_CLAMP, SUPPORT_PIN, SUPPORT_SLIDE = 0, 1, 2, 3
+
+
+@njit(cache=True)
+def support_rows(kind):
+    """Number of position-level constraints of a support kind."""
+    if kind == SUPPORT_CLAMP:
+        return 6
+    if kind == SUPPORT_PIN:
+        return 3
+    if kind == SUPPORT_SLIDE:
+        return 5
+    return 0
+
+
+@njit(cache=True)
+def _matrix(q, out):
+    """out (3, 3) = R(q)."""
+    e = np.zeros(3)
+    col = np.empty(3)
+    for c in range(3):
+        e[:] = 0.0
+        e[c] = 1.0
+        rotate(q, e, col)
+        for r in range(3):
+            out[r, c] = col[r]
+
+
+@njit(cache=True)
+def support_error(y, ds, q0, r0, q_s, r_s, kind, quats, centerline, g):
+    """g[:m] = the far end's pose error (rebuilt from q0, r0 at s = 0) w.r.t. the support (q_s, r_s).
+
+    Leaves the rebuilt frames and centerline in ``quats``, ``centerline``. Returns m.
+    """
+    reconstruct(y, ds, q0, r0, quats, centerline)
+    n = y.shape[0] - 1
+    m = 0
+    dr = np.empty(3)
+    for i in range(3):
+        dr[i] = centerline[n, i] - r_s[i]
+    if kind == SUPPORT_CLAMP or kind == SUPPORT_PIN:
+        for i in range(3):
+            g[i] = dr[i]
+        m = 3
+    elif kind == SUPPORT_SLIDE:
+        rs = np.empty((3, 3))
+        _matrix(q_s, rs)
+        for a in range(2):
+            g[a] = rs[0, a] * dr[0] + rs[1, a] * dr[1] + rs[2, a] * dr[2]
+        m = 2
+    if kind == SUPPORT_CLAMP or kind == SUPPORT_SLIDE:
+        # q_err = q_N ⊗ conj(q_s): the global rotation from the support's frame to the rod's
+        qn = quats[n]
+        w = qn[0] * q_s[0] + qn[1] * q_s[1] + qn[2] * q_s[2] + qn[3] * q_s[3]
+        vx = -qn[0] * q_s[1] + qn[1] * q_s[0] - qn[2] * q_s[3] + qn[3] * q_s[2]
+        vy = -qn[0] * q_s[2] + qn[1] * q_s[3] + qn[2] * q_s[0] - qn[3] * q_s[1]
+        vz = -qn[0] * q_s[3] - qn[1] * q_s[2] + qn[2] * q_s[1] + qn[3] * q_s[0]
+        sgn = 2.0 if w >= 0.0 else -2.0
+        g[m] = sgn * vx
+        g[m + 1] = sgn * vy
+        g[m + 2] = sgn * vz
+        m += 3
+    return m
+
+
+@njit(cache=True)
+def support_jacobian(y, ds, q_s, kind, quats, centerline, J):
+    """J[:m] = ∂g/∂κ (m, 3(N+1)) at the frames/centerline left by :func:`support_error`.
+
+    A change δx_j of cell j's Cayley parameter turns every frame past the cell by
+    the global angle Φ_j δx_j, Φ_j = R_{j+1} · 2(I − x̂_j)/(1 + |x_j|²), and moves
+    the far end by ds R_j C_j δx_j (its own chord, C = ∂chord/∂x) plus that turn
+    about r_{j+1}; and x_j = ds (κ_j + κ_{j+1})/4.
+    """
+    n = y.shape[0] - 1
+    J[:, :] = 0.0
+    rs = np.empty((3, 3))
+    _matrix(q_s, rs)
+    ra = np.empty((3, 3))
+    rb = np.empty((3, 3))
+    x = np.empty(3)
+    c = np.empty(3)
+    dth = np.empty((3, 3))
+    cj = np.empty((3, 3))
+    phi = np.empty((3, 3))
+    jr = np.empty((3, 3))
+    d = np.empty(3)
+    for j in range(n):
+        _matrix(quats[j], ra)
+        _matrix(quats[j + 1], rb)
+        cell_parameter(y, j, ds, x)
+        cell_chord(x, c)
+        s = 1.0 + x[0] ** 2 + x[1] ** 2 + x[2] ** 2
+        # dθ_body = 2 (I − x̂) δx / s
+        for a in range(3):
+            for b in range(3):
+                dth[a, b] = 2.0 * (1.0 if a == b else 0.0) / s
+        dth[0, 1] += 2.0 * x[2] / s
+        dth[0, 2] -= 2.0 * x[1] / s
+        dth[1, 0] -= 2.0 * x[2] / s
+        dth[1, 2] += 2.0 * x[0] / s
+        dth[2, 0] += 2.0 * x[1] / s
+        dth[2, 1] -= 2.0 * x[0] / s
+        # C = ∂c/∂x = −ê3/s − 2 c xᵀ/s,  ê3 δx = e3 × δx = (−δx2, δx1, 0)
+        for a in range(3):
+            for b in range(3):
+                cj[a, b] = -2.0 * c[a] * x[b] / s
+        cj[0, 1] += 1.0 / s
+        cj[1, 0] -= 1.0 / s
+        for a in range(3):
+            for b in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += rb[a, k] * dth[k, b]
+                phi[a, b] = acc
+        for i in range(3):
+            d[i] = centerline[n, i] - centerline[j + 1, i]
+        for b in range(3):
+            # −d × Φ[:, b] + ds R_j C[:, b]
+            p0, p1, p2 = phi[0, b], phi[1, b], phi[2, b]
+            jr[0, b] = -(d[1] * p2 - d[2] * p1)
+            jr[1, b] = -(d[2] * p0 - d[0] * p2)
+            jr[2, b] = -(d[0] * p1 - d[1] * p0)
+            for a in range(3):
+                acc = 0.0
+                for k in range(3):
+                    acc += ra[a, k] * cj[k, b]
+                jr[a, b] += ds * acc
+        w = 0.25 * ds
+        for node in (j, j + 1):
+            col = 3 * node
+            m = 0
+            if kind == SUPPORT_CLAMP or kind == SUPPORT_PIN:
+                for a in range(3):
+                    for b in range(3):
+                        J[a, col + b] += w * jr[a, b]
+                m = 3
+            elif kind == SUPPORT_SLIDE:
+                for a in range(2):
+                    for b in range(3):
+                        J[a, col + b] += w * (rs[0, a] * jr[0, b] + rs[1, a] * jr[1, b]
+                                              + rs[2, a] * jr[2, b])
+                m = 2
+            if kind == SUPPORT_CLAMP or kind == SUPPORT_SLIDE:
+                for a in range(3):
+                    for b in range(3):
+                        J[m + a, col + b] += w * phi[a, b]
+    return support_rows(kind)
+
+
+@njit(cache=True)
+def project_onto_support(y, ds, stiff, q0, r0, q_s, r_s, kind, tol, max_iter, quats, centerline, J):
+    """Move the nodal κ of ``y`` (in place) least in the energy norm so that g(κ) = 0.
+
+    ``stiff`` (3,) = (EI1, EI2, GJ); ``tol`` bounds the scaled error (position/L,
+    angle). Returns the scaled error after the last iteration (quats/centerline
+    then hold the rebuilt rod).
+    """
+    n = y.shape[0] - 1
+    L = ds * n
+    g = np.zeros(6)
+    m = support_error(y, ds, q0, r0, q_s, r_s, kind, quats, centerline, g)
+    if m == 0:
+        return 0.0
+    npos = 3 if kind != SUPPORT_SLIDE else 2
+    if kind == SUPPORT_PIN:
+        npos = 3
+    scale = np.ones(6)
+    for a in range(npos):
+        scale[a] = 1.0 / L
+    winv = np.empty(3 * (n + 1))
+    for k in range(n + 1):
+        wk = ds if 0 < k < n else 0.5 * ds
+        for i in range(3):
+            winv[3 * k + i] = 1.0 / (wk * stiff[i])
+    err = 0.0
+    for a in range(m):
+        err = max(err, abs(g[a]) * scale[a])
+    it = 0
+    S = np.empty((m, m))
+    rhs = np.empty(m)
+    while err > tol and it < max_iter:
+        support_jacobian(y, ds, q_s, kind, quats, centerline, J)
+        for a in range(m):
+            rhs[a] = g[a] * scale[a]
+            for b in range(m):
+                acc = 0.0
+                for c in range(3 * (n + 1)):
+                    acc += J[a, c] * winv[c] * J[b, c]
+                S[a, b] = acc * scale[a] * scale[b]
+        lam = np.linalg.solve(S, rhs)
+        for c in range(3 * (n + 1)):
+            acc = 0.0
+            for a in range(m):
+                acc += J[a, c] * scale[a] * lam[a]
+            y[c // 3, c % 3] -= winv[c] * acc
+        m = support_error(y, ds, q0, r0, q_s, r_s, kind, quats, centerline, g)
+        err = 0.0
+        for a in range(m):
+            err = max(err, abs(g[a]) * scale[a])
+        it += 1
+    return err
