@@ -753,3 +753,84 @@ def test_c_host_300_instantiate_free_cycles_do_not_grow(c_host, fmu, fmu_cache, 
     rss = {int(k): int(v) for _, k, v in (line.split() for line in done.stdout.splitlines()
                                            if line.startswith("RSS "))}
     assert rss[300] - rss[100] < 4096, rss
+
+
+# --- Python hosts: another CPython version, exit without freeing, freeing at shutdown ---------------
+CTYPES_HOST = r"""
+import ctypes, pathlib, re, sys
+folder = pathlib.Path(sys.argv[1])
+guid = re.search(r'guid="([^"]+)"', (folder / "modelDescription.xml").read_text()).group(1)
+lib = ctypes.CDLL(str(folder / "binaries" / "linux64" / "RodFMU.so"))
+LOG = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p,
+                       ctypes.c_char_p)
+logger = LOG(lambda env, name, status, cat, msg: print("LOG", status, cat.decode(), msg.decode()))
+class Callbacks(ctypes.Structure):
+    _fields_ = [("logger", LOG), ("allocate", ctypes.c_void_p), ("free", ctypes.c_void_p),
+                ("step_finished", ctypes.c_void_p), ("environment", ctypes.c_void_p)]
+callbacks = Callbacks(logger, None, None, None, None)
+lib.fmi2Instantiate.restype = ctypes.c_void_p
+c = lib.fmi2Instantiate(b"other", 1, guid.encode(), (folder / "resources").as_uri().encode(),
+                        ctypes.byref(callbacks), 0, 0)
+print("COMPONENT", c)
+"""
+
+
+def _other_cpython():
+    """A CPython 3.x, x != ours: on PATH, or installed next to ours (pyenv's layout)."""
+    for minor in range(9, 15):
+        if minor == sys.version_info.minor:
+            continue
+        found = [shutil.which(f"python3.{minor}"),
+                 *sorted(Path(sys.base_prefix).parent.glob(f"3.{minor}.*/bin/python3.{minor}"))]
+        for exe in filter(None, found):
+            if subprocess.run([exe, "-c", "pass"], capture_output=True).returncode == 0:
+                return str(exe), f"3.{minor}"
+    pytest.skip("no CPython of another minor version on PATH or next to this one")
+
+
+def test_a_python_host_of_another_version_gets_a_clear_refusal(unzipped, tmp_path):
+    """The face is compiled for the build's CPython: another version's process is told so
+    (fmi2Instantiate returns NULL, an error with a category), and nothing crashes."""
+    exe, version = _other_cpython()
+    done = subprocess.run([exe, "-c", CTYPES_HOST, str(unzipped)], capture_output=True,
+                          text=True, timeout=120, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "COMPONENT None" in done.stdout
+    want = (f"LOG 3 logStatusError RodFMU was built for CPython {sys.version_info.major}."
+            f"{sys.version_info.minor}, but this process runs Python {version}")
+    assert want in done.stdout, done.stdout
+
+
+LEFT_ALIVE = r"""
+import sys
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import FMU2Slave
+path, how = sys.argv[1], sys.argv[2]
+md = read_model_description(path)
+vr = {v.name: v.valueReference for v in md.modelVariables}
+fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="RodFMU",
+                instanceName="left")
+fmu.instantiate()
+fmu.setupExperiment(startTime=0.0)
+fmu.setInteger([vr["bc"], vr["N"]], [int(sys.argv[3]), 8])
+fmu.setReal([vr["slack"], vr["dt"]], [0.0, 0.01])
+fmu.enterInitializationMode()
+fmu.exitInitializationMode()
+fmu.doStep(0.0, 0.01)
+
+class FreeAtShutdown:              # freed while the interpreter tears its modules down
+    def __del__(self):
+        fmu.freeInstance()
+if how == "free-at-shutdown":
+    sys.modules["__main__"].keeper = FreeAtShutdown()
+print("STEPPED")
+"""
+
+
+@pytest.mark.parametrize("how", ["never-free", "free-at-shutdown"])
+def test_a_python_host_that_never_frees_or_frees_at_shutdown_exits_cleanly(fmu, fmu_cache,
+                                                                             tmp_path, how):
+    cf = typed(fmu, {"bc": "CF"})["bc"]
+    done = _python(["-c", LEFT_ALIVE, str(fmu), how, str(cf)],
+                   {"RODFMU_CACHE_DIR": str(fmu_cache)}, tmp_path)
+    assert done.returncode == 0 and "STEPPED" in done.stdout, done.stderr[-3000:]
