@@ -55,6 +55,15 @@ from rodfmu.base_state import base_state  # noqa: E402
 
 SCENE = {"bc": "FF", "slack": 0.3, "F": 25.0, "drag": "morison", "perturbation": 0.05,
          "perturbation_plane": "out", "N": 32, "dt": 1e-3}
+# Enumeration items of the FMU (bc = 1 is FF, ...), as its model description numbers them
+ITEMS = {"bc": ("FF", "PF", "CF"), "drag": ("none", "morison", "linear"),
+         "perturbation_plane": ("in", "out"), "step_control": ("fixed", "tolerance")}
+
+
+def fmu_values(values: dict) -> dict:
+    """``values`` with Enumeration item names replaced by their numbers."""
+    return {k: ITEMS[k].index(v) + 1 if k in ITEMS and isinstance(v, str) else v
+            for k, v in values.items()}
 SPAN = 1.0                        # simulated time per timing [s]
 BLOCKS = (1, 10, 100)             # internal steps per communication step
 
@@ -107,7 +116,7 @@ def fmu_slave(fmu_path):
                     instanceName="bench")
     fmu.instantiate()
     fmu.setupExperiment(startTime=0.0)
-    for k, v in SCENE.items():
+    for k, v in fmu_values(SCENE).items():
         {str: fmu.setString, int: fmu.setInteger}.get(type(v), fmu.setReal)([vr[k]], [v])
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
@@ -192,15 +201,88 @@ def init_times(fmu_path, repeats):
 def _probe(fmu_path, cache_root):
     env = dict(os.environ, RODFMU_CACHE_DIR=str(cache_root))
     w0 = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", INIT_PROBE, str(fmu_path), json.dumps(SCENE)],
+    done = subprocess.run([sys.executable, "-c", INIT_PROBE, str(fmu_path),
+                           json.dumps(fmu_values(SCENE))],
                           env=env, capture_output=True, text=True, check=True)
     result = json.loads(done.stdout.strip().splitlines()[-1])
     result["process"] = time.perf_counter() - w0
     return result
 
 
+# --- 3. the FMU's default numerics: accuracy and cost -------------------------------------------------
+# The flapping scene of docs/accuracy.md (FF, slack 0.3, F = 25 N/m, in-plane kick 0.01 N/m);
+# errors over 15-25 s against a fine run, CPU seconds per simulated second.
+CANDIDATES = ((24, 0.04), (32, 0.025), (48, 0.02), (64, 1e-3))
+REFERENCE = (128, 0.005)
+
+
+def _flapping(N, dt, t_end=25.0):
+    from rodfmu import Scene
+    from rodfmu.analysis import dominant_frequency
+    bs = base_state("FF", 0.3, N=N, cache=Path(tempfile.gettempdir()) / "rodfmu-bench-bs")
+    scene = Scene.with_ends("FF", loads=Loads(F=25.0),
+                            perturbation=Perturbation(amplitude=0.01, plane="in"),
+                            numerics=Numerics(N=N, dt=dt),
+                            outputs=Outputs(every=max(1, round(0.01 / dt))), t_end=t_end)
+    sim = Simulation(scene, state=bs.state, rates=np.zeros_like(bs.state))
+    c0 = time.process_time()
+    r = sim.run()
+    cpu = time.process_time() - c0
+    t = r["t"]
+    k = t >= 15.0
+    w = np.hanning(k.sum())
+    mean = lambda y: float((w * y[k]).sum() / w.sum())     # Hann-weighted, as docs/accuracy.md
+    return {"omega": dominant_frequency(t, r["r_mid"][:, 0], t_start=15.0).omega,
+            "M0_y rms": mean(r["M0"][:, 1] ** 2) ** 0.5, "E_bend mean": mean(r["E_bend"]),
+            "F0_z mean": mean(r["F0"][:, 2]), "cpu_per_s": cpu / t_end}
+
+
+def default_numerics(fmu_path):
+    """Errors and cost of the candidate (N, dt); the FMU's default experiment through fmpy
+    with step_control fixed and tolerance (CPU s of this process per simulated second)."""
+    from fmpy import simulate_fmu
+    ref = _flapping(*REFERENCE)
+    rows = []
+    for N, dt in CANDIDATES:
+        got = _flapping(N, dt)
+        rows.append({"N": N, "dt": dt, "cpu_per_s": got["cpu_per_s"],
+                     **{k: abs(got[k] / ref[k] - 1) for k in ref if k != "cpu_per_s"}})
+    runs = []
+    simulate_fmu(fmu_path, stop_time=0.1)                  # compile / load the cache first
+    for label, values, tol in (("fixed", {}, None),
+                               ("tolerance 1e-2", {"step_control": 2}, 1e-2),
+                               ("tolerance 1e-3", {"step_control": 2}, 1e-3)):
+        c0, w0 = time.process_time(), time.perf_counter()
+        r = simulate_fmu(fmu_path, start_values=values, relative_tolerance=tol)
+        runs.append({"mode": label, "cpu": time.process_time() - c0,
+                     "wall": time.perf_counter() - w0, "t_end": float(r["time"][-1]),
+                     "newton": int(r["newton_iterations"][-1]),
+                     "cuts": int(r["step_rejections"][-1])})
+    return {"reference": {"N": REFERENCE[0], "dt": REFERENCE[1], **ref}, "rows": rows,
+            "fmu_runs": runs}
+
+
 # --- report ---------------------------------------------------------------------------------------
-def report(costs, inits, args) -> str:
+def report_defaults(d) -> list:
+    lines = ["", "## The FMU's default numerics (flapping scene of docs/accuracy.md, 15-25 s)", "",
+             f"Reference N = {d['reference']['N']}, dt = {d['reference']['dt']} s "
+             f"(ω = {d['reference']['omega']:.4f} rad/s).", "",
+             "| N | dt [s] | error ω | error M0_y RMS | error mean E_bend | error mean F0_z | "
+             "CPU s per simulated s | × real time |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in d["rows"]:
+        lines.append(f"| {r['N']} | {r['dt']:g} | {r['omega']:.2%} | {r['M0_y rms']:.2%} | "
+                     f"{r['E_bend mean']:.2%} | {r['F0_z mean']:.2%} | {r['cpu_per_s']:.4f} | "
+                     f"{1 / r['cpu_per_s']:.0f} |")
+    lines += ["", "Default experiment through fmpy (20 s; process CPU s, wall s):", "",
+              "| step_control | reached t [s] | CPU s | wall s | Newton iterations | step cuts |",
+              "|---|---:|---:|---:|---:|---:|"]
+    for r in d["fmu_runs"]:
+        lines.append(f"| {r['mode']} | {r['t_end']:g} | {r['cpu']:.2f} | {r['wall']:.2f} | "
+                     f"{r['newton']} | {r['cuts']} |")
+    return lines
+
+
+def report(costs, inits, args, defaults=None) -> str:
     lines = [f"# bench_fmu ({platform.processor() or platform.machine()}, "
              f"{os.cpu_count()} cores, python {platform.python_version()})", "",
              f"`{' '.join(['.venv/bin/python', 'benchmarks/bench_fmu.py', *args])}`", "",
@@ -224,6 +306,8 @@ def report(costs, inits, args) -> str:
         total = med["instantiate"] + med["initialize"] + med["first_step"]
         lines.append(f"| {state} | {med['instantiate']:.2f} | {med['initialize']:.2f} | "
                      f"{med['first_step']:.2f} | {total:.2f} | {med['process']:.2f} |")
+    if defaults is not None:
+        lines += report_defaults(defaults)
     return "\n".join(lines) + "\n"
 
 
@@ -233,6 +317,9 @@ def main(argv=None) -> int:
     p.add_argument("--init-repeats", type=int, default=2, help="fresh-process repetitions")
     p.add_argument("--quick", action="store_true", help="1 repetition of each")
     p.add_argument("--fmu", type=Path, default=DEFAULT_DEST)
+    p.add_argument("--defaults", action="store_true",
+                   help="also measure the accuracy and cost of the FMU's default numerics "
+                        "(about 2 min more)")
     argv = sys.argv[1:] if argv is None else argv
     args = p.parse_args(argv)
     if args.quick:
@@ -242,12 +329,17 @@ def main(argv=None) -> int:
     inits = init_times(fmu_path, args.init_repeats)
     print("cost per doStep ...", flush=True)
     costs = doStep_costs(fmu_path, args.repeats)
-    text = report(costs, inits, argv)
+    defaults = None
+    if args.defaults:
+        print("default numerics ...", flush=True)
+        defaults = default_numerics(fmu_path)
+    text = report(costs, inits, argv, defaults)
     print(text)
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "bench_fmu.md").write_text(text)
     (RESULTS / "bench_fmu.json").write_text(json.dumps(
-        {"costs_ms": {f"{b}/{v}": c * 1e3 for (b, v), c in costs.items()}, "init_s": inits},
+        {"costs_ms": {f"{b}/{v}": c * 1e3 for (b, v), c in costs.items()}, "init_s": inits,
+         "defaults": defaults},
         indent=1))
     return 0
 

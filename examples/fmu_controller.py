@@ -3,7 +3,7 @@
 The rod (FF, slack 0.3, Morison drag, in-plane kick) flaps once F is past onset
 (about 12.5 N/m at N = 32); its mean kinetic energy grows with F (about 1.4 J per
 N/m near F = 20). The controller holds a low-pass filtered E_kin at a set-point by
-writing the tunable parameter F between doStep calls, the way a system model would
+writing the input F between doStep calls, the way a system model would
 drive an actuator. The master saves the FMU state before each step and, should the
 rod's Newton solver give up (fmi2Discard), rolls back and retries with half the step.
 Writes results/fmu_controller.csv and .png.
@@ -63,10 +63,15 @@ class Rod:
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="rod")
         self.fmu.instantiate()
         self.fmu.setupExperiment(startTime=0.0)
+        # Enumerations (bc, drag, perturbation_plane) are set by item number, read here
+        items = {v.name: {i.name: int(i.value) for i in v.declaredType.items}
+                 for v in md.modelVariables if v.type == "Enumeration"}
         for name, value in params.items():
-            setter = {str: self.fmu.setString, int: self.fmu.setInteger}.get(
-                type(value), self.fmu.setReal)
-            setter([self.vr[name]], [value])
+            if name in items:
+                self.fmu.setInteger([self.vr[name]], [items[name][value]])
+            else:
+                setter = {int: self.fmu.setInteger}.get(type(value), self.fmu.setReal)
+                setter([self.vr[name]], [value])
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
         self.t = 0.0

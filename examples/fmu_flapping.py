@@ -45,14 +45,22 @@ def parse_args(argv=None):
     return p.parse_args(argv)
 
 
+def enumerated(md, values: dict) -> dict:
+    """``values`` with Enumeration item names ("FF") replaced by their numbers (1), which is
+    what fmi2SetInteger and fmpy's start_values take; read from the model description."""
+    items = {v.name: {i.name: int(i.value) for i in v.declaredType.items}
+             for v in md.modelVariables if v.type == "Enumeration"}
+    return {k: items[k][v] if k in items and isinstance(v, str) else v for k, v in values.items()}
+
+
 def simulate(args) -> tuple[np.ndarray, dict]:
     """fmpy run of the scene; returns the result table and the parameters used."""
     params = {"bc": "FF", "slack": args.slack, "F": args.F, "drag": "morison",
               "perturbation": 0.05, "perturbation_plane": args.plane,
               "perturbation_duration": 0.5, "N": args.N, "dt": args.dt}
-    outputs = [v.name for v in read_model_description(args.fmu).modelVariables
-               if v.causality == "output"]
-    result = simulate_fmu(args.fmu, start_values=params, stop_time=args.t_end,
+    md = read_model_description(args.fmu)
+    outputs = [v.name for v in md.modelVariables if v.causality == "output"]
+    result = simulate_fmu(args.fmu, start_values=enumerated(md, params), stop_time=args.t_end,
                           output_interval=args.interval, output=outputs)
     if result["time"][-1] < args.t_end - 1e-9:
         raise RuntimeError(f"the FMU stopped at t = {result['time'][-1]:.3f} s (Newton "
