@@ -72,7 +72,8 @@ SCENES = {
                perturbation=0.05, perturbation_plane=item("perturbation_plane", "out"), N=16,
                dt=0.01),
     "CF": dict(bc=item("bc", "CF"), slack=0.0, F=5.0, P_tip=3.0, drag=item("drag", "none"),
-               perturbation=0.05, N=16, dt=0.01),
+               perturbation=0.05, perturbation_plane=item("perturbation_plane", "in"), N=16,
+               dt=0.01),
 }
 H = 0.01          # communication step [s]
 T_END = 1.0
