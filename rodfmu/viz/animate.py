@@ -264,10 +264,10 @@ def animate(results, output, *, field: Optional[str] = None, fps: float = 25.0,
         if suffix == ".mp4":
             opts = dict(codec="libx264", pix_fmt_out="yuv420p", bitrate=f"{bitrate}k",
                         macro_block_size=2)
-        else:
-            opts = dict(codec="gif", pix_fmt_out="rgb8", macro_block_size=1, output_params=[
-                "-filter_complex", "split[a][b];[a]palettegen=stats_mode=diff[p];[b][p]paletteuse"])
-        tmp = output.with_name(f".tmp-{output.stem}{suffix}")
+            tmp = output.with_name(f".tmp-{output.stem}.mp4")
+        else:   # frames first to a lossless file, then a palette from all of them (see _to_gif)
+            opts = dict(codec="ffv1", pix_fmt_out="bgr0", macro_block_size=1)
+            tmp = output.with_name(f".tmp-{output.stem}.mkv")
         writer = imageio_ffmpeg.write_frames(str(tmp), (fig.width, fig.height), fps=fps,
                                              pix_fmt_in="rgba", quality=None,
                                              ffmpeg_log_level="error", **opts)
@@ -282,7 +282,10 @@ def animate(results, output, *, field: Optional[str] = None, fps: float = 25.0,
                 if bar is not None:
                     bar.update(1)
             writer.close()
-            tmp.replace(output)
+            if suffix == ".gif":
+                _to_gif(tmp, output)
+            else:
+                tmp.replace(output)
         finally:
             if bar is not None:
                 bar.close()
@@ -290,6 +293,28 @@ def animate(results, output, *, field: Optional[str] = None, fps: float = 25.0,
                 tmp.unlink()
         seconds = time.perf_counter() - start
     return MovieInfo(output, len(indices), fig.width, fig.height, fps, seconds)
+
+
+def _to_gif(source: Path, output: Path) -> None:
+    """GIF of a video file with one palette made from all its frames, in two passes over the
+    file (a one-pass palette would hold every raw frame in memory: 2 GB for 1000 frames)."""
+    import subprocess
+    exe = _ffmpeg_path()
+    palette = output.with_name(f".tmp-{output.stem}-palette.png")
+    tmp = output.with_name(f".tmp-{output.stem}.gif")
+    try:
+        for cmd in ([exe, "-y", "-loglevel", "error", "-i", str(source), "-vf",
+                     "palettegen=stats_mode=diff", str(palette)],
+                    [exe, "-y", "-loglevel", "error", "-i", str(source), "-i", str(palette),
+                     "-lavfi", "paletteuse", str(tmp)]):
+            done = subprocess.run(cmd, capture_output=True, text=True)
+            if done.returncode != 0:
+                raise ResultsError(f"ffmpeg could not write {output}: {done.stderr.strip()}")
+        tmp.replace(output)
+    finally:
+        for path in (palette, tmp):
+            if path.exists():
+                path.unlink()
 
 
 def stills(results, times: Sequence[float], pattern, **kwargs) -> list[Path]:
