@@ -140,3 +140,27 @@ def test_plot_bad_name_lists_what_the_file_holds(recorded, tmp_path, capsys, nam
     for held in ("E_kin", "F0[3]", "omega3_mid", "r_mid[3]"):
         assert held in err
     assert not (tmp_path / "x.png").exists()
+
+
+def test_tension_needs_and_uses_the_recorded_nodal_state(tmp_path, recorded, capsys):
+    from rodfmu.viz.results import record_nodal_state
+    plain, _ = recorded
+    assert main(["animate", str(plain), "--color", "tension", "-o", str(tmp_path / "a.mp4"),
+                 "-q"]) == 2
+    assert "results/state" in capsys.readouterr().err
+    scene = Scene.with_ends("CF", loads=Loads(P_tip=22.76), numerics=Numerics(N=N, dt=0.01),
+                            perturbation=Perturbation(amplitude=2.0, plane="in"),
+                            outputs=Outputs(shape=True, every=5), t_end=0.5)
+    sim = Simulation(scene)
+    record_nodal_state(sim)
+    sim.run()
+    sim.save(tmp_path / "state.h5")
+    with Results.open(tmp_path / "state.h5") as res:
+        assert res.shape_of("state") == (len(res.t), N + 1, 12)
+        f3 = nodal_field(res, "tension")
+    assert np.array_equal(f3[-1], sim.y[:, 11])
+    assert abs(f3[-1, -1] + 22.76) < 1e-9         # the free end carries the tip load −P a3
+    out = tmp_path / "tension.mp4"
+    assert main(["animate", str(tmp_path / "state.h5"), "--color", "tension", "-o", str(out),
+                 "-q", "--fps", "10"]) == 0
+    assert len(list(iio.imiter(out))) == 6

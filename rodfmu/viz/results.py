@@ -258,3 +258,24 @@ def frame_indices(t: np.ndarray, fps: float, speed: float, t_start=None, t_end=N
         left = t[idx - 1]
         idx = np.where(np.abs(times - left) <= np.abs(t[idx] - times), idx - 1, idx)
     return idx.astype(int)
+
+
+def record_nodal_state(sim) -> None:
+    """Have the :class:`~rodfmu.Simulation` ``sim`` record its nodal state with every sample, as
+    the output ``state`` (n, N+1, 12): κ, v, ω, f at each node, body frame. A results file
+    with it can be coloured by the tension f3, and its speed and curvature are the solver's own.
+    Call it before the first step. (It adds the output on this instance only; 12 (N+1) doubles
+    per sample, the budget of ``rodfmu.simulation.MAX_RECORD_BYTES`` counts them.)
+    """
+    records = sim._records
+    if len(records.get("t", [])) != 1 or "state" in records:
+        raise ValueError("record_nodal_state(sim) must be called before the first step")
+    plain = sim.outputs
+
+    def outputs():
+        out = plain()
+        out["state"] = sim.y.copy()
+        return out
+
+    sim.outputs = outputs
+    records["state"] = [sim.y.copy()]
