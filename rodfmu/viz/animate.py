@@ -84,7 +84,7 @@ class RodFigure:
         grid = self.fig.add_gridspec(1 + n_panel, 1, height_ratios=[4.4] + [1.0] * n_panel,
                                      left=0.13, right=right, top=0.96, bottom=0.06, hspace=0.12)
         ax = self.fig.add_subplot(grid[0], projection="3d")
-        ax.set_position(grid[0].get_position(self.fig).expanded(1.2, 1.1))
+        ax.set_position(grid[0].get_position(self.fig).expanded(1.2, 1.0))
         self.ax = ax
         shown = self.centerline[self.indices - lo]
         pts = shown.reshape(-1, 3)
