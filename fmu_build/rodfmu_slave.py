@@ -135,7 +135,7 @@ def _num(x) -> str:
 # The start values are the paper's Table 1 (= rodfmu's Rod, Fluid defaults; a test checks),
 # the flapping scene of examples/demo.py (F = 25 N/m ≈ 2 F_cr, an out-of-plane kick), and
 # numerics chosen from the work–precision table in docs/accuracy.md (N = 32, dt = 25 ms:
-# flapping frequency within about 1 %, about 50× faster than real time; docs/fmu.md).
+# flapping frequency within about 1 %, 30× faster than real time; docs/fmu.md).
 BC_CHOICES = (("FF", "clamped at s = 0, clamped at s = L"),
               ("PF", "clamped at s = 0, pinned at s = L"),
               ("CF", "clamped at s = 0, free at s = L (cantilever)"))
@@ -191,7 +191,7 @@ PARAMETERS = (
               type_name="RodFMU.DragLaw"),
     Parameter("N", Integer, DEFAULT_N, None, "numerics.N",
               "number of cells along the rod. Buys accuracy at order 2 (space error dominates:"
-              " flapping frequency 1 % off at N = 24, 0.6 % at 32, 0.2 % at 48); cost per step "
+              " flapping frequency 0.8 % off at N = 24, 0.5 % at 32, 0.2 % at 48); cost per step "
               "about proportional to N",
               lo=4, hi=100_000),
     Parameter("dt", Real, DEFAULT_DT, "s", "numerics.dt",
@@ -204,7 +204,8 @@ PARAMETERS = (
     Parameter("step_control", Integer, "fixed", None, "numerics.controller",
               "internal step control. fixed: reproducible in every host, the cheapest for a "
               "given accuracy (docs/accuracy.md: the PI controller costs 2.4-4x a fixed step at "
-              "equal error). tolerance: honours the host's tolerance, at the cost of more steps",
+              "equal error). tolerance: honours the host's tolerance, at 3-4x the cost of fixed on "
+              "the default experiment (tolerance 1e-2 to 1e-3)",
               choices=STEP_CHOICES, type_name="RodFMU.StepControl"),
     Parameter("max_newton", Integer, 12, None, "numerics.max_newton",
               "Newton iterations allowed per internal step before the step is halved",
@@ -550,8 +551,8 @@ class RodFMU(Fmi2Slave):
         "3D nonlinear dynamics of a pre-stressed active Kirchhoff rod (follower forces, "
         "Morison/linear drag), generalized-alpha in time, box scheme in space. Inputs F, P_tip. "
         f"Defaults N = {DEFAULT_N}, dt = {DEFAULT_DT} s: flapping frequency, clamp moment and "
-        "force within about 1 %, about 50x faster than real time on one core; N = 48, "
-        "dt = 0.02 s: within 0.5 %, 35x (docs/fmu.md). step_control = tolerance uses the tolerance of "
+        "force within about 1 %, 30x faster than real time on one loaded core; N = 48, "
+        "dt = 0.02 s: within 0.5 %, 17x (docs/fmu.md). step_control = tolerance uses the tolerance of "
         "fmi2SetupExperiment for error-controlled steps (<= dt): costlier. Needs Python with "
         "numpy and numba (scipy, h5py for slack > 0).")
     version = BUNDLE["version"] or "unbuilt"
