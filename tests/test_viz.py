@@ -92,7 +92,8 @@ def test_export_xdmf_rewrites_the_sidecar(recorded, tmp_path):
     path, _ = recorded
     out = tmp_path / "again.xmf"
     assert main(["export-xdmf", str(path), "-o", str(out)]) == 0
-    assert out.read_text().count("<Time ") == len(Results.open(path).t)
+    with Results.open(path) as res:
+        assert out.read_text().count("<Time ") == len(res.t)
 
 
 def test_fields_from_the_recorded_shape_match_the_solver_unknowns(recorded):
