@@ -326,15 +326,11 @@ def _checked_records(value, current):
     lengths = {len(v) for v in value.values() if isinstance(v, list)}
     if len(lengths) != 1 or not all(isinstance(v, list) for v in value.values()):
         raise StateError("state field _records: every output needs the same number of samples")
-    out = {}
     for k, rows in value.items():
         shape = np.shape(current[k][0]) if current[k] else None
-        checked = []
         for r in rows:
-            arr = np.asarray(r)
-            if arr.dtype.kind not in "fiub" or (shape is not None and arr.shape != shape):
-                raise StateError(f"state field _records/{k}: sample of shape {arr.shape}, "
+            if not isinstance(r, (np.ndarray, np.generic, int, float)) or (
+                    shape is not None and np.shape(r) != shape):
+                raise StateError(f"state field _records/{k}: sample of shape {np.shape(r)}, "
                                  f"expected {shape}")
-            checked.append(np.array(arr))
-        out[k] = checked
-    return out
+    return value            # Simulation.set_state copies it
