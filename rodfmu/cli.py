@@ -589,6 +589,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except CliError as exc:
         print(f"rodfmu: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:       # before a run started (base state, cluster start-up)
+        print("rodfmu: interrupted (files already written are whole; a sweep resumes where "
+              "it stopped)", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":
