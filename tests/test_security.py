@@ -271,3 +271,19 @@ def test_set_state_refuses_the_packed_parameters_of_another_scene():
                                        rod=sim.scene.rod.__class__(EI=10.0)))
     with pytest.raises(sio.StateError, match="packed parameters"):
         sim.set_state(other.get_state())
+
+
+def test_a_state_carries_the_loads(unzipped, refs):
+    """F and P_tip are inputs a host changes between steps: a restored state brings back the
+    loads it was taken with (the replay is bit for bit)."""
+    inst = Instance(unzipped, refs).init(**SMALL)
+    inst.step()
+    blob, t0 = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()), inst.t
+    reference = inst.run(3)
+    inst.set(F=40.0, P_tip=0.5)
+    changed = inst.run(3)
+    assert not np.array_equal(changed, reference)
+    inst.fmu.setFMUstate(inst.fmu.deSerializeFMUstate(blob))
+    inst.t = t0
+    np.testing.assert_array_equal(inst.run(3), reference)
+    inst.free()
