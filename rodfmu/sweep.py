@@ -617,6 +617,8 @@ def _lost_reason(fut) -> str:
 
 def _check_reachable(address: str, wait: float = 5.0) -> None:
     """Refuse at once an address no scheduler listens on (dask would retry for 30 s)."""
+    if "://" in address and not address.startswith(("tcp://", "tls://")):
+        return                  # another transport (ucx://, inproc://): dask's own timeout
     m = re.match(r"^(?:tcp|tls)://\[?([^\]/]+?)\]?:(\d+)/?$", address)
     if m is None:
         raise SchedulerUnreachable(f"scheduler address {address!r} is not tcp://host:port")

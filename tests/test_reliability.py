@@ -443,3 +443,25 @@ def test_damaged_numba_cache_files_are_discarded_and_compiled_again(fmu, fmu_cac
         if path.exists():
             assert path.read_bytes()[:1] == b"\x80"
             assert len(path.read_bytes()) > 40
+
+
+class _DeadFuture:
+    """What dask hands back for a point whose worker was killed (KilledWorker) or whose
+    scheduler went away (cancelled)."""
+
+    def __init__(self, status, exc=None):
+        self.status, self._exc = status, exc
+
+    def exception(self, timeout=None):
+        return self._exc
+
+    def result(self, timeout=None):
+        raise AssertionError("a dead future has no result")
+
+
+@pytest.mark.parametrize("future", [_DeadFuture("error", RuntimeError("KilledWorker: ...")),
+                                    _DeadFuture("cancelled"), _DeadFuture("lost")])
+def test_a_dead_future_is_not_a_point_result(future):
+    from rodfmu.sweep import _lost_reason, _record_of
+    assert _record_of(future, {"index": 0, "key": "k", "params": {}}) is None
+    assert _lost_reason(future)
