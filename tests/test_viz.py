@@ -48,7 +48,7 @@ def test_movie_has_the_expected_frames_and_size(recorded, tmp_path, suffix, size
     path, _ = recorded
     out = tmp_path / f"movie{suffix}"
     rc = main(["animate", str(path), "-o", str(out), "--fps", "10", "--color", "curvature",
-               "--size", f"{size[0]}x{size[1]}", "-q"])
+               "--size", f"{size[0]}x{size[1]}", "--panel", "E_kin,F0.z,speed", "-q"])
     assert rc == 0
     frames = list(iio.imiter(out))
     assert len(frames) == int(T_END * 10) + 1                # one frame per 0.1 s, both ends

@@ -3,8 +3,8 @@
 FF rod buckled to slack 0.3 (planar base state), follower force F = 25 N/m (about twice the
 onset 12.5 N/m, docs/paper.md Fig. 3a) switched on at t = 0 with a small in-plane kick, Morison
 drag. The rod leaves its base state, snaps through its mirror image and settles into flapping.
-Coloured by the curvature |κ|; below: kinetic energy, the follower force's work, the clamp's
-moment M0_y.
+Coloured by the curvature |κ|; below: the kinetic energy, the clamp's moment M0_y and the
+curvature along the rod against time (the spatiotemporal view of the paper's ESM Movie 3).
 
     .venv/bin/python examples/paper/movie_ff_flapping.py            # N = 24, 40 s, real time
     .venv/bin/python examples/paper/movie_ff_flapping.py --stills   # + README frames
@@ -42,7 +42,7 @@ def main(argv=None):
           f"[{r[:, 0].min():.3f}, {r[:, 0].max():.3f}] m, max E_kin {sim.results['E_kin'].max():.1f} J")
     clock.mark(f"simulation ({sim.n_steps} steps) and save")
     mc.movie(h5, "ff_flapping", args, clock, still_times=(0.0, 3.0, 6.0) if args.quick else (0.0, 3.0, 30.0),
-             field="curvature", panel=["E_kin", "W_follower", "M0.y"], speed=1.0,
+             field="curvature", panel=["E_kin", "M0.y", "curvature"], speed=1.0,
              title=f"FF, slack {SLACK}, F = {F:g} N/m")
     clock.total()
 

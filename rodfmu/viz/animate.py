@@ -66,7 +66,7 @@ class RodFigure:
         self.t = res.t
         self.centerline = res.group["centerline"][lo:hi]         # only the window is read
         self.mid = mid_span(res)[lo:hi] if trace else None
-        self.panel = [p for p in panel if _has_series(res, p)]
+        self.panel = [p for p in panel if p in FIELDS or _has_series(res, p)]
         self.values = None
         if field is not None:
             if field not in FIELDS:
@@ -81,7 +81,8 @@ class RodFigure:
             raise ResultsError(f"the frame size {w}×{h} px must be even (H.264); change size or dpi")
         n_panel = len(self.panel)
         right = 0.86 if field is not None else 0.98
-        grid = self.fig.add_gridspec(1 + n_panel, 1, height_ratios=[4.4] + [1.0] * n_panel,
+        ratios = [4.4] + [1.6 if p in FIELDS else 1.0 for p in self.panel]
+        grid = self.fig.add_gridspec(1 + n_panel, 1, height_ratios=ratios,
                                      left=0.13, right=right, top=0.96, bottom=0.06, hspace=0.12)
         ax = self.fig.add_subplot(grid[0], projection="3d")
         ax.set_position(grid[0].get_position(self.fig).expanded(1.2, 1.0))
@@ -142,17 +143,29 @@ class RodFigure:
         t = self.t[lo:hi]
         for row, name in enumerate(self.panel):
             pax = self.fig.add_subplot(grid[1 + row])
-            y, label = res.series(name)
-            pax.plot(t, y[lo:hi], lw=1.0, color=f"C{row}")
+            if name in FIELDS:              # the field along s against t: a space-time map
+                values = (self.values if name == field else nodal_field(res, name)[lo:hi])
+                label, unit = FIELDS[name]
+                image = pax.imshow(values.T, origin="lower", aspect="auto", cmap=cmap,
+                                   interpolation="nearest",
+                                   extent=(t[0], t[-1], 0.0, res.ds * (values.shape[1] - 1)))
+                pax.set_ylabel("s [m]", fontsize=7, labelpad=2)
+                pax.text(0.995, 0.95, f"{label} [{unit}]", transform=pax.transAxes, ha="right",
+                         va="top", fontsize=7, color="w")
+                del image
+            else:
+                y, label = res.series(name)
+                pax.plot(t, y[lo:hi], lw=1.0, color=f"C{row}")
+                pax.set_ylabel(_pretty(label), fontsize=7, labelpad=2)
             pax.set_xlim(t[self.indices[0] - lo], t[self.indices[-1] - lo] + 1e-12)
-            pax.set_ylabel(_pretty(label), fontsize=7, labelpad=2)
             pax.tick_params(labelsize=7, pad=1)
-            pax.grid(alpha=0.3)
+            if name not in FIELDS:
+                pax.grid(alpha=0.3)
             if row < len(self.panel) - 1:
                 pax.tick_params(labelbottom=False)
             else:
                 pax.set_xlabel("t [s]", fontsize=8, labelpad=1)
-            self.cursors.append(pax.axvline(t[0], color="k", lw=0.8))
+            self.cursors.append(pax.axvline(t[0], color="w" if name in FIELDS else "k", lw=0.8))
         self.width, self.height = w, h
         self._moving = [self.rod] + [art for _, art in self.supports] + self.cursors + [self.stamp]
         if self.mid is not None:
@@ -241,8 +254,9 @@ def animate(results, output, *, field: Optional[str] = None, fps: float = 25.0,
     whole record), each showing the nearest recorded sample; ``speed`` is simulated seconds per
     second of movie. ``field`` colours the rod (``curvature``, ``twist``, ``speed``,
     ``tension``); ``panel`` lists scalar outputs drawn below (default: those of
-    ``E_kin, E_strain, omega3_mid`` that were recorded; ``[]`` for none). Names given in
-    ``panel`` that the file lacks are an error.
+    ``E_kin, E_strain, omega3_mid`` that were recorded; ``[]`` for none); a field name in
+    ``panel`` draws that field along s against t (a space-time map). Names given in ``panel``
+    that the file lacks are an error.
     """
     output = Path(output)
     suffix = output.suffix.lower()
@@ -253,7 +267,10 @@ def animate(results, output, *, field: Optional[str] = None, fps: float = 25.0,
             panel = DEFAULT_PANEL
         else:
             for name in panel:
-                res.series(name)          # a clear error for a name the file lacks
+                if name in FIELDS:
+                    nodal_field(res, name)    # a clear error if the file cannot give it
+                else:
+                    res.series(name)          # a clear error for a name the file lacks
         indices = frame_indices(res.t, fps, speed, t_start, t_end)
         fig = RodFigure(res, indices, field=field, panel=panel, trace=trace, size=size, dpi=dpi,
                         title=title, elev=elev, azim=azim)

@@ -71,7 +71,8 @@ def add_subcommands(sub, subparser) -> None:
                   "make a movie (.mp4 or .gif) of a results file with a recorded shape",
                   "  rodfmu animate ff_flapping.h5 -o ff.mp4 --color curvature\n"
                   "  rodfmu animate ff_twisted.h5 -o swirl.gif --speed 10 --fps 15 --size 480x540\n"
-                  "  rodfmu animate cf_beck.h5 --t-start 20 --t-end 40 --panel E_kin,F0.z\n")
+                  "  rodfmu animate cf_beck.h5 --t-start 20 --t-end 40 --panel E_kin,F0.z\n"
+                  "  rodfmu animate ff_flapping.h5 --panel E_kin,curvature    with a space-time map\n")
     p.add_argument("results", help="HDF5 results file (rodfmu run, Simulation.save) with "
                    "outputs.shape = true")
     p.add_argument("-o", "--output", help="movie file, .mp4 or .gif (default: <results>.mp4)")
@@ -81,8 +82,9 @@ def add_subcommands(sub, subparser) -> None:
                    help="simulated seconds per second of movie (default 1: real time)")
     p.add_argument("--t-start", type=float, help="first time shown [s] (default: the record's)")
     p.add_argument("--t-end", type=float, help="last time shown [s] (default: the record's)")
-    p.add_argument("--panel", help="comma-separated scalar outputs drawn below, '' for none "
-                   "(default: E_kin,E_strain,omega3_mid when recorded)")
+    p.add_argument("--panel", help="comma-separated outputs drawn below, '' for none (default: "
+                   "E_kin,E_strain,omega3_mid when recorded); a field name (curvature, twist, "
+                   "speed, tension) draws it along s against t")
     p.add_argument("--no-trace", action="store_true", help="no trace of the mid-span point")
     p.add_argument("--size", default="640x720", help="frame size in pixels, even (default 640x720)")
     p.add_argument("--dpi", type=int, default=100, help="dots per inch (default 100)")
