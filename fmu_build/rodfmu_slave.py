@@ -203,7 +203,7 @@ PARAMETERS = (
               quantity="SpectralRadius", lo=0.0, hi=1.0),
     Parameter("step_control", Integer, "fixed", None, "numerics.controller",
               "internal step control. fixed: reproducible in every host, the cheapest for a "
-              "given accuracy (docs/accuracy.md: the PI controller costs 2.4-4x a fixed step at "
+              "given accuracy (the PI controller costs 2.4-4x a fixed step at "
               "equal error). tolerance: honours the host's tolerance, at 3-4x the cost of fixed on "
               "the default experiment (tolerance 1e-2 to 1e-3)",
               choices=STEP_CHOICES, type_name="RodFMU.StepControl"),
@@ -552,7 +552,7 @@ class RodFMU(Fmi2Slave):
         "Morison/linear drag), generalized-alpha in time, box scheme in space. Inputs F, P_tip. "
         f"Defaults N = {DEFAULT_N}, dt = {DEFAULT_DT} s: flapping frequency, clamp moment and "
         "force within about 1 %, 30x faster than real time on one loaded core; N = 48, "
-        "dt = 0.02 s: within 0.5 %, 17x (docs/fmu.md). step_control = tolerance uses the tolerance of "
+        "dt = 0.02 s: within 0.5 %, 17x. step_control = tolerance uses the tolerance of "
         "fmi2SetupExperiment for error-controlled steps (<= dt): costlier. Needs Python with "
         "numpy and numba (scipy, h5py for slack > 0).")
     version = BUNDLE["version"] or "unbuilt"
