@@ -574,9 +574,10 @@ int main(int argc, char **argv) {
         fmi2Component c = initialized("good", argc, argv, 0, &s);
         if (s != fmi2OK) { printf("GOOD init %d\n", (int)s); return 3; }
         double y[64], t = 0.0;
-        for (int k = 0; k < n_steps; k++) {
-            if ((s = do_step(c, t, h, 1)) != fmi2OK) { printf("GOOD step %d\n", (int)s); return 3; }
-            t += h;
+        for (int k = 0; k < n_steps; k++) {    /* communication points as fmpy makes them */
+            double next = (k + 1) * h;
+            if ((s = do_step(c, t, next - t, 1)) != fmi2OK) { printf("GOOD step %d\n", (int)s); return 3; }
+            t = next;
             get_real(c, out, n_out, y);
             printf("ROW %.17g", t);
             for (size_t j = 0; j < n_out; j++) printf(",%.17g", y[j]);
