@@ -41,7 +41,7 @@ from rodfmu import Fluid, Loads, Numerics, Outputs, Perturbation, Rod, Scene, Si
 from rodfmu.base_state import base_state
 
 ROOT = Path(__file__).resolve().parents[1]
-DISCARD, ERROR, FATAL = 2, 3, 4
+DISCARD, ERROR = 2, 3
 
 
 def _load(name, path):
@@ -110,19 +110,6 @@ def unzipped(fmu):
 @pytest.fixture(scope="session")
 def refs(fmu):
     return {v.name: v.valueReference for v in read_model_description(fmu).modelVariables}
-
-
-def _pythonfmu(unzipped) -> bool:
-    """True if the FMU's binary is pythonfmu 0.7's export library, not RodFMU's own face."""
-    library = Path(unzipped) / "binaries" / "linux64" / "RodFMU.so"
-    return b"_ZN9pythonfmu" in library.read_bytes()
-
-
-@pytest.fixture(scope="session")
-def error_status(unzipped):
-    """fmi2Error from RodFMU's own FMI face (fmu_build/native); pythonfmu 0.7's export
-    library made every exception fmi2Fatal."""
-    return FATAL if _pythonfmu(unzipped) else ERROR
 
 
 @pytest.fixture(scope="session")
@@ -406,12 +393,12 @@ def test_fixed_parameters_set_again_to_their_value_are_accepted(unzipped, refs):
     (dict(E_kin=1.0), ["E_kin is an output", "cannot be set"]),
     (dict(N=16.0), ["fmi2SetReal on N, which is of type Integer: use fmi2SetInteger"]),
 ], ids=["L", "bc", "N", "F-nan", "output", "wrong-type"])
-def test_refused_changes_after_initialization(unzipped, refs, error_status, values, words):
+def test_refused_changes_after_initialization(unzipped, refs, values, words):
     inst = Instance(unzipped, refs).init(**SCENES["CF"])
     inst.step()
     with pytest.raises(FMICallException) as err:
         inst.set(**values)
-    assert err.value.status == error_status
+    assert err.value.status == ERROR
     text = " ".join(m for _, m in inst.messages)
     assert all(w in text for w in words), inst.messages
     inst.fmu.freeInstance()
@@ -422,13 +409,12 @@ def test_refused_changes_after_initialization(unzipped, refs, error_status, valu
     (0.5, H, "at t = 0.5 s but the rod is at t = 0.01 s"),
     (0.01, float("inf"), "finite"),
 ], ids=["wrong-time", "infinite-step"])
-def test_step_from_a_wrong_time_or_of_infinite_size_is_refused(unzipped, refs, error_status,
-                                                               t, h, words):
+def test_step_from_a_wrong_time_or_of_infinite_size_is_refused(unzipped, refs, t, h, words):
     inst = Instance(unzipped, refs).init(**SCENES["CF"])
     inst.step()
     with pytest.raises(FMICallException) as err:
         inst.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
-    assert err.value.status == error_status
+    assert err.value.status == ERROR
     assert any(words in m for _, m in inst.messages), inst.messages
     inst.fmu.freeInstance()
     _alive(unzipped, refs)
@@ -599,15 +585,14 @@ def _alive(unzipped, refs):
 
 @pytest.mark.parametrize("name, values, words", BAD, ids=[f"{b[0]}-{i}" for i, b in enumerate(BAD)])
 def test_bad_parameter_is_an_error_naming_the_fmu_variable_and_its_range(
-        unzipped, refs, error_status, name, values, words):
+        unzipped, refs, name, values, words):
     inst = Instance(unzipped, refs, logging=False)      # errors are logged all the same
     with pytest.raises(FMICallException) as err:
         inst.init(**values)
-    assert err.value.status == error_status and err.value.function == "fmi2ExitInitializationMode"
+    assert err.value.status == ERROR and err.value.function == "fmi2ExitInitializationMode"
     text = " ".join(m for _, m in inst.messages)
-    if error_status == ERROR:
-        assert all(w in text for w in words), inst.messages
-        assert not any(f in text for f in PYTHON_FIELDS), inst.messages
+    assert all(w in text for w in words), inst.messages
+    assert not any(f in text for f in PYTHON_FIELDS), inst.messages
     inst.fmu.freeInstance()
     _alive(unzipped, refs)
 
@@ -630,8 +615,7 @@ def test_newton_failure_discards_the_step_and_the_instance_can_roll_back(unzippe
     assert "smaller dt, a larger N" in text and "numerics." not in text   # FMU variables
     reached = float(text.split("The rod stays at t = ")[1].split(" s")[0])
     assert t_saved <= reached < t_saved + H
-    if not _pythonfmu(unzipped):      # pythonfmu 0.7 has no fmi2GetRealStatus
-        assert inst.fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(reached, abs=1e-9)
+    assert inst.fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(reached, abs=1e-9)
     inst.fmu.setFMUstate(saved)                        # a master may roll back and go on
     inst.t = t_saved
     np.testing.assert_array_equal(inst.outputs(), before)
@@ -715,7 +699,7 @@ def test_foreign_bytes_are_refused_as_a_state(unzipped, refs):
     with pytest.raises(FMICallException) as err:    # refused when read or when set
         bad = inst.fmu.deSerializeFMUstate(b"RodFMU-state-1\n" + b"cos\nsystem\n(S'true'\ntR.")
         inst.fmu.setFMUstate(bad)
-    assert err.value.status in (ERROR, FATAL)
+    assert err.value.status == ERROR
     assert any(w in m for _, m in inst.messages for w in (
         "posix.system is not allowed", "os.system is not allowed",
         "not a serialized RodFMU state")), inst.messages
