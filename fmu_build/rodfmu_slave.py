@@ -499,14 +499,15 @@ def initial_state(pkg, bc: str, slack: float, rod, N: int, cache_dir: Path):
     Builds whose rodfmu has no ``base_state`` module refuse ``slack != 0``.
     """
     held = bc in ("FF", "PF")
+    code = f"{[item for item, _ in BC_CHOICES].index(bc) + 1} ({bc})"    # as the FMU numbers it
     if slack == 0.0:
         if held:
-            raise ValueError(f"slack must be > 0 for bc = {bc!r}: a straight inextensible rod "
+            raise ValueError(f"slack must be > 0 for bc = {code}: a straight inextensible rod "
                              "between two held ends is taut (its tension is indeterminate); "
-                             "pre-stress it (e.g. slack = 0.3) or use bc = 'CF'")
+                             "pre-stress it (e.g. slack = 0.3) or use bc = 3 (CF)")
         return None
     if not held:
-        raise ValueError(f"slack must be 0 for bc = {bc!r} (only a rod held at both ends can be "
+        raise ValueError(f"slack must be 0 for bc = {code} (only a rod held at both ends can be "
                          f"compressed), got {slack!r}")
     name = f"{pkg.__name__}.base_state"
     try:
