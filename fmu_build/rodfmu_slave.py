@@ -232,8 +232,8 @@ PARAMETERS = (
 PARAMETER = {p.name: p for p in PARAMETERS}
 
 # What each output is at t = start time, right after initialization: the base state at rest,
-# which rodfmu.base_state computes from the ends, the slack, N and the whole rod (its Newton
-# iteration is scaled with m too, so the converged state moves with m at round-off level)
+# which rodfmu.base_state computes from the ends, the slack, N and the whole rod (m and d
+# move it at round-off level, ~1e-15 relative: declared too)
 _SHAPE = ("bc", "slack", "EI", "A", "m", "L", "d", "N")
 _LOADED = _SHAPE
 
