@@ -422,14 +422,13 @@ print(len(r))
 
 
 def test_damaged_numba_cache_files_are_discarded_and_compiled_again(fmu, fmu_cache):
-    from test_fmu import fmu_build as build
-    package = build.bundle_identity()
     env = os.environ | {"RODFMU_CACHE_DIR": str(fmu_cache)}
     run = lambda: subprocess.run([sys.executable, "-c", NUMBA_PROBE, str(fmu)], env=env,
                                  capture_output=True, text=True, timeout=600)
     first = run()
     assert first.returncode == 0, first.stderr[-2000:]
-    folder = fmu_cache / f"bundle-{package['tag']}" / package["package"]
+    # the bundle this FMU installed (the newest: the source tree may have changed since)
+    folder = max(fmu_cache.glob("bundle-*/rodfmu_*"), key=lambda d: d.stat().st_mtime)
     index = sorted(folder.rglob("*.nbi"))
     data = sorted(folder.rglob("*.nbc"))
     assert index and data
