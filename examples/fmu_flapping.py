@@ -6,13 +6,19 @@ interface. With the default out-of-plane kick the flapping turns three-dimension
 so the mid-span twist rate ω3 moves; ``--plane in`` keeps it planar (ω3 = 0).
 Writes results/fmu_flapping.csv, .h5 and .png (ω3_mid, energies, end moments).
 
-    .venv/bin/python examples/fmu_flapping.py [--F 25] [--t-end 20] [--plane out|in]
+``--swirl``: the paper's Fig. 8 cantilever instead (bc = CF, tip follower force
+P_tip = 22.8 N, 2.5× Beck's load), started by a turning kick (perturbation_angle = π/4,
+perturbation_lag = 0.5 s: a push along a1, then one along a2), so that it swirls about its
+axis; writes results/fmu_swirl.* with the mid-span's path seen along the axis.
+
+    .venv/bin/python examples/fmu_flapping.py [--F 25] [--t-end 20] [--plane out|in] [--swirl]
 """
 from __future__ import annotations
 
 import argparse
 import csv
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -40,6 +46,8 @@ def parse_args(argv=None):
     p.add_argument("--interval", type=float, default=0.05, help="communication step [s]")
     p.add_argument("--N", type=int, default=32)
     p.add_argument("--dt", type=float, default=0.01, help="internal step [s]")
+    p.add_argument("--swirl", action="store_true",
+                   help="Beck's column swirling after a turning kick (paper Fig. 8)")
     p.add_argument("--fmu", type=Path, default=DEFAULT_DEST)
     p.add_argument("--out", type=Path, default=Path("results"))
     return p.parse_args(argv)
@@ -58,6 +66,9 @@ def simulate(args) -> tuple[np.ndarray, dict]:
     params = {"bc": "FF", "slack": args.slack, "F": args.F, "drag": "morison",
               "perturbation": 0.05, "perturbation_plane": args.plane,
               "perturbation_duration": 0.5, "N": args.N, "dt": args.dt}
+    if args.swirl:
+        params |= {"bc": "CF", "slack": 0.0, "F": 0.0, "P_tip": 22.8, "perturbation_plane": "in",
+                   "perturbation_angle": math.pi / 4, "perturbation_lag": 0.5}
     md = read_model_description(args.fmu)
     outputs = [v.name for v in md.modelVariables if v.causality == "output"]
     result = simulate_fmu(args.fmu, start_values=enumerated(md, params), stop_time=args.t_end,
@@ -68,15 +79,15 @@ def simulate(args) -> tuple[np.ndarray, dict]:
     return result, params
 
 
-def save(result, params, folder: Path) -> None:
+def save(result, params, folder: Path, name: str = "fmu_flapping") -> None:
     """CSV (one column per output) and HDF5 (one dataset per output, parameters as JSON)."""
     folder.mkdir(parents=True, exist_ok=True)
     names = result.dtype.names
-    with open(folder / "fmu_flapping.csv", "w", newline="") as fh:
+    with open(folder / f"{name}.csv", "w", newline="") as fh:
         writer = csv.writer(fh)
         writer.writerow(names)
         writer.writerows(result.tolist())
-    with atomic_h5(folder / "fmu_flapping.h5") as fh:
+    with atomic_h5(folder / f"{name}.h5") as fh:
         for name in names:
             fh.create_dataset(name, data=result[name])
         fh.attrs["parameters"] = json.dumps(params)
@@ -85,6 +96,20 @@ def save(result, params, folder: Path) -> None:
 
 def plot(result, params, path: Path) -> None:
     t = result["time"]
+    if params["bc"] == "CF":        # the swirl: the mid-span seen along the axis, and ω3
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
+        axes[0].plot(result["r_mid_x"], result["r_mid_y"], lw=0.8)
+        axes[0].set_aspect("equal")
+        axes[0].set_xlabel("r_mid_x [m]")
+        axes[0].set_ylabel("r_mid_y [m]")
+        axes[1].plot(t, result["omega3_mid"])
+        axes[1].set_xlabel("t [s]")
+        axes[1].set_ylabel(r"$\omega_3(L/2)$ [rad/s]")
+        fig.suptitle(f"RodFMU via fmpy: cantilever, P_tip = {params['P_tip']} N, turning kick")
+        fig.tight_layout()
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        return
     fig, axes = plt.subplots(3, 1, figsize=(7, 8), sharex=True)
     axes[0].plot(t, result["omega3_mid"])
     axes[0].set_ylabel(r"$\omega_3(L/2)$ [rad/s]")
@@ -116,8 +141,9 @@ def main(argv=None) -> int:
     start = time.perf_counter()
     result, params = simulate(args)
     wall = time.perf_counter() - start
-    save(result, params, args.out)
-    plot(result, params, args.out / "fmu_flapping.png")
+    name = "fmu_swirl" if args.swirl else "fmu_flapping"
+    save(result, params, args.out, name)
+    plot(result, params, args.out / f"{name}.png")
     print(f"{'t [s]':>7} {'omega3_mid':>11} {'r_mid_x':>9} {'r_mid_y':>9} {'E_strain':>9} "
           f"{'E_kin':>8} {'M0_y':>8}")
     for i in np.linspace(0, len(result) - 1, 9).astype(int):
@@ -128,7 +154,14 @@ def main(argv=None) -> int:
     steps = result["newton_iterations"][-1]
     print(f"{len(result) - 1} communication steps in {wall:.1f} s (init included); "
           f"Newton iterations {steps}, step cuts {result['step_rejections'][-1]}")
-    print(f"wrote {args.out}/fmu_flapping.csv, .h5 and .png")
+    if args.swirl:
+        late = result["time"] > 0.5 * args.t_end
+        azimuth = np.unwrap(np.arctan2(result["r_mid_y"][late], result["r_mid_x"][late]))
+        rate = np.polyfit(result["time"][late], azimuth, 1)[0]
+        print(f"second half: the mid-span turns about the axis at {rate:+.3f} rad/s, "
+              f"{np.hypot(result['r_mid_x'][late], result['r_mid_y'][late]).min():.3f} m from "
+              "it at least")
+    print(f"wrote {args.out}/{name}.csv, .h5 and .png")
     return 0
 
 
