@@ -22,7 +22,7 @@ from rodfmu import Loads, Numerics, Scene, Simulation
 from rodfmu import snapshot_io as sio
 from fmpy import read_model_description
 from test_fmu import Instance as _Instance
-from test_fmu import SCENES, fmu, fmu_build, fmu_cache, refs, unzipped  # noqa: F401
+from test_fmu import SCENES, fmu, fmu_cache, refs, unzipped  # noqa: F401
 
 SMALL = SCENES["CF"] | {"N": 8}
 
@@ -51,6 +51,12 @@ def rce_pickle(module: str, name: str, argv: list[str]) -> bytes:
     attributes: ``np.f2py.subprocess.Popen``), then REDUCE with one list argument."""
     return (b"\x80\x04" + _u(module) + _u(name) + b"\x93"
             + b"((" + b"".join(_u(a) for a in argv) + b"lt" + b"R.")
+
+
+def bundled_package(unzipped) -> str:
+    """The stamped name of the rodfmu copy inside this FMU (rodfmu_v<version>_<hash>)."""
+    return next(p.name for p in (Path(unzipped) / "resources").iterdir()
+                if p.is_dir() and p.name.startswith("rodfmu_"))
 
 
 def face_header(blob: bytes) -> bytes:
@@ -106,7 +112,7 @@ def test_the_payload_is_live_under_plain_pickle(tmp_path):
 
 
 def test_crafted_states_are_refused_by_the_fmu_without_side_effects(unzipped, refs, tmp_path):
-    package = fmu_build.bundle_identity()["package"]
+    package = bundled_package(unzipped)
     marker, victim = tmp_path / "marker", tmp_path / "victim.h5"
     victim.write_bytes(b"precious")
     inst = Instance(unzipped, refs).init(**SMALL)
@@ -147,7 +153,7 @@ print(refused)
 
 def test_crafted_states_are_refused_in_a_fresh_process(unzipped, refs, fmu_cache, tmp_path):
     """As in the issue: a process that never initialised an instance, state loaded first."""
-    package = fmu_build.bundle_identity()["package"]
+    package = bundled_package(unzipped)
     marker, victim = tmp_path / "marker", tmp_path / "victim.h5"
     victim.write_bytes(b"precious")
     inst = Instance(unzipped, refs).init(**SMALL)
