@@ -133,7 +133,8 @@ def _num(x) -> str:
 
 
 # The start values are the paper's Table 1 (= rodfmu's Rod, Fluid defaults; a test checks),
-# the flapping scene of examples/demo.py (F = 25 N/m ≈ 2 F_cr, an out-of-plane kick), and
+# the flapping scene of examples/demo.py (F = 25 N/m ≈ 2 F_cr, a kick; out of plane, as in
+# examples/fmu_flapping.py), and
 # numerics chosen from the work–precision table in docs/accuracy.md (N = 32, dt = 25 ms:
 # flapping frequency within about 1 %, 30× faster than real time; docs/fmu.md).
 BC_CHOICES = (("FF", "clamped at s = 0, clamped at s = L"),
