@@ -135,7 +135,7 @@ def install_native_face(fmu: Path) -> None:
         os.replace(partial, fmu)
 
 
-WARM_SCENE = {"N": 8, "dt": 0.01}    # the default scene, coarse: same kernels, quick
+WARM_SCENE: dict = {}    # the FMU's defaults: their base state is cached too
 
 
 def warm_cache(fmu: Path) -> float:
@@ -143,8 +143,8 @@ def warm_cache(fmu: Path) -> float:
     now, not in a user's first fmi2ExitInitializationMode. Returns the wall time [s]."""
     import time
     code = ("import sys, json; from fmpy import simulate_fmu; "
-            "simulate_fmu(sys.argv[1], start_values=json.loads(sys.argv[2]), stop_time=0.02, "
-            "output_interval=0.01)")
+            "simulate_fmu(sys.argv[1], start_values=json.loads(sys.argv[2]), stop_time=0.1, "
+            "output_interval=0.05)")
     start = time.perf_counter()
     done = subprocess.run([sys.executable, "-c", code, str(fmu), json.dumps(WARM_SCENE)],
                           capture_output=True, text=True)
@@ -188,7 +188,7 @@ def main(argv=None) -> int:
         return 2
     print(f"{path}  ({bundle_identity()['package']})")
     if args.warm and stale:
-        print(f"warming numba's cache (compiles once, 20-40 s) ...", flush=True)
+        print("warming numba's cache (compiles once: 0.5-1.5 min) ...", flush=True)
         print(f"  done in {warm_cache(path):.1f} s")
     return 0
 

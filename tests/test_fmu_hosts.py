@@ -835,3 +835,17 @@ def test_a_python_host_that_never_frees_or_frees_at_shutdown_exits_cleanly(fmu, 
     done = _python(["-c", LEFT_ALIVE, str(fmu), how, str(cf)],
                    {"RODFMU_CACHE_DIR": str(fmu_cache)}, tmp_path)
     assert done.returncode == 0 and "STEPPED" in done.stdout, done.stderr[-3000:]
+
+
+# --- the build says what to install ------------------------------------------------------------------
+def test_the_build_says_what_to_install_when_a_piece_is_missing(monkeypatch):
+    """No C compiler, no Python headers: the build stops and names the package to install."""
+    native = fmu_build.native       # fmu_build/native/compile.py, as build.py uses it
+    monkeypatch.setenv("CC", "no-such-compiler-rodfmu")
+    with pytest.raises(native.NativeBuildError, match=r"apt-get install gcc"):
+        native.compiler()
+    monkeypatch.setattr(native.sysconfig, "get_paths",
+                        lambda *a, **k: {"include": "/no/such/include", "purelib": "/no"})
+    version = f"{sys.version_info.major}.{sys.version_info.minor}"
+    with pytest.raises(native.NativeBuildError, match=rf"apt-get install python{version}-dev"):
+        native.python_facts()

@@ -103,6 +103,7 @@ static int find_python(int *was_running, char *msg, size_t size) {
     return -1;
 }
 
+/* 0: ready; -1: an error (msg says why); -2: the interpreter failed to start (fatal) */
 static int load_face(char *msg, size_t size) {
     if (face_ready) return 0;
     rodfmu_face_start_info info = {0};
@@ -137,7 +138,8 @@ static int load_face(char *msg, size_t size) {
         dlclose(lib);
         return -1;
     }
-    if (t.start(&info, msg, size) != 0) return -1;   /* keep lib: Python may point into it */
+    int started = t.start(&info, msg, size);    /* 2: the interpreter failed to start */
+    if (started != 0) return started == 2 ? -2 : -1;    /* lib stays: state unknown */
     face = t;
     face_ready = 1;
     return 0;
@@ -155,7 +157,7 @@ RODFMU_EXPORT fmi2Component fmi2Instantiate(fmi2String name, fmi2Type type, fmi2
     int failed = load_face(msg, sizeof msg);
     pthread_mutex_unlock(&face_lock);
     if (failed) {
-        report(cb, name, strstr(msg, "initialize") ? fmi2Fatal : fmi2Error, msg);
+        report(cb, name, failed == -2 ? fmi2Fatal : fmi2Error, msg);
         return NULL;
     }
     return face.instantiate(name, type, guid, resources, cb, visible, loggingOn);

@@ -614,7 +614,7 @@ RODFMU_EXPORT fmi2Status face_fmi2ExitInitializationMode(fmi2Component p) {
     if (first)
         logf_(c, fmi2OK, "RodFMU: first initialization in this process: loading the numba "
               "kernels from the cache (about 1 s), or compiling them once if the cache is cold "
-              "(20-40 s, then cached for later processes)");
+              "(half a minute to a minute and a half, then cached for later processes)");
     double t0 = now();
     fmi2Status s = call0(c, "exit_initialization_mode", "fmi2ExitInitializationMode", 1);
     double elapsed = now() - t0;
