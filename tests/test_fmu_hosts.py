@@ -849,3 +849,28 @@ def test_the_build_says_what_to_install_when_a_piece_is_missing(monkeypatch):
     version = f"{sys.version_info.major}.{sys.version_info.minor}"
     with pytest.raises(native.NativeBuildError, match=rf"apt-get install python{version}-dev"):
         native.python_facts()
+
+
+LIBCOSIM_RUN = r"""
+import sys
+from fmpy import read_model_description
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimSlave import CosimLocalSlave
+log_output_level(CosimLogLevel.ERROR)
+refs = {v.name: v.valueReference for v in read_model_description(sys.argv[1]).modelVariables}
+execution = CosimExecution.from_step_size(10_000_000)
+rod = execution.add_local_slave(CosimLocalSlave(fmu_path=sys.argv[1], instance_name="rod"))
+execution.integer_initial_value(rod, refs["N"], 8)
+print("RAN", execution.simulate_until(50_000_000), flush=True)
+"""
+
+
+def test_libcosimpy_process_ends_without_errors(fmu, fmu_cache, tmp_path):
+    """libcosim terminates and frees its instances from exit handlers, after Python has shut
+    down: fmi2Terminate is then accepted silently and the process exits with status 0."""
+    pytest.importorskip("libcosimpy")
+    done = _python(["-c", LIBCOSIM_RUN, str(fmu)], {"RODFMU_CACHE_DIR": str(fmu_cache)},
+                   tmp_path)
+    assert done.returncode == 0 and "RAN True" in done.stdout, done.stderr[-3000:]
+    assert "error" not in (done.stdout + done.stderr).lower(), done.stdout + done.stderr

@@ -487,6 +487,13 @@ static component *enter(fmi2Component p, const char *function, unsigned allowed,
         return NULL;
     }
     if (!python_alive()) {
+        if (strcmp(function, "fmi2Terminate") == 0) {
+            /* hosts that end their runs from exit handlers (libcosim) come here after the
+             * interpreter is gone: the process is ending, there is nothing left to do */
+            c->fsm = S_TERMINATED;
+            *refusal = fmi2OK;
+            return NULL;
+        }
         logf_(c, fmi2Error, "RodFMU: %s: Python has shut down in this process", function);
         return NULL;
     }
