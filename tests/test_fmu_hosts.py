@@ -369,8 +369,9 @@ def step_fmu(tmp_path_factory):
     return path
 
 
-# FF flapping scene, at rest in its base state until F arrives
-DRIVEN = dict(bc="FF", slack=0.3, F=0.0, perturbation=0.0, N=8, dt=0.01)
+# the FF flapping scene (bc = FF is the default: libcosim 0.0.6 cannot set Enumerations),
+# at rest in its base state until F arrives
+DRIVEN = dict(slack=0.3, F=0.0, perturbation=0.0, N=8, dt=0.01)
 F_ON, T_ON, T_DRIVEN = 20.0, 0.05, 0.3
 
 
@@ -385,7 +386,9 @@ def test_libcosimpy_drives_f_from_another_fmu(fmu, refs, step_fmu):
     from libcosimpy.CosimSlave import CosimLocalSlave
     log_output_level(CosimLogLevel.ERROR)
     md = read_model_description(fmu)
-    assert {v.name: v.causality for v in md.modelVariables}["F"] == "input"
+    by_name = {v.name: v for v in md.modelVariables}
+    assert by_name["F"].causality == "input"
+    assert int(by_name["bc"].start) == typed(fmu, {"bc": "FF"})["bc"]
     execution = CosimExecution.from_step_size(round(H * 1e9))       # nanoseconds
     observer = CosimObserver.create_time_series()
     execution.add_observer(observer)
