@@ -23,6 +23,8 @@ Run (from the repository root)::
     .venv/bin/python benchmarks/bench_core.py --profile            # ≈ 3 min
     .venv/bin/python benchmarks/bench_core.py --quick              # smoke run, ≈ 30 s
     .venv/bin/python benchmarks/bench_core.py --lu-from e6c8c2f    # old vs new band LU
+    .venv/bin/python benchmarks/bench_core.py --baseline a6519ca --ns 16 64 --no-compile
+                                               # the whole package of a revision vs this tree
 
 Writes ``benchmarks/results/bench_core.md`` (the tables), ``bench_core.png``
 (log–log time per step versus N with a slope-1 guide) and ``bench_core.json``;
@@ -365,6 +367,59 @@ def compare_lu(rev, kind, ns, steps, repeats, warmup):
     return out
 
 
+# --- another revision of the whole package versus this tree, in one run ----------------------
+def baseline_package(rev, folder):
+    """A copy of git ``rev``'s rodfmu named ``rodfmu_rev_<rev>`` (rodfmu imports itself relatively)."""
+    name = "rodfmu_rev_" + "".join(ch if ch.isalnum() else "_" for ch in rev)
+    archive = subprocess.run(["git", "-C", str(REPO), "archive", rev, "rodfmu"],
+                             capture_output=True, check=True).stdout
+    import io
+    import tarfile
+    with tarfile.open(fileobj=io.BytesIO(archive)) as tar:
+        tar.extractall(folder)
+    (Path(folder) / "rodfmu").rename(Path(folder) / name)
+    sys.path.insert(0, str(folder))
+    return importlib.import_module(name)
+
+
+def compare_baseline(rev, kinds, ns, steps, repeats, warmup):
+    """Time per step of this tree and of ``rev`` on the same scenes, interleaved."""
+    out = []
+    with tempfile.TemporaryDirectory(prefix="rodfmu-baseline-") as folder:
+        old = baseline_package(rev, folder)
+        for kind in kinds:
+            for N in ns:
+                runs = {"new": _prepared(N, kind, warmup), "old": _prepared(N, kind, warmup, pkg=old)}
+                best = {k: math.inf for k in runs}
+                its = {}
+                for _ in range(repeats):
+                    for k, (sim, snap) in runs.items():
+                        elapsed, it, _, _ = _timed_steps(sim, snap, steps)
+                        best[k] = min(best[k], elapsed)
+                        its[k] = it
+                row = {"scene": kind, "N": N, "step_old": best["old"] / steps,
+                       "step_new": best["new"] / steps, "newton_old": its["old"],
+                       "newton_new": its["new"]}
+                out.append(row)
+                print(f"  {kind} N = {N:4d}: {1e6 * row['step_old']:8.1f} us ({its['old']:.2f} Newton) "
+                      f"-> {1e6 * row['step_new']:8.1f} us ({its['new']:.2f} Newton): "
+                      f"x{row['step_new'] / row['step_old']:.3f}", flush=True)
+    return out
+
+
+def _baseline_section(args, report):
+    print(f"\n{args.baseline} (old) versus this tree (new), time per step:")
+    rows = compare_baseline(args.baseline, ("CF", "FF"), args.ns, args.steps, args.repeats,
+                            args.warmup)
+    report["baseline"] = {"rev": args.baseline, "rows": rows}
+    return [f"## `{args.baseline}` (old) versus this tree (new), one run", "",
+            "| scene | N | old µs/step | new µs/step | new/old | Newton/step old | new |",
+            "|---|---|---|---|---|---|---|"] + [
+        f"| {r['scene']} | {r['N']} | {1e6 * r['step_old']:.1f} | {1e6 * r['step_new']:.1f} | "
+        f"{r['step_new'] / r['step_old']:.3f} | {r['newton_old']:.2f} | {r['newton_new']:.2f} |"
+        for r in rows] + [""]
+
+
 # --- reporting --------------------------------------------------------------------------------
 def _machine():
     try:
@@ -570,6 +625,8 @@ def main(argv=None):
     ap.add_argument("--profile", action="store_true", help="per-kernel breakdown of one step")
     ap.add_argument("--no-compile", action="store_true", help="skip the fresh-process probes")
     ap.add_argument("--lu-from", metavar="REV", help="also time the band LU of git revision REV")
+    ap.add_argument("--baseline", metavar="REV",
+                    help="also time the whole package of git revision REV on the CF and FF scenes")
     ap.add_argument("--out", type=Path, default=RESULTS)
     args = ap.parse_args(argv)
     if args.quick:
@@ -592,6 +649,8 @@ def main(argv=None):
         md += _profile_section(args, report)
     if args.lu_from:
         md += _lu_section(args, report)
+    if args.baseline:
+        md += _baseline_section(args, report)
     stem = args.out / RESULT_STEM[args.scene]
     stem.with_suffix(".md").write_text("\n".join(md))
     stem.with_suffix(".json").write_text(json.dumps(report, indent=1, default=float))

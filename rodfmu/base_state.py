@@ -246,10 +246,10 @@ def far_support(rod: Rod, slack: float):
     return np.array([0.0, 0.0, rod.L * (1.0 - slack)]), np.array([1.0, 0.0, 0.0, 0.0])
 
 
-def _polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None):
+def _polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None, tol=POLISH_TOL):
     """Long ρ∞ = 0 steps to the static equilibrium (under follower force F [N/m]) with the
     far support at its nominal pose for ``slack`` (None: where ``state`` puts it), at least
-    ``steps`` of them (``support``: an explicit far pose instead) and until the static residual is below POLISH_TOL (at most
+    ``steps`` of them (``support``: an explicit far pose instead) and until the static residual is below ``tol`` (at most
     POLISH_MAX_STEPS); then v = ω = 0. Returns (state, residual)."""
     T = rod.time_scale
     if support is None and slack is not None:
@@ -265,7 +265,7 @@ def _polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None):
             y = sim.y.copy()
             y[:, lay.VEL:lay.OMG + 3] = 0.0
             residual = static_residual(ends, rod, y, F, support=support)
-            if residual <= POLISH_TOL:
+            if residual <= tol:
                 break
     return y, residual
 

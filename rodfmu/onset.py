@@ -36,6 +36,7 @@ from .simulation import SolverError
 NEUTRAL_LAMBDA = 0.7      # |λ| T below this: the neutral rotation about e3 (base_state.NEUTRAL_OMEGA2)
 GROWTH_TOL = 1e-6         # Re λ T above this counts as growth
 JUMP = 0.2                # largest accepted |κ − κ_predicted| per step, relative to max |κ| + 1/L
+TRACK_TOL = 1e-10          # static residual of each continuation point (base states: 1e-12)
 MIN_STEP = 1e-6           # smallest continuation step, relative to max(1, |F|)
 
 
@@ -102,9 +103,9 @@ def _track(ends, rod, history, F_to, support=None):
         else:
             guess = y0
         try:
-            y1, res = _polish(ends, rod, N, guess, F=F1, support=support)
+            y1, res = _polish(ends, rod, N, guess, F=F1, support=support, tol=TRACK_TOL)
             scale = np.abs(y0[:, :3]).max() + 1.0 / rod.L
-            ok = res < 1e-8 and np.abs(y1[:, :3] - guess[:, :3]).max() < JUMP * scale
+            ok = res < 100.0 * TRACK_TOL and np.abs(y1[:, :3] - guess[:, :3]).max() < JUMP * scale
         except SolverError:
             ok = False
         if not ok:

@@ -253,6 +253,7 @@ class Perturbation:
 
 
 CONTROLLERS = ("constant", "pi")
+COMPATIBILITY = ("box", "geometric")     # see docs/supports.md
 
 
 @dataclass(frozen=True)
@@ -262,7 +263,10 @@ class Numerics:
     max_newton iterations; min_dt_ratio: the smallest step the halving may reach,
     as a fraction of dt. controller: 'constant' (fixed dt) or 'pi' (adaptive, on
     a local error estimate with tolerances rtol, atol [1]); dt_max [s]: largest
-    adaptive step (0: no limit)."""
+    adaptive step (0: no limit). compatibility: the rows of eqs. (3)–(4), 'box' (the
+    plain box scheme: exact discrete energy balance) or 'geometric' (exact time
+    derivatives of the rebuilt frames and chords: the far support's pose is an exact
+    invariant; costs an O(ds²) energy-balance defect); see docs/supports.md."""
     N: int = 64
     dt: float = 1e-3
     rho_inf: float = 0.5
@@ -273,6 +277,7 @@ class Numerics:
     rtol: float = 1e-4
     atol: float = 1e-4
     dt_max: float = 0.0
+    compatibility: str = "box"
 
     def __post_init__(self):
         object.__setattr__(self, "N", _integer("numerics.N", self.N, 4, 100_000))
@@ -287,6 +292,7 @@ class Numerics:
         object.__setattr__(self, "rtol", _in_range("numerics.rtol", self.rtol, 0.0, 1.0))
         object.__setattr__(self, "atol", _in_range("numerics.atol", self.atol, 1e-14, 1.0))
         object.__setattr__(self, "dt_max", _non_negative("numerics.dt_max", self.dt_max, "s"))
+        _choice("numerics.compatibility", self.compatibility, COMPATIBILITY)
 
 
 @dataclass(frozen=True)

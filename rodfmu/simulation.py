@@ -154,6 +154,7 @@ def pack_parameters(scene: Scene):
     flags[lay.S_FOLLOW] = scene.loads.F != 0.0
     flags[lay.S_ROTARY] = scene.rotary_inertia
     flags[lay.S_DRAG] = _DRAG_CODES[fluid.drag]
+    flags[lay.S_COMPAT] = scene.numerics.compatibility == "geometric"
     if fluid.drag == "morison":
         par[lay.P_DRAG_N] = 0.5 * fluid.rho_f * rod.d * fluid.C_n
         par[lay.P_DRAG_T] = 0.5 * fluid.rho_f * rod.d * math.pi * fluid.C_t
@@ -262,7 +263,9 @@ class Simulation:
         self._r_far = r_far + self._r0
         self._stiff = self._par[[lay.P_EI1, lay.P_EI2, lay.P_GJ]].copy()
         self._support_J = np.empty((6, 3 * (n + 1)) if self._support != SUPPORT_NONE else (0, 0))
-        self.support_error = 0.0
+        self.support_error = 0.0                 # scaled pose error left by the last projection
+        self.support_correction = 0.0            # ... and the one it removed
+        self._support_info = np.zeros(2)
         if self._support != SUPPORT_NONE:
             self._hold_supports(self.y)
         self._kinematics_fresh = False
@@ -590,7 +593,8 @@ class Simulation:
         self.support_error = project_onto_support(
             y, self._par[lay.P_DS], self._stiff, self._q0, self._r0, self._q_far, self._r_far,
             self._support, SUPPORT_TOL, SUPPORT_MAX_ITER, self._quats, self._centerline,
-            self._support_J)
+            self._support_J, self._support_info)
+        self.support_correction = float(self._support_info[0])
 
     def _accumulate_work(self, dt, external):
         """Trapezoidal rule in time for the powers of the loads (second order, like the stepper)."""

@@ -27,17 +27,19 @@ from common import (ROD, SWIRL_T0, Fluid, Loads, Numerics, Outputs, base_scene, 
                     save, swirl_summary)
 
 CASE = {"slack": 0.65, "F": 2.0}
-RUNS = ([{"N": n, "dt": 0.02, "rho_inf": 0.5} for n in (16, 24, 32, 48, 64)]
-        + [{"N": 24, "dt": dt, "rho_inf": 0.5} for dt in (0.01, 0.04)]
-        + [{"N": 24, "dt": 0.02, "rho_inf": r} for r in (0.9, 1.0)])
+RUNS = ([{"N": n, "dt": 0.02, "rho_inf": 0.5, "rows": "box"} for n in (64, 48, 32, 24, 16)]
+        + [{"N": 24, "dt": dt, "rho_inf": 0.5, "rows": "box"} for dt in (0.01, 0.04)]
+        + [{"N": 24, "dt": 0.02, "rho_inf": r, "rows": "box"} for r in (0.9, 1.0)]
+        + [{"N": n, "dt": 0.02, "rho_inf": 0.5, "rows": "geometric"} for n in (24, 48)])
 
 
 def one_run(run: dict, t_end: float) -> dict:
     from rodfmu import Simulation
     scene, state, rates = base_scene(
         "FF", CASE["slack"], N=run["N"], dt=run["dt"], rod=ROD, fluid=Fluid(drag="morison"),
-        loads=Loads(F=CASE["F"]), numerics=Numerics(N=run["N"], dt=run["dt"], rho_inf=run["rho_inf"]),
-        outputs=Outputs(energies=True, end_loads=False, omega3_mid=True, kinematics=True,
+        loads=Loads(F=CASE["F"]), numerics=Numerics(N=run["N"], dt=run["dt"], rho_inf=run["rho_inf"],
+                                                  compatibility=run["rows"]),
+        outputs=Outputs(energies=True, end_loads=True, omega3_mid=True,
                         every=max(1, int(round(0.1 / run["dt"])))),
         t_end=t_end)
     sim = Simulation(scene, state=state, rates=rates)
@@ -72,22 +74,23 @@ def main(argv=None):
     with ProcessPoolExecutor(args.workers) as pool:
         rows = list(pool.map(one_run, RUNS, [args.t_end] * len(RUNS)))
     print(f"\nslack {CASE['slack']}, F = {CASE['F']} N/m, A = {ROD.A}, Morison, {args.t_end:g} s")
-    print("N   dt    rho_inf  first reversal [s]  reversals  swirl rate [rad/s]  late rate  "
+    print("rows       N   dt    rho_inf  first reversal [s]  reversals  swirl rate [rad/s]  late rate  "
           "<omega3_mid>  E_T p-p first/last 500 s [J]  max support error  regime  CPU [s]")
     for r in rows:
-        print(f"{r['N']:<3d} {r['dt']:<5g} {r['rho_inf']:<7g}  {r['first_reversal']:>10.1f}        "
+        print(f"{r['rows']:<10s} {r['N']:<3d} {r['dt']:<5g} {r['rho_inf']:<7g}  {r['first_reversal']:>10.1f}        "
               f"{r['reversals']:>3d}       {r['sign'] * r['rate']:+.4f}          {r['late_rate']:+.4f}   "
               f"{r['omega3_mean']:+.4f}      {r['ET_ptp_early']:.4f} / {r['ET_ptp_late']:.4f}"
               f"          {r['support_error']:.1e}    {r['regime']:<7s}  {r['cpu']:.0f}")
     fig, ax = figure(1, 2, size=(12.0, 4.0))
     for r in rows:
-        if r["dt"] == 0.02 and r["rho_inf"] == 0.5:
+        if r["dt"] == 0.02 and r["rho_inf"] == 0.5 and r["rows"] == "box":
             ax[0, 0].plot(r["t"], r["ET"], lw=0.6, label=f"N = {r['N']}")
     ax[0, 0].set_xlabel("t [s]")
     ax[0, 0].set_ylabel("E_T [J]")
     ax[0, 0].set_title("twist energy (dt = 0.02 s, ρ∞ = 0.5)", fontsize=9)
     ax[0, 0].legend(fontsize=7)
-    base = [r for r in rows if r["dt"] == 0.02 and r["rho_inf"] == 0.5]
+    base = sorted((r for r in rows if r["dt"] == 0.02 and r["rho_inf"] == 0.5 and r["rows"] == "box"),
+                  key=lambda r: r["N"])
     ax[0, 1].plot([r["N"] for r in base], [r["rate"] for r in base], "ko-")
     ax[0, 1].set_xlabel("N (cells)")
     ax[0, 1].set_ylabel("swirl rate [rad/s]")

@@ -21,7 +21,7 @@ from numba import njit
 from .balance import balance, balance_jacobian, mass_times, stiffness_times
 from .compatibility import add_compatibility, compatibility_jacobian
 from .banded import band_add
-from .layout import NVAR, P_DS, S_ROTARY, FRC, KAP, OMG, VEL, P_EI1, P_EI2, P_GJ, P_M, P_J1, P_J2, P_J3
+from .layout import NVAR, P_DS, S_COMPAT, S_ROTARY, FRC, KAP, OMG, VEL, P_EI1, P_EI2, P_GJ, P_M, P_J1, P_J2, P_J3
 
 NBC = 6                       # end conditions per end
 KL = NVAR + NBC - 1           # sub-diagonals
@@ -47,7 +47,8 @@ def cell_history(y_n, yd_n, par, flags, fext_n, a_m, a_k, out):
             dy[c] = (y_n[j + 1, c] - y_n[j, c]) / ds
         stiffness_times(dy, par, tmp)
         balance(yb, par, flags, fext_n[j], g)
-        add_compatibility(yb, dy, ds, g)
+        if flags[S_COMPAT]:
+            add_compatibility(yb, dy, ds, g)
         for c in range(NVAR):
             out[j, c] += a_k * (tmp[c] + g[c])
 
@@ -131,13 +132,18 @@ def assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
         for c in range(NVAR):
             tmp[c] = wm * tmp[c] + wk * g[c]
         balance(yb, par, flags, fext[j], g)
-        add_compatibility(yb, dy, ds, g)
+        if flags[S_COMPAT]:
+            add_compatibility(yb, dy, ds, g)
         row0 = NBC + NVAR * j
         for c in range(NVAR):
             res[row0 + c] = (tmp[c] + wk * g[c] + hist[j, c]) * rowscale[c]
         if want_jacobian:
             balance_jacobian(yb, par, flags, dg)
-            compatibility_jacobian(yb, dy, ds, jb, jd)
+            if flags[S_COMPAT]:
+                compatibility_jacobian(yb, dy, ds, jb, jd)
+            else:
+                jb[:, :] = 0.0
+                jd[:, :] = 0.0
             for i in range(NVAR):
                 s = rowscale[i]
                 for c in range(NVAR):

@@ -44,6 +44,7 @@ S_DRAG = 0       # DRAG_NONE / DRAG_MORISON / DRAG_LINEAR
 S_FOLLOW = 1     # 1: distributed follower force on
 S_ROTARY = 2     # 1: rotary inertia on
 S_EXTERNAL = 3   # 1: an applied body-frame force density per cell is given
-NFLAGS = 4
+S_COMPAT = 4     # 1: compatibility rows exact derivatives of the geometry (compatibility.py)
+NFLAGS = 5
 
 DRAG_NONE, DRAG_MORISON, DRAG_LINEAR = 0, 1, 2

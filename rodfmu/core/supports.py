@@ -11,6 +11,9 @@ orientation) — by the correction that changes the elastic energy norm
 ½ Σ w_k δκ_k·B δκ_k least (Gauss–Newton, O(N) per iteration). This is
 coordinate projection onto the constraint manifold (Hairer, Lubich & Wanner,
 *Geometric Numerical Integration*, §IV.4); it keeps the integrator's order.
+It does not hold the energy: undoing a drift δg of the support costs the
+reaction's work λ·δg, and near a loaded equilibrium ∇E lies in the span of ∇g
+(the reactions are its multipliers), so no correction could hold it.
 
 The same g and its Jacobian J = ∂g/∂κ close the static problem of a base state
 (the far velocity rows, redundant at rest, give way to g = 0).
@@ -177,22 +180,23 @@ def support_jacobian(y, ds, q_s, kind, quats, centerline, J):
 
 
 @njit(cache=True)
-def project_onto_support(y, ds, stiff, q0, r0, q_s, r_s, kind, tol, max_iter, quats, centerline, J):
+def project_onto_support(y, ds, stiff, q0, r0, q_s, r_s, kind, tol, max_iter, quats, centerline, J,
+                         info):
     """Move the nodal κ of ``y`` (in place) least in the energy norm so that g(κ) = 0.
 
     ``stiff`` (3,) = (EI1, EI2, GJ); ``tol`` bounds the scaled error (position/L,
     angle). Returns the scaled error after the last iteration (quats/centerline
-    then hold the rebuilt rod).
+    then hold the rebuilt rod); ``info`` (2,) = (scaled error before, iterations).
     """
     n = y.shape[0] - 1
     L = ds * n
     g = np.zeros(6)
     m = support_error(y, ds, q0, r0, q_s, r_s, kind, quats, centerline, g)
+    info[0] = 0.0
+    info[1] = 0.0
     if m == 0:
         return 0.0
-    npos = 3 if kind != SUPPORT_SLIDE else 2
-    if kind == SUPPORT_PIN:
-        npos = 3
+    npos = 2 if kind == SUPPORT_SLIDE else 3
     scale = np.ones(6)
     for a in range(npos):
         scale[a] = 1.0 / L
@@ -204,6 +208,7 @@ def project_onto_support(y, ds, stiff, q0, r0, q_s, r_s, kind, tol, max_iter, qu
     err = 0.0
     for a in range(m):
         err = max(err, abs(g[a]) * scale[a])
+    info[0] = err
     it = 0
     S = np.empty((m, m))
     rhs = np.empty(m)
@@ -227,4 +232,5 @@ def project_onto_support(y, ds, stiff, q0, r0, q_s, r_s, kind, tol, max_iter, qu
         for a in range(m):
             err = max(err, abs(g[a]) * scale[a])
         it += 1
+    info[1] = it
     return err
