@@ -30,7 +30,7 @@ from fmpy.fmi1 import FMICallException
 from fmpy.logging import addLoggerProxy
 from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2LastSuccessfulTime,
-                       fmi2Terminated)
+                       fmi2Terminated, printLogMessage)
 from fmpy.validation import validate_fmu
 from scipy.integrate import solve_ivp
 from scipy.optimize import brentq, fsolve
@@ -118,6 +118,30 @@ def bundle_cache(fmu_cache):
     return fmu_cache / f"bundle-{fmu_build.bundle_identity()['tag']}"
 
 
+# fmpy's logger proxy (the FMI logger is variadic: ctypes cannot receive it) formats the
+# message and passes it to ONE process-wide Python logger, the last one given to
+# addLoggerProxy, whichever FMU instance (or simulate_fmu's default callbacks) logs. A
+# logger that is garbage-collected leaves it pointing at freed memory (a segfault at the
+# next message). So there is one logger for the whole process, never freed; it routes each
+# message by the componentEnvironment of the instance's callbacks (a number per Instance),
+# and every callbacks struct handed to an FMU is kept too.
+_SINKS: dict[int, list[tuple[int, str]]] = {}
+_CALLBACKS: list[fmi2CallbackFunctions] = []
+
+
+def _route(env, instance_name, status, category, message):
+    sink = _SINKS.get(env or 0)
+    if sink is None:                    # not an Instance (simulate_fmu): print, as fmpy does
+        printLogMessage(env, instance_name, status, category, message)
+    else:
+        sink.append((status, message.decode()))
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_route)
+_ALLOCATE = fmi2CallbackAllocateMemoryTYPE(calloc)
+_FREE = fmi2CallbackFreeMemoryTYPE(free)
+
+
 class Instance:
     """An fmpy FMU2Slave on the extracted FMU, with a logger that keeps every message."""
 
@@ -125,12 +149,17 @@ class Instance:
         md = read_model_description(unzipped)
         self.refs = refs
         self.messages: list[tuple[int, str]] = []
+        env = len(_CALLBACKS) + 1
+        _SINKS[env] = self.messages
         self._callbacks = fmi2CallbackFunctions()
-        self._callbacks.logger = fmi2CallbackLoggerTYPE(
-            lambda env, inst, status, cat, msg: self.messages.append((status, msg.decode())))
-        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
-        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-        addLoggerProxy(ctypes.byref(self._callbacks))    # the FMI logger is variadic
+        self._callbacks.logger = _LOGGER
+        self._callbacks.allocateMemory = _ALLOCATE
+        self._callbacks.freeMemory = _FREE
+        self._callbacks.componentEnvironment = env
+        _CALLBACKS.append(self._callbacks)
+        # again each time: another module (or simulate_fmu with a logger) may have
+        # registered its own logger since; this one lives as long as the process
+        addLoggerProxy(ctypes.byref(self._callbacks))
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzipped,
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging)
