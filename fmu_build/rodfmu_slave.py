@@ -312,6 +312,50 @@ def fmu_names(text: str) -> str:
     return _RENAME_RE.sub(lambda m: _RENAME[m.group(0)], text)
 
 
+# --- budgets (rodfmu.simulation.BudgetError, rodfmu.base_state's dense budget) in FMU terms ----
+def _budget_error(pkg):
+    """rodfmu.simulation.BudgetError of the bundle (a SolverError: caught before it)."""
+    simulation = importlib.import_module(f"{pkg.__name__}.simulation")
+    return getattr(simulation, "BudgetError", ())
+
+
+def budget_message(text: str, current_time: float, step_size: float, reached: float) -> str:
+    """The message of a doStep refused or stopped by the step/work budget of one call:
+    rodfmu's numbers, then what to change in FMU terms (not the Python API's hints)."""
+    numbers = text.split(" (rodfmu.simulation.")[0]
+    stopped = re.search(r"took (\d+) steps \(max_steps\) and is only at t = (\S+) s", text)
+    if stopped:                                             # stopped: the steps shrank
+        numbers = (f"it took {stopped.group(1)} internal steps, the budget of one "
+                   f"fmi2DoStep, and reached only t = {stopped.group(2)} s")
+        hint = ("the internal steps shrank (Newton halving the step, or step_control = 2 "
+                "(tolerance) shortening it); use a smaller communication step, a larger "
+                "max_newton or tolerance, or change the parameters")
+    else:                                                   # refused before the first step
+        numbers = re.sub(r"the budget of one call, (max_steps = )?", "the budget of one "
+                         "fmi2DoStep, ", numbers)
+        numbers += " node-steps" if "node-steps, more than" in numbers else " internal steps"
+        hint = ("nothing was computed in this doStep; use smaller communication steps "
+                "(the budget is per fmi2DoStep), or a larger dt or a smaller N")
+    return (f"RodFMU: fmi2DoStep(t = {current_time:.9g} s, step = {step_size:.6g} s) is over "
+            f"budget: {fmu_names(numbers)}. The rod stays at "
+            f"t = {reached:.9g} s (last accepted internal step); {hint}")
+
+
+_DENSE_RE = re.compile(r"N = (\d+): the stability analysis of a base state uses dense")
+
+
+def dense_message(text: str, N: int) -> str:
+    """rodfmu.base_state's refusal of an N whose dense stability analysis is over budget,
+    naming the FMU variable N (the base state is what slack > 0 asks for)."""
+    detail = text.split(": ", 1)[1].split(" (rodfmu.base_state.")[0]
+    limit = re.search(r"use N <= (\d+)", text)
+    bound = f"N <= {limit.group(1)}" if limit else "a smaller N"
+    return (f"RodFMU parameter N = {N} is too large for a pre-stressed rod (slack > 0, "
+            f"which starts from a base state): {detail}; use {bound} with bc = 1 (FF) or "
+            f"2 (PF), or bc = 3 (CF) with slack = 0 (no base state; there "
+            f"{PARAMETER['N'].range_text()})")
+
+
 # --- the bundled package: a stable, verified copy in a per-user cache folder -------------------
 _LOAD_LOCK = threading.Lock()
 
@@ -605,6 +649,8 @@ class RodFMU(Fmi2Slave):
             state = initial_state(self._pkg, p["bc"], p["slack"], scene.rod, scene.numerics.N,
                                   cache)
         except ValueError as err:
+            if _DENSE_RE.match(str(err)):   # N too large for a base state's dense analysis
+                raise FmuError(dense_message(str(err), p["N"])) from None
             raise self._refusal(err, PARAMETER["slack"]) from None
         # A base state is at rest: zero rates (as examples/demo.py does). With a tolerance
         # (the PI controller) no rates: a backward-Euler first step, as zero rates do not fit
@@ -632,6 +678,14 @@ class RodFMU(Fmi2Slave):
                            f"t = {sim.t!r} s (use fmi2SetFMUstate to go back in time)")
         try:
             sim.advance_to(current_time + step_size)
+        except _budget_error(self._pkg) as err:
+            # over the work budget of one call (rodfmu.simulation, in the spirit of CVODE's
+            # mxstep): refused before the first internal step, or stopped at a step boundary
+            # once the steps shrank; either way the rod is sound at its last accepted step
+            self._refresh_outputs()
+            self.log(budget_message(str(err), current_time, step_size, sim.t),
+                     Fmi2Status.discard)
+            return False
         except self._pkg.SolverError as err:
             self._refresh_outputs()
             self.log(f"RodFMU: Newton failed in fmi2DoStep(t = {current_time:.9g} s, step = "

@@ -632,6 +632,66 @@ def test_bad_parameter_is_an_error_naming_the_fmu_variable_and_its_range(
     _alive(unzipped, refs)
 
 
+def test_n_too_large_for_a_base_state_is_refused_naming_n(unzipped, refs):
+    """slack > 0 starts from a base state, whose stability analysis is dense in 12(N+1)
+    rows: rodfmu refuses N over its memory budget up front; the FMU names N (not slack)."""
+    n_max = next(n for n in range(10_000) if 32 * (12 * (n + 2)) ** 2 > 2 ** 31)  # 4 arrays
+    inst = Instance(unzipped, refs, logging=False)
+    with pytest.raises(FMICallException) as err:
+        inst.init(**SCENES["FF"] | {"N": 2000})
+    assert err.value.status == ERROR and err.value.function == "fmi2ExitInitializationMode"
+    text = " ".join(m for _, m in inst.messages)
+    assert "parameter N = 2000" in text and f"N <= {n_max}" in text, inst.messages
+    assert "parameter slack" not in text and "rodfmu." not in text, inst.messages
+    inst.fmu.freeInstance()
+    _alive(unzipped, refs)
+
+
+def test_a_step_over_the_step_budget_is_discarded_with_its_numbers(unzipped, refs):
+    """dt = 1 ns: one doStep of 0.01 s would take 1e7 internal steps, over rodfmu's budget
+    of one call (1e6): refused before any step, as a budget refusal (not Newton's)."""
+    inst = Instance(unzipped, refs, logging=False).init(**SCENES["CF"] | {"dt": 1e-9})
+    before = inst.outputs()
+    with pytest.raises(FMICallException) as err:
+        inst.step()
+    assert err.value.status == DISCARD
+    text = " ".join(m for status, m in inst.messages if status == DISCARD)
+    assert "over budget" in text and "1e+07 steps" in text and "1e+06 internal steps" in text
+    assert "Newton" not in text and "max_steps" not in text, inst.messages
+    assert inst.fmu.getRealStatus(fmi2LastSuccessfulTime) == 0.0
+    np.testing.assert_array_equal(inst.outputs(), before)       # nothing was computed
+    inst.fmu.freeInstance()
+    _alive(unzipped, refs)
+
+
+def test_a_step_whose_internal_steps_shrink_past_the_budget_is_discarded(
+        fmu, unzipped, refs, monkeypatch):
+    """The budget also stops a doStep at a step boundary once its steps have shrunk (here
+    the PI controller of step_control = tolerance, with the bundled rodfmu's budget of one
+    call lowered to 3 steps): fmi2Discard, where the rod stopped, and a rollback works."""
+    inst = Instance(unzipped, refs, logging=False).init(
+        **SCENES["FF"] | {"step_control": item("step_control", "tolerance"), "dt": 0.05})
+    with zipfile.ZipFile(fmu) as zf:
+        package = next(n.split("/")[1] for n in zf.namelist()
+                       if n.startswith("resources/rodfmu_v") and n.count("/") > 1)
+    monkeypatch.setattr(sys.modules[f"{package}.simulation"], "MAX_STEPS_PER_CALL", 3)
+    with pytest.raises(FMICallException) as err:
+        for _ in range(40):
+            saved, t_saved = inst.fmu.getFMUstate(), inst.t
+            inst.step(0.05)
+    assert err.value.status == DISCARD
+    text = " ".join(m for status, m in inst.messages if status == DISCARD)
+    assert "took 3 internal steps" in text and "Newton failed" not in text, inst.messages
+    reached = float(text.split("The rod stays at t = ")[1].split(" s")[0])
+    assert t_saved < reached < t_saved + 0.05
+    assert inst.fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(reached, abs=1e-8)
+    monkeypatch.undo()
+    inst.fmu.setFMUstate(saved)
+    inst.t = t_saved
+    inst.step(0.05)
+    inst.free()
+
+
 # One Newton iteration per step suffices for a rod at rest; once F is switched on it cannot.
 NEWTON_STARVED = SCENES["CF"] | {"F": 0.0, "P_tip": 0.0, "perturbation": 0.0, "max_newton": 1}
 
