@@ -1,10 +1,13 @@
-# Everything starts from a machine with only python3 and make.
+# Everything starts from a machine with python3, make and gcc. The FMU's FMI face is C,
+# compiled against the venv's Python: it needs that Python's headers and shared library
+# (Debian/Ubuntu: sudo apt-get install gcc python3-dev, which brings both); where one is
+# missing, fmu_build/build.py stops and says what to install.
 PY      ?= python3
 VENV    := .venv
 PYBIN   := $(VENV)/bin/python
 STAMP   := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1)
 
-.PHONY: demo test fmu bench clean
+.PHONY: demo test fmu cross-check bench clean
 
 $(PYBIN):
 	$(PY) -m venv $(VENV)
@@ -26,6 +29,12 @@ test: $(STAMP)
 # --warm runs the new FMU once so numba compiles its kernels now, not in a user's first run
 fmu: $(STAMP)
 	$(PYBIN) fmu_build/build.py --dest build/RodFMU.fmu --warm
+
+# the FMI cross-check submission folder of the FMU's default experiment, checked with
+# fmpy's validate_vendor_repo: build/cross-check/fmus/2.0/cs/linux64/rodfmu/<version>/RodFMU/
+cross-check: $(STAMP)
+	$(PYBIN) fmu_build/build.py --dest build/RodFMU.fmu --if-stale --warm
+	$(PYBIN) fmu_build/cross_check.py --fmu build/RodFMU.fmu --dest build/cross-check
 
 bench: $(STAMP)
 	$(PYBIN) benchmarks/bench_core.py
