@@ -36,10 +36,12 @@ REL_TOL = 1e-4    # RodFMU_ref.opt's RelTol; unused by the FMU at its default st
 
 STATUSES = (
     ("fmi2OK", "normal operation; a fixed parameter set again to its current value"),
-    ("fmi2Discard", "fmi2DoStep: Newton failed below the smallest allowed internal step; the rod "
-                    "stays at its last accepted internal step (fmi2LastSuccessfulTime), an error "
-                    "message gives the time and the residual; roll back with fmi2SetFMUstate "
-                    "and retry with a shorter communication step, or change dt or N"),
+    ("fmi2Discard", "fmi2DoStep: Newton failed below the smallest allowed internal step, or the "
+                    "doStep is over the work budget of one call (10^6 internal steps, 10^10 "
+                    "node-steps; the message gives the numbers); the rod stays at its last "
+                    "accepted internal step (fmi2LastSuccessfulTime), the message gives the time "
+                    "(and Newton's residual); roll back with fmi2SetFMUstate and retry with a "
+                    "shorter communication step, or change dt or N"),
     ("fmi2Error", "a parameter or input out of its range (the message names the variable, its "
                   "range and unit), a fixed parameter changed after initialization, "
                   "fmi2SetReal on an output, a call out of order, a missing Python package "

@@ -795,9 +795,7 @@ def test_foreign_bytes_are_refused_as_a_state(unzipped, refs):
         bad = inst.fmu.deSerializeFMUstate(b"RodFMU-state-1\n" + b"cos\nsystem\n(S'true'\ntR.")
         inst.fmu.setFMUstate(bad)
     assert err.value.status == ERROR
-    assert any(w in m for _, m in inst.messages for w in (
-        "posix.system is not allowed", "os.system is not allowed",
-        "not a serialized RodFMU state")), inst.messages
+    assert any("not a serialized RodFMU state" in m for _, m in inst.messages), inst.messages
     inst.fmu.freeInstance()
     _alive(unzipped, refs)
 
