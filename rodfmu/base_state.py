@@ -64,7 +64,8 @@ MAX_BRANCH_SWITCHES = 4       # unstable equilibria left along an unstable mode 
 RELAX_KINETIC = 1e-9          # relaxation stops when E_K < this × E_S ...
 RELAX_MAX_PERIODS = 3000.0    # ... or after this many bending time scales
 POLISH_TOL = 1e-12           # scaled static residual a polished equilibrium must reach
-POLISH_MAX_STEPS = 400       # ... within this many long implicit steps
+POLISH_MAX_STEPS = 200       # ... within this many long implicit steps
+POLISH_STALL = 4             # stop when the residual has not halved over this many steps
 BASE_ENDS = {"FF": "clamped", "PF": "pinned", "CF": "free"}   # CF: continuation only
 PLANAR = np.array([lay.KAP + 1, lay.VEL, lay.VEL + 2, lay.OMG + 1, lay.FRC, lay.FRC + 2])
 OUT_OF_PLANE = np.array([lay.KAP, lay.KAP + 2, lay.VEL + 1, lay.OMG, lay.OMG + 2, lay.FRC + 1])
@@ -259,13 +260,17 @@ def _polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None, tol=P
     if support is None:
         support = (sim.centerline()[-1] - sim.centerline()[0], sim.frames()[-1])
     residual = np.inf
+    history = []
     for k in range(POLISH_MAX_STEPS):
         sim.step()
         if k + 1 >= steps:
             y = sim.y.copy()
             y[:, lay.VEL:lay.OMG + 3] = 0.0
             residual = static_residual(ends, rod, y, F, support=support)
-            if residual <= tol:
+            history.append(residual)
+            # done, or no longer converging (no equilibrium nearby, e.g. past a fold)
+            if residual <= tol or (len(history) > POLISH_STALL
+                                   and residual > 0.5 * history[-1 - POLISH_STALL]):
                 break
     return y, residual
 
@@ -317,9 +322,17 @@ def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none"), su
     """Static residual r, dense static Jacobian A and mass part B (end rows zero) at state y,
     under follower force F [N/m] and drag ``fluid``. The far support's position-level rows
     (against ``support``, see :func:`_support_rows`) take the place of its velocity rows.
-    Returns (A or None, max |r|, B or None)."""
+    Returns (A or None, max |r|, B or None).
+
+    With ``want_mass`` (the linearised dynamics) the compatibility rows are the geometric ones
+    (core/compatibility.py): only with them are the pose rows exactly equivalent to the far
+    velocity rows for every mode with λ ≠ 0, so that dropping the velocity rows removes the
+    spurious pose modes and nothing else. (At rest both kinds of rows agree; their
+    linearisations differ at O(ds²) for twisted states.)"""
     N = y.shape[0] - 1
-    scene = Scene.with_ends(ends, rod=rod, fluid=fluid, loads=Loads(F=F), numerics=Numerics(N=N))
+    rows = "geometric" if want_mass else "box"
+    scene = Scene.with_ends(ends, rod=rod, fluid=fluid, loads=Loads(F=F),
+                            numerics=Numerics(N=N, compatibility=rows))
     par, flags = pack_parameters(scene)
     var, row = characteristic_scales(scene)
     bc_idx = np.array([_END_COMPONENTS[scene.start.kind], _END_COMPONENTS[scene.end.kind]])

@@ -76,8 +76,9 @@ FIELD_HELP = {
     "numerics.rtol": "relative tolerance of the 'pi' controller",
     "numerics.atol": "absolute tolerance of the 'pi' controller, in the rod's characteristic scales",
     "numerics.dt_max": "largest step of the 'pi' controller (0: no limit)",
-    "numerics.compatibility": "rows of eqs. (3)-(4): 'box' (exact energy balance) or 'geometric' "
-                              "(exact derivatives of the rebuilt geometry; docs/supports.md)",
+    "numerics.compatibility": "rows of eqs. (3)-(4): 'box', 'geometric' (exact derivatives of the "
+                              "rebuilt geometry) or 'auto' (geometric for 'pi' with a held far "
+                              "end); docs/supports.md",
     "outputs.energies": "record E_bend, E_twist, E_strain, E_kin, work integrals, E_balance",
     "outputs.end_loads": "record the end loads F0, M0, FL, ML (global frame)",
     "outputs.omega3_mid": "record ω·a3 at mid-span",

@@ -34,6 +34,7 @@ from .scene import Rod
 from .simulation import SolverError
 
 NEUTRAL_LAMBDA = 0.7      # |λ| T below this: the neutral rotation about e3 (base_state.NEUTRAL_OMEGA2)
+EIG_PRECISION = 1e-8      # relative accuracy of a dense generalized eigenvalue (scipy's ggev)
 GROWTH_TOL = 1e-6         # Re λ T above this counts as growth
 JUMP = 0.2                # largest accepted |κ − κ_predicted| per step, relative to max |κ| + 1/L
 TRACK_TOL = 1e-10          # static residual of each continuation point (base states: 1e-12)
@@ -70,14 +71,20 @@ def branch_point(ends: str, rod: Rod, y: np.ndarray, F: float) -> BranchPoint:
     return _analyse(ends, rod, y, F, residual)
 
 
+def _credible_growth(lam):
+    """Re λ less what the dense eigensolver cannot resolve (EIG_PRECISION · |λ|): a grid-scale
+    mode at |λ| T ~ 1e4 with Re λ T ~ 1e-5 is round-off, not flutter."""
+    return lam.real - EIG_PRECISION * np.abs(lam)
+
+
 def _analyse(ends, rod, y, F, residual):
     lam, _ = linearized_eigenvalues(ends, rod, y, F=F, family="planar")
     out, _ = linearized_eigenvalues(ends, rod, y, F=F, family="out_of_plane")
     out = out[np.abs(out) * rod.time_scale > NEUTRAL_LAMBDA]
-    return BranchPoint(F=float(F), leading=complex(lam[np.argmax(lam.real)]),
+    return BranchPoint(F=float(F), leading=complex(lam[np.argmax(_credible_growth(lam))]),
                        slowest=complex(lam[np.argmin(np.where(np.abs(lam) * rod.time_scale > 1e-6,
                                                               np.abs(lam), np.inf))]),
-                       leading_out_of_plane=complex(out[np.argmax(out.real)]),
+                       leading_out_of_plane=complex(out[np.argmax(_credible_growth(out))]),
                        residual=residual, eigenvalues=lam, state=y)
 
 
@@ -142,7 +149,7 @@ def follower_branch(ends: str, slack: float, F_values: Sequence[float], rod: Rod
 
 
 def _grows(p: BranchPoint, rod: Rod) -> bool:
-    return p.leading.real * rod.time_scale > GROWTH_TOL
+    return _credible_growth(np.array([p.leading]))[0] * rod.time_scale > GROWTH_TOL
 
 
 def flapping_onset(ends: str, slack: float, rod: Rod = Rod(), N: int = 32, F_max: float = 40.0,
@@ -164,10 +171,11 @@ def flapping_onset(ends: str, slack: float, rod: Rod = Rod(), N: int = 32, F_max
     hi_F = lost[0].F if lost else scan[len(branch)]
     kind_from = lost[0] if lost else None
     history = [(lo.F, lo.state)]
+    support = None if ends == "CF" else far_support(rod, slack)
     while hi_F - lo.F > rtol * hi_F:
         mid = 0.5 * (lo.F + hi_F)
         try:
-            y, res = _track(ends, rod, list(history), mid)
+            y, res = _track(ends, rod, list(history), mid, support)
         except BranchLost:
             hi_F, kind_from = mid, None
             continue

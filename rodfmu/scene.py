@@ -253,7 +253,7 @@ class Perturbation:
 
 
 CONTROLLERS = ("constant", "pi")
-COMPATIBILITY = ("box", "geometric")     # see docs/supports.md
+COMPATIBILITY = ("auto", "box", "geometric")     # see docs/supports.md
 
 
 @dataclass(frozen=True)
@@ -264,9 +264,13 @@ class Numerics:
     as a fraction of dt. controller: 'constant' (fixed dt) or 'pi' (adaptive, on
     a local error estimate with tolerances rtol, atol [1]); dt_max [s]: largest
     adaptive step (0: no limit). compatibility: the rows of eqs. (3)–(4), 'box' (the
-    plain box scheme: exact discrete energy balance) or 'geometric' (exact time
-    derivatives of the rebuilt frames and chords: the far support's pose is an exact
-    invariant; costs an O(ds²) energy-balance defect); see docs/supports.md."""
+    plain box scheme, whose semi-discrete energy balance is exact; the far support then
+    drifts at O(ds²) and is projected back after each step, its energy booked as
+    W_supports) or 'geometric' (exact time derivatives of the rebuilt frames and chords:
+    the far pose is an exact invariant, at an O(ds²) energy-balance defect); 'auto' (the
+    default) is 'geometric' for the 'pi' controller with a held far end (its error
+    estimate would see the box rows' projected drift as an error no step removes) and
+    'box' otherwise; see docs/supports.md."""
     N: int = 64
     dt: float = 1e-3
     rho_inf: float = 0.5
@@ -277,7 +281,7 @@ class Numerics:
     rtol: float = 1e-4
     atol: float = 1e-4
     dt_max: float = 0.0
-    compatibility: str = "box"
+    compatibility: str = "auto"
 
     def __post_init__(self):
         object.__setattr__(self, "N", _integer("numerics.N", self.N, 4, 100_000))

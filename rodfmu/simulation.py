@@ -21,7 +21,7 @@ from .core.generalized_alpha import (BACKWARD_EULER, generalized_alpha, local_er
                                      predict)
 from .core.kinematics import advance_pose, reconstruct
 from .core.supports import (SUPPORT_CLAMP, SUPPORT_NONE, SUPPORT_PIN, SUPPORT_SLIDE,
-                            project_onto_support)
+                            project_onto_support, strain_energy)
 from .core.newton import CONVERGED, STATUS_TEXT, newton_solve
 from .scene import Scene
 
@@ -140,6 +140,15 @@ def _finite_time(name: str, value) -> float:
     return value
 
 
+def compatibility_rows(scene: Scene) -> str:
+    """'box' or 'geometric': the compatibility rows ``scene`` runs with (Numerics.compatibility)."""
+    rows = scene.numerics.compatibility
+    if rows == "auto":
+        held = scene.end.kind in _SUPPORT_CODES
+        rows = "geometric" if held and scene.numerics.controller == "pi" else "box"
+    return rows
+
+
 def pack_parameters(scene: Scene):
     """(par, flags) arrays of :mod:`rodfmu.core.layout` for ``scene``."""
     rod, fluid = scene.rod, scene.fluid
@@ -154,7 +163,7 @@ def pack_parameters(scene: Scene):
     flags[lay.S_FOLLOW] = scene.loads.F != 0.0
     flags[lay.S_ROTARY] = scene.rotary_inertia
     flags[lay.S_DRAG] = _DRAG_CODES[fluid.drag]
-    flags[lay.S_COMPAT] = scene.numerics.compatibility == "geometric"
+    flags[lay.S_COMPAT] = compatibility_rows(scene) == "geometric"
     if fluid.drag == "morison":
         par[lay.P_DRAG_N] = 0.5 * fluid.rho_f * rod.d * fluid.C_n
         par[lay.P_DRAG_T] = 0.5 * fluid.rho_f * rod.d * math.pi * fluid.C_t
@@ -275,7 +284,8 @@ class Simulation:
         self.n_steps = 0
         self.n_newton = 0
         self.n_rejected = 0
-        self.work = {"W_follower": 0.0, "W_drag": 0.0, "W_applied": 0.0, "W_ends": 0.0}
+        self.work = {"W_follower": 0.0, "W_drag": 0.0, "W_applied": 0.0, "W_ends": 0.0,
+                     "W_supports": 0.0}          # see _hold_supports
         self._records: dict[str, list] = {}
         self._steps_since_record = 0
         self._energy0 = None
@@ -572,7 +582,7 @@ class Simulation:
                          self.y[0, lay.OMG:lay.OMG + 3], self._y1[0, lay.VEL:lay.VEL + 3],
                          self._y1[0, lay.OMG:lay.OMG + 3], dt)
         if self._support != SUPPORT_NONE:
-            self._hold_supports(self._y1)
+            self._hold_supports(self._y1, book=True)
         if self._controller.adaptive:
             self._yd_prev[:] = self.yd
             # the error estimate needs ẏ at both ends of the previous step from generalized-α
@@ -588,13 +598,24 @@ class Simulation:
         self._kinematics_fresh = self._support != SUPPORT_NONE   # the projection rebuilt the rod
         return True, h_next
 
-    def _hold_supports(self, y):
-        """Project ``y``'s κ onto the far support's pose constraints (in place)."""
+    def _hold_supports(self, y, book=False):
+        """Project ``y``'s κ onto the far support's pose constraints (in place). With ``book``
+        the strain energy the projection changes is booked as ``W_supports`` (an O(ds²)
+        discretization effect: undoing a drift costs the reaction's work), so that E_balance
+        stays a check of the time integration. The rates are left alone: projecting them too
+        (J κ̇ = 0), or recomputing them from the projected state, was measured to spoil the
+        energy balance's convergence in dt."""
+        ds = self._par[lay.P_DS]
+        books = book and self.scene.outputs.energies
+        before = strain_energy(y, ds, self._stiff) if books else 0.0
         self.support_error = project_onto_support(
-            y, self._par[lay.P_DS], self._stiff, self._q0, self._r0, self._q_far, self._r_far,
+            y, ds, self._stiff, self._q0, self._r0, self._q_far, self._r_far,
             self._support, SUPPORT_TOL, SUPPORT_MAX_ITER, self._quats, self._centerline,
             self._support_J, self._support_info)
         self.support_correction = float(self._support_info[0])
+        if books:
+            self.work["W_supports"] += strain_energy(y, ds, self._stiff) - before
+
 
     def _accumulate_work(self, dt, external):
         """Trapezoidal rule in time for the powers of the loads (second order, like the stepper)."""

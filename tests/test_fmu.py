@@ -514,20 +514,16 @@ def test_end_loads_at_rest_match_the_elastica(unzipped, refs, bc, elastica):
 
 
 # --- energy balance on the FMU outputs -----------------------------------------------------------
-@pytest.mark.xfail(strict=True, reason=(
-    "solver, not the FMU: the Python API on the same FF scene gives the same numbers (0.0311, "
-    "0.0326 of max W_follower at dt = 0.01, 0.005; 0.0324 at 0.0025): the projection of κ onto "
-    "the far clamp after each step (Simulation._hold_supports) changes E_strain without "
-    "counting it, an O(ds²) defect that does not vanish with dt (N = 32: 0.0068, 0.0081). "
-    "With the projection switched off the balance converges at order 1.9 (0.0039, 0.0010)"))
 def test_energy_balance_of_fmu_outputs_converges_at_order_two(fmu):
-    """E_strain + E_kin − E0 − W_follower − W_drag − W_applied → 0 as dt², from outputs only."""
+    """E_strain + E_kin − E0 − W_follower − W_drag − W_applied − W_supports → 0 as dt², from
+    outputs only (W_supports: the O(ds²) energy of holding the far clamp, docs/supports.md)."""
     worst = []
     for dt in (0.01, 0.005):
         _, y = fmpy_run(fmu, SCENES["FF"] | {"dt": dt})
         col = {n: y[:, i] for i, n in enumerate(OUTPUT_NAMES)}
         e = col["E_strain"] + col["E_kin"]          # row 0: t = 0, the base state at rest
-        balance = e - e[0] - col["W_follower"] - col["W_drag"] - col["W_applied"]
+        balance = (e - e[0] - col["W_follower"] - col["W_drag"] - col["W_applied"]
+                   - col["W_supports"])
         worst.append(np.abs(balance).max() / np.abs(col["W_follower"]).max())
     assert math.log2(worst[0] / worst[1]) > 1.7
 

@@ -8,9 +8,9 @@ must hold is written here. Every case runs three levels, coarse to fine, and mus
 1. finish without SolverError, non-finite values or energy created from nothing
    (``hard_cases.Diverged``);
 2. keep the rebuilt centerline on its supports: the far end of an FF/PF rod stays at its
-   pin or clamp and a free end goes where its own velocity took it. The error is the O(ds²)
-   of rebuilding positions from κ: it must fall at order ≥ 1.5 when ds is halved, and must
-   not grow when only dt is refined (ds fixed);
+   pin or clamp to round-off (1e-10 L: the supports are held at position level), and a free
+   end goes where its own velocity took it, to the O(ds²) of rebuilding positions from κ: that
+   error must fall at order ≥ 1.5 when ds is halved, and must not grow when only dt is refined;
 3. keep the energy balance: |E_balance| relative to the energy scale falls strictly along
    the ladder;
 4. converge in its key output: the differences between levels shrink (Cauchy); cases that
@@ -79,9 +79,13 @@ def test_hard_case_is_stable_and_converges(case_id):
     for r in runs:
         assert all(np.all(np.isfinite(np.asarray(v, dtype=float))) for v in r.results.values())
         assert r.n_steps >= round(r.t_end / r.dt)
-    # 2. supports, to O(ds²)
+    # 2. supports: a held far end to round-off (projection, docs/supports.md); a free end
+    #    where its velocity took it, to the O(ds²) of the rebuild
     err = np.array([r.support_error for r in runs])
-    if _n_refined(runs):
+    far = case.setup(*case.short[0])[0].end.kind
+    if far in ("clamped", "pinned", "sliding"):
+        assert err.max() < 1e-10 * case.setup(*case.short[0])[0].rod.L, err
+    elif _n_refined(runs):
         assert np.all(np.diff(err) < 0), err
         assert math.log2(err[-2] / err[-1]) >= ORDER_MIN, err
     else:
@@ -179,16 +183,20 @@ def test_pf_follower_toward_the_pin_decays():
         assert np.all(np.diff(q) < 0), q
 
 
-def test_twisted_ff_rod_swirls_through_two_flips():
-    """The twisted FF base state swirls under F = 1 N/m and reverses its swirl at least twice;
-    each swirl between reversals lasts many swirl periods (the reversals are rare events, not
-    the swirl's own wiggles) and the reversals alternate in direction. The resolution is a
-    coarse one that shows them; the time to a flip is not converged there (docs/hard_cases.md)."""
+def test_twisted_ff_rod_swirls_without_the_drift_flips():
+    """The twisted FF base state swirls under F = 1 N/m. At this coarse resolution (N = 32,
+    dt = 0.1 s) it used to reverse twice (≈ 790 s and 1190 s) when the far clamp was held only
+    through its velocities: those flips were the drift of the rebuilt far clamp (docs/supports.md).
+    With the supports held at position level the swirl keeps its sense over the whole 1300 s
+    and its rate at the end is within 20 % of its rate after start-up."""
     N, dt, t_end = hc.SWIRL_FLIPS_SHORT
     run = hc.swirl_flip_run(N, dt, t_end)
     f = hc.flips(run.results)
-    assert f.n_flips >= 2, f.flip_times
-    period = 2.0 * math.pi / f.omega1_geometric
-    intervals = np.diff(np.concatenate(([hc.SWIRL_WINDOW[0]], f.flip_times)))
-    assert intervals.min() > 5.0 * period, (f.flip_times, period)
-    assert np.all(f.flip_directions[1:] == -f.flip_directions[:-1])
+    assert f.n_flips == 0, f.flip_times
+    assert run.support_error < 1e-10 * 8.0                   # L = 8 m
+    t, r = run.results["t"], run.results["r_mid"]
+    phi = np.unwrap(np.arctan2(r[:, 1], r[:, 0]))
+    early = np.polyfit(t[(t > 50) & (t < 200)], phi[(t > 50) & (t < 200)], 1)[0]
+    late = np.polyfit(t[t > t_end - 150], phi[t > t_end - 150], 1)[0]
+    assert abs(early) > 0.05 and np.sign(late) == np.sign(early)
+    assert abs(late / early - 1.0) < 0.2, (early, late)

@@ -234,3 +234,14 @@ def project_onto_support(y, ds, stiff, q0, r0, q_s, r_s, kind, tol, max_iter, qu
         it += 1
     info[1] = it
     return err
+
+
+@njit(cache=True)
+def strain_energy(y, ds, stiff):
+    """½ Σ_cells ds κ̄·B κ̄ [J], the quadrature of diagnostics.energies."""
+    e = 0.0
+    for j in range(y.shape[0] - 1):
+        for i in range(3):
+            kb = 0.5 * (y[j, i] + y[j + 1, i])
+            e += stiff[i] * kb * kb
+    return 0.5 * ds * e
