@@ -30,7 +30,7 @@ def flapping(N, dt, rows, t_end):
 
 
 def table(cases):
-    print("rows       N   dt      correction/step mean  max      max|E_balance| [J]  W_drag [J]")
+    print("rows       N   dt      correction/step mean  max       max|E_balance| [J]  W_supports [J]  W_drag [J]")
     for rows, N, dt in cases:
         sim = flapping(N, dt, rows, 10.0)
         corr = []
@@ -39,7 +39,8 @@ def table(cases):
             corr.append(sim.support_correction)
         r = sim.results
         print(f"{rows:<10s} {N:<3d} {dt:<7g} {np.mean(corr):.2e}              {np.max(corr):.2e}  "
-              f"{np.abs(r['E_balance']).max():.3g}               {r['W_drag'][-1]:.0f}", flush=True)
+              f"{np.abs(r['E_balance']).max():.3g}               {r['W_supports'][-1]:.3g}"
+              f"          {r['W_drag'][-1]:.0f}", flush=True)
 
 
 def hold(N=24, dt=0.01, steps=100_000):

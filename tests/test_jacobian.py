@@ -48,9 +48,14 @@ def test_jacobian_matches_finite_differences(drag, ends, rotary):
 
     residual(res, True)
     J = _dense(ab, n)
+    J_fd = _central_differences(residual, y.reshape(-1), n)
+    assert np.abs(J - J_fd).max() <= 1e-6 * np.abs(J_fd).max()
+
+
+def _central_differences(residual, flat, n):
+    """∂residual/∂flat by central differences; ``residual(out, False)`` reads ``flat``."""
     J_fd = np.zeros((n, n))
     r_plus, r_minus = np.empty(n), np.empty(n)
-    flat = y.reshape(-1)
     for j in range(n):
         h = 1e-6 * max(1.0, abs(flat[j]))
         old = flat[j]
@@ -60,7 +65,7 @@ def test_jacobian_matches_finite_differences(drag, ends, rotary):
         residual(r_minus, False)
         flat[j] = old
         J_fd[:, j] = (r_plus - r_minus) / (2 * h)
-    assert np.abs(J - J_fd).max() <= 1e-6 * np.abs(J_fd).max()
+    return J_fd
 
 
 @pytest.mark.parametrize("ends", [("clamped", "clamped"), ("clamped", "pinned"), ("driven", "sliding")])
@@ -80,18 +85,10 @@ def test_jacobian_of_the_geometric_compatibility_rows(ends):
     bc_idx = np.array([_END_COMPONENTS[ends[0]], _END_COMPONENTS[ends[1]]])
     bc_val = rng.normal(size=(2, 6))
     res, ab = np.empty(n), np.empty((n, band_width(KL, KU)))
-    assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, row, var, res, ab, True)
+    def residual(out, jac):
+        assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, row, var, out, ab, jac)
+
+    residual(res, True)
     J = _dense(ab, n)
-    J_fd = np.zeros((n, n))
-    r_plus, r_minus = np.empty(n), np.empty(n)
-    flat = y.reshape(-1)
-    for j in range(n):
-        h = 1e-6 * max(1.0, abs(flat[j]))
-        old = flat[j]
-        flat[j] = old + h
-        assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, row, var, r_plus, ab, False)
-        flat[j] = old - h
-        assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, row, var, r_minus, ab, False)
-        flat[j] = old
-        J_fd[:, j] = (r_plus - r_minus) / (2 * h)
+    J_fd = _central_differences(residual, y.reshape(-1), n)
     assert np.abs(J - J_fd).max() <= 1e-6 * np.abs(J_fd).max()
