@@ -84,6 +84,7 @@ FIELD_HELP = {
     "outputs.omega3_mid": "record ω·a3 at mid-span",
     "outputs.follower_moment": "record Mf, the follower force's moment about the midpoint",
     "outputs.shape": "record centerline and quaternions (large files)",
+    "outputs.state": "record the nodal state (κ, v, ω, f) per sample (large files; tension movies)",
     "outputs.every": "record one sample every `every` steps",
     "base_state.slack": "CLI only: start at rest from the stable base state at slack 1 − L_ee/L "
                         "(FF or PF ends)",

@@ -302,12 +302,14 @@ class Numerics:
 @dataclass(frozen=True)
 class Outputs:
     """Which outputs are computed and recorded; each costs nothing when off.
-    every: record one sample per ``every`` steps."""
+    state: the nodal (κ, v, ω, f), body frame, (N+1, 12) per sample (for fields such as the
+    tension f3 in plots and movies). every: record one sample per ``every`` steps."""
     energies: bool = True
     end_loads: bool = True
     omega3_mid: bool = True
     follower_moment: bool = False
     shape: bool = False
+    state: bool = False
     every: int = 1
 
     def __post_init__(self):

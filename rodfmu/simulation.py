@@ -427,6 +427,8 @@ class Simulation:
         if sc.shape:
             out["centerline"] = self._centerline.copy()
             out["quaternions"] = self._quats.copy()
+        if sc.state:
+            out["state"] = self.y.copy()
         return out
 
     def record(self) -> None:
