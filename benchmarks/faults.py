@@ -157,9 +157,9 @@ def states_fmu(tmp: Path):
             n_acc += 1
         except FMICallException:
             pass
-    row("FMU state: every single-bit flip in the C face's 30-byte header (not covered by the "
-        "slave's checksum)", len(head_bits), f"{len(head_bits) - n_acc} refused, "
-        f"{n_acc} accepted", 0)
+    row(f"FMU state: every single-bit flip in the C face's {len(face)}-byte header (its own "
+        "CRC-32)", len(head_bits), f"{len(head_bits) - n_acc} refused, {n_acc} accepted",
+        n_acc)
     inst.fmu.setFMUstate(inst.fmu.deSerializeFMUstate(blob))
     fields = sio.decode(blob[len(face):])
     params = fields["params"]

@@ -186,6 +186,47 @@ def test_every_flipped_bit_of_an_fmu_state_is_refused(unzipped, refs):
     inst.fmu.freeInstance()
 
 
+
+def test_every_flipped_bit_of_the_face_header_is_refused_and_a_good_state_replays(unzipped, refs):
+    """The C face's own header (FMI state, terminated flag, LastSuccessfulTime) carries a
+    CRC-32: each of its single-bit flips is refused with fmi2Error and a message, the instance
+    unchanged; the intact state (and the same state in format 1, which had no checksum)
+    restores outputs, LastSuccessfulTime, header bytes and every field bit for bit."""
+    from fmpy.fmi2 import fmi2LastSuccessfulTime
+    inst = Instance(unzipped, refs).init(**SMALL)
+    inst.step()
+    blob, t_state = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()), inst.t
+    saved = inst.outputs()
+    last = inst.fmu.getRealStatus(fmi2LastSuccessfulTime)
+    head = face_header(blob)
+    assert head.startswith(b"RodFMU-face-state-2\0") and len(head) == 34
+    inst.step()
+    before = inst.outputs()
+    n = len(inst.messages)
+    for bit in range(len(head) * 8):
+        bad = bytearray(blob)
+        bad[bit // 8] ^= 1 << (bit % 8)
+        with pytest.raises(FMICallException):
+            inst.fmu.deSerializeFMUstate(bytes(bad))
+        np.testing.assert_array_equal(inst.outputs(), before)
+    texts = [m for _, m in inst.messages[n:]]
+    assert len(texts) >= len(head) * 8
+    assert all("header" in m and "refused" in m or "not a serialized RodFMU state" in m
+               for m in texts), set(texts)
+    format_1 = b"RodFMU-face-state-1\0" + head[20:30] + blob[34:]
+    for good in (blob, format_1):
+        inst.fmu.setFMUstate(inst.fmu.deSerializeFMUstate(good))
+        np.testing.assert_array_equal(inst.outputs(), saved)
+        assert inst.fmu.getRealStatus(fmi2LastSuccessfulTime) == last
+        again = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())
+        assert again[:34] == head                # the same header, the same slave fields:
+        a, b = sio.decode(again[34:]), sio.decode(blob[34:])
+        assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k]) for k in a)
+    inst.t = t_state
+    inst.step()
+    np.testing.assert_array_equal(inst.outputs(), before)   # and it goes on the same way
+    inst.free()
+
 def _refields(blob: bytes, **changes) -> bytes:
     """A state re-encoded with some fields changed: a valid checksum, as an attacker can."""
     face = face_header(blob)

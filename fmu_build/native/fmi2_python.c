@@ -42,7 +42,8 @@ static const char *const FSM_NAME[S_COUNT] = {
 #define BIT(s) (1u << (s))
 #define MAX_CATEGORIES 32
 #define STATE_MAGIC 0x52464d55u         /* a live FMU state of this face ("RFMU") */
-#define BLOB_HEADER "RodFMU-face-state-1"
+#define BLOB_HEADER "RodFMU-face-state-2"   /* the header is checksummed (CRC-32) */
+#define BLOB_HEADER_1 "RodFMU-face-state-1"  /* before: no checksum; still read */
 
 typedef struct state_box {
     uint32_t magic;
@@ -1073,8 +1074,31 @@ RODFMU_EXPORT fmi2Status face_fmi2FreeFMUstate(fmi2Component p, fmi2FMUstate *st
 }
 
 /* Serialized: BLOB_HEADER '\0', the FMI state byte, the fmi2Terminated byte, the
- * LastSuccessfulTime (8 bytes, native order), then the slave's bytes. */
-#define HEADER_SIZE (sizeof BLOB_HEADER + 2 + sizeof(double))
+ * LastSuccessfulTime (8 bytes, native order), the CRC-32 (IEEE 802.3, little-endian) of
+ * these first 30 bytes, then the slave's bytes (checksummed by snapshot_io themselves).
+ * A CRC-32 detects every error burst of up to 32 bits, so every single-bit flip of the
+ * header, its checksum included. Format 1 (BLOB_HEADER_1, written before: the same without
+ * the CRC) is still read, its fields range-checked only. */
+#define FIELDS_SIZE (sizeof BLOB_HEADER + 2 + sizeof(double))
+#define HEADER_SIZE (FIELDS_SIZE + 4)
+#define HEADER_1_SIZE (sizeof BLOB_HEADER_1 + 2 + sizeof(double))
+
+static uint32_t crc32_ieee(const unsigned char *p, size_t n) {
+    uint32_t crc = 0xFFFFFFFFu;
+    for (size_t i = 0; i < n; i++) {
+        crc ^= p[i];
+        for (int k = 0; k < 8; k++) crc = (crc >> 1) ^ (0xEDB88320u & (0u - (crc & 1u)));
+    }
+    return ~crc;
+}
+
+static void put_le32(unsigned char *p, uint32_t v) {
+    for (int i = 0; i < 4; i++) p[i] = (unsigned char)(v >> (8 * i));
+}
+
+static uint32_t get_le32(const unsigned char *p) {
+    return (uint32_t)p[0] | (uint32_t)p[1] << 8 | (uint32_t)p[2] << 16 | (uint32_t)p[3] << 24;
+}
 
 static PyObject *state_bytes(component *c, state_box *b) {     /* GIL held */
     PyObject *r = PyObject_CallMethod(c->slave, "_fmu_state_to_bytes", "(O)", b->py);
@@ -1124,10 +1148,12 @@ RODFMU_EXPORT fmi2Status face_fmi2SerializeFMUstate(fmi2Component p, fmi2FMUstat
               HEADER_SIZE + (size_t)PyBytes_GET_SIZE(r));
         s = fmi2Error;
     } else {
-        memcpy(bytes, BLOB_HEADER, sizeof BLOB_HEADER);
-        bytes[sizeof BLOB_HEADER] = (fmi2Byte)b->fsm;
-        bytes[sizeof BLOB_HEADER + 1] = (fmi2Byte)b->terminated;
-        memcpy(bytes + sizeof BLOB_HEADER + 2, &b->last_time, sizeof(double));
+        unsigned char *u = (unsigned char *)bytes;
+        memcpy(u, BLOB_HEADER, sizeof BLOB_HEADER);
+        u[sizeof BLOB_HEADER] = (unsigned char)b->fsm;
+        u[sizeof BLOB_HEADER + 1] = (unsigned char)(b->terminated != 0);
+        memcpy(u + sizeof BLOB_HEADER + 2, &b->last_time, sizeof(double));
+        put_le32(u + FIELDS_SIZE, crc32_ieee(u, FIELDS_SIZE));
         memcpy(bytes + HEADER_SIZE, PyBytes_AS_STRING(r), (size_t)PyBytes_GET_SIZE(r));
     }
     Py_XDECREF(r);
@@ -1138,20 +1164,40 @@ RODFMU_EXPORT fmi2Status face_fmi2SerializeFMUstate(fmi2Component p, fmi2FMUstat
 RODFMU_EXPORT fmi2Status face_fmi2DeSerializeFMUstate(fmi2Component p, const fmi2Byte bytes[],
                                                       size_t size, fmi2FMUstate *state) {
     BEGIN("fmi2DeSerializeFMUstate", ANY_BUT_FATAL);
-    if (state == NULL || bytes == NULL || size < HEADER_SIZE ||
-        memcmp(bytes, BLOB_HEADER, sizeof BLOB_HEADER) != 0 ||
-        (unsigned char)bytes[sizeof BLOB_HEADER] > S_TERMINATED) {
+    const unsigned char *u = (const unsigned char *)bytes;
+    size_t head;                        /* the header's length: 34 (format 2) or 30 (1) */
+    if (state == NULL || bytes == NULL) {
+        logf_(c, fmi2Error, "RodFMU: fmi2DeSerializeFMUstate: no bytes, or no FMUstate pointer");
+        return fmi2Error;
+    } else if (size >= HEADER_SIZE && memcmp(u, BLOB_HEADER, sizeof BLOB_HEADER) == 0) {
+        uint32_t stored = get_le32(u + FIELDS_SIZE), computed = crc32_ieee(u, FIELDS_SIZE);
+        if (stored != computed) {
+            logf_(c, fmi2Error, "RodFMU: fmi2DeSerializeFMUstate: the header of this state "
+                  "(\"" BLOB_HEADER "\": FMI state, terminated flag, LastSuccessfulTime) is "
+                  "damaged: its checksum is %08x, these bytes give %08x; the state is refused",
+                  (unsigned)stored, (unsigned)computed);
+            return fmi2Error;
+        }
+        head = HEADER_SIZE;
+    } else if (size >= HEADER_1_SIZE && memcmp(u, BLOB_HEADER_1, sizeof BLOB_HEADER_1) == 0) {
+        head = HEADER_1_SIZE;
+    } else {
         logf_(c, fmi2Error, "RodFMU: fmi2DeSerializeFMUstate: these %zu bytes are not a "
               "serialized RodFMU state (no \"" BLOB_HEADER "\" header)", size);
         return fmi2Error;
     }
-    int fsm = (unsigned char)bytes[sizeof BLOB_HEADER];
-    int terminated = bytes[sizeof BLOB_HEADER + 1] != 0;
+    size_t at = head == HEADER_SIZE ? sizeof BLOB_HEADER : sizeof BLOB_HEADER_1;
+    int fsm = u[at], terminated = u[at + 1];
     double last_time;
-    memcpy(&last_time, bytes + sizeof BLOB_HEADER + 2, sizeof(double));
+    memcpy(&last_time, u + at + 2, sizeof(double));
+    if (fsm > S_TERMINATED || terminated > 1 || !isfinite(last_time)) {
+        logf_(c, fmi2Error, "RodFMU: fmi2DeSerializeFMUstate: the header of this state is "
+              "damaged (FMI state %d, terminated flag %d, LastSuccessfulTime %g); the state "
+              "is refused", fsm, terminated, last_time);
+        return fmi2Error;
+    }
     PyGILState_STATE g = PyGILState_Ensure();
-    PyObject *data = PyBytes_FromStringAndSize(bytes + HEADER_SIZE,
-                                               (Py_ssize_t)(size - HEADER_SIZE));
+    PyObject *data = PyBytes_FromStringAndSize(bytes + head, (Py_ssize_t)(size - head));
     PyObject *r = data ? PyObject_CallMethod(c->slave, "_fmu_state_from_bytes", "(O)", data)
                        : NULL;
     Py_XDECREF(data);
