@@ -144,16 +144,15 @@ def test_plot_bad_name_lists_what_the_file_holds(recorded, tmp_path, capsys, nam
 
 
 def test_tension_needs_and_uses_the_recorded_nodal_state(tmp_path, recorded, capsys):
-    from rodfmu.viz.results import record_nodal_state
     plain, _ = recorded
     assert main(["animate", str(plain), "--color", "tension", "-o", str(tmp_path / "a.mp4"),
                  "-q"]) == 2
-    assert "results/state" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "results/state" in err and "outputs.state = true" in err
     scene = Scene.with_ends("CF", loads=Loads(P_tip=22.76), numerics=Numerics(N=N, dt=0.01),
                             perturbation=Perturbation(amplitude=2.0, plane="in"),
-                            outputs=Outputs(shape=True, every=5), t_end=0.5)
+                            outputs=Outputs(shape=True, every=5, state=True), t_end=0.5)
     sim = Simulation(scene)
-    record_nodal_state(sim)
     sim.run()
     sim.save(tmp_path / "state.h5")
     with Results.open(tmp_path / "state.h5") as res:

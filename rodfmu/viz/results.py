@@ -2,7 +2,8 @@
 
 A results file holds ``results/<name>`` datasets, one row per recorded sample
 (``t`` (n,), scalars (n,), vectors (n, 3), and with ``outputs.shape`` the
-``centerline`` (n, N+1, 3) and ``quaternions`` (n, N+1, 4)), the final state and
+``centerline`` (n, N+1, 3) and ``quaternions`` (n, N+1, 4), with ``outputs.state``
+the nodal ``state`` (n, N+1, 12): κ, v, ω, f, body frame), the final state and
 the scene as JSON. :class:`Results` reads them lazily; :func:`nodal_field` derives
 per-node fields from the recorded shape.
 """
@@ -203,8 +204,9 @@ def nodal_field(res: Results, name: str) -> np.ndarray:
 
     curvature |κ| and twist κ3 come from the recorded frames; speed |v| from central
     differences in time of the recorded centerline (so it is as good as the sampling);
-    tension f3 needs the nodal state (``results/state``, (n, N+1, 12)), which
-    ``rodfmu run`` does not record.
+    tension f3 needs the nodal state (``results/state``, (n, N+1, 12)), recorded with
+    ``outputs.state = true`` (:class:`rodfmu.Outputs`); when it is recorded, curvature,
+    twist and speed are the solver's own nodal values too.
     """
     if name not in FIELDS:
         raise ResultsError(f"unknown field {name!r}; fields: {', '.join(FIELDS)}")
@@ -223,9 +225,10 @@ def nodal_field(res: Results, name: str) -> np.ndarray:
             return np.zeros(c.shape[:2])
         return np.linalg.norm(np.gradient(c, t, axis=0), axis=-1)
     if not has_state:
-        raise ResultsError(f"the tension field needs the nodal forces (results/state, "
-                           f"(n, N+1, 12)), which {res.path} does not hold; fields available "
-                           f"from the recorded shape: curvature, twist, speed")
+        raise ResultsError(f"the tension field needs the nodal forces per sample "
+                           f"(results/state, (n, N+1, 12)), which {res.path} does not hold: "
+                           f"record them with outputs.state = true; fields available from "
+                           f"the recorded shape: curvature, twist, speed")
     return res.group["state"][()][..., 11]
 
 
@@ -258,24 +261,3 @@ def frame_indices(t: np.ndarray, fps: float, speed: float, t_start=None, t_end=N
         left = t[idx - 1]
         idx = np.where(np.abs(times - left) <= np.abs(t[idx] - times), idx - 1, idx)
     return idx.astype(int)
-
-
-def record_nodal_state(sim) -> None:
-    """Have the :class:`~rodfmu.Simulation` ``sim`` record its nodal state with every sample, as
-    the output ``state`` (n, N+1, 12): κ, v, ω, f at each node, body frame. A results file
-    with it can be coloured by the tension f3, and its speed and curvature are the solver's own.
-    Call it before the first step. (It adds the output on this instance only; 12 (N+1) doubles
-    per sample, the budget of ``rodfmu.simulation.MAX_RECORD_BYTES`` counts them.)
-    """
-    records = sim._records
-    if len(records.get("t", [])) != 1 or "state" in records:
-        raise ValueError("record_nodal_state(sim) must be called before the first step")
-    plain = sim.outputs
-
-    def outputs():
-        out = plain()
-        out["state"] = sim.y.copy()
-        return out
-
-    sim.outputs = outputs
-    records["state"] = [sim.y.copy()]
