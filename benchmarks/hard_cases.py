@@ -53,7 +53,7 @@ REPORT = HERE.parent / "docs" / "hard_cases.md"
 
 ROD = Rod()                       # paper Table 1
 F_FAR = 22.5                      # [N/m]: F L³/(4π² EI) = 9.98, "far past onset" (paper Fig. 3b)
-BECK_CRITICAL = 20.05             # Beck's flutter load P L²/EI (notes/rod-numerics.md)
+BECK_CRITICAL = 20.05             # Beck's flutter load P L²/EI (Beck 1952)
 SWIRL_SLACK = 0.62                # twisted FF base state (secondary bifurcation at 0.595, A = 0.8)
 SWIRL_WINDOW = (50.0, 200.0)      # [s] swirl rate measured here: after start-up, before any flip
 TORSION_MODERATE = 30.0           # [rad/s] twist-rate amplitude: torsional energy ≈ 1 % of bending

@@ -1,6 +1,6 @@
 """Pre-stressed base states: stable buckled equilibria made by bringing the ends together.
 
-Method (DESIGN.md §5), in three stages that each use the time stepper of
+Method, in three stages that each use the time stepper of
 :class:`~rodfmu.Simulation`, so the base state is an equilibrium of exactly the
 discrete equations the dynamics integrate:
 
@@ -19,7 +19,7 @@ discrete equations the dynamics integrate:
    the conservative rod) give the squared frequencies ω² = −λ² of the slowest
    modes, split into planar and out-of-plane families. For clamped–clamped
    rods one out-of-plane mode is neutral (ω² = 0: rotating the shape about e3
-   while untwisting each section, notes/rod-numerics.md); it is identified by its
+   while untwisting each section, docs/supports.md); it is identified by its
    eigenvector and set aside. If an out-of-plane mode is unstable (ω² < 0; FF past
    the secondary bifurcation) the state is pushed along that eigenvector and
    relaxed dynamically to the bent-and-twisted equilibrium, which is polished

@@ -449,7 +449,7 @@ def cmd_base_state(args: argparse.Namespace) -> int:
 def base_state_table(base, ends: str, slack: float, rod, N: int) -> str:
     """Branch, compression and the four end loads (global frame) of a base state."""
     loads = base.end_loads
-    P = -float(np.asarray(loads["F0"])[2])   # F0_z = -P for a compressed rod (DESIGN.md §3)
+    P = -float(np.asarray(loads["F0"])[2])   # F0_z = -P for a compressed rod (README, Outputs)
     lines = [f"base state  ends {ends}  slack {slack:g}  A {rod.A:g}  N {N}",
              f"branch      {base.branch}",
              f"compression P = -F0_z = {P:.6g} N   (P L^2/EI = {P * rod.L ** 2 / rod.EI:.6g})",

@@ -185,7 +185,7 @@ class Fluid:
 
 @dataclass(frozen=True)
 class End:
-    """Condition at one end (DESIGN.md §2).
+    """Condition at one end.
 
     kind: 'clamped' (v = ω = 0), 'pinned' (v = 0, κ = 0), 'free' (f = applied
     force, κ = 0), 'sliding' (a clamp that slides freely along a3: v⊥ = 0, ω = 0,

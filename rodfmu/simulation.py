@@ -25,7 +25,7 @@ from .core.supports import (SUPPORT_CLAMP, SUPPORT_NONE, SUPPORT_PIN, SUPPORT_SL
 from .core.newton import CONVERGED, STATUS_TEXT, newton_solve
 from .scene import Scene
 
-# The six components each end kind fixes (DESIGN.md §2).
+# The six components each end kind fixes (README, "Numerics in one paragraph").
 _END_COMPONENTS = {
     "clamped": (lay.VEL, lay.VEL + 1, lay.VEL + 2, lay.OMG, lay.OMG + 1, lay.OMG + 2),
     "driven": (lay.VEL, lay.VEL + 1, lay.VEL + 2, lay.OMG, lay.OMG + 1, lay.OMG + 2),

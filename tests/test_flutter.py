@@ -1,6 +1,6 @@
 """Follower-force flutter of a cantilever without drag (Beck's and Leipholz's columns).
 
-Critical loads (notes/rod-numerics.md): Beck P = 20.05 EI/L², Leipholz
+Critical loads: Beck P = 20.05 EI/L², Leipholz
 F = 40.05 EI/L³. From a slightly kicked straight state, with ρ∞ = 1 (no
 numerical damping) and no rotary inertia (the classical columns), the kinetic
 energy stays at the kick's level below the critical load and grows by orders of

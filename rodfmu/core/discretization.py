@@ -1,7 +1,7 @@
 """Box scheme in s, generalized-α weighting in t: residual and banded Jacobian.
 
 On cell j (nodes j, j+1, length ds) with ``ȳ = (y_j + y_{j+1})/2`` and
-``Δy = (y_{j+1} − y_j)/ds`` the twelve residual rows are (notes/rod-numerics.md)
+``Δy = (y_{j+1} − y_j)/ds`` the twelve residual rows are
 
     R_j = (1 − a_m) M ẏ̄_{n+1} + (1 − a_k) [K Δy_{n+1} + G(ȳ_{n+1})] + h_j,
     h_j = a_m M ẏ̄_n + a_k [K Δy_n + G(ȳ_n)]                (fixed during a step)

@@ -8,7 +8,7 @@ The tangent is ``t = a3``, so in body components ``v⊥ = (v1, v2, 0)`` and
 * linear (resistive force theory): ``f_D = −(c⊥ v⊥ + c∥ v∥ t)`` [c in kg/(m s)].
 
 ``|v⊥| v⊥`` is C¹ but not C² at v⊥ = 0; its Jacobian ``|v⊥| I + v⊥ v⊥ᵀ/|v⊥|``
-tends to 0 there, and that limit is what Newton is given (DESIGN.md §4).
+tends to 0 there, and that limit is what Newton is given.
 """
 import math
 

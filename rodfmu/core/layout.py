@@ -1,7 +1,7 @@
 """Memory layout shared by every kernel of the numerical core.
 
 A rod state is an array ``y`` of shape ``(N + 1, 12)``: one row per node, the
-columns being body-frame components of (DESIGN.md §1)
+columns being body-frame components of
 
     y[:, 0:3]   κ  curvature/twist vector             [1/m]
     y[:, 3:6]   v  centerline velocity                 [m/s]
