@@ -15,10 +15,9 @@ windows), the mean ω3 at mid-span, the peak-to-peak of E_T over 20–520 s and 
 from __future__ import annotations
 
 import argparse
-import multiprocessing
+import subprocess
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -82,17 +81,22 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--t-end", type=float, default=2000.0)
     ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--part", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if args.part is not None:                     # one worker: every workers-th run, in turn
+        for run in RUNS[args.part::args.workers]:
+            _print_row(one_run(run, args.t_end))
+        return
     print(f"slack {CASE['slack']}, F = {CASE['F']} N/m, A = {ROD.A}, Morison, {args.t_end:g} s\n")
     print("| N | dt [s] | ρ∞ | rows | swirl rate [rad/s], first and last window | reversals | "
           "⟨ω3_mid⟩ [rad/s] | E_T p-p [J] | support error | CPU [s] |")
     print("|---|---|---|---|---|---|---|---|---|---|", flush=True)
-    # spawn, not fork: a forked child of a process that has run numba kernels was measured to
-    # run these steps many times slower
-    context = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(args.workers, mp_context=context) as pool:
-        for fut in as_completed([pool.submit(one_run, run, args.t_end) for run in RUNS]):
-            _print_row(fut.result())
+    # separate processes rather than a multiprocessing pool: pool workers were measured to run
+    # these long runs many times slower than the same code in a process of its own
+    procs = [subprocess.Popen([sys.executable, __file__, "--t-end", str(args.t_end), "--workers",
+                               str(args.workers), "--part", str(k)]) for k in range(args.workers)]
+    for proc in procs:
+        proc.wait()
 
 
 if __name__ == "__main__":
