@@ -27,12 +27,16 @@ def _dense(ab, n):
 @pytest.mark.parametrize("drag", ["morison", "linear", "none"])
 @pytest.mark.parametrize("ends", END_PAIRS)
 @pytest.mark.parametrize("rotary", [True, False])
-def test_jacobian_matches_finite_differences(drag, ends, rotary):
-    rng = np.random.default_rng(hash((drag, ends, rotary)) % 2 ** 32)
+@pytest.mark.parametrize("rows", ["box", "geometric"])
+def test_jacobian_matches_finite_differences(drag, ends, rotary, rows):
+    """Also for the geometric compatibility rows (core/compatibility.py, complex-step Jacobian)."""
+    rng = np.random.default_rng(hash((drag, ends, rotary, rows)) % 2 ** 32)
     N = 6
     scene = Scene(start=_end(ends[0]), end=_end(ends[1]), fluid=Fluid(drag=drag),
-                  loads=Loads(F=1.3), numerics=Numerics(N=N), rotary_inertia=rotary)
+                  loads=Loads(F=1.3), numerics=Numerics(N=N, compatibility=rows),
+                  rotary_inertia=rotary)
     par, flags = pack_parameters(scene)
+    assert flags[lay.S_COMPAT] == (rows == "geometric")
     flags[lay.S_EXTERNAL] = 1
     var, row = characteristic_scales(scene)
     n = lay.NVAR * (N + 1)
@@ -66,29 +70,3 @@ def _central_differences(residual, flat, n):
         flat[j] = old
         J_fd[:, j] = (r_plus - r_minus) / (2 * h)
     return J_fd
-
-
-@pytest.mark.parametrize("ends", [("clamped", "clamped"), ("clamped", "pinned"), ("driven", "sliding")])
-def test_jacobian_of_the_geometric_compatibility_rows(ends):
-    """The corrections of core/compatibility.py (complex-step Jacobian) against central FD."""
-    rng = np.random.default_rng(7)
-    N = 6
-    scene = Scene(start=_end(ends[0]), end=_end(ends[1]), fluid=Fluid(drag="morison"),
-                  loads=Loads(F=1.3), numerics=Numerics(N=N, compatibility="geometric"))
-    par, flags = pack_parameters(scene)
-    assert flags[lay.S_COMPAT] == 1
-    var, row = characteristic_scales(scene)
-    n = lay.NVAR * (N + 1)
-    y, y_n, yd_n = (rng.normal(size=(N + 1, lay.NVAR)) for _ in range(3))
-    hist, fext = rng.normal(size=(N, lay.NVAR)), np.zeros((N, 3))
-    coef = np.array([1.0 / (0.6 * 0.01), 0.3, 0.2, 0.35])
-    bc_idx = np.array([_END_COMPONENTS[ends[0]], _END_COMPONENTS[ends[1]]])
-    bc_val = rng.normal(size=(2, 6))
-    res, ab = np.empty(n), np.empty((n, band_width(KL, KU)))
-    def residual(out, jac):
-        assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, row, var, out, ab, jac)
-
-    residual(res, True)
-    J = _dense(ab, n)
-    J_fd = _central_differences(residual, y.reshape(-1), n)
-    assert np.abs(J - J_fd).max() <= 1e-6 * np.abs(J_fd).max()
