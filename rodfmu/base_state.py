@@ -48,8 +48,8 @@ from .core import layout as lay
 from .core.banded import band_width
 from .core.discretization import KL, KU, assemble
 from .core.kinematics import reconstruct
-from .core.supports import (SUPPORT_CLAMP, SUPPORT_NONE, SUPPORT_PIN, SUPPORT_SLIDE, support_error,
-                            support_jacobian, support_rows)
+from .core.supports import (SUPPORT_CLAMP, SUPPORT_NONE, SUPPORT_PIN, SUPPORT_SLIDE,
+                            position_rows, support_error, support_jacobian, support_rows)
 from .io import atomic_h5
 from .scene import End, Fluid, Loads, Numerics, Outputs, Rod, Scene, _choice, _in_range
 from .simulation import (_END_COMPONENTS, _SUPPORT_CODES, Simulation, characteristic_scales,
@@ -305,7 +305,7 @@ def _support_rows(ends, rod, y, support, want_jacobian):
         r_s, q_s = np.asarray(support[0], float), np.asarray(support[1], float)
     support_error(y, ds, q0, r0, q_s, r_s, kind, quats, cl, g)
     scale = np.ones(m)
-    scale[:3 if kind != SUPPORT_SLIDE else 2] = 1.0 / rod.L
+    scale[:position_rows(kind)] = 1.0 / rod.L
     J = None
     if want_jacobian:
         Jk = np.zeros((6, 3 * (N + 1)))

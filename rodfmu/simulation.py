@@ -88,6 +88,7 @@ def sample_bytes(scene: Scene) -> int:
     sizes += [3] * 4 if o.end_loads else []
     sizes += [3] if o.follower_moment else []
     sizes += [3 * nodes, 4 * nodes] if o.shape else []
+    sizes += [12 * nodes] if o.state else []
     return sum(8 * n + _SAMPLE_OVERHEAD for n in sizes)
 
 

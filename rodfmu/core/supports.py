@@ -45,6 +45,14 @@ def support_rows(kind):
 
 
 @njit(cache=True)
+def position_rows(kind):
+    """How many of a support kind's rows are position errors [m] (the first ones)."""
+    if kind == SUPPORT_SLIDE:
+        return 2
+    return 3 if kind in (SUPPORT_CLAMP, SUPPORT_PIN) else 0
+
+
+@njit(cache=True)
 def _matrix(q, out):
     """out (3, 3) = R(q)."""
     e = np.zeros(3)
@@ -196,7 +204,7 @@ def project_onto_support(y, ds, stiff, q0, r0, q_s, r_s, kind, tol, max_iter, qu
     info[1] = 0.0
     if m == 0:
         return 0.0
-    npos = 2 if kind == SUPPORT_SLIDE else 3
+    npos = position_rows(kind)
     scale = np.ones(6)
     for a in range(npos):
         scale[a] = 1.0 / L
