@@ -25,18 +25,7 @@ from .core.supports import (SUPPORT_CLAMP, SUPPORT_NONE, SUPPORT_PIN, SUPPORT_SL
 from .core.newton import CONVERGED, STATUS_TEXT, newton_solve
 from .scene import Scene
 
-# The six components each end kind fixes (README, "Numerics in one paragraph").
-_END_COMPONENTS = {
-    "clamped": (lay.VEL, lay.VEL + 1, lay.VEL + 2, lay.OMG, lay.OMG + 1, lay.OMG + 2),
-    "driven": (lay.VEL, lay.VEL + 1, lay.VEL + 2, lay.OMG, lay.OMG + 1, lay.OMG + 2),
-    "pinned": (lay.VEL, lay.VEL + 1, lay.VEL + 2, lay.KAP, lay.KAP + 1, lay.KAP + 2),
-    "free": (lay.FRC, lay.FRC + 1, lay.FRC + 2, lay.KAP, lay.KAP + 1, lay.KAP + 2),
-    "sliding": (lay.VEL, lay.VEL + 1, lay.FRC + 2, lay.OMG, lay.OMG + 1, lay.OMG + 2),
-}
-# The position-level constraints each end kind at s = L imposes (core/supports.py); a driven
-# or free end has none, and the s = 0 end is held by its velocities alone (its pose is the
-# reference every rebuild starts from).
-_SUPPORT_CODES = {"clamped": SUPPORT_CLAMP, "pinned": SUPPORT_PIN, "sliding": SUPPORT_SLIDE}
+from .ends import END_COMPONENTS as _END_COMPONENTS, SUPPORT_CODES as _SUPPORT_CODES
 SUPPORT_TOL = 1e-13          # scaled pose error (position/L, angle) the projection leaves
 SUPPORT_MAX_ITER = 8         # Gauss–Newton iterations of one projection
 _DRAG_CODES = {"none": lay.DRAG_NONE, "morison": lay.DRAG_MORISON, "linear": lay.DRAG_LINEAR}

@@ -1,0 +1,25 @@
+"""What each end kind means to the solver: the one table of end rules.
+
+An end fixes six of the twelve nodal unknowns (κ, v, ω, f; :mod:`rodfmu.core.layout`)
+at its node; an end kind at s = L may also hold a position-level support
+(:mod:`rodfmu.core.supports`). Scene validation, the stepper, the base states and
+the FMU read these tables and nothing else.
+"""
+from .core import layout as lay
+from .core.supports import SUPPORT_CLAMP, SUPPORT_PIN, SUPPORT_SLIDE
+
+# The six components each end kind fixes to a value (zero unless driven or loaded):
+# clamped/driven: v and ω; pinned: v and the moment (κ); free: force and moment;
+# sliding: the transverse v, the axial force and ω.
+END_COMPONENTS = {
+    "clamped": (lay.VEL, lay.VEL + 1, lay.VEL + 2, lay.OMG, lay.OMG + 1, lay.OMG + 2),
+    "driven": (lay.VEL, lay.VEL + 1, lay.VEL + 2, lay.OMG, lay.OMG + 1, lay.OMG + 2),
+    "pinned": (lay.VEL, lay.VEL + 1, lay.VEL + 2, lay.KAP, lay.KAP + 1, lay.KAP + 2),
+    "free": (lay.FRC, lay.FRC + 1, lay.FRC + 2, lay.KAP, lay.KAP + 1, lay.KAP + 2),
+    "sliding": (lay.VEL, lay.VEL + 1, lay.FRC + 2, lay.OMG, lay.OMG + 1, lay.OMG + 2),
+}
+
+# The position-level constraints an end kind at s = L imposes (core/supports.py); a driven
+# or free end has none, and the s = 0 end is held by its velocities alone (its pose is the
+# reference every rebuild starts from).
+SUPPORT_CODES = {"clamped": SUPPORT_CLAMP, "pinned": SUPPORT_PIN, "sliding": SUPPORT_SLIDE}
