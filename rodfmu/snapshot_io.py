@@ -14,13 +14,15 @@ Reading one executes nothing: JSON and raw little-endian numbers are parsed, nev
 unpickled, and every declared shape, dtype and length is checked against the bytes
 before an array is made. The checksum catches accidental damage (a flipped bit, a
 truncated file); it is not a signature: anybody can write a valid state file, so
-:func:`check_simulation_state` then checks that the values fit the simulation they are
+:func:`check_snapshot` then checks that the values fit the simulation they are
 loaded into (shapes for its N, finiteness, the packed parameters of its scene).
 
 Format 1 (``RodFMU-state-1``, a pickle) is refused, not read: loading it could run code.
 
-Adding a field is one line where the fields are collected: a value is a number, a
-string, a bool, None, a dict of these, or a numpy array of float64, int64 or bool.
+A simulation's state is a :class:`rodfmu.snapshot.Snapshot`; its fields are flattened to
+dotted names (``controller.dt_prev``, ``pose.q0``; recorded samples ``recorder.records/E_bend``),
+so a field a part adds to its ``state()`` is stored without a change here. A value is a
+number, a string, a bool, None, or a numpy array of float64, int64 or bool.
 """
 from __future__ import annotations
 
@@ -29,6 +31,7 @@ import json
 import math
 import re
 import struct
+from dataclasses import fields
 from typing import Any, Mapping
 
 import numpy as np
@@ -41,8 +44,6 @@ MAX_ARRAYS = 4096
 DTYPES = {"<f8": np.float64, "<i8": np.int64, "|b1": np.bool_}
 _NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_.:/-]{0,199}$")
 _DIGEST = 32
-# Controllers are the only objects a simulation state holds; rebuilt from their attributes.
-_OBJECTS = ("ConstantStep", "PIController")
 
 
 class StateError(ValueError):
@@ -160,60 +161,77 @@ def _read_array(spec, body: bytes, offset: int):
 
 
 # --- simulation states as fields ----------------------------------------------------------------
-def simulation_fields(st: Mapping[str, Any], prefix: str = "") -> dict:
-    """Fields of a :meth:`Simulation.get_state` snapshot (recorded samples stacked per output)."""
+_RECORDS = "recorder.records"
+_PLAIN = ("t", "y", "yd")                      # Snapshot fields that are not dicts
+
+
+def simulation_fields(snap, prefix: str = "") -> dict:
+    """Fields of a :class:`~rodfmu.snapshot.Snapshot` (dotted names; recorded samples stacked
+    per output, their counts in ``recorder.records:keys``)."""
+    from .snapshot import Snapshot
+    if not isinstance(snap, Snapshot):
+        raise ValueError(f"a simulation state is a rodfmu Snapshot, got {type(snap).__name__}")
     out = {}
-    for key, value in st.items():
-        name = prefix + key
-        if key == "_records":
-            out[name + ":keys"] = {k: len(v) for k, v in value.items()}
-            for k, rows in value.items():
-                out[f"{name}/{k}"] = np.array([np.asarray(r) for r in rows])
-        elif type(value).__name__ in _OBJECTS and hasattr(value, "__dict__"):
-            out[name + ":object"] = {"class": type(value).__name__, **vars(value)}
-        elif isinstance(value, np.ndarray):
-            out[name] = value
-        elif isinstance(value, (np.bool_, np.integer, np.floating)):
-            out[name] = value.item()
-        else:
-            out[name] = value
+    for f in fields(snap):
+        _flatten(prefix + f.name, getattr(snap, f.name), out)
     return out
 
 
-def simulation_snapshot(fields: Mapping[str, Any], prefix: str = "") -> dict:
-    """The inverse of :func:`simulation_fields`: a dict for :meth:`Simulation.set_state`."""
-    from . import controllers
-    st: dict = {}
-    for name, value in fields.items():
+def _flatten(name, value, out) -> None:
+    if name.endswith(_RECORDS):
+        out[name + ":keys"] = {k: len(v) for k, v in value.items()}
+        for k, rows in value.items():
+            out[f"{name}/{k}"] = np.array([np.asarray(r) for r in rows])
+    elif isinstance(value, dict):
+        for k, v in value.items():
+            _flatten(f"{name}.{k}", v, out)
+    elif isinstance(value, (np.bool_, np.integer, np.floating)):
+        out[name] = value.item()
+    else:
+        out[name] = value
+
+
+def simulation_snapshot(fields_: Mapping[str, Any], prefix: str = ""):
+    """The inverse of :func:`simulation_fields`: a :class:`~rodfmu.snapshot.Snapshot`.
+
+    A name that is not a field of a snapshot is refused (:class:`StateError`); the entries
+    of each part are checked when the snapshot is restored (:func:`check_snapshot`)."""
+    from .snapshot import Snapshot
+    names = {f.name for f in fields(Snapshot)}
+    tree: dict = {}
+    for name, value in fields_.items():
         if not name.startswith(prefix):
             continue
         key = name[len(prefix):]
+        if "/" in key:
+            continue                       # a recorded output, collected with its ':keys'
         if key.endswith(":keys"):
-            base = key[:-5]
-            if not isinstance(value, dict):
-                raise StateError(f"state field {name}: must be a table")
-            records = {}
-            for k, n in value.items():
-                rows = fields.get(f"{prefix}{base}/{k}")
-                if not isinstance(rows, np.ndarray) or rows.ndim < 1 or rows.shape[0] != n:
-                    raise StateError(f"state: recorded output {k!r} missing or not {n} rows")
-                records[k] = [np.array(r) for r in rows]
-            st[base] = records
-        elif key.endswith(":object"):
-            if not isinstance(value, dict) or value.get("class") not in _OBJECTS:
-                raise StateError(f"state field {name}: unknown object")
-            cls = getattr(controllers, value["class"])
-            obj = cls.__new__(cls)
-            attrs = {k: v for k, v in value.items() if k != "class"}
-            if not all(isinstance(v, (int, float, bool)) for v in attrs.values()):
-                raise StateError(f"state field {name}: attributes must be numbers")
-            obj.__dict__.update(attrs)
-            st[key[:-7]] = obj
-        elif "/" in key:
-            continue                       # a recorded output, collected above
-        else:
-            st[key] = value
-    return st
+            value = _records(fields_, prefix, key[:-5], value)
+            key = key[:-5]
+        path = key.split(".")
+        depth = 1 if path[0] in _PLAIN else 2          # t, y, yd; else part.entry
+        if path[0] not in names or len(path) != depth:
+            raise StateError(f"state field {key!r} is not part of a simulation state")
+        node = tree
+        for p in path[:-1]:
+            node = node.setdefault(p, {})
+        node[path[-1]] = value
+    missing = [f.name for f in fields(Snapshot) if f.name not in tree]
+    if missing:
+        raise StateError(f"state: field {missing[0]!r} missing")
+    return Snapshot(**{f.name: tree[f.name] for f in fields(Snapshot)})
+
+
+def _records(fields_, prefix, base, counts) -> dict:
+    if not isinstance(counts, dict):
+        raise StateError(f"state field {base}:keys: must be a table")
+    records = {}
+    for k, n in counts.items():
+        rows = fields_.get(f"{prefix}{base}/{k}")
+        if not isinstance(rows, np.ndarray) or rows.ndim < 1 or rows.shape[0] != n:
+            raise StateError(f"state: recorded output {k!r} missing or not {n} rows")
+        records[k] = [np.array(r) for r in rows]
+    return records
 
 
 def dumps_simulation(sim) -> bytes:
@@ -227,54 +245,46 @@ def loads_simulation(sim, data: bytes) -> None:
 
 
 # --- validation against the simulation it is loaded into ------------------------------------------
-_NULLABLE = {"_dt_prev", "_energy0"}
-# work arrays whose content is unused (may be uninitialised memory) while another field is None
-_UNUSED_UNTIL = {"_yd_prev": "_dt_prev"}
+_NULLABLE = {"controller.dt_prev", "work.E0"}
 
 
-def check_simulation_state(sim, st: Mapping[str, Any]) -> dict:
+def check_snapshot(sim, snap):
     """Check a snapshot against ``sim`` (its N, its scene); return it (arrays as float/int).
 
-    Raises :class:`StateError` naming the first field that does not fit; ``sim`` is untouched.
+    Every field is compared with the one of ``sim``'s own current snapshot: the same
+    entries, arrays of the same shape and finite, counters integers >= 0, flags bools,
+    numbers finite; then the packed parameters must be those of ``sim``'s scene (F aside),
+    the loads allowed by its ends, q0 a unit quaternion. Raises :class:`StateError` naming
+    the first field that does not fit; ``sim`` is untouched.
     """
     from .core import layout as lay
-    from .simulation import pack_parameters
-    if not isinstance(st, Mapping):
-        raise StateError(f"a simulation state is a dict, got {type(st).__name__}")
-    out = {}
-    for key, value in st.items():
-        if key == "par":
-            current = sim._par
-        elif key == "flags":
-            current = sim._flags
-        elif isinstance(key, str) and hasattr(sim, key) and not callable(getattr(sim, key)):
-            current = getattr(sim, key)
-        else:
-            raise StateError(f"state field {key!r} is not part of a simulation state")
-        out[key] = _checked_value(key, value, current,
-                                  finite=not (key in _UNUSED_UNTIL and st.get(_UNUSED_UNTIL[key])
-                                              is None))
-    par, flags = pack_parameters(sim.scene)
-    if "par" in out:
-        keep = np.ones(len(par), dtype=bool)
-        keep[lay.P_FOLLOW] = False                 # F is tunable
-        if not np.array_equal(out["par"][keep], par[keep]):
-            bad = int(np.flatnonzero(out["par"][keep] != par[keep])[0])
-            raise StateError(f"state field par: its packed parameters (entry {bad}) are not "
-                             "those of this simulation's scene")
-    if "flags" in out:
-        keep = np.ones(len(flags), dtype=bool)
-        keep[[lay.S_FOLLOW, lay.S_EXTERNAL]] = False
-        if not np.array_equal(out["flags"][keep], flags[keep]):
-            raise StateError("state field flags: not those of this simulation's scene")
-    if "_q0" in out and abs(float(np.dot(out["_q0"], out["_q0"])) - 1.0) > 1e-8:
-        raise StateError("state field _q0: not a unit quaternion")
-    if "t" in out and out["t"] is None:
-        raise StateError("state field t: must be a finite number")
+    from .model import checked_loads
+    from .snapshot import Snapshot
+    if not isinstance(snap, Snapshot):
+        raise StateError(f"a simulation state is a rodfmu Snapshot, got {type(snap).__name__}")
+    current = sim.get_state()
+    checked = {f.name: _checked_value(f.name, getattr(snap, f.name), getattr(current, f.name))
+               for f in fields(Snapshot)}
+    out = Snapshot(**checked)
+    keep = np.ones(lay.NPAR, dtype=bool)
+    keep[lay.P_FOLLOW] = False                     # F is a load: it travels as model.F
+    if not np.array_equal(out.model["par"][keep], current.model["par"][keep]):
+        bad = int(np.flatnonzero(out.model["par"][keep] != current.model["par"][keep])[0])
+        raise StateError(f"state field model.par: its packed parameters (entry {bad}) are not "
+                         "those of this simulation's scene")
+    try:
+        checked_loads(sim.scene, out.model["F"], out.model["P_tip"])
+    except ValueError as err:
+        raise StateError(f"state field model: {err}") from None
+    q0 = out.pose["q0"]
+    if abs(float(np.dot(q0, q0)) - 1.0) > 1e-8:
+        raise StateError("state field pose.q0: not a unit quaternion")
     return out
 
 
-def _checked_value(key, value, current, finite=True):
+def _checked_value(key, value, current):
+    if key == _RECORDS:
+        return _checked_records(value, current)
     if isinstance(current, np.ndarray):
         arr = np.asarray(value)
         if not isinstance(value, np.ndarray) or arr.dtype.kind not in "fiub":
@@ -283,54 +293,43 @@ def _checked_value(key, value, current, finite=True):
             raise StateError(f"state field {key}: shape {arr.shape}, this simulation needs "
                              f"{current.shape}")
         arr = arr.astype(current.dtype)
-        if finite and arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
+        if arr.dtype.kind == "f" and not np.all(np.isfinite(arr)):
             raise StateError(f"state field {key}: not finite everywhere")
         return arr
+    if isinstance(current, dict):
+        if not isinstance(value, Mapping) or set(value) != set(current):
+            raise StateError(f"state field {key}: must have the entries {sorted(current)}")
+        return {k: _checked_value(f"{key}.{k}", v, current[k]) for k, v in value.items()}
     if isinstance(current, (bool, np.bool_)):
         if not isinstance(value, (bool, np.bool_)):
             raise StateError(f"state field {key}: must be true or false, got {value!r}")
         return bool(value)
-    if isinstance(current, (int, np.integer)) and not isinstance(current, bool):
+    if isinstance(current, (int, np.integer)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
             raise StateError(f"state field {key}: must be an integer >= 0, got {value!r}")
         return int(value)
     if isinstance(current, (float, np.floating)) or current is None:
-        if value is None:
-            if key in _NULLABLE:
-                return None
-            raise StateError(f"state field {key}: must be a number")
+        if value is None and key in _NULLABLE:
+            return None
         if isinstance(value, bool) or not isinstance(value, (int, float, np.number)) \
                 or not math.isfinite(value):
             raise StateError(f"state field {key}: must be a finite number, got {value!r}")
         return float(value)
-    if isinstance(current, dict):
-        if not isinstance(value, Mapping) or set(value) != set(current):
-            raise StateError(f"state field {key}: must have the entries "
-                             f"{sorted(current)}")
-        if key == "_records":
-            return _checked_records(value, current)
-        return {k: _checked_value(f"{key}.{k}", v, current[k]) for k, v in value.items()}
-    if type(current).__name__ in _OBJECTS:
-        if type(value) is not type(current) or set(vars(value)) != set(vars(current)):
-            raise StateError(f"state field {key}: must be a {type(current).__name__}")
-        for k, v in vars(value).items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or math.isnan(v) \
-                    or (math.isinf(v) and k != "dt_max") or v < 0:
-                raise StateError(f"state field {key}.{k}: must be a number >= 0, got {v!r}")
-        import copy
-        return copy.deepcopy(value)
     raise StateError(f"state field {key}: cannot be restored")
 
 
 def _checked_records(value, current):
+    if not isinstance(value, Mapping) or set(value) != set(current):
+        raise StateError(f"state field {_RECORDS}: must have the outputs {sorted(current)}")
     lengths = {len(v) for v in value.values() if isinstance(v, list)}
-    if len(lengths) != 1 or not all(isinstance(v, list) for v in value.values()):
-        raise StateError("state field _records: every output needs the same number of samples")
+    if len(lengths) > 1 or not all(isinstance(v, list) for v in value.values()):
+        raise StateError(f"state field {_RECORDS}: every output needs the same number of "
+                         "samples")
     for k, rows in value.items():
         shape = np.shape(current[k][0]) if current[k] else None
         for r in rows:
             if not isinstance(r, (np.ndarray, np.generic, int, float)) or (
                     shape is not None and np.shape(r) != shape):
-                raise StateError(f"state field _records/{k}: sample of shape {np.shape(r)}, "
-                                 f"expected {shape}")
+                raise StateError(f"state field {_RECORDS}/{k}: sample of shape "
+                                 f"{np.shape(r)}, expected {shape}")
     return value            # Simulation.set_state copies it

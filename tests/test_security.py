@@ -292,24 +292,52 @@ def test_simulation_state_bytes_replay_bit_for_bit_and_flips_are_refused():
     ("y", np.zeros((5, 12)), "shape"),
     ("y", np.full((9, 12), math.nan), "not finite"),
     ("t", math.inf, "finite"),
-    ("n_steps", -3, "integer"),
-    ("par", np.zeros(1), "shape"),
-    ("_q0", np.array([2.0, 0.0, 0.0, 0.0]), "unit quaternion"),
+    ("counters.n_steps", -3, "integer"),
+    ("model.par", np.zeros(1), "shape"),
+    ("model.F", math.nan, "finite"),
+    ("model.P_tip", "x", "finite number"),
+    ("pose.q0", np.array([2.0, 0.0, 0.0, 0.0]), "unit quaternion"),
     ("work", {"W_drag": 1.0}, "entries"),
-    ("_controller", "constant", "ConstantStep"),
-    ("__class__", 1, "not part of"),
-    ("step", 1, "not part of"),
+    ("controller", "constant", "entries"),
+    ("controller.rates_trusted", 1, "true or false"),
+    ("stepper.foo", 1, "entries"),
 ])
 def test_set_state_refuses_what_does_not_fit_and_changes_nothing(key, value, reason):
     _, sim = _small()
     st = sim.get_state()
-    st[key] = value
+    part, _, entry = key.partition(".")
+    if entry:
+        getattr(st, part)[entry] = value
+    else:
+        setattr(st, part, value)
     before = sim.get_state()
     with pytest.raises(sio.StateError, match=reason) as err:
         sim.set_state(st)
     assert err.value.fmi2_status == "error"
     after = sim.get_state()
-    assert np.array_equal(after["y"], before["y"]) and after["t"] == before["t"]
+    assert np.array_equal(after.y, before.y) and after.t == before.t
+
+
+@pytest.mark.parametrize("name", ["__class__", "step", "sim", "controller:object",
+                                  "y.extra", "work"])
+def test_a_state_file_with_a_field_a_snapshot_has_not_is_refused(name):
+    _, sim = _small()
+    fields = sio.simulation_fields(sim.get_state())
+    fields[name] = 1.0
+    with pytest.raises(sio.StateError, match="not part of"):
+        sio.simulation_snapshot(fields)
+
+
+def test_a_tip_force_on_an_end_that_cannot_carry_it_is_refused():
+    """The loads travel with a state: P_tip of a cantilever does not fit a clamped end."""
+    from rodfmu import End
+    _, sim = _small()
+    sim.set_tip_force(1.0)
+    st = sim.get_state()
+    other = Simulation(Scene(start=End("free"), end=End("clamped"), numerics=Numerics(N=8, dt=0.01)))
+    with pytest.raises(sio.StateError, match="P_tip"):
+        other.set_state(st)
+    assert other.scene.loads.P_tip == 0.0
 
 
 def test_set_state_refuses_the_packed_parameters_of_another_scene():

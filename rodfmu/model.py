@@ -1,0 +1,167 @@
+"""The model: a scene packed into the arrays the numba core reads, held once.
+
+:class:`Model` owns the scene as it runs: the packed parameters and flags, the
+characteristic scales, the end conditions and their right-hand sides, and the
+live loads. ``Model.scene`` is always the scene that runs: a load changed between
+steps replaces the scene (``dataclasses.replace``) and repacks the parameters, so
+a saved file, a snapshot and the next step all see the same F and P_tip.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from .core import layout as lay
+from .core.discretization import NBC
+from .ends import END_COMPONENTS, SUPPORT_CODES
+from .scene import Scene
+
+_DRAG_CODES = {"none": lay.DRAG_NONE, "morison": lay.DRAG_MORISON, "linear": lay.DRAG_LINEAR}
+TIP_LOADED_ENDS = ("free", "sliding")      # end kinds at s = L that P_tip may load
+
+
+def compatibility_rows(scene: Scene) -> str:
+    """'box' or 'geometric': the compatibility rows ``scene`` runs with (Numerics.compatibility)."""
+    rows = scene.numerics.compatibility
+    if rows == "auto":
+        held = scene.end.kind in SUPPORT_CODES
+        rows = "geometric" if held and scene.numerics.controller == "pi" else "box"
+    return rows
+
+
+def pack_parameters(scene: Scene):
+    """(par, flags) arrays of :mod:`rodfmu.core.layout` for ``scene``."""
+    rod, fluid = scene.rod, scene.fluid
+    par = np.zeros(lay.NPAR)
+    flags = np.zeros(lay.NFLAGS, dtype=np.int64)
+    par[lay.P_EI1] = par[lay.P_EI2] = rod.EI
+    par[lay.P_GJ] = rod.GJ
+    par[lay.P_M] = rod.m
+    par[lay.P_J1:lay.P_J3 + 1] = rod.rotary_inertia
+    par[lay.P_DS] = rod.L / scene.numerics.N
+    par[lay.P_FOLLOW] = scene.loads.F
+    flags[lay.S_FOLLOW] = scene.loads.F != 0.0
+    flags[lay.S_ROTARY] = scene.rotary_inertia
+    flags[lay.S_DRAG] = _DRAG_CODES[fluid.drag]
+    flags[lay.S_COMPAT] = compatibility_rows(scene) == "geometric"
+    if fluid.drag == "morison":
+        par[lay.P_DRAG_N] = 0.5 * fluid.rho_f * rod.d * fluid.C_n
+        par[lay.P_DRAG_T] = 0.5 * fluid.rho_f * rod.d * math.pi * fluid.C_t
+    elif fluid.drag == "linear":
+        par[lay.P_DRAG_N] = fluid.c_n
+        par[lay.P_DRAG_T] = fluid.c_t
+    return par, flags
+
+
+def characteristic_scales(scene: Scene):
+    """Sizes of (κ, v, ω, f) [1/m, m/s, 1/s, N] and of the four balance laws.
+
+    Returns (varscale (12,), rowscale (12,)); rowscale multiplies residual rows
+    so that every row is O(1) for O(1) dimensionless unknowns.
+    """
+    rod = scene.rod
+    L, T = rod.L, rod.time_scale
+    var = np.repeat([1.0 / L, L / T, 1.0 / T, rod.EI / L ** 2], 3)
+    row = np.repeat([L ** 3 / rod.EI, L ** 2 / rod.EI, T, L * T], 3)
+    return var, row
+
+
+def ends_do_work(scene: Scene) -> bool:
+    """True if the ends can do work on the rod: a driven end, or a tip force P_tip ≠ 0.
+
+    The one formula: the work observer books end power only then (as ``W_follower``
+    for P_tip, a follower force at a free end; ``W_ends`` for a driven end)."""
+    return "driven" in (scene.start.kind, scene.end.kind) or scene.loads.P_tip != 0.0
+
+
+def checked_loads(scene: Scene, F: float, P_tip: float):
+    """(F [N/m], P_tip [N]) as floats, or a ValueError naming the load (finite; P_tip ≠ 0
+    only on a free or sliding end at s = L)."""
+    F, P_tip = float(F), float(P_tip)
+    if not math.isfinite(F):
+        raise ValueError(f"F must be finite [N/m], got {F!r}")
+    if not math.isfinite(P_tip):
+        raise ValueError(f"P_tip must be finite [N], got {P_tip!r}")
+    if P_tip != 0.0 and scene.end.kind not in TIP_LOADED_ENDS:
+        raise ValueError(f"P_tip needs a 'free' or 'sliding' end at s = L, "
+                         f"got {scene.end.kind!r}")
+    return F, P_tip
+
+
+class Model:
+    """The packed scene: parameters, flags, scales, end conditions and loads, held once.
+
+    Arrays (read by the core, never reallocated, so that the stepper may keep them):
+    ``par`` (NPAR,), ``flags`` (NFLAGS,), ``varscale``/``rowscale`` (12,), ``bc_idx``
+    (2, 6) the fixed components per end, ``bc_val`` (2, 6) their values at the time of
+    the last :meth:`set_end_values`, ``s_mid`` (N,) [m] the cell midpoints.
+    """
+
+    def __init__(self, scene: Scene):
+        self.scene = scene
+        self.par, self.flags = pack_parameters(scene)
+        self.varscale, self.rowscale = characteristic_scales(scene)
+        self.bc_idx = np.array([END_COMPONENTS[scene.start.kind],
+                                END_COMPONENTS[scene.end.kind]], dtype=np.int64)
+        self.bc_val = np.zeros((2, NBC))
+        self.s_mid = (np.arange(scene.numerics.N) + 0.5) * self.par[lay.P_DS]
+        self.stiffness = self.par[[lay.P_EI1, lay.P_EI2, lay.P_GJ]].copy()   # EI1, EI2, GJ [N m²]
+
+    @property
+    def ds(self) -> float:
+        """Cell length [m]."""
+        return float(self.par[lay.P_DS])
+
+    @property
+    def ends_do_work(self) -> bool:
+        return ends_do_work(self.scene)
+
+    def set_loads(self, F: float = None, P_tip: float = None) -> None:
+        """Change F [N/m] and/or P_tip [N] (between steps): the scene is replaced and the
+        parameters repacked in place. Checked first; on a ValueError nothing changes."""
+        loads = self.scene.loads
+        F, P_tip = checked_loads(self.scene, loads.F if F is None else F,
+                                 loads.P_tip if P_tip is None else P_tip)
+        self.scene = dataclasses.replace(self.scene,
+                                         loads=dataclasses.replace(loads, F=F, P_tip=P_tip))
+        par, flags = pack_parameters(self.scene)
+        self.par[:] = par
+        external = self.flags[lay.S_EXTERNAL]        # set per step by the stepper
+        self.flags[:] = flags
+        self.flags[lay.S_EXTERNAL] = external
+
+    def set_end_values(self, t: float) -> None:
+        """Right-hand sides of the end conditions at time ``t`` [s] into ``bc_val``."""
+        for e, end in enumerate((self.scene.start, self.scene.end)):
+            if end.kind == "driven":
+                v, w = end.motion(t)
+                self.bc_val[e, :3] = v
+                self.bc_val[e, 3:] = w
+            elif end.kind in TIP_LOADED_ENDS and e == 1:
+                self.bc_val[e, 2] = -self.scene.loads.P_tip      # f3(L) = −P
+
+    def applied_force(self, t: float, out: np.ndarray) -> bool:
+        """The kick's force density [N/m] at time ``t`` [s] into ``out`` (N, 3), body frame;
+        False (and zeros) when it is not acting."""
+        p = self.scene.perturbation
+        out[:] = 0.0
+        if p.amplitude == 0.0:
+            return False
+        active = False
+        for k, (weight, start) in enumerate(zip(p.direction, (0.0, p.lag))):   # a1, a2
+            if weight != 0.0 and start <= t <= start + p.duration:
+                shape = p.amplitude * np.sin(np.pi * self.s_mid / self.scene.rod.L)
+                out[:, k] = weight * shape * np.sin(np.pi * (t - start) / p.duration) ** 2
+                active = True
+        return active
+
+    # --- state ---------------------------------------------------------------------------------
+    def state(self) -> dict:
+        """What evolves: the loads (F [N/m], P_tip [N]); ``par`` is the packed scene they run
+        with (a fingerprint: a snapshot fits only a model of the same rod, fluid and N)."""
+        return {"F": self.scene.loads.F, "P_tip": self.scene.loads.P_tip, "par": self.par.copy()}
+
+    def restore(self, st: dict) -> None:
+        self.set_loads(F=st["F"], P_tip=st["P_tip"])

@@ -1,0 +1,179 @@
+"""What a simulation observes of the rod, step by step: work, pose, recorded samples.
+
+Each observer reads the state the stepper produced and never changes it:
+
+* :class:`WorkIntegrals` — the work of the loads (W_follower, W_drag, W_applied,
+  W_ends) by the trapezoidal rule in time, W_supports booked from the projection,
+  and the initial energy E0 for E_balance.
+* :class:`Pose` — the pose (q0, r0) of the s = 0 section, advanced with its
+  velocities, the far support's pose, and the frames and centerline rebuilt from κ.
+* :class:`Recorder` — the recorded samples, within a byte budget.
+
+Each gives its state as a dict (``state()``) and takes it back (``restore``), for
+:class:`rodfmu.simulation.Snapshot`.
+"""
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+
+from . import budget
+from .budget import SAMPLE_OVERHEAD, BudgetError
+from .core import layout as lay
+from .core.diagnostics import end_power, energies, load_powers
+from .core.kinematics import advance_pose, reconstruct
+
+WORK_NAMES = ("W_follower", "W_drag", "W_applied", "W_ends", "W_supports")
+
+
+class WorkIntegrals:
+    """Work [J] done on the rod since the start, and its initial energy E0 [J].
+
+    ``work``: dict of :data:`WORK_NAMES`; ``E0``: E_strain + E_kin at the start (None when
+    the scene asks for no energies, and then no work is integrated either)."""
+
+    def __init__(self, model, y):
+        self.model = model
+        self.work = {name: 0.0 for name in WORK_NAMES}
+        self.E0 = self.energy(y) if model.scene.outputs.energies else None
+        self._pow_n = np.zeros(3)
+        self._pow_new = np.zeros(3)
+
+    @property
+    def active(self) -> bool:
+        return self.E0 is not None
+
+    def energy(self, y) -> float:
+        """E_strain + E_kin [J] of ``y``."""
+        e = np.empty(4)
+        energies(y, self.model.par, self.model.flags, e)
+        return float(e.sum())
+
+    def accumulate(self, y_n, result, fext_n, fext_new) -> None:
+        """Trapezoidal rule in time for the powers of the loads over an accepted step
+        (second order, like the stepper); ``result`` a :class:`~rodfmu.stepper.StepResult`."""
+        m = self.model
+        load_powers(y_n, m.par, m.flags, fext_n, self._pow_n)
+        load_powers(result.y, m.par, m.flags, fext_new, self._pow_new)
+        h = 0.5 * result.dt
+        self.work["W_follower"] += h * (self._pow_n[0] + self._pow_new[0])
+        self.work["W_drag"] += h * (self._pow_n[1] + self._pow_new[1])
+        if result.external:
+            self.work["W_applied"] += h * (self._pow_n[2] + self._pow_new[2])
+        if m.ends_do_work:
+            p = h * (end_power(y_n, m.par) + end_power(result.y, m.par))
+            key = "W_follower" if m.scene.loads.P_tip != 0.0 else "W_ends"
+            self.work[key] += p
+
+    def book_supports(self, delta: float) -> None:
+        """Strain energy [J] the support projection changed."""
+        self.work["W_supports"] += delta
+
+    def state(self) -> dict:
+        return {**self.work, "E0": self.E0}
+
+    def restore(self, st: dict) -> None:
+        self.work = {name: st[name] for name in WORK_NAMES}
+        self.E0 = st["E0"]
+
+
+class Pose:
+    """Pose of the s = 0 section (``q0`` quaternion body → global, ``r0`` [m]), the far
+    support's (``q_far``, ``r_far`` [m]), and the frames ``quats`` (N+1, 4) and
+    ``centerline`` (N+1, 3) [m] rebuilt from κ (``fresh``: they belong to the current y).
+
+    The origin is midway between the supports; ``far_support`` (position [m], quaternion)
+    relative to the s = 0 support, default: where ``y`` puts the far end."""
+
+    def __init__(self, model, y, far_support=None, checked=None):
+        n = model.scene.numerics.N
+        self.model = model
+        self.q0 = np.array([1.0, 0.0, 0.0, 0.0])
+        self.r0 = np.zeros(3)
+        self.quats = np.empty((n + 1, 4))
+        self.centerline = np.empty((n + 1, 3))
+        reconstruct(y, model.ds, self.q0, self.r0, self.quats, self.centerline)
+        r_far, q_far = self.centerline[-1].copy(), self.quats[-1].copy()
+        if far_support is not None:
+            r_far = checked("far_support position", far_support[0], (3,))
+            q_far = checked("far_support quaternion", far_support[1], (4,))
+            q_far /= np.linalg.norm(q_far)
+        self.r0[:] = -0.5 * r_far                 # origin midway between the supports
+        self.q_far = q_far
+        self.r_far = r_far + self.r0
+        self.tracks = model.scene.start.kind != "clamped"   # a clamp at s = 0 never moves
+        self.fresh = False
+
+    def advance(self, y_n, y_new, dt) -> None:
+        """Move (q0, r0) over a step of ``dt`` [s] with the s = 0 velocities of both levels."""
+        if self.tracks:
+            advance_pose(self.q0, self.r0, y_n[0, lay.VEL:lay.VEL + 3],
+                         y_n[0, lay.OMG:lay.OMG + 3], y_new[0, lay.VEL:lay.VEL + 3],
+                         y_new[0, lay.OMG:lay.OMG + 3], dt)
+        self.fresh = False
+
+    def update(self, y) -> None:
+        """Rebuild frames and centerline from ``y``'s κ unless they are current."""
+        if not self.fresh:
+            reconstruct(y, self.model.ds, self.q0, self.r0, self.quats, self.centerline)
+            self.fresh = True
+
+    def state(self) -> dict:
+        return {"q0": self.q0.copy(), "r0": self.r0.copy()}
+
+    def restore(self, st: dict) -> None:
+        self.q0[:] = st["q0"]
+        self.r0[:] = st["r0"]
+        self.fresh = False
+
+
+class Recorder:
+    """Recorded samples (one dict of outputs per sample), at most
+    :data:`rodfmu.budget.MAX_RECORD_BYTES`;
+    one sample per ``outputs.every`` steps (``steps_since_record`` counts toward it)."""
+
+    def __init__(self, every: int):
+        self.every = every
+        self.records: dict[str, list] = {}
+        self.steps_since_record = 0
+        self.bytes = 0
+
+    def append(self, row: dict, t: float) -> None:
+        """Record a copy of ``row`` (the outputs at time ``t`` [s]); BudgetError if over budget."""
+        row = {key: np.copy(value) for key, value in row.items()}
+        size = sum(v.nbytes + SAMPLE_OVERHEAD for v in row.values())
+        limit = budget.MAX_RECORD_BYTES
+        if self.bytes + size > limit:
+            raise BudgetError(f"recording stopped at t = {t:.9g} s: the samples would hold "
+                              f"more than {limit / 2 ** 20:.4g} MiB "
+                              "(rodfmu.simulation.MAX_RECORD_BYTES); raise outputs.every or "
+                              "turn outputs off", t=t)
+        for key, value in row.items():
+            self.records.setdefault(key, []).append(value)
+        self.bytes += size
+        self.steps_since_record = 0
+
+    def due(self) -> bool:
+        """Count a step; True when a sample is due."""
+        self.steps_since_record += 1
+        return self.steps_since_record >= self.every
+
+    def sample_bytes(self) -> int:
+        """Bytes one recorded sample holds (from the last sample)."""
+        return sum(np.asarray(v[-1]).nbytes + SAMPLE_OVERHEAD
+                   for v in self.records.values() if v)
+
+    @property
+    def results(self) -> dict:
+        return {k: np.array(v) for k, v in self.records.items()}
+
+    def state(self) -> dict:
+        return {"records": copy.deepcopy(self.records),
+                "steps_since_record": self.steps_since_record}
+
+    def restore(self, st: dict) -> None:
+        self.records = copy.deepcopy(st["records"])
+        self.steps_since_record = st["steps_since_record"]
+        self.bytes = sum(np.asarray(r).nbytes + SAMPLE_OVERHEAD
+                         for rows in self.records.values() for r in rows)

@@ -1,0 +1,223 @@
+"""One implicit step of the rod: generalized-α in time, the box scheme's Newton solve.
+
+Two layers, so that the time discretisation can be tested on its own:
+
+* :class:`TimeScheme` — the generalized-α member (α_m, α_f, γ for a ρ∞), the
+  backward-Euler start rule, the predictor and the rate update. Nothing in it
+  knows the rod: a test runs it on a scalar oscillator (``tests/test_stepper.py``).
+* :class:`Stepper` — :meth:`Stepper.attempt` tries one step of the rod: end values
+  and the kick at both ends of the step, the level-n history, the predictor, one
+  Newton solve (:meth:`Stepper.solve`, the one place that calls the core's Newton),
+  the new rates and the local error estimate with the controller's verdict. It owns
+  its work arrays. :meth:`Stepper.hold_supports` projects an accepted state onto the
+  far support (:mod:`rodfmu.core.supports`).
+
+A :class:`StepResult` says what happened; nothing is committed by :meth:`attempt`:
+the caller (``Simulation``) books work and pose, projects, and swaps the state in.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+
+from .core import layout as lay
+from .core.banded import band_width
+from .core.discretization import KL, KU, cell_history
+from .core.generalized_alpha import BACKWARD_EULER, generalized_alpha, new_rates, predict
+from .core.newton import CONVERGED, STATUS_TEXT, newton_solve
+from .core.supports import SUPPORT_NONE, project_onto_support, strain_energy
+from .ends import SUPPORT_CODES
+
+SUPPORT_TOL = 1e-13          # scaled pose error (position/L, angle) the projection leaves
+SUPPORT_MAX_ITER = 8         # Gauss–Newton iterations of one projection
+
+
+class TimeScheme:
+    """Generalized-α for ``M ẏ + Φ(y) = 0`` (Chung & Hulbert 1993; Jansen, Whiting &
+    Hulbert 2000): the residual of a step of ``dt`` is
+
+        M [α_m ẏ_{n+1} + (1 − α_m) ẏ_n] + α_f Φ(y_{n+1}) + (1 − α_f) Φ(y_n) = 0,
+        ẏ_{n+1} = c_rate (y_{n+1} − y_n) − c_hist ẏ_n,   c_rate = 1/(γ dt), c_hist = (1 − γ)/γ,
+
+    with (α_m, α_f, γ) of :func:`rodfmu.core.generalized_alpha.generalized_alpha` (ρ∞).
+    Start rule: when the initial rates are unknown (``start_with_euler``), the first step
+    is backward Euler (α_m = α_f = γ = 1: needs no ẏ_n; an O(dt²) error once, global
+    order 2 kept); every later step is the ρ∞ member.
+    """
+
+    def __init__(self, rho_inf: float, start_with_euler: bool = False):
+        self.rho_inf = float(rho_inf)
+        self.alpha = generalized_alpha(rho_inf)
+        self.start_with_euler = bool(start_with_euler)
+
+    def member(self):
+        """The :class:`~rodfmu.core.generalized_alpha.AlphaCoefficients` of the next step."""
+        return BACKWARD_EULER if self.start_with_euler else self.alpha
+
+    def coefficients(self, dt: float) -> np.ndarray:
+        """(c_rate [1/s], c_hist, a_m = 1 − α_m, a_k = 1 − α_f) of the next step of ``dt`` [s]."""
+        return self.member().newton_coefficients(dt)
+
+    @staticmethod
+    def predict(y_n, yd_n, dt, out) -> None:
+        """Newton's starting point ``y_n + dt ẏ_n`` into ``out``."""
+        predict(y_n, yd_n, dt, out)
+
+    @staticmethod
+    def rates(y_new, y_n, yd_n, coef, out) -> None:
+        """ẏ_{n+1} = c_rate (y_{n+1} − y_n) − c_hist ẏ_n into ``out`` (2-D arrays)."""
+        new_rates(y_new, y_n, yd_n, coef[0], coef[1], out)
+
+    def started(self) -> None:
+        """A step was accepted: from now on the ρ∞ member."""
+        self.start_with_euler = False
+
+
+@dataclass
+class StepResult:
+    """What :meth:`Stepper.attempt` did. ``y``, ``yd`` are the stepper's work arrays
+    (valid until its next attempt): the solution at ``t`` + ``dt`` when Newton converged.
+
+    status: 'converged' (and accepted), 'error' (Newton converged, the local error test
+    failed), or the Newton failure (:data:`rodfmu.core.newton.STATUS_TEXT`).
+    iterations, update, residual: of Newton (scaled, see :mod:`rodfmu.core.newton`);
+    error: the scaled local error norm (0 when not estimated; None when Newton failed);
+    dt_next [s]: the controller's next step; external: the kick acted in the step.
+    """
+    accepted: bool
+    status: str
+    t: float
+    dt: float
+    y: np.ndarray
+    yd: np.ndarray
+    iterations: int
+    update: float
+    residual: float
+    error: Optional[float]
+    dt_next: float
+    external: bool
+
+    @property
+    def newton_failed(self) -> bool:
+        return self.status not in ("converged", "error")
+
+
+class Stepper:
+    """Generalized-α steps of one :class:`~rodfmu.model.Model`, its step-size
+    controller (:class:`~rodfmu.controllers.StepController`) deciding acceptance.
+
+    Work arrays (allocated once): ``y_new``/``yd_new`` (N+1, 12), ``hist`` (N, 12) the
+    level-n part of the residual, ``fext_n``/``fext_new`` (N, 3) [N/m] the kick at both
+    ends of the step, ``ab`` the banded Jacobian, ``ipiv``, ``res``, ``newton_out`` (3,).
+    """
+
+    def __init__(self, model, controller, start_with_euler: bool = False):
+        self.model = model
+        self.controller = controller
+        num = model.scene.numerics
+        self.scheme = TimeScheme(num.rho_inf, start_with_euler)
+        self.newton_tol, self.max_newton = num.newton_tol, num.max_newton
+        n = num.N
+        shape = (n + 1, lay.NVAR)
+        self.y_new = np.empty(shape)
+        self.yd_new = np.empty(shape)
+        self.hist = np.empty((n, lay.NVAR))
+        self.fext_n = np.zeros((n, 3))
+        self.fext_new = np.zeros((n, 3))
+        self.ab = np.empty((lay.NVAR * (n + 1), band_width(KL, KU)))
+        self.ipiv = np.empty(lay.NVAR * (n + 1), dtype=np.int64)
+        self.res = np.empty(lay.NVAR * (n + 1))
+        self.newton_out = np.zeros(3)
+        self.support = SUPPORT_CODES.get(model.scene.end.kind, SUPPORT_NONE)
+        self.support_J = np.empty((6, 3 * (n + 1)) if self.support != SUPPORT_NONE else (0, 0))
+        self.support_info = np.zeros(2)
+        self.support_error = 0.0                 # scaled pose error left by the last projection
+        self.support_correction = 0.0            # ... and the one it removed
+
+    # --- one step ---------------------------------------------------------------------------
+    def prepare(self, y, yd, t, dt) -> tuple:
+        """Everything fixed during a step of ``dt`` [s] from (``y``, ``yd``) at ``t`` [s]: end
+        values at t + dt, the kick at t and t + dt, the history, the predictor into ``y_new``.
+        Returns (coefficients, external)."""
+        m = self.model
+        coef = self.scheme.coefficients(dt)
+        m.set_end_values(t + dt)
+        external = m.applied_force(t, self.fext_n) | m.applied_force(t + dt, self.fext_new)
+        m.flags[lay.S_EXTERNAL] = external
+        cell_history(y, yd, m.par, m.flags, self.fext_n, coef[2], coef[3], self.hist)
+        self.scheme.predict(y, yd, dt, self.y_new)
+        return coef, external
+
+    def solve(self, y, yd, coef) -> int:
+        """Newton on the step's residual for ``y_new`` (in place, from its content): the one
+        call of the core's Newton. Returns its status; ``newton_out`` holds (iterations,
+        scaled update, scaled residual)."""
+        m = self.model
+        return newton_solve(self.y_new, y, yd, self.hist, m.par, m.flags, self.fext_new, coef,
+                            m.bc_idx, m.bc_val, m.rowscale, m.varscale, self.newton_tol,
+                            self.max_newton, self.ab, self.ipiv, self.res, self.newton_out)
+
+    def attempt(self, y, yd, t, dt) -> StepResult:
+        """Try one step of ``dt`` [s] from (``y``, ``yd``) at ``t`` [s]; nothing is committed."""
+        coef, external = self.prepare(y, yd, t, dt)
+        status = self.solve(y, yd, coef)
+        its, upd, res = self.newton_out
+        if status != CONVERGED:
+            _, dt_next = self.controller.adapt_step_size(dt, None)
+            return StepResult(False, STATUS_TEXT[status], t, dt, self.y_new, self.yd_new,
+                              int(its), upd, res, None, dt_next, external)
+        self.scheme.rates(self.y_new, y, yd, coef, self.yd_new)
+        err = self.controller.error_norm(yd, self.yd_new, self.y_new, dt)
+        accepted, dt_next = self.controller.adapt_step_size(dt, err)
+        return StepResult(accepted, "converged" if accepted else "error", t, dt, self.y_new,
+                          self.yd_new, int(its), upd, res, err, dt_next, external)
+
+    def accepted(self, y_n, yd_n, dt) -> None:
+        """Book an accepted step (from ``y_n``, ``yd_n``) with the controller and the scheme."""
+        self.controller.accepted(yd_n, dt, self.scheme.start_with_euler)
+        self.scheme.started()
+
+    # --- supports -----------------------------------------------------------------------------
+    @property
+    def holds_support(self) -> bool:
+        return self.support != SUPPORT_NONE
+
+    def hold_supports(self, y, pose, energy: bool = False) -> float:
+        """Project ``y``'s κ (in place) onto the far support's pose constraints; rebuilds
+        ``pose``'s frames and centerline. Returns the strain energy [J] the projection
+        changed when ``energy`` (else 0): an O(ds²) discretization effect, booked as
+        W_supports so that E_balance stays a check of the time integration. The rates are
+        left alone: projecting them too (J κ̇ = 0), or recomputing them from the projected
+        state, was measured to spoil the energy balance's convergence in dt."""
+        m = self.model
+        before = strain_energy(y, m.ds, m.stiffness) if energy else 0.0
+        self.support_error = project_onto_support(
+            y, m.ds, m.stiffness, pose.q0, pose.r0, pose.q_far, pose.r_far, self.support,
+            SUPPORT_TOL, SUPPORT_MAX_ITER, pose.quats, pose.centerline, self.support_J,
+            self.support_info)
+        self.support_correction = float(self.support_info[0])
+        pose.fresh = True
+        return strain_energy(y, m.ds, m.stiffness) - before if energy else 0.0
+
+    # --- state ----------------------------------------------------------------------------------
+    def state(self) -> dict:
+        return {"start_with_euler": self.scheme.start_with_euler,
+                "support_error": self.support_error,
+                "support_correction": self.support_correction}
+
+    def restore(self, st: dict) -> None:
+        self.scheme.start_with_euler = st["start_with_euler"]
+        self.support_error = st["support_error"]
+        self.support_correction = st["support_correction"]
+
+
+def failure_text(result: StepResult) -> str:
+    """Which test failed in ``result``, with its numbers (for :class:`SolverError`)."""
+    if result.status == "error":
+        return (f"the local error test failed (scaled error {result.error:.3g} > 1): "
+                "numerics.rtol/atol cannot be met")
+    return (f"Newton failed: {result.status} (scaled residual {result.residual:.3g}, scaled "
+            f"update {result.update:.3g} after {result.iterations} iterations)")
+
