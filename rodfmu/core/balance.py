@@ -19,7 +19,8 @@ from numba import njit
 
 from .drag import drag_force, drag_jacobian
 from .layout import (DRAG_NONE, FRC, KAP, OMG, P_DRAG_N, P_DRAG_T, P_EI1, P_EI2, P_FOLLOW, P_GJ,
-                     P_J1, P_J2, P_J3, P_M, S_DRAG, S_EXTERNAL, S_FOLLOW, S_ROTARY, VEL)
+                     P_J1, P_J2, P_J3, P_M, ROW_AM, ROW_LM, ROW_OC, ROW_PC, S_DRAG, S_EXTERNAL,
+                     S_FOLLOW, S_ROTARY, VEL)
 
 
 @njit(cache=True)
@@ -47,24 +48,24 @@ def mass_times(z, par, flags, out):
     out[:] = 0.0
     m = par[P_M]
     for i in range(3):
-        out[i] = m * z[VEL + i]
-        out[9 + i] = z[KAP + i]
+        out[ROW_LM + i] = m * z[VEL + i]
+        out[ROW_OC + i] = z[KAP + i]
     if flags[S_ROTARY]:
-        out[3] = par[P_J1] * z[OMG]
-        out[4] = par[P_J2] * z[OMG + 1]
-        out[5] = par[P_J3] * z[OMG + 2]
+        out[ROW_AM] = par[P_J1] * z[OMG]
+        out[ROW_AM + 1] = par[P_J2] * z[OMG + 1]
+        out[ROW_AM + 2] = par[P_J3] * z[OMG + 2]
 
 
 @njit(cache=True)
 def stiffness_times(z, par, out):
     """out = K z (12,): −f' (LM), −Bκ' (AM), −v' (PC), −ω' (OC) for z = y'."""
-    out[3] = -par[P_EI1] * z[KAP]
-    out[4] = -par[P_EI2] * z[KAP + 1]
-    out[5] = -par[P_GJ] * z[KAP + 2]
+    out[ROW_AM] = -par[P_EI1] * z[KAP]
+    out[ROW_AM + 1] = -par[P_EI2] * z[KAP + 1]
+    out[ROW_AM + 2] = -par[P_GJ] * z[KAP + 2]
     for i in range(3):
-        out[i] = -z[FRC + i]
-        out[6 + i] = -z[VEL + i]
-        out[9 + i] = -z[OMG + i]
+        out[ROW_LM + i] = -z[FRC + i]
+        out[ROW_PC + i] = -z[VEL + i]
+        out[ROW_OC + i] = -z[OMG + i]
 
 
 @njit(cache=True)
@@ -75,10 +76,10 @@ def balance(y, par, flags, fext, out):
     w = y[OMG:OMG + 3]
     f = y[FRC:FRC + 3]
     out[:] = 0.0
-    lm = out[0:3]
-    am = out[3:6]
-    pc = out[6:9]
-    oc = out[9:12]
+    lm = out[ROW_LM:ROW_LM + 3]
+    am = out[ROW_AM:ROW_AM + 3]
+    pc = out[ROW_PC:ROW_PC + 3]
+    oc = out[ROW_OC:ROW_OC + 3]
     # eq. (1): m ω×v − κ×f − f_e
     m = par[P_M]
     _cross_into(w, v, lm, m)
@@ -125,45 +126,45 @@ def balance_jacobian(y, par, flags, out):
     out[:, :] = 0.0
     m = par[P_M]
     # LM: m ω×v − κ×f − f_drag(v)
-    _skew_into(v, out, 0, OMG, -m)        # ∂(ω×v)/∂ω = −[v]×
-    _skew_into(w, out, 0, VEL, m)         # ∂(ω×v)/∂v = [ω]×
-    _skew_into(f, out, 0, KAP, 1.0)       # ∂(−κ×f)/∂κ = [f]×
-    _skew_into(kap, out, 0, FRC, -1.0)    # ∂(−κ×f)/∂f = −[κ]×
+    _skew_into(v, out, ROW_LM, OMG, -m)        # ∂(ω×v)/∂ω = −[v]×
+    _skew_into(w, out, ROW_LM, VEL, m)         # ∂(ω×v)/∂v = [ω]×
+    _skew_into(f, out, ROW_LM, KAP, 1.0)       # ∂(−κ×f)/∂κ = [f]×
+    _skew_into(kap, out, ROW_LM, FRC, -1.0)    # ∂(−κ×f)/∂f = −[κ]×
     if flags[S_DRAG] != DRAG_NONE:
         jd = np.empty((3, 3))
         drag_jacobian(v, flags[S_DRAG], par[P_DRAG_N], par[P_DRAG_T], jd)
         for i in range(3):
             for j in range(3):
-                out[i, VEL + j] -= jd[i, j]
+                out[ROW_LM + i, VEL + j] -= jd[i, j]
     # AM: −κ×(Bκ) + f×r (+ ω×(I_m ω))
     b = np.empty(3)
     b[0] = par[P_EI1]
     b[1] = par[P_EI2]
     b[2] = par[P_GJ]
     bk = b * kap
-    _skew_into(bk, out, 3, KAP, 1.0)      # ∂(−κ×Bκ)/∂κ = [Bκ]× − [κ]× B
+    _skew_into(bk, out, ROW_AM, KAP, 1.0)      # ∂(−κ×Bκ)/∂κ = [Bκ]× − [κ]× B
     for j in range(3):
-        out[3 + 0, KAP + j] -= (-kap[2] * (j == 1) + kap[1] * (j == 2)) * b[j]
-        out[3 + 1, KAP + j] -= (kap[2] * (j == 0) - kap[0] * (j == 2)) * b[j]
-        out[3 + 2, KAP + j] -= (-kap[1] * (j == 0) + kap[0] * (j == 1)) * b[j]
-    out[3, FRC + 1] += 1.0
-    out[4, FRC + 0] -= 1.0
+        out[ROW_AM + 0, KAP + j] -= (-kap[2] * (j == 1) + kap[1] * (j == 2)) * b[j]
+        out[ROW_AM + 1, KAP + j] -= (kap[2] * (j == 0) - kap[0] * (j == 2)) * b[j]
+        out[ROW_AM + 2, KAP + j] -= (-kap[1] * (j == 0) + kap[0] * (j == 1)) * b[j]
+    out[ROW_AM, FRC + 1] += 1.0
+    out[ROW_AM + 1, FRC + 0] -= 1.0
     if flags[S_ROTARY]:
         jm = np.empty(3)
         jm[0] = par[P_J1]
         jm[1] = par[P_J2]
         jm[2] = par[P_J3]
         jw = jm * w
-        _skew_into(jw, out, 3, OMG, -1.0)  # ∂(ω×Jω)/∂ω = [ω]× J − [Jω]×
+        _skew_into(jw, out, ROW_AM, OMG, -1.0)  # ∂(ω×Jω)/∂ω = [ω]× J − [Jω]×
         for j in range(3):
-            out[3 + 0, OMG + j] += (-w[2] * (j == 1) + w[1] * (j == 2)) * jm[j]
-            out[3 + 1, OMG + j] += (w[2] * (j == 0) - w[0] * (j == 2)) * jm[j]
-            out[3 + 2, OMG + j] += (-w[1] * (j == 0) + w[0] * (j == 1)) * jm[j]
+            out[ROW_AM + 0, OMG + j] += (-w[2] * (j == 1) + w[1] * (j == 2)) * jm[j]
+            out[ROW_AM + 1, OMG + j] += (w[2] * (j == 0) - w[0] * (j == 2)) * jm[j]
+            out[ROW_AM + 2, OMG + j] += (-w[1] * (j == 0) + w[0] * (j == 1)) * jm[j]
     # PC: ω×r − κ×v
-    out[6, OMG + 1] += 1.0
-    out[7, OMG + 0] -= 1.0
-    _skew_into(v, out, 6, KAP, 1.0)       # ∂(−κ×v)/∂κ = [v]×
-    _skew_into(kap, out, 6, VEL, -1.0)
+    out[ROW_PC, OMG + 1] += 1.0
+    out[ROW_PC + 1, OMG + 0] -= 1.0
+    _skew_into(v, out, ROW_PC, KAP, 1.0)       # ∂(−κ×v)/∂κ = [v]×
+    _skew_into(kap, out, ROW_PC, VEL, -1.0)
     # OC: −κ×ω
-    _skew_into(w, out, 9, KAP, 1.0)
-    _skew_into(kap, out, 9, OMG, -1.0)
+    _skew_into(w, out, ROW_OC, KAP, 1.0)
+    _skew_into(kap, out, ROW_OC, OMG, -1.0)

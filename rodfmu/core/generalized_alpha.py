@@ -26,7 +26,9 @@ class AlphaCoefficients:
     gamma: float
 
     def newton_coefficients(self, dt):
-        """(c_rate, c_hist, a_m, a_k) as used by discretization.assemble, for step ``dt`` [s]."""
+        """(c_rate [1/s], c_hist [1], 1 − α_m, 1 − α_f) as used by discretization.assemble and
+        cell_history, for a step ``dt`` [s]: ẏ_{n+1} = c_rate (y_{n+1} − y_n) − c_hist ẏ_n,
+        and the level-n weights of the rates and of the rest."""
         return np.array([1.0 / (self.gamma * dt), (1.0 - self.gamma) / self.gamma,
                          1.0 - self.alpha_m, 1.0 - self.alpha_f])
 
@@ -41,6 +43,15 @@ def generalized_alpha(rho_inf):
 # First step when the initial rates are unknown: one backward-Euler step is a
 # member of the family, needs no ẏ_n, and costs O(dt²) once (global order 2 kept).
 BACKWARD_EULER = AlphaCoefficients(1.0, 1.0, 1.0)
+
+# Two degenerate members for the linearised statics and dynamics (rodfmu.base_state). With
+# γ = 1 and dt = 1 s the rate is ẏ = y − y_n, so ∂ẏ/∂y = 1; then
+#   STATIC    weighs the rates by α_m = 0 and K y' + G(y) by α_f = 1: with y_n = y and no
+#             history the residual is the static one and its Jacobian the static A;
+#   MASS_ONLY weighs the rates by 1 and the rest by 0: the Jacobian is the mass part B = M
+#             (cell-averaged), so that (A + λ B) x = 0 is the linearised dynamics.
+STATIC = AlphaCoefficients(alpha_m=0.0, alpha_f=1.0, gamma=1.0)
+MASS_ONLY = AlphaCoefficients(alpha_m=1.0, alpha_f=0.0, gamma=1.0)
 
 
 @njit(cache=True)
