@@ -51,9 +51,13 @@ from .core.kinematics import reconstruct
 from .core.supports import (SUPPORT_CLAMP, SUPPORT_NONE, SUPPORT_PIN, SUPPORT_SLIDE,
                             position_rows, support_error, support_jacobian, support_rows)
 from .io import atomic_h5
-from .scene import End, Fluid, Loads, Numerics, Outputs, Rod, Scene, _choice, _in_range
-from .simulation import (_END_COMPONENTS, _SUPPORT_CODES, Simulation, characteristic_scales,
-                         pack_parameters)
+from .core.generalized_alpha import MASS_ONLY, STATIC
+from .ends import END_COMPONENTS, SUPPORT_CODES
+from .errors import ParameterError
+from .model import characteristic_scales, pack_parameters
+from .scene import (END_CODES, End, Fluid, Loads, Numerics, Outputs, Rod, Scene,
+                    check_base_state_code, check_slack)
+from .simulation import Simulation
 
 METHOD_VERSION = "3"          # bump when the construction changes: old cache entries are ignored
 SEED_AMPLITUDE = 1e-3         # initial Euler-mode rotation amplitude [rad]
@@ -66,7 +70,7 @@ RELAX_MAX_PERIODS = 3000.0    # ... or after this many bending time scales
 POLISH_TOL = 1e-12           # scaled static residual a polished equilibrium must reach
 POLISH_MAX_STEPS = 200       # ... within this many long implicit steps
 POLISH_STALL = 4             # stop when the residual has not halved over this many steps
-BASE_ENDS = {"FF": "clamped", "PF": "pinned", "CF": "free"}   # CF: continuation only
+FAMILIES = ("all", "planar", "out_of_plane")   # of linearized_eigenvalues
 PLANAR = np.array([lay.KAP + 1, lay.VEL, lay.VEL + 2, lay.OMG + 1, lay.FRC, lay.FRC + 2])
 OUT_OF_PLANE = np.array([lay.KAP, lay.KAP + 2, lay.VEL + 1, lay.OMG, lay.OMG + 2, lay.FRC + 1])
 PLANAR_ROWS = np.array([lay.ROW_LM, lay.ROW_LM + 2, lay.ROW_AM + 1, lay.ROW_PC, lay.ROW_PC + 2,
@@ -82,7 +86,8 @@ class BaseState:
     state: (N+1, 12) nodal (κ, v = 0, ω = 0, f), body frame; centerline (N+1, 3) [m];
     end_loads: F0, M0, FL, ML [N, N m] exerted by the rod on its supports (global);
     branch: 'planar' or 'twisted'; stability: the slowest squared frequencies
-    [rad²/s²] (planar, out_of_plane, neutral) and whether all are ≥ 0;
+    [rad²/s²] (planar, out_of_plane), the count of neutral modes set aside (neutral) and
+    whether all others are ≥ 0 (see :func:`stability`);
     residual: largest scaled static residual.
     """
     ends: str
@@ -113,14 +118,13 @@ def base_state(ends: str, slack: float, rod: Rod = Rod(), N: int = 64,
     Parameters
     ----------
     ends : 'FF' (clamped–clamped) or 'PF' (clamped at s = 0, pinned at s = L)
-    slack : float in (0, 0.7]
+    slack : float, 1 − L_ee/L [1], in ``rodfmu.scene.SLACK_RANGE`` (inclusive)
     rod : Rod
     N : cells
     cache : folder for the HDF5 cache, 'default' (``rodfmu.io.cache_root()/base_states``:
         ``$RODFMU_CACHE_DIR``, else XDG or ``~/.cache/rodfmu``), or None for no cache.
     """
-    _choice("ends", ends, ("FF", "PF"))
-    from .scene import check_slack
+    check_base_state_code(ends)
     slack = check_slack(slack)                      # the one rule (CLI, sweeps, FMU)
     Numerics(N=N)                                   # validates N
     _check_dense_budget(N)
@@ -156,7 +160,7 @@ def _check_dense_budget(N: int) -> None:
 
 def planar_equilibrium(ends: str, slack: float, rod: Rod = Rod(), N: int = 64):
     """The planar buckled equilibrium (stable or not) and its static residual: stages 1–2."""
-    return _polish(ends, rod, N, _compress(ends, slack, rod, N), slack=slack)
+    return polish(ends, rod, N, _compress(ends, slack, rod, N), slack=slack)
 
 
 def secondary_bifurcation_slack(rod: Rod = Rod(), N: int = 32, bracket=(0.3, 0.7),
@@ -187,7 +191,7 @@ def _construct(ends, slack, rod, N):
         if stab["stable"]:
             break
         state = _relax(ends, rod, N, state, stab["unstable_mode"])
-        state, residual = _polish(ends, rod, N, state, slack=slack)
+        state, residual = polish(ends, rod, N, state, slack=slack)
     else:
         raise RuntimeError(f"no stable {ends} base state found at slack {slack} after "
                            f"{MAX_BRANCH_SWITCHES} branch switches; try a larger N")
@@ -211,7 +215,7 @@ def _seed_state(ends, rod, N):
 
 def _construction_scene(ends, rod, N, start, dt, rho_inf=0.0, t_end=0.0, F=0.0):
     T = rod.time_scale
-    return Scene(rod=rod, start=start, end=End(BASE_ENDS[ends]), loads=Loads(F=F),
+    return Scene(rod=rod, start=start, end=End(END_CODES[ends][1]), loads=Loads(F=F),
                  fluid=Fluid(drag="linear", c_n=RELAX_DRAG * rod.m / T, c_t=RELAX_DRAG * rod.m / T),
                  numerics=Numerics(N=N, dt=dt, rho_inf=rho_inf, newton_tol=1e-11),
                  outputs=Outputs(energies=False, end_loads=False, omega3_mid=False),
@@ -247,11 +251,25 @@ def far_support(rod: Rod, slack: float):
     return np.array([0.0, 0.0, rod.L * (1.0 - slack)]), np.array([1.0, 0.0, 0.0, 0.0])
 
 
-def _polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None, tol=POLISH_TOL):
-    """Long ρ∞ = 0 steps to the static equilibrium (under follower force F [N/m]) with the
-    far support at its nominal pose for ``slack`` (None: where ``state`` puts it), at least
-    ``steps`` of them (``support``: an explicit far pose instead) and until the static residual is below ``tol`` (at most
-    POLISH_MAX_STEPS); then v = ω = 0. Returns (state, residual)."""
+def polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None, tol=POLISH_TOL):
+    """The static equilibrium near ``state`` by long implicit ρ∞ = 0 steps (20 bending time
+    scales each), then v = ω = 0.
+
+    Parameters
+    ----------
+    ends : an end code of ``rodfmu.scene.END_CODES`` ('FF', 'PF'; 'CF' for continuation)
+    rod : Rod;  N : cells;  state : (N+1, 12) nodal (κ, v, ω, f), body frame, SI units
+    steps : at least this many steps
+    F : follower force density [N/m] of the equilibrium
+    slack : 1 − L_ee/L [1]: hold the far support at its nominal pose for it (:func:`far_support`);
+        None with ``support`` None: where ``state`` puts it
+    support : (position [m] (3,), unit quaternion (4,)) of the far support relative to the
+        s = 0 clamp, instead of ``slack``
+    tol : stop once the scaled static residual [1] is below it (at most POLISH_MAX_STEPS
+        steps, fewer if it stalls: no equilibrium nearby, e.g. past a fold)
+
+    Returns (state (N+1, 12), scaled static residual [1]).
+    """
     T = rod.time_scale
     if support is None and slack is not None:
         support = far_support(rod, slack)
@@ -290,7 +308,7 @@ def _support_rows(ends, rod, y, support, want_jacobian):
     None (then g = 0: only the Jacobian is wanted)."""
     N = y.shape[0] - 1
     scene = Scene.with_ends(ends, rod=rod, numerics=Numerics(N=N))
-    kind = _SUPPORT_CODES.get(scene.end.kind, SUPPORT_NONE)
+    kind = SUPPORT_CODES.get(scene.end.kind, SUPPORT_NONE)
     m = support_rows(kind)
     if m == 0:
         return kind, (), np.zeros(0), None
@@ -335,7 +353,7 @@ def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none"), su
                             numerics=Numerics(N=N, compatibility=rows))
     par, flags = pack_parameters(scene)
     var, row = characteristic_scales(scene)
-    bc_idx = np.array([_END_COMPONENTS[scene.start.kind], _END_COMPONENTS[scene.end.kind]])
+    bc_idx = np.array([END_COMPONENTS[scene.start.kind], END_COMPONENTS[scene.end.kind]])
     n = lay.NVAR * (N + 1)
     res = np.empty(n)
     ab = np.empty((n, band_width(KL, KU)))
@@ -358,13 +376,14 @@ def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none"), su
             J[lo:hi, j] = ab[j, KL + KU + np.arange(lo, hi) - j]
         return J, r
 
-    A, r = system(np.array([1.0, 0.0, 1.0, 0.0]), want_jacobian)   # wm = 0, wk = 1: K Δy + G(ȳ)
+    # y_n = y and zero history: the residual is the static one and A its Jacobian
+    A, r = system(STATIC.newton_coefficients(1.0), want_jacobian)
     rmax = float(np.abs(r).max())
     if A is not None and far_rows:
         A[far_rows] = G
     if not want_mass:
         return A, rmax, None
-    B, _ = system(np.array([1.0, 0.0, 0.0, 1.0]), True)           # wm = 1, wk = 0: M ẏ̄
+    B, _ = system(MASS_ONLY.newton_coefficients(1.0), True)      # ∂(M ẏ̄)/∂y, ∂ẏ/∂y = 1
     B[:6] = 0.0
     B[-6:] = 0.0
     return A, rmax, B
@@ -402,11 +421,13 @@ def linearized_eigenvalues(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0,
     A, _, B = _jacobian_parts(ends, rod, y, want_mass=True, F=F, fluid=fluid)
     N = y.shape[0] - 1
     if family != "all":
-        _choice("family", family, ("all", "planar", "out_of_plane"))
+        if family not in FAMILIES:
+            raise ParameterError("family", family, "one of " + ", ".join(map(repr, FAMILIES)),
+                                 choices=FAMILIES)
         cols_c = PLANAR if family == "planar" else OUT_OF_PLANE
         rows_c = PLANAR_ROWS if family == "planar" else OUT_OF_PLANE_ROWS
         scene = Scene.with_ends(ends, rod=rod, numerics=Numerics(N=N))
-        bc = [_END_COMPONENTS[scene.start.kind], _END_COMPONENTS[scene.end.kind]]
+        bc = [END_COMPONENTS[scene.start.kind], END_COMPONENTS[scene.end.kind]]
         rows = [k for k in range(6) if bc[0][k] in cols_c]
         rows += [6 + lay.NVAR * j + r for j in range(N) for r in rows_c]
         rows += [6 + lay.NVAR * N + k for k in range(6) if bc[1][k] in cols_c]
@@ -428,7 +449,8 @@ def stability(ends: str, rod: Rod, y: np.ndarray, count: int = 6) -> dict:
 
     Returns a dict: ``planar`` and ``out_of_plane`` (sorted lists of ω², each
     mode assigned to the family holding most of its eigenvector), ``neutral``
-    (ω² of the FF rotation mode, or None), ``stable`` (all non-neutral ω² ≥ −tol)
+    (how many computed eigenvalues were set aside as the neutral rotation: a count, 0 when
+    there is none), ``stable`` (all non-neutral ω² ≥ −tol)
     and ``unstable_mode`` (the eigenvector (N+1, 12) of the most unstable mode, or None).
     The neutral rotation about e3 (FF; also PF, whose pin is a ball joint) is a
     defective double λ = 0, which eig resolves only to |ω²| T² ~ 0.1 (measured up

@@ -20,10 +20,8 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import importlib
 import json
 import math
-import re
 import signal
 import sys
 import threading
@@ -35,12 +33,13 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from . import Rod, Scene, Simulation, SolverError, __version__
+from .errors import ParameterError
 from .simulation import Interrupted
-from .scene import END_CODES, SLACK_RANGE, check_slack, taut_without_state
+from .scene import (BASE_STATE_ENDS, SECTIONS, SLACK_RANGE, check_base_state_ends, check_slack,
+                    load_toml, taut_without_state)
 
 # Fields of the dataclasses that TOML cannot express (callables).
 PYTHON_ONLY = ("start.motion", "end.motion")
-BASE_STATE_ENDS = ("FF", "PF")
 
 FIELD_HELP = {
     "ends": "shortcut for [start]/[end]: FF clamped–clamped, PF clamped–pinned, CF clamped–free",
@@ -112,28 +111,17 @@ class CliError(Exception):
 
 # --- scene files -------------------------------------------------------------------------------
 def read_toml(path) -> dict:
-    """Parse a TOML file; unreadable or malformed files become a :class:`CliError`."""
+    """Parse a scene file (:func:`rodfmu.scene.load_toml`); an unreadable, malformed or
+    empty file becomes a :class:`CliError`."""
     try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10
-        import tomli as tomllib
-    try:
-        with open(path, "rb") as fh:
-            raw = fh.read()
+        data = load_toml(path)
     except OSError as exc:
         raise CliError(f"cannot read {path}: {exc.strerror or exc}") from None
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise CliError(f"{path}: not a text file in UTF-8 (byte {exc.start}: "
-                       f"{raw[exc.start:exc.start + 1]!r}); TOML files are UTF-8") from None
-    if not text.strip() or all(not line.strip() or line.lstrip().startswith("#")
-                               for line in text.splitlines()):
+    except ValueError as exc:        # not UTF-8, not TOML: the message names the file
+        raise CliError(str(exc)) from None
+    if not data:                     # nothing but blanks and comments
         raise CliError(f"{path}: the file is empty (no keys); see `rodfmu schema` for the keys")
-    try:
-        return tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise CliError(f"{path}: invalid TOML: {exc}") from None
+    return data
 
 
 def load_scene_file(path) -> tuple[Scene, Optional[float]]:
@@ -163,45 +151,30 @@ def _base_state_slack(table: Any, path) -> float:
     if "slack" not in table:
         raise CliError(f"{path}: base_state.slack is missing (a number in "
                        f"[{SLACK_RANGE[0]}, {SLACK_RANGE[1]}], 1 - L_ee/L)")
-    return _checked_slack(table["slack"], f"{path}: base_state.slack")
+    return _checked_slack(table["slack"], "base_state.slack", f"{path}: ")
 
 
-def _checked_slack(value: Any, name: str) -> float:
+def _checked_slack(value: Any, name: str, where: str = "") -> float:
     # the one rule of rodfmu.scene.check_slack (base_state() applies the same)
     try:
         return check_slack(value, name)
-    except ValueError as exc:
-        raise CliError(f"{exc} (slack = 1 - L_ee/L)") from None
+    except ParameterError as exc:
+        raise CliError(f"{where}{exc} (slack = 1 - L_ee/L)") from None
 
 
 def _base_state_ends(scene: Scene, path) -> str:
-    kinds = (scene.start.kind, scene.end.kind)
-    for code in BASE_STATE_ENDS:
-        if END_CODES[code] == kinds:
-            return code
-    raise CliError(f"{path}: [base_state] needs ends = 'FF' (clamped-clamped) or 'PF' "
-                   f"(clamped-pinned), got start.kind = {kinds[0]!r}, end.kind = {kinds[1]!r}")
-
-
-def _lazy_module(name: str, what: str, hint: str = ""):
-    """Import ``name`` when a command needs it; a missing module is a clear error."""
     try:
-        return importlib.import_module(name)
-    except ModuleNotFoundError as exc:
-        if exc.name != name:
-            raise  # a dependency of the module is missing: show the real cause
-        raise CliError(f"{what} needs {name}, which this installation of rodfmu does not "
-                       f"have yet{hint}") from None
+        return check_base_state_ends(scene.start.kind, scene.end.kind)
+    except ParameterError as exc:
+        raise CliError(f"{path}: [base_state]: {exc}") from None
 
 
-def compute_base_state(ends: str, slack: float, rod, N: int, where: str = "", hint: str = ""):
-    """The one place the CLI calls :func:`rodfmu.base_state.base_state`.
-
-    ``where`` prefixes its errors (e.g. the scene file); ``hint`` follows a missing module.
-    """
-    module = _lazy_module("rodfmu.base_state", "a base state", hint)
+def compute_base_state(ends: str, slack: float, rod, N: int, where: str = ""):
+    """The one place the CLI calls :func:`rodfmu.base_state.base_state` (imported here, when
+    a command needs it: it brings scipy). ``where`` prefixes its errors (e.g. the file)."""
+    from .base_state import base_state
     try:
-        return module.base_state(ends, slack, rod=rod, N=N)
+        return base_state(ends, slack, rod=rod, N=N)
     except ValueError as exc:
         raise CliError(f"{where}{exc}") from None
 
@@ -218,42 +191,18 @@ class SchemaRow:
 
 
 def _sections() -> list[tuple[str, type]]:
-    """(name, class) of every table of Scene, in field order."""
-    return [(f.name, type(f.default_factory())) for f in fields(Scene)
-            if f.default_factory is not MISSING]
-
-
-def _rejection(build: Callable[[Any], Any], value: Any) -> Optional[str]:
-    try:
-        build(value)
-    except ValueError as exc:
-        return str(exc)
-    return None
+    """(name, class) of every table of Scene, in field order (rodfmu.scene.SECTIONS)."""
+    return list(SECTIONS.items())
 
 
 def _probe(key: str, build: Callable[[Any], Any]) -> tuple[str, str]:
-    """(unit, allowed range) of a field, read from the messages its validator gives."""
-    msg = _rejection(build, math.nan) or ""
-    if "must be true or false" in msg:
-        return "–", "true or false"
-    if m := re.search(r"must be one of (.+), got", msg):
-        return "–", f"one of {m[1]}"
-    if m := re.search(r"must be an integer in \[([^,]+), ([^\]]+)\]", msg):
-        return "1", f"integer in [{m[1]}, {m[2]}]"
-    if m := re.search(r"must be finite \[([^\]]*)\]", msg):
-        return m[1], _numeric_range(build)
-    raise RuntimeError(f"schema: cannot read the validator of {key} from {msg!r}")
-
-
-def _numeric_range(build) -> str:
-    msg = _rejection(build, -1e300)
-    if msg is None:
-        return "any finite number"
-    if m := re.search(r"must be (>=? 0) ", msg):
-        return m[1]
-    if m := re.search(r"must be in (\[[^\]]+\])", msg):
-        return m[1]
-    raise RuntimeError(f"schema: cannot read a range from {msg!r}")
+    """(unit, allowed) of a field: the rule its validator states in the ParameterError it
+    raises for a value no field accepts (NaN)."""
+    try:
+        build(math.nan)
+    except ParameterError as err:
+        return err.unit or "–", err.allowed
+    raise RuntimeError(f"schema: the validator of {key} accepts NaN")
 
 
 def _toml_value(value: Any) -> str:
@@ -267,8 +216,8 @@ def _toml_value(value: Any) -> str:
 def scene_schema() -> list[SchemaRow]:
     """Every key of a scene file with its default, unit, allowed range and meaning."""
     default = Scene()
-    rows = [SchemaRow("ends", "(none: [start]/[end])", "–",
-                      "one of " + ", ".join(map(repr, END_CODES)), FIELD_HELP["ends"])]
+    rows = [SchemaRow("ends", "(none: [start]/[end])", *_probe("ends", Scene.with_ends),
+                      FIELD_HELP["ends"])]
     for f in fields(Scene):
         if f.default_factory is MISSING:
             unit, allowed = _probe(f.name, lambda v, n=f.name: Scene(**{n: v}))
@@ -282,8 +231,9 @@ def scene_schema() -> list[SchemaRow]:
             unit, allowed = _probe(key, lambda v, c=cls, n=g.name: c(**{n: v}))
             value = _toml_value(getattr(getattr(default, section), g.name))
             rows.append(SchemaRow(key, value, unit, allowed, FIELD_HELP[key]))
-    rows.append(SchemaRow("base_state.slack", "(none: straight rod)", "1",
-                          f"[{SLACK_RANGE[0]}, {SLACK_RANGE[1]}]", FIELD_HELP["base_state.slack"]))
+    unit, allowed = _probe("base_state.slack", check_slack)
+    rows.append(SchemaRow("base_state.slack", "(none: straight rod)", unit, allowed,
+                          FIELD_HELP["base_state.slack"]))
     return rows
 
 
@@ -333,9 +283,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     state = rates = None
     if slack is not None:
         base = compute_base_state(_base_state_ends(scene, args.scene), slack, scene.rod,
-                                  scene.numerics.N, where=f"{args.scene}: [base_state]: ",
-                                  hint=f" (remove [base_state] from {args.scene} to start "
-                                  f"from the straight rod)")
+                                  scene.numerics.N, where=f"{args.scene}: [base_state]: ")
         state, rates = base.state, np.zeros_like(base.state)   # the base state is at rest
     sim = Simulation(scene, state=state, rates=rates)
     start = time.perf_counter()
@@ -481,20 +429,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Hand a sweep file to rodfmu.sweep.run_sweep_file (local or on a dask scheduler)."""
     if not Path(args.sweep).is_file():
         raise CliError(f"cannot read {args.sweep}: no such file")
-    module = _lazy_module("rodfmu.sweep", "a sweep")
-    options = {"out": args.out, "n_workers": args.workers, "retry_failed": args.retry_failed,
-               "timeout": args.timeout, "progress": not args.no_progress}
-    defaults = {"out": None, "n_workers": None, "retry_failed": False, "timeout": None,
-                "progress": True}
+    from .sweep import run_sweep_file     # imported here: it brings dask and h5py
     try:
-        result = module.run_sweep_file(args.sweep, scheduler=args.scheduler,
-                                       **{k: v for k, v in options.items() if v != defaults[k]})
+        result = run_sweep_file(args.sweep, scheduler=args.scheduler, out=args.out,
+                                n_workers=args.workers, retry_failed=args.retry_failed,
+                                timeout=args.timeout, progress=not args.no_progress)
     except ValueError as exc:
         raise CliError(f"{args.sweep}: {exc}") from None
     # the counts of the file, not of this run: a resumed sweep that computed nothing still
     # reports the points that failed before, or are missing
-    failed_in_file = getattr(result, "failed_in_file", result.failed)
-    missing = getattr(result, "missing", [])
+    failed_in_file, missing = result.failed_in_file, result.missing
     print(f"sweep results: {result.path} ({result.n_points} points: {len(result.computed)} "
           f"computed now, {result.skipped} already done; in the file: "
           f"{result.n_points - len(failed_in_file) - len(missing)} ok, "
@@ -552,7 +496,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "  rodfmu base-state --ends PF --slack 0.5\n")
     p.add_argument("--ends", choices=BASE_STATE_ENDS, required=True,
                    help="FF clamped-clamped, PF clamped-pinned")
-    p.add_argument("--slack", type=float, required=True, help="1 - L_ee/L, in (0, 1)")
+    p.add_argument("--slack", type=float, required=True,
+                   help=f"1 - L_ee/L, in [{SLACK_RANGE[0]:g}, {SLACK_RANGE[1]:g}]")
     p.add_argument("--A", type=float, default=0.8, help="GJ/EI (default 0.8); other rod "
                    "parameters are the paper's Table 1")
     p.add_argument("--N", type=int, default=64, help="number of cells (default 64)")

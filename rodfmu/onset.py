@@ -29,7 +29,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .base_state import _polish, far_support, linearized_eigenvalues, planar_equilibrium
+from .base_state import far_support, linearized_eigenvalues, planar_equilibrium, polish as _polish
 from .scene import Rod
 from .simulation import SolverError
 

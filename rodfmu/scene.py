@@ -14,71 +14,141 @@ import math
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Callable, Mapping, Optional, Sequence
 
+from .errors import ParameterError
+
 END_KINDS = ("clamped", "pinned", "free", "sliding", "driven")
 DRAG_LAWS = ("none", "morison", "linear")
 PLANES = ("in", "out")
 END_CODES = {"FF": ("clamped", "clamped"), "PF": ("clamped", "pinned"), "CF": ("clamped", "free")}
+# The end codes a base state (rodfmu.base_state) exists for: a buckled rod between two held
+# ends. The one list of the API, the CLI, sweeps and the FMU.
+BASE_STATE_ENDS = ("FF", "PF")
+# Scene's keys that are not tables (``ends`` is the shortcut for [start]/[end]).
+TOP_LEVEL_KEYS = ("ends", "rotary_inertia", "t_end")
 
 
 # --- small validators, one message format -----------------------------------------------------
-def _number(name: str, value: Any, unit: str) -> float:
+# Each raises a ParameterError whose attributes are the field's whole rule (allowed, unit,
+# low/high or choices), whatever the value broke; the message says what was wrong with it.
+# `rodfmu schema` reads the rules from these attributes.
+def _number(name: str, value: Any, unit: str, allowed: str = "any finite number",
+            low: Optional[float] = None, high: Optional[float] = None) -> float:
+    """``value`` as a float; ``allowed``, ``low``, ``high``: the caller's whole rule."""
+    rule = dict(allowed=allowed, unit=unit, low=low, high=high)
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"{name} must be a number [{unit}], got {value!r}")
+        raise ParameterError(name, value, message=f"{name} must be a number [{unit}], got "
+                             f"{value!r}", **rule)
     value = float(value)
     if not math.isfinite(value):
-        raise ValueError(f"{name} must be finite [{unit}], got {value!r}")
+        raise ParameterError(name, value, message=f"{name} must be finite [{unit}], got "
+                             f"{value!r}", **rule)
     return value
 
 
 def _positive(name: str, value: Any, unit: str) -> float:
-    value = _number(name, value, unit)
+    value = _number(name, value, unit, "> 0", low=0.0)
     if value <= 0.0:
-        raise ValueError(f"{name} must be > 0 [{unit}], got {value!r}")
+        raise ParameterError(name, value, "> 0", unit, low=0.0)
     return value
 
 
 def _non_negative(name: str, value: Any, unit: str) -> float:
-    value = _number(name, value, unit)
+    value = _number(name, value, unit, ">= 0", low=0.0)
     if value < 0.0:
-        raise ValueError(f"{name} must be >= 0 [{unit}], got {value!r}")
+        raise ParameterError(name, value, ">= 0", unit, low=0.0)
     return value
 
 
 def _in_range(name: str, value: Any, lo: float, hi: float, unit: str = "1") -> float:
-    value = _number(name, value, unit)
+    allowed = f"[{lo}, {hi}]"
+    value = _number(name, value, unit, allowed, low=lo, high=hi)
     if not lo <= value <= hi:
-        raise ValueError(f"{name} must be in [{lo}, {hi}] [{unit}], got {value!r}")
+        raise ParameterError(name, value, allowed, unit, low=lo, high=hi,
+                             message=f"{name} must be in {allowed} [{unit}], got {value!r}")
     return value
 
 
 def _integer(name: str, value: Any, lo: int, hi: int) -> int:
+    allowed = f"integer in [{lo}, {hi}]"
     if isinstance(value, bool) or not isinstance(value, int) and not (
             isinstance(value, float) and value.is_integer()):
-        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+        raise ParameterError(name, value, allowed, "1", low=lo, high=hi,
+                             message=f"{name} must be an {allowed}, got {value!r}")
     value = int(value)
     if not lo <= value <= hi:
-        raise ValueError(f"{name} must be an integer in [{lo}, {hi}], got {value!r}")
+        raise ParameterError(name, value, allowed, "1", low=lo, high=hi,
+                             message=f"{name} must be an {allowed}, got {value!r}")
     return value
 
 
 def _choice(name: str, value: Any, options: Sequence[str]) -> str:
     if value not in options:
-        raise ValueError(f"{name} must be one of {', '.join(map(repr, options))}, got {value!r}")
+        raise ParameterError(name, value, "one of " + ", ".join(map(repr, options)),
+                             choices=options)
     return value
 
 
 def _flag(name: str, value: Any) -> bool:
     if not isinstance(value, bool):
-        raise ValueError(f"{name} must be true or false, got {value!r}")
+        raise ParameterError(name, value, "true or false", choices=(True, False))
     return value
 
 
-SLACK_RANGE = (1e-4, 0.7)      # slack = 1 - L_ee/L of a base state (FF, PF)
+SLACK_RANGE = (1e-4, 0.7)      # slack = 1 - L_ee/L of a base state (FF, PF), inclusive
 
 
 def check_slack(value: Any, name: str = "slack") -> float:
-    """The one rule for the slack of a base state (rodfmu.base_state, the CLI, sweeps, FMU)."""
+    """The one rule for the slack 1 − L_ee/L [1] of a base state: a number in SLACK_RANGE
+    (rodfmu.base_state, the CLI, sweeps and the FMU apply it). ``name``: the dotted field
+    the caller's user wrote (``"base_state.slack"``). Raises :class:`ParameterError`."""
     return _in_range(name, value, *SLACK_RANGE)
+
+
+def base_state_ends(start_kind: str, end_kind: str) -> Optional[str]:
+    """The code in BASE_STATE_ENDS of a scene with these end kinds, or None."""
+    for code in BASE_STATE_ENDS:
+        if END_CODES[code] == (start_kind, end_kind):
+            return code
+    return None
+
+
+def check_base_state_ends(start_kind: str, end_kind: str) -> str:
+    """The base-state code ('FF' or 'PF') of these end kinds; a ParameterError (field
+    ``ends``) if no base state exists for them."""
+    code = base_state_ends(start_kind, end_kind)
+    if code is None:
+        raise ParameterError(
+            "ends", (start_kind, end_kind), " or ".join(map(repr, BASE_STATE_ENDS)),
+            choices=BASE_STATE_ENDS,
+            message="base_state.slack needs ends 'FF' (clamped-clamped) or 'PF' (clamped-pinned), "
+                    f"got start.kind = {start_kind!r}, end.kind = {end_kind!r}")
+    return code
+
+
+def check_base_state_code(code: Any, name: str = "ends") -> str:
+    """``code`` if it is one of BASE_STATE_ENDS, else a ParameterError naming ``name``."""
+    return _choice(name, code, BASE_STATE_ENDS)
+
+
+def load_toml(path) -> dict:
+    """Parse a TOML file (``tomllib``, or ``tomli`` on Python 3.10): the one reader of scene,
+    sweep and CLI files. An unreadable file raises OSError; a file that is not UTF-8 or not
+    TOML raises ValueError naming the file (and the byte or line)."""
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    with open(path, "rb") as fh:
+        raw = fh.read()
+    try:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ValueError(f"{path}: not a text file in UTF-8 (byte {exc.start}: "
+                         f"{raw[exc.start:exc.start + 1]!r}); TOML files are UTF-8") from None
+    try:
+        return tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ValueError(f"{path}: invalid TOML: {exc}") from None
 
 
 HELD_ENDS = ("clamped", "pinned", "driven")
@@ -108,18 +178,23 @@ def _checked_rod_scales(rod) -> None:
     for name, unit in units.items():
         value = getattr(rod, name)
         if not lo <= value <= hi:
-            raise ValueError(f"rod.{name} must be in [{lo:g}, {hi:g}] [{unit}], got {value!r}: "
-                             "outside, the rod's characteristic scales overflow")
-    checks = (("A", rod.A, "rod.A = GJ/EI", "torsion and bending stiffness differ by more than "
-               "the solver's precision can carry"),
-              ("d/L", rod.d / rod.L, "rod.d / rod.L", "a Kirchhoff rod is slender (d < L)"),
-              ("time scale", math.sqrt(rod.m / rod.EI) * rod.L ** 2,
+            raise ParameterError(f"rod.{name}", value, f"[{lo:g}, {hi:g}]", unit, low=lo, high=hi,
+                                 message=f"rod.{name} must be in [{lo:g}, {hi:g}] [{unit}], got "
+                                 f"{value!r}: outside, the rod's characteristic scales overflow")
+    # (group, value, field to blame, the group in words, why); unit of each group: 1, 1, s
+    checks = (("A", rod.A, "rod.A", "rod.A = GJ/EI", "torsion and bending stiffness differ by "
+               "more than the solver's precision can carry"),
+              ("d/L", rod.d / rod.L, "rod.d", "rod.d / rod.L", "a Kirchhoff rod is slender (d < L)"),
+              ("time scale", math.sqrt(rod.m / rod.EI) * rod.L ** 2, "rod.m",
                "the bending time scale sqrt(rod.m rod.L^4 / rod.EI) [s]",
                "set rod.EI, rod.m and rod.L to physical values"))
-    for key, value, what, why in checks:
+    for key, value, name, what, why in checks:
         a, b = ROD_GROUPS[key]
         if not a <= value <= b:
-            raise ValueError(f"{what} must be in [{a:g}, {b:g}], got {value:.3g}: {why}")
+            raise ParameterError(name, getattr(rod, name[4:]), f"{what} in [{a:g}, {b:g}]",
+                                 "s" if key == "time scale" else "1", low=a, high=b,
+                                 message=f"{what} must be in [{a:g}, {b:g}], got {value:.3g}: "
+                                 f"{why}")
 
 
 # --- the sections -----------------------------------------------------------------------------
@@ -196,11 +271,20 @@ class End:
     motion: Optional[Callable[[float], tuple[Sequence[float], Sequence[float]]]] = None
 
     def __post_init__(self):
-        _choice("end kind", self.kind, END_KINDS)
+        # field names without the section: an End does not know whether it is the start or
+        # the end (Scene.from_dict adds it)
+        try:
+            _choice("kind", self.kind, END_KINDS)
+        except ParameterError as err:
+            raise ParameterError("kind", self.kind, err.allowed, choices=END_KINDS,
+                                 message=f"end {err}") from None
         if self.kind == "driven" and not callable(self.motion):
-            raise ValueError("a 'driven' end needs motion: a callable t -> (v(3), omega(3))")
+            raise ParameterError("motion", self.motion, "a callable t -> (v(3), omega(3))",
+                                 message="a 'driven' end needs motion: a callable "
+                                         "t -> (v(3), omega(3))")
         if self.kind != "driven" and self.motion is not None:
-            raise ValueError(f"motion is only for 'driven' ends, not {self.kind!r}")
+            raise ParameterError("motion", self.motion, "None unless kind is 'driven'",
+                                 message=f"motion is only for 'driven' ends, not {self.kind!r}")
 
 
 @dataclass(frozen=True)
@@ -324,6 +408,12 @@ class Outputs:
         return self.end_loads or self.follower_moment or self.shape
 
 
+# The tables of a scene, in the order of Scene's fields: the one list of Scene, its TOML
+# reader, the schema and the sweep grid.
+SECTIONS = {"rod": Rod, "fluid": Fluid, "start": End, "end": End, "loads": Loads,
+            "perturbation": Perturbation, "numerics": Numerics, "outputs": Outputs}
+
+
 @dataclass(frozen=True)
 class Scene:
     """One simulation: rod, fluid, ends at s = 0 and s = L, loads, effects, numerics, outputs.
@@ -343,18 +433,20 @@ class Scene:
     t_end: float = 1.0
 
     def __post_init__(self):
-        for name, cls in (("rod", Rod), ("fluid", Fluid), ("start", End), ("end", End),
-                          ("loads", Loads), ("perturbation", Perturbation),
-                          ("numerics", Numerics), ("outputs", Outputs)):
+        for name, cls in SECTIONS.items():
             if not isinstance(getattr(self, name), cls):
-                raise ValueError(f"{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
+                raise ParameterError(name, getattr(self, name), f"a {cls.__name__}")
         _flag("rotary_inertia", self.rotary_inertia)
         object.__setattr__(self, "t_end", _non_negative("t_end", self.t_end, "s"))
         if self.loads.P_tip != 0.0 and self.end.kind not in ("free", "sliding"):
-            raise ValueError("loads.P_tip needs a 'free' or 'sliding' end at s = L, "
-                             f"got {self.end.kind!r}")
+            raise ParameterError("loads.P_tip", self.loads.P_tip,
+                                 "0 unless end.kind is 'free' or 'sliding'", "N",
+                                 message="loads.P_tip needs a 'free' or 'sliding' end at s = L, "
+                                         f"got {self.end.kind!r}")
         if self.start.kind == "free" and self.end.kind == "free":
-            raise ValueError("both ends free: the rod has no support; clamp or pin one end")
+            raise ParameterError("end.kind", self.end.kind, "not 'free' when start.kind is 'free'",
+                                 message="both ends free: the rod has no support; clamp or pin "
+                                         "one end")
 
     # --- convenience constructors ----------------------------------------------------------
     @classmethod
@@ -376,45 +468,50 @@ class Scene:
         ``ends = "FF"`` may replace ``[start]``/``[end]``; unknown keys are errors.
         """
         data = dict(data)
-        sections = {"rod": Rod, "fluid": Fluid, "loads": Loads, "perturbation": Perturbation,
-                    "numerics": Numerics, "outputs": Outputs, "start": End, "end": End}
         kwargs: dict[str, Any] = {}
         code = data.pop("ends", None)
         if code is not None:
             _choice("ends", code, tuple(END_CODES))
             if "start" in data or "end" in data:
-                raise ValueError("give either ends = 'FF'|'PF'|'CF' or [start]/[end], not both")
+                raise ParameterError("ends", code, "absent when [start] or [end] is given",
+                                     message="give either ends = 'FF'|'PF'|'CF' or "
+                                             "[start]/[end], not both")
             kwargs["start"], kwargs["end"] = (End(k) for k in END_CODES[code])
         for key, value in data.items():
-            if key in sections:
-                if not isinstance(value, Mapping):
-                    raise ValueError(f"[{key}] must be a table of fields, got {value!r}")
-                known = {f.name for f in fields(sections[key])} - {"motion"}
-                for k in value:
-                    if k not in known:
-                        raise ValueError(f"unknown key {key}.{k}; allowed: {', '.join(sorted(known))}")
-                try:
-                    kwargs[key] = sections[key](**value)
-                except ValueError as err:
-                    if sections[key] is not End:
-                        raise
-                    # End cannot know which end it is: say it here (start.kind / end.kind)
-                    raise ValueError(f"{key}.kind: {err}" + (
-                        " (a driven end's motion is a Python callable: use the Python API)"
-                        if value.get("kind") == "driven" else "")) from None
-            elif key in ("rotary_inertia", "t_end"):
+            if key in SECTIONS:
+                kwargs[key] = _section(key, value)
+            elif key in TOP_LEVEL_KEYS:
                 kwargs[key] = value
             else:
-                raise ValueError(f"unknown key {key!r}; allowed: ends, rotary_inertia, t_end, "
-                                 + ", ".join(sorted(sections)))
+                allowed = (*TOP_LEVEL_KEYS, *sorted(SECTIONS))
+                raise ParameterError(key, value, "a key of a scene", choices=allowed,
+                                     message=f"unknown key {key!r}; allowed: "
+                                             + ", ".join(allowed))
         return cls(**kwargs)
 
     @classmethod
     def from_toml(cls, path) -> "Scene":
-        """Read a scene file (schema: docs in README.md and examples/*.toml)."""
-        try:
-            import tomllib
-        except ModuleNotFoundError:  # Python 3.10
-            import tomli as tomllib
-        with open(path, "rb") as fh:
-            return cls.from_dict(tomllib.load(fh))
+        """Read a scene file (schema: docs/scenes.md, or ``rodfmu schema``)."""
+        return cls.from_dict(load_toml(path))
+
+
+def _section(key: str, value: Any):
+    """The section ``key`` of a scene (a SECTIONS class) from its TOML table ``value``."""
+    if not isinstance(value, Mapping):
+        raise ParameterError(key, value, "a table of fields",
+                             message=f"[{key}] must be a table of fields, got {value!r}")
+    known = sorted({f.name for f in fields(SECTIONS[key])} - {"motion"})
+    for k in value:
+        if k not in known:
+            raise ParameterError(f"{key}.{k}", value[k], "a field of the section", choices=known,
+                                 message=f"unknown key {key}.{k}; allowed: {', '.join(known)}")
+    try:
+        return SECTIONS[key](**value)
+    except ParameterError as err:
+        if SECTIONS[key] is not End:
+            raise
+        # End cannot know which end it is: say it here (start.kind / end.kind)
+        hint = (" (a driven end's motion is a Python callable: use the Python API)"
+                if value.get("kind") == "driven" else "")
+        raise ParameterError(f"{key}.kind", value.get("kind", "clamped"), err.allowed,
+                             choices=err.choices, message=f"{key}.kind: {err}{hint}") from None

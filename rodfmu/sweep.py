@@ -29,8 +29,9 @@ A sweep file (TOML) has four tables::
 File layout: ``/points/<key>`` is one group per grid point, ``key`` a hash of everything that
 determines the point (scene, base state, output request), so a point already in the file is
 never recomputed. A group holds attributes ``index``, ``status`` ("ok" or "failed"),
-``error``, ``traceback``, ``started``/``finished`` [unix s], ``elapsed`` [s], ``host``, ``pid``,
-``run`` (which run of the sweep computed it), solver counters, and ``complete`` (written last);
+``error``, ``error_field`` (the dotted input a ParameterError names, if any), ``traceback``,
+``started``/``finished`` [unix s], ``elapsed`` [s], ``host``, ``pid``, ``run`` (which run
+of the sweep computed it), solver counters, and ``complete`` (written last);
 a subgroup ``params`` with the grid values; ``final/``, ``series/`` datasets; ``frequency/<q>``,
 ``growth/<q>``, ``swirl`` groups of attributes (or an ``error`` attribute if the analysis
 found nothing to measure).
@@ -64,13 +65,13 @@ from typing import Any, Callable, Mapping, Optional
 import h5py
 import numpy as np
 
+from .errors import ParameterError
+from .scene import SECTIONS, TOP_LEVEL_KEYS, check_base_state_ends, check_slack, load_toml
+
 FORMAT = "rodfmu-sweep/1"
 N_WORKERS = 2
 SPEC_TABLES = ("scene", "base_state", "grid", "output")
 OUTPUT_KEYS = ("path", "final", "frequency", "growth", "swirl", "series", "t_start", "t_stop")
-SCENE_TOP_LEVEL = ("ends", "t_end", "rotary_inertia")
-SCENE_SECTIONS = {"rod": "Rod", "fluid": "Fluid", "loads": "Loads", "perturbation": "Perturbation",
-                  "numerics": "Numerics", "outputs": "Outputs"}
 _QUANTITY = re.compile(r"^([A-Za-z_][A-Za-z0-9_]*)(?:\[(\d+)\])?$")
 
 
@@ -107,13 +108,8 @@ class SchedulerUnreachable(ValueError):
 def load_sweep_file(path) -> dict:
     """Read a sweep TOML file; ``[output].path`` is resolved relative to the file (default:
     the file's name with suffix .h5)."""
-    try:
-        import tomllib
-    except ModuleNotFoundError:  # Python 3.10
-        import tomli as tomllib
     path = Path(path)
-    with open(path, "rb") as fh:
-        spec = tomllib.load(fh)
+    spec = load_toml(path)
     spec.setdefault("output", {})
     out = Path(spec["output"].get("path", path.with_suffix(".h5").name))
     spec["output"]["path"] = str(out if out.is_absolute() else path.parent / out)
@@ -132,18 +128,23 @@ def expand_grid(spec: Mapping[str, Any]) -> list[dict]:
         raise ValueError(f"a sweep spec must be a table, got {type(spec).__name__}")
     for key in spec:
         if key not in SPEC_TABLES:
-            raise ValueError(f"unknown sweep table [{key}]; allowed: {', '.join(SPEC_TABLES)}")
+            raise ParameterError(key, spec[key], "a sweep table", choices=SPEC_TABLES,
+                                 message=f"unknown sweep table [{key}]; allowed: "
+                                         f"{', '.join(SPEC_TABLES)}")
     scene = _table(spec, "scene", required=True)
     base = dict(_table(spec, "base_state"))
     for key in base:
         if key != "slack":
-            raise ValueError(f"unknown key base_state.{key}; allowed: slack")
+            raise ParameterError(f"base_state.{key}", base[key], "slack", choices=("slack",),
+                                 message=f"unknown key base_state.{key}; allowed: slack")
     output = _checked_output(_table(spec, "output"))
     grid = _table(spec, "grid")
     for name, values in grid.items():
         _check_grid_key(name)
         if not isinstance(values, list) or not values:
-            raise ValueError(f"grid.{name!r} must be a non-empty list of values, got {values!r}")
+            raise ParameterError(f"grid.{name}", values, "a non-empty list of values",
+                                 message=f"grid.{name!r} must be a non-empty list of values, "
+                                         f"got {values!r}")
     names = list(grid)
     points = []
     for index, combo in enumerate(itertools.product(*(grid[n] for n in names))):
@@ -166,7 +167,8 @@ def _table(spec, name, required=False) -> Mapping:
             raise ValueError(f"a sweep needs a [{name}] table")
         return {}
     if not isinstance(value, Mapping):
-        raise ValueError(f"[{name}] must be a table, got {value!r}")
+        raise ParameterError(name, value, "a table",
+                             message=f"[{name}] must be a table, got {value!r}")
     return value
 
 
@@ -174,44 +176,51 @@ def _checked_output(out: Mapping) -> dict:
     out = dict(out)
     for key in out:
         if key not in OUTPUT_KEYS:
-            raise ValueError(f"unknown key output.{key}; allowed: {', '.join(OUTPUT_KEYS)}")
+            raise ParameterError(f"output.{key}", out[key], "a key of [output]",
+                                 choices=OUTPUT_KEYS, message=f"unknown key output.{key}; "
+                                 f"allowed: {', '.join(OUTPUT_KEYS)}")
     for key in ("final", "frequency", "growth", "series"):
         names = out.setdefault(key, [])
         if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
-            raise ValueError(f"output.{key} must be a list of output names, got {names!r}")
+            raise ParameterError(f"output.{key}", names, "a list of output names")
         for n in names:
             if key in ("frequency", "growth") and not _QUANTITY.match(n):
-                raise ValueError(f"output.{key}: {n!r} is not an output name or name[i]")
+                raise ParameterError(f"output.{key}", n, "output names or name[i]",
+                                     message=f"output.{key}: {n!r} is not an output name or "
+                                             "name[i]")
     if not isinstance(out.setdefault("swirl", False), bool):
-        raise ValueError(f"output.swirl must be true or false, got {out['swirl']!r}")
+        raise ParameterError("output.swirl", out["swirl"], "true or false", choices=(True, False))
     for key, default in (("t_start", 0.0), ("t_stop", math.inf)):
         value = out.setdefault(key, default)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not value >= 0:
-            raise ValueError(f"output.{key} must be a number >= 0 [s], got {value!r}")
+            raise ParameterError(f"output.{key}", value, "a number >= 0", "s", low=0.0)
     if not out["t_stop"] > out["t_start"]:
-        raise ValueError(f"output.t_stop must be > output.t_start, got {out['t_stop']!r} <= "
-                         f"{out['t_start']!r}")
+        raise ParameterError("output.t_stop", out["t_stop"], "> output.t_start", "s",
+                             low=out["t_start"], message=f"output.t_stop must be > "
+                             f"output.t_start, got {out['t_stop']!r} <= {out['t_start']!r}")
     return out
 
 
 def _check_grid_key(name: str) -> None:
-    from . import scene as scene_mod
-    if name in SCENE_TOP_LEVEL or name == "base_state.slack":
+    if name in TOP_LEVEL_KEYS or name == "base_state.slack":
         return
     head, _, tail = name.partition(".")
-    if head in SCENE_SECTIONS and tail:
-        names = [f.name for f in fields(getattr(scene_mod, SCENE_SECTIONS[head]))]
+    if head in SECTIONS and tail:
+        names = [f.name for f in fields(SECTIONS[head]) if f.name != "motion"]
         if tail in names:
             return
-        raise ValueError(f"grid key {name!r}: [{head}] has no field {tail!r}; allowed: "
-                         + ", ".join(names))
-    raise ValueError(f"grid key {name!r} must be 'section.field' (sections: "
-                     f"{', '.join(SCENE_SECTIONS)}), 'base_state.slack' or one of "
-                     f"{', '.join(SCENE_TOP_LEVEL)}")
+        raise ParameterError(f"grid.{name}", name, "a field of [" + head + "]", choices=names,
+                             message=f"grid key {name!r}: [{head}] has no field {tail!r}; "
+                                     "allowed: " + ", ".join(names))
+    raise ParameterError(f"grid.{name}", name, "'section.field', 'base_state.slack' or a "
+                         "top-level scene key",
+                         message=f"grid key {name!r} must be 'section.field' (sections: "
+                                 f"{', '.join(SECTIONS)}), 'base_state.slack' or one of "
+                                 f"{', '.join(TOP_LEVEL_KEYS)}")
 
 
 def _assign(scene: dict, base: dict, name: str, value) -> None:
-    if name in SCENE_TOP_LEVEL:
+    if name in TOP_LEVEL_KEYS:
         scene[name] = value
         return
     head, _, tail = name.partition(".")
@@ -250,6 +259,8 @@ def run_point(point: Mapping[str, Any], timeout: Optional[float] = None) -> dict
     except Exception as exc:  # recorded, the sweep goes on
         attrs.update(status="failed", error=f"{type(exc).__name__}: {exc}",
                      traceback=traceback.format_exc())
+        if isinstance(exc, ParameterError):      # which input: for a program reading the file
+            attrs["error_field"] = exc.field
     attrs["finished"] = time.time()
     attrs["elapsed"] = attrs["finished"] - attrs["started"]
     return rec
@@ -280,18 +291,9 @@ def initial_state(scene, base: Mapping[str, Any]) -> Optional[np.ndarray]:
     slack = base.get("slack", 0.0) if base else 0.0
     if slack == 0.0 and not isinstance(slack, bool):
         return None
-    from .scene import check_slack
     slack = check_slack(slack, "base_state.slack")     # the one rule (CLI, API, FMU)
-    code = {("clamped", "clamped"): "FF", ("clamped", "pinned"): "PF"}.get(
-        (scene.start.kind, scene.end.kind))
-    if code is None:
-        raise ValueError("base_state.slack needs ends 'FF' or 'PF' (clamped at s = 0, clamped "
-                         f"or pinned at s = L), got {scene.start.kind!r}-{scene.end.kind!r}")
-    try:
-        from .base_state import base_state
-    except ImportError as exc:
-        raise RuntimeError("base_state.slack > 0 needs rodfmu.base_state, which is not "
-                           f"available in this installation ({exc})") from exc
+    code = check_base_state_ends(scene.start.kind, scene.end.kind)
+    from .base_state import base_state                 # here: it brings scipy
     return base_state(code, slack, rod=scene.rod, N=scene.numerics.N).state
 
 
@@ -513,7 +515,7 @@ def run_sweep(spec: Mapping[str, Any], out_path, scheduler: Optional[str] = None
     points = expand_grid(spec)
     if timeout is not None and not (isinstance(timeout, (int, float)) and timeout > 0
                                     and math.isfinite(timeout)):
-        raise ValueError(f"timeout must be a number of seconds > 0, got {timeout!r}")
+        raise ParameterError("timeout", timeout, "> 0", "s", low=0.0)
     out = Path(out_path)
     out.parent.mkdir(parents=True, exist_ok=True)
     root = {"format": FORMAT, "sweep": json.dumps(spec, sort_keys=True, default=str)}
@@ -635,11 +637,11 @@ class _client:
 
     def __init__(self, scheduler, n_workers, processes):
         if scheduler is not None and not isinstance(scheduler, str):
-            raise ValueError(f"scheduler must be an address 'tcp://host:port', got {scheduler!r}")
+            raise ParameterError("scheduler", scheduler, "an address 'tcp://host:port'")
         if n_workers is None:
             n_workers = N_WORKERS
         if int(n_workers) < 1:
-            raise ValueError(f"n_workers must be >= 1, got {n_workers!r}")
+            raise ParameterError("n_workers", n_workers, ">= 1", "1", low=1)
         self.scheduler, self.n_workers, self.processes = scheduler, int(n_workers), processes
         self.cluster = None
 

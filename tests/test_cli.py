@@ -16,6 +16,7 @@ import pytest
 
 from rodfmu import Rod, Scene
 from rodfmu.cli import FIELD_HELP, main, scene_schema, schema_markdown
+from rodfmu.sweep import SweepReport
 
 try:
     import tomllib
@@ -110,7 +111,8 @@ BAD = [  # (id, file text, text the error must contain: the key)
     ("base_state unknown key", 'ends = "FF"\n[base_state]\nslak = 0.3\n', "base_state.slak"),
     ("base_state without slack", 'ends = "FF"\n[base_state]\n', "base_state.slack"),
     ("base_state not a table", 'ends = "FF"\nbase_state = 0.3\n', "[base_state]"),
-    ("base_state of a cantilever", TINY + "[base_state]\nslack = 0.3\n", "[base_state] needs"),
+    ("base_state of a cantilever", TINY + "[base_state]\nslack = 0.3\n",
+     "base_state.slack needs ends 'FF'"),
     ("malformed TOML", "[rod\nEI = 1\n", "invalid TOML"),
 ]
 
@@ -184,16 +186,6 @@ def test_run_base_state_error_is_one_line(tmp_path, fake_base, capsys):
     assert fake_base.calls == []        # the one slack rule refuses it before any work
 
 
-@pytest.mark.parametrize("argv", [["run", "SCENE"],
-                                  ["base-state", "--ends", "FF", "--slack", "0.3"]])
-def test_missing_base_state_module(tmp_path, monkeypatch, capsys, argv):
-    monkeypatch.setitem(sys.modules, "rodfmu.base_state", None)   # import fails: not installed
-    path = tmp_path / "ff.toml"
-    path.write_text('ends = "FF"\n[numerics]\nN = 8\n[base_state]\nslack = 0.3\n')
-    assert main([str(path) if a == "SCENE" else a for a in argv]) == 2
-    assert "needs rodfmu.base_state" in _error_line(capsys)
-
-
 def test_base_state_command(fake_base, capsys):
     assert main(["base-state", "--ends", "PF", "--slack", "0.5", "--A", "1.2", "--N", "8"]) == 0
     assert fake_base.calls == [("PF", 0.5, Rod(A=1.2), 8)]
@@ -219,7 +211,7 @@ def test_base_state_command_bad_input(fake_base, capsys, argv, key):
 
 def test_run_with_the_real_base_state_module(tmp_path, monkeypatch):
     # The stand-in above must match the real signature: run once through the real module.
-    module = pytest.importorskip("rodfmu.base_state")
+    from rodfmu import base_state as module
     monkeypatch.setenv("RODFMU_CACHE_DIR", str(tmp_path / "cache"))
     path = tmp_path / "pf.toml"
     path.write_text('ends = "PF"\nt_end = 0.0\n[numerics]\nN = 8\n[base_state]\nslack = 0.2\n')
@@ -233,19 +225,18 @@ def test_run_with_the_real_base_state_module(tmp_path, monkeypatch):
 # --- sweep: delegated to rodfmu.sweep ----------------------------------------------------------
 @pytest.fixture
 def fake_sweep(monkeypatch):
+    """rodfmu.sweep.run_sweep_file replaced by a stand-in that records its arguments."""
     calls = []
-    module = types.ModuleType("rodfmu.sweep")
 
-    def run_sweep_file(path, scheduler=None):
-        calls.append((path, scheduler))
+    def run_sweep_file(path, scheduler=None, out=None, **options):
+        calls.append((path, scheduler, out, options))
         if "bad" in str(path):
             raise ValueError("sweep.values must be a list, got 3")
         failed = [(1, "SolverError: ...")] if "failing" in str(path) else []
-        return types.SimpleNamespace(path="sweep.h5", n_points=2, computed=[0, 1], skipped=0,
-                                     failed=failed)
+        return SweepReport(path=Path("sweep.h5"), n_points=2, computed=[0, 1], skipped=0,
+                           failed=failed, failed_in_file=failed)
 
-    module.run_sweep_file = run_sweep_file
-    monkeypatch.setitem(sys.modules, "rodfmu.sweep", module)
+    monkeypatch.setattr("rodfmu.sweep.run_sweep_file", run_sweep_file)
     return calls
 
 
@@ -253,7 +244,9 @@ def test_sweep_delegates(tmp_path, fake_sweep, capsys):
     path = tmp_path / "sweep.toml"
     path.write_text("")
     assert main(["sweep", str(path), "--scheduler", "tcp://127.0.0.1:8786"]) == 0
-    assert fake_sweep == [(str(path), "tcp://127.0.0.1:8786")]
+    assert fake_sweep == [(str(path), "tcp://127.0.0.1:8786", None,
+                           {"n_workers": None, "retry_failed": False, "timeout": None,
+                            "progress": True})]
     assert "sweep.h5" in capsys.readouterr().out
 
 
@@ -274,12 +267,21 @@ def test_sweep_bad_file(tmp_path, fake_sweep, capsys):
     assert "cannot read" in _error_line(capsys)
 
 
-def test_missing_sweep_module(tmp_path, monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "rodfmu.sweep", None)
+def test_sweep_options_reach_run_sweep_file(tmp_path, fake_sweep):
     path = tmp_path / "sweep.toml"
     path.write_text("")
-    assert main(["sweep", str(path)]) == 2
-    assert "needs rodfmu.sweep" in _error_line(capsys)
+    assert main(["sweep", str(path), "--out", "o.h5", "--workers", "3", "--retry-failed",
+                 "--timeout", "60", "--no-progress"]) == 0
+    assert fake_sweep == [(str(path), None, "o.h5", {"n_workers": 3, "retry_failed": True,
+                                                     "timeout": 60.0, "progress": False})]
+
+
+def test_python_m_rodfmu_sweep_is_rodfmu_sweep(tmp_path, fake_sweep):
+    from rodfmu.sweep import main as sweep_main
+    path = tmp_path / "sweep.toml"
+    path.write_text("")
+    assert sweep_main([str(path), "--workers", "1"]) == 0
+    assert fake_sweep[0][3]["n_workers"] == 1
 
 
 # --- validate, schema, docs and examples -------------------------------------------------------

@@ -6,15 +6,18 @@ every range are checked too, so a range that is too tight fails as well.
 The defaults are checked against the reference paper's Table 1.
 """
 import math
+from dataclasses import MISSING, fields
 
 import pytest
 
 from rodfmu import End, Fluid, Loads, Numerics, Outputs, Perturbation, Rod, Scene
+from rodfmu import scene as scene_module
+from rodfmu.errors import ParameterError
+from rodfmu.scene import (BASE_STATE_ENDS, END_CODES, SECTIONS, base_state_ends,
+                          check_base_state_ends, check_slack)
 
 NAN, INF = float("nan"), float("inf")
 END_KINDS = "'clamped', 'pinned', 'free', 'sliding', 'driven'"
-
-# Remove this marker when scene.py names the end: the test then passes and strict makes it fail.
 
 def _motion(t):
     return (0.0, 0.0, 0.0), (0.0, 0.0, 0.0)
@@ -264,3 +267,63 @@ def test_toml_equals_python(tmp_path):
     expected = Scene.with_ends("CF", rod=Rod(A=1.0), numerics=Numerics(N=16),
                                loads=Loads(P_tip=9.0), t_end=2.0)
     assert Scene.from_toml(path) == expected
+
+
+# --- structured errors: what a host reads without parsing the message ---------------------------
+STRUCTURED = [  # (id, build, field, allowed, unit, low, high, choices)
+    ("positive", lambda: Rod(EI=-1.0), "rod.EI", "> 0", "N m^2", 0.0, None, None),
+    ("positive, nan", lambda: Rod(L=NAN), "rod.L", "> 0", "m", 0.0, None, None),
+    ("non-negative", lambda: Fluid(rho_f=-1.0), "fluid.rho_f", ">= 0", "kg/m^3", 0.0, None, None),
+    ("range", lambda: Numerics(rho_inf=2.0), "numerics.rho_inf", "[0.0, 1.0]", "1", 0.0, 1.0,
+     None),
+    ("integer", lambda: Numerics(N=2), "numerics.N", "integer in [4, 100000]", "1", 4, 100000,
+     None),
+    ("any number", lambda: Loads(F="x"), "loads.F", "any finite number", "N/m", None, None, None),
+    ("choice", lambda: Fluid(drag="stokes"), "fluid.drag", "one of 'none', 'morison', 'linear'",
+     "", None, None, ("none", "morison", "linear")),
+    ("flag", lambda: Outputs(shape=1), "outputs.shape", "true or false", "", None, None,
+     (True, False)),
+    ("top level", lambda: Scene(t_end=-1.0), "t_end", ">= 0", "s", 0.0, None, None),
+    ("slack", lambda: check_slack(0.9, "base_state.slack"), "base_state.slack", "[0.0001, 0.7]",
+     "1", 1e-4, 0.7, None),
+    ("TOML end kind", lambda: Scene.from_dict({"end": {"kind": "glued"}}), "end.kind",
+     "one of " + ", ".join(map(repr, scene_module.END_KINDS)), "", None, None, None),
+    ("TOML unknown key", lambda: Scene.from_dict({"rod": {"E": 1.0}}), "rod.E",
+     "a field of the section", "", None, None, None),
+    ("P_tip rule", lambda: Scene.with_ends("FF", loads=Loads(P_tip=1.0)), "loads.P_tip",
+     "0 unless end.kind is 'free' or 'sliding'", "N", None, None, None),
+]
+
+
+@pytest.mark.parametrize("build, field, allowed, unit, low, high, choices",
+                         [pytest.param(*c[1:], id=c[0]) for c in STRUCTURED])
+def test_errors_carry_field_and_rule(build, field, allowed, unit, low, high, choices):
+    with pytest.raises(ParameterError) as info:
+        build()
+    err = info.value
+    assert (err.field, err.allowed, err.unit, err.low, err.high) == (field, allowed, unit, low, high)
+    if choices is not None:
+        assert err.choices == choices
+    assert field in str(err)          # the message names the field too
+
+
+def test_every_scene_error_is_a_parameter_error():
+    # the FMU and the CLI read .field: no validator may raise a bare ValueError
+    for _, build, _ in REJECTED:
+        with pytest.raises(ParameterError):
+            build()
+
+
+def test_sections_are_the_tables_of_scene():
+    tables = [(f.name, type(f.default_factory())) for f in fields(Scene)
+              if f.default_factory is not MISSING]
+    assert list(SECTIONS.items()) == tables
+
+
+def test_base_state_codes_are_end_codes_between_held_ends():
+    for code in BASE_STATE_ENDS:
+        start, end = END_CODES[code]
+        assert base_state_ends(start, end) == code
+    with pytest.raises(ParameterError) as info:
+        check_base_state_ends("clamped", "free")
+    assert info.value.field == "ends" and "base_state.slack" in str(info.value)

@@ -63,7 +63,9 @@ def test_failed_points_are_recorded_and_the_others_complete(tmp_path):
     assert len(ok) == 1 and ok[0]["numerics.N"] == 8 and ok[0]["base_state.slack"] == 0.0
     errors = {(p["numerics.N"], p["base_state.slack"]): p["error"] for p in pts.values()}
     assert "numerics.N must be an integer in [4" in errors[(2, 0.0)]
-    assert "base_state.slack needs ends 'FF' or 'PF'" in errors[(8, 0.1)]
+    assert "base_state.slack needs ends 'FF'" in errors[(8, 0.1)]
+    fields_ = {(p["numerics.N"], p["base_state.slack"]): p.get("error_field") for p in pts.values()}
+    assert fields_[(2, 0.0)] == "numerics.N" and fields_[(8, 0.1)] == "ends"   # ParameterError
     failed_key = next(p["key"] for p in pts.values() if p["status"] == "failed")
     with h5py.File(out, "r") as fh:
         assert "Traceback" in fh[f"points/{failed_key}"].attrs["traceback"]
