@@ -174,9 +174,8 @@ def doStep_costs(fmu_path, repeats):
 
 def fmu_cache_folder() -> Path:
     """The bundle folder of the FMU's cache in this process (RODFMU_CACHE_DIR or per user)."""
-    sys.path.insert(0, str(REPO / "fmu_build"))
-    import rodfmu_slave
-    return rodfmu_slave.cache_root() / f"bundle-{bundle_identity()['tag']}"
+    from rodfmu.fmu.loader import cache_root
+    return cache_root() / f"bundle-{bundle_identity()['tag']}"
 
 
 # --- 2. time to initialise -----------------------------------------------------------------------

@@ -3,11 +3,13 @@
     python fmu_build/build.py [--dest build/RodFMU.fmu] [--if-stale]
 
 The bundled package is renamed ``rodfmu_v<version>_<hash>`` (``<hash>``: the
-first 12 hex digits of a SHA-256 over the package files and the slave source)
-and the slave module ``rodfmu_slave_<same>``; :data:`rodfmu_slave.BUNDLE` is
-stamped with these names and the package hash. All FMUs of a host process share
-one ``sys.modules``: distinct names keep two builds from ever running each
-other's code, and identical builds share one import (the same code).
+first 12 hex digits of a SHA-256 over the package files and the loader source).
+The slave (``rodfmu/fmu/slave.py``) and its runtime loader (``rodfmu/fmu/loader.py``)
+become the top-level modules ``rodfmu_slave_<same>`` and ``rodfmu_fmu_loader_<same>``
+of ``resources/``; the loader's :data:`~rodfmu.fmu.loader.BUNDLE` is stamped with these
+names and the package hash. All FMUs of a host process share one ``sys.modules``:
+distinct names keep two builds from ever running each other's code, and identical
+builds share one import (the same code).
 
 rodfmu imports its own modules relatively, so renaming the top folder is all the
 renaming there is; the build refuses a package with an absolute
@@ -35,14 +37,26 @@ from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
 ROOT = HERE.parent
-SLAVE = HERE / "rodfmu_slave.py"
+PACKAGE = ROOT / "rodfmu"
 DEFAULT_DEST = ROOT / "build" / "RodFMU.fmu"
 _STAMP_LINE = 'BUNDLE: dict = {"package": None, "version": None, "sha256": None, "tag": None}'
 _ABSOLUTE_IMPORT = re.compile(r"^\s*(from\s+rodfmu[\s.]|import\s+rodfmu\b)", re.M)
 
 sys.path.insert(0, str(HERE))
-from rodfmu_slave import tree_sha256  # noqa: E402  (the FMU checks with the same function)
 from native import compile as native  # noqa: E402  (the FMI face: fmu_build/native)
+
+
+def _load_loader():
+    """rodfmu/fmu/loader.py by its path (standard library only: rodfmu is not imported)."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("_rodfmu_build_loader",
+                                                  PACKAGE / "fmu" / "loader.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+tree_sha256 = _load_loader().tree_sha256      # the FMU checks with the same function
 
 NATIVE_STAMP = "resources/native_build.json"    # what the FMU's binaries were built for
 
@@ -57,14 +71,16 @@ def package_version(package_dir: Path) -> str:
     raise ValueError(f"{package_dir}/__init__.py defines no __version__")
 
 
-def bundle_identity(package_dir: Path = ROOT / "rodfmu", slave: Path = SLAVE) -> dict:
+def bundle_identity(package_dir: Path = PACKAGE) -> dict:
     """Names and hashes of the bundle the current sources give (see the module docstring)."""
+    package_dir = Path(package_dir)
     version = package_version(package_dir)
     sha = tree_sha256(package_dir)
-    tag_hash = hashlib.sha256(sha.encode() + b"\0" + slave.read_bytes()).hexdigest()[:12]
+    loader = (package_dir / "fmu" / "loader.py").read_bytes()
+    tag_hash = hashlib.sha256(sha.encode() + b"\0" + loader).hexdigest()[:12]
     tag = f"v{re.sub(r'[^0-9A-Za-z]', '_', version)}_{tag_hash}"
     return {"package": f"rodfmu_{tag}", "version": version, "sha256": sha, "tag": tag,
-            "slave_module": f"rodfmu_slave_{tag}"}
+            "slave_module": f"rodfmu_slave_{tag}", "loader_module": f"rodfmu_fmu_loader_{tag}"}
 
 
 def _check_relative_imports(package_dir: Path) -> None:
@@ -74,15 +90,16 @@ def _check_relative_imports(package_dir: Path) -> None:
                              "use a relative import")
 
 
-def _stamped_slave(identity: dict) -> str:
-    source = SLAVE.read_text()
+def _stamped_loader(package_dir: Path, identity: dict) -> str:
+    path = package_dir / "fmu" / "loader.py"
+    source = path.read_text()
     if source.count(_STAMP_LINE) != 1:
-        raise ValueError(f"{SLAVE}: the BUNDLE line to stamp was not found exactly once")
+        raise ValueError(f"{path}: the BUNDLE line to stamp was not found exactly once")
     stamp = {k: identity[k] for k in ("package", "version", "sha256", "tag")}
     return source.replace(_STAMP_LINE, f"BUNDLE: dict = {stamp!r}")
 
 
-def build_fmu(dest=DEFAULT_DEST, package_dir=ROOT / "rodfmu") -> Path:
+def build_fmu(dest=DEFAULT_DEST, package_dir=PACKAGE) -> Path:
     """Write the FMU to ``dest`` (folder or ``.fmu`` path) and return its path."""
     from pythonfmu.builder import FmuBuilder
 
@@ -95,7 +112,9 @@ def build_fmu(dest=DEFAULT_DEST, package_dir=ROOT / "rodfmu") -> Path:
     with tempfile.TemporaryDirectory(prefix="rodfmu-build-") as tmp:
         tmp = Path(tmp)
         script = tmp / f"{identity['slave_module']}.py"
-        script.write_text(_stamped_slave(identity))
+        script.write_text((package_dir / "fmu" / "slave.py").read_text())
+        loader = tmp / f"{identity['loader_module']}.py"
+        loader.write_text(_stamped_loader(package_dir, identity))
         bundled = tmp / identity["package"]
         shutil.copytree(package_dir, bundled,
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc", ".*"))
@@ -103,11 +122,12 @@ def build_fmu(dest=DEFAULT_DEST, package_dir=ROOT / "rodfmu") -> Path:
             raise RuntimeError("the copied package does not match its hash (files changing "
                                "during the build?)")
         try:
-            path = FmuBuilder.build_FMU(script, dest=dest, project_files=[bundled],
+            path = FmuBuilder.build_FMU(script, dest=dest, project_files=[bundled, loader],
                                         canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         finally:
             # the builder imports the slave from tmp and leaves it on sys.path / sys.modules
-            sys.modules.pop(identity["slave_module"], None)
+            for name in ("slave_module", "loader_module"):
+                sys.modules.pop(identity[name], None)
             while str(tmp) in sys.path:
                 sys.path.remove(str(tmp))
     install_native_face(Path(path))
@@ -153,13 +173,14 @@ def warm_cache(fmu: Path) -> float:
     return time.perf_counter() - start
 
 
-def is_current(fmu: Path, package_dir: Path = ROOT / "rodfmu") -> bool:
+def is_current(fmu: Path, package_dir: Path = PACKAGE) -> bool:
     """True if ``fmu`` exists and was built from the current sources."""
     if not Path(fmu).is_file():
         return False
-    name = f"resources/{bundle_identity(Path(package_dir))['slave_module']}.py"
+    identity = bundle_identity(Path(package_dir))
+    names = [f"resources/{identity[k]}.py" for k in ("slave_module", "loader_module")]
     with zipfile.ZipFile(fmu) as zf:
-        if name not in zf.namelist() or NATIVE_STAMP not in zf.namelist():
+        if not all(n in zf.namelist() for n in names) or NATIVE_STAMP not in zf.namelist():
             return False
         stamp = json.loads(zf.read(NATIVE_STAMP))
     return (stamp.get("native_sha256") == native.sources_sha256()

@@ -53,7 +53,7 @@ def _load(name, path):
 
 
 fmu_build = _load("rodfmu_fmu_build", ROOT / "fmu_build" / "build.py")
-slave = _load("rodfmu_slave_table", ROOT / "fmu_build" / "rodfmu_slave.py")
+import rodfmu.fmu.slave as slave  # noqa: E402  (the variables' table)
 OUTPUT_NAMES = [o.name for o in slave.OUTPUTS]
 ENUMS = {p.name: [name for name, _ in p.choices] for p in slave.PARAMETERS if p.choices}
 
@@ -670,7 +670,7 @@ def test_a_step_whose_internal_steps_shrink_past_the_budget_is_discarded(
     with zipfile.ZipFile(fmu) as zf:
         package = next(n.split("/")[1] for n in zf.namelist()
                        if n.startswith("resources/rodfmu_v") and n.count("/") > 1)
-    monkeypatch.setattr(sys.modules[f"{package}.simulation"], "MAX_STEPS_PER_CALL", 3)
+    monkeypatch.setattr(sys.modules[f"{package}.budget"], "MAX_STEPS_PER_CALL", 3)
     with pytest.raises(FMICallException) as err:
         for _ in range(40):
             saved, t_saved = inst.fmu.getFMUstate(), inst.t

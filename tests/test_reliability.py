@@ -22,7 +22,7 @@ import pytest
 
 from rodfmu import Loads, Numerics, Outputs, Perturbation, Rod, Scene, Simulation
 from rodfmu import io as rio
-from rodfmu import simulation as simmod
+from rodfmu import budget as budget_module
 from rodfmu.cli import main
 from rodfmu.simulation import BudgetError, Interrupted
 from rodfmu.sweep import read_sweep, run_sweep
@@ -279,17 +279,17 @@ def test_request_stop_stops_at_a_step_boundary():
 
 
 def test_recording_is_capped_with_a_message(monkeypatch):
-    monkeypatch.setattr(simmod, "MAX_RECORD_BYTES", 200_000)
+    monkeypatch.setattr(budget_module, "MAX_RECORD_BYTES", 200_000)
     sim = Simulation(_cantilever().replace(outputs=Outputs(shape=True)))
     with pytest.raises(BudgetError, match="MiB"):          # the estimate refuses up front
         sim.advance_to(10.0)
     assert sim.n_steps == 0
     # stepping on one step at a time (no estimate) reaches the cap: it stops with the message
-    held_before = sim._record_bytes
+    held_before = sim.recorder.bytes
     with pytest.raises(BudgetError, match="recording stopped"):
         for _ in range(10_000):
             sim.step()
-    assert held_before < sim._record_bytes <= 200_000
+    assert held_before < sim.recorder.bytes <= 200_000
     res = sim.results
     assert len({len(v) for v in res.values()}) == 1          # every output: same samples
     assert res["t"][-1] < sim.t                              # the last step was not recorded
@@ -353,8 +353,8 @@ def _slave_cache_root(env: dict) -> str:
             "m = importlib.util.module_from_spec(spec); sys.modules['slave_probe'] = m\n"
             "spec.loader.exec_module(m)\n"
             "print(m.cache_root())\n")
-    slave = Path(__file__).resolve().parents[1] / "fmu_build" / "rodfmu_slave.py"
-    return subprocess.run([sys.executable, "-c", code, str(slave)], env=env, text=True,
+    loader = Path(__file__).resolve().parents[1] / "rodfmu" / "fmu" / "loader.py"
+    return subprocess.run([sys.executable, "-c", code, str(loader)], env=env, text=True,
                           capture_output=True, check=True, timeout=120).stdout.split()[-1]
 
 

@@ -4,23 +4,12 @@ The slave is an adapter and nothing more: FMI parameters build a
 :class:`rodfmu.Scene`, ``doStep`` calls :meth:`rodfmu.Simulation.advance_to`,
 outputs are read from :meth:`rodfmu.Simulation.outputs`. No physics lives here.
 
-This file is also the FMU's runtime loader, so everything the FMU needs at run
-time beyond the bundled package is in it:
-
-- ``fmu_build/build.py`` stamps :data:`BUNDLE` and bundles a copy of ``rodfmu``
-  under a version-unique package name (``rodfmu_v<version>_<hash>``); this
-  module itself is bundled under a matching unique name. Python shares
-  ``sys.modules`` between all FMUs of a process, so a unique name is what keeps
-  an FMU of one rodfmu version from running another version's code.
-- numba (0.68) finds a function's on-disk cache by the folder of its source
-  file (``__pycache__`` next to it, or a sub-folder of ``NUMBA_CACHE_DIR`` named
-  by a hash of that folder's path), and importers extract an FMU to a fresh
-  temporary folder each time: a new folder, a cold cache. So the package is
-  imported, not from ``resources/``, but from a stable copy in a per-user cache
-  folder (:func:`cache_root`), verified against the content hash stamped at
-  build time. numba then caches next to that copy (or under ``NUMBA_CACHE_DIR``
-  if the host set it, still keyed by the stable path), and the second process
-  finds a warm cache, whatever the extraction folder.
+It imports nothing of rodfmu when it is imported: in a built FMU this file is a
+top-level module of ``resources/`` (``rodfmu_slave_<tag>``), and the bundled package
+is loaded at ``fmi2ExitInitializationMode`` by the runtime loader,
+:mod:`rodfmu.fmu.loader` (``rodfmu_fmu_loader_<tag>`` there: the stamped
+:data:`~rodfmu.fmu.loader.BUNDLE`, the version-unique package name, the stable copy
+that keeps numba's cache warm). In the source tree it is ``rodfmu.fmu.slave``.
 
 The slave is a pythonfmu ``Fmi2Slave`` called by RodFMU's own FMI face
 (``fmu_build/native``), which turns an exception's ``fmi2_status`` attribute into
@@ -32,8 +21,9 @@ Failures and the status they give:
   call out of order: :class:`FmuError`, ``fmi2Error``, with a message naming the
   FMU variable, its allowed range and unit; the instance can be freed or reset;
 - a fixed parameter set again to its current value: accepted (``fmi2OK``);
-- Newton failure inside ``fmi2DoStep``: ``do_step`` returns False (``fmi2Discard``)
-  and logs an error with the time and the residual; the rod stays at its last
+- a failed step inside ``fmi2DoStep`` (Newton, or the local error test of step_control =
+  tolerance): ``do_step`` returns False (``fmi2Discard``) and logs an error with the time
+  and the test that failed, with its numbers; the rod stays at its last
   accepted internal step (:meth:`RodFMU.last_successful_time`), and a master may
   roll back with ``fmi2SetFMUstate``.
 
@@ -42,18 +32,9 @@ unknown state.
 """
 from __future__ import annotations
 
-import hashlib
 import importlib
-import importlib.util
-import io
 import math
-import os
 import re
-import shutil
-import sys
-import tempfile
-import threading
-import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
@@ -65,11 +46,13 @@ from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Integer, Real, String
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status, Fmi2Variability
 
-# Stamped by fmu_build/build.py into the bundled copy of this file; None here = not built.
-BUNDLE: dict = {"package": None, "version": None, "sha256": None, "tag": None}
+try:                                  # rodfmu.fmu.slave, in the source tree
+    from . import loader as _loader
+except ImportError:                   # a top-level module of a built FMU's resources/
+    _loader = importlib.import_module(__name__.replace("rodfmu_slave_", "rodfmu_fmu_loader_", 1))
+BUNDLE, load_bundle, cache_root = _loader.BUNDLE, _loader.load_bundle, _loader.cache_root
 
 STATE_MAGIC = b"RodFMU-state-2\n"    # first bytes of a serialized FMU state (snapshot_io.MAGIC)
-_CACHE_ENV = "RODFMU_CACHE_DIR"      # the per-user cache folder (rodfmu.io.CACHE_ENV)
 _RECORD_NEVER = 10 ** 9              # Outputs.every: the FMU keeps no history in memory
 
 
@@ -315,6 +298,27 @@ def fmu_names(text: str) -> str:
     return _RENAME_RE.sub(lambda m: _RENAME[m.group(0)], text)
 
 
+def parameter_of(err: Exception) -> Optional[Parameter]:
+    """The FMU parameter a rodfmu refusal is about: from the ``field`` of a
+    :class:`rodfmu.errors.ParameterError`; for a plain ValueError, from the scene field its
+    message starts with; None if neither names one."""
+    field = getattr(err, "field", None)
+    if isinstance(field, str):
+        return next((q for q in PARAMETERS if q.field == field), None)
+    text = str(err)
+    return next((q for q in sorted(PARAMETERS, key=lambda q: -len(q.field))
+                 if text.startswith(q.field + " ")), None)
+
+
+def step_failure(err) -> str:
+    """Which test of the internal step failed (rodfmu.simulation.SolverError's ``test``),
+    with its numbers: Newton's scaled residual only when Newton failed."""
+    if getattr(err, "test", "newton") == "error":
+        return (f"the local error test failed (scaled error {err.error:.3g} > 1, "
+                "step_control = tolerance)")
+    return f"Newton failed (scaled residual {err.residual:.3g})"
+
+
 # --- budgets (rodfmu.simulation.BudgetError, rodfmu.base_state's dense budget) in FMU terms ----
 def _budget_error(pkg):
     """rodfmu.simulation.BudgetError of the bundle (a SolverError: caught before it)."""
@@ -359,185 +363,6 @@ def dense_message(text: str, N: int) -> str:
             f"{PARAMETER['N'].range_text()})")
 
 
-# --- the bundled package: a stable, verified copy in a per-user cache folder -------------------
-_LOAD_LOCK = threading.Lock()
-
-
-def tree_sha256(folder) -> str:
-    """SHA-256 over the relative paths and contents of the files of a package tree.
-
-    Caches (``__pycache__``, numba's files) and dotfiles are left out: they change
-    while the code does not.
-    """
-    folder = Path(folder)
-    digest = hashlib.sha256()
-    for path in sorted(folder.rglob("*")):
-        rel = path.relative_to(folder)
-        if (path.is_dir() or "__pycache__" in rel.parts
-                or any(p.startswith(".") for p in rel.parts) or path.suffix == ".pyc"):
-            continue
-        digest.update(rel.as_posix().encode() + b"\0" + path.read_bytes() + b"\0")
-    return digest.hexdigest()
-
-
-_RULE: dict = {}
-
-
-def _cache_rule():
-    """The bundled ``rodfmu.io`` (standard library only at import), loaded by its path: the
-    one cache-folder rule of the API, the CLI and the FMU, before the bundle is imported.
-    An unbuilt slave (tests) uses ``rodfmu/io.py`` of the source tree next to fmu_build/."""
-    if "module" not in _RULE:
-        here = Path(__file__).resolve().parent
-        files = ([here / BUNDLE["package"] / "io.py"] if BUNDLE["package"] else []) + [
-            here.parent / "rodfmu" / "io.py"]
-        path = next((f for f in files if f.is_file()), None)
-        if path is None:
-            raise RuntimeError(f"RodFMU: the cache rule (rodfmu/io.py) is missing from {here}: "
-                               "the FMU is damaged; rebuild it (make fmu)")
-        name = f"_rodfmu_cache_rule_{BUNDLE['tag'] or 'unbuilt'}"
-        spec = importlib.util.spec_from_file_location(name, path)
-        module = importlib.util.module_from_spec(spec)
-        spec.loader.exec_module(module)
-        _RULE["module"] = module
-    return _RULE["module"]
-
-
-def cache_root() -> Path:
-    """Per-user folder for bundled code, numba's cache and base states: ``rodfmu.io.cache_root``
-    (``$RODFMU_CACHE_DIR``, else ``$XDG_CACHE_HOME/rodfmu`` or ``~/.cache/rodfmu``, else a
-    private folder in the temp folder; as a last resort a fresh temporary folder, and then
-    every process compiles again)."""
-    return _cache_rule().cache_root()
-
-
-def _discard_damaged_numba_cache(package_dir: Path) -> list:
-    """Remove numba cache files (``*.nbi`` index, ``*.nbc`` data) of the bundle that are not
-    whole pickles, so that numba compiles those functions again instead of failing.
-
-    The check walks the opcodes (``pickletools.genops``): it executes nothing, and it finds
-    truncation and garbled opcodes or strings (numba raises EOFError, UnpicklingError or
-    UnicodeDecodeError on these). Damage inside the compiled code's bytes is not seen here.
-    Returns the files removed.
-    """
-    import pickletools
-    folders = [d / "__pycache__" for d in [package_dir, *package_dir.rglob("*")] if d.is_dir()]
-    numba_dir = os.environ.get("NUMBA_CACHE_DIR")
-    if numba_dir:       # numba's user cache: a sub-folder per source folder (numba 0.5x-0.6x)
-        try:
-            from numba.core.caching import _CacheLocator
-            folders += [Path(numba_dir) / _CacheLocator.get_suitable_cache_subpath(
-                str(d / "x.py")) for d in [package_dir, *package_dir.rglob("*")] if d.is_dir()]
-        except (ImportError, AttributeError):
-            pass
-
-    def whole(data: bytes, count: int) -> bool:
-        stream = io.BytesIO(data)
-        try:
-            for _ in range(count):
-                for _op in pickletools.genops(stream):
-                    pass
-        except Exception:
-            return False
-        return stream.tell() == len(data) if count == 2 else True
-
-    removed = []
-    for folder in folders:
-        if not folder.is_dir():
-            continue
-        for index in folder.glob("*.nbi"):
-            base = index.name[:-len(".nbi")]
-            data_files = list(folder.glob(glob_escape(base) + ".*.nbc"))
-            try:
-                ok = whole(index.read_bytes(), 2) and all(whole(f.read_bytes(), 1)
-                                                          for f in data_files)
-            except OSError:
-                continue
-            if not ok:
-                for f in [index, *data_files]:
-                    try:
-                        f.unlink()
-                        removed.append(f)
-                    except OSError:
-                        pass
-    return removed
-
-
-def glob_escape(text: str) -> str:
-    return "".join(f"[{c}]" if c in "*?[" else c for c in text)
-
-
-def _install_copy(src: Path, dest: Path, sha: str) -> None:
-    """Copy the package ``src`` to ``dest`` atomically (temp folder + rename), verified.
-
-    Temporary and stale folders that killed installers left behind (older than an hour)
-    are removed first."""
-    for left in [*dest.parent.glob(".tmp-*"), *dest.parent.glob(".stale-*")]:
-        try:
-            if left.is_dir() and time.time() - left.stat().st_mtime > 3600:
-                shutil.rmtree(left, ignore_errors=True)
-        except OSError:
-            pass
-    tmp = Path(tempfile.mkdtemp(prefix=".tmp-", dir=dest.parent))
-    try:
-        shutil.copytree(src, tmp / "pkg", ignore=shutil.ignore_patterns("__pycache__"))
-        if tree_sha256(tmp / "pkg") != sha:
-            raise RuntimeError(f"RodFMU: the bundled package in {src} does not match the hash "
-                               "stamped at build time: the FMU is damaged; rebuild it (make fmu)")
-        if dest.exists():   # a stale or damaged copy: move it aside atomically, then delete
-            stale = Path(tempfile.mkdtemp(prefix=".stale-", dir=dest.parent))
-            os.replace(dest, stale / "pkg")
-            shutil.rmtree(stale, ignore_errors=True)
-        try:
-            os.rename(tmp / "pkg", dest)
-        except OSError:     # another process installed it first: fine if it verifies
-            if not dest.exists() or tree_sha256(dest) != sha:
-                raise
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-
-
-def load_bundle(resources) -> Any:
-    """Import the bundled rodfmu (stamped name) from its stable copy; returns the module.
-
-    Refuses with a clear error if the code found is not the code this FMU was
-    built with (version or content hash).
-    """
-    package, sha = BUNDLE["package"], BUNDLE["sha256"]
-    if package is None:
-        raise RuntimeError("RodFMU: this slave file was not stamped by fmu_build/build.py; "
-                           "build the FMU with `make fmu`")
-    with _LOAD_LOCK:
-        module = sys.modules.get(package)
-        if module is None:
-            dest = cache_root() / f"bundle-{BUNDLE['tag']}" / package
-            dest.parent.mkdir(parents=True, exist_ok=True)
-            if not dest.is_dir() or tree_sha256(dest) != sha:
-                _install_copy(Path(resources) / package, dest, sha)
-            _discard_damaged_numba_cache(dest)      # damaged cache files: compile again
-            module = _import_from(package, dest)
-        if getattr(module, "__version__", None) != BUNDLE["version"]:
-            raise RuntimeError(f"RodFMU: module {package} reports rodfmu version "
-                               f"{getattr(module, '__version__', None)!r}, this FMU was built "
-                               f"from {BUNDLE['version']!r}; refusing to run mismatched code")
-        return module
-
-
-def _import_from(package: str, folder: Path):
-    """Import ``folder`` as the package ``package`` without touching ``sys.path``."""
-    spec = importlib.util.spec_from_file_location(
-        package, folder / "__init__.py", submodule_search_locations=[str(folder)])
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[package] = module
-    try:
-        spec.loader.exec_module(module)
-    except BaseException:
-        for name in [n for n in sys.modules if n == package or n.startswith(package + ".")]:
-            del sys.modules[name]
-        raise
-    return module
-
-
 # --- the one call into base states -------------------------------------------------------------
 def initial_state(pkg, bc: str, slack: float, rod, N: int, cache_dir: Path):
     """Rest state (N+1, 12) of the rod pre-stressed to ``slack``; None = the straight rod.
@@ -566,19 +391,6 @@ def initial_state(pkg, bc: str, slack: float, rod, N: int, cache_dir: Path):
         raise ValueError("slack > 0 is not available: this build of rodfmu has no base_state "
                          "module (pre-stressed base states)") from None
     return base_state(bc, slack, rod=rod, N=N, cache=cache_dir).state
-
-
-def set_tip_force(sim, P_tip: float) -> None:
-    """Change P_tip [N] between steps (Simulation reads it from its frozen scene)."""
-    setter = getattr(sim, "set_tip_force", None)
-    if setter is not None:
-        setter(P_tip)
-        return
-    loads = sim.scene.loads
-    sim.scene = sim.scene.replace(loads=type(loads)(F=loads.F, P_tip=P_tip))
-    # Simulation decides once, at construction, whether the ends do work; P_tip changes that.
-    ends = (sim.scene.start.kind, sim.scene.end.kind)
-    sim._ends_do_work = "driven" in ends or P_tip != 0.0
 
 
 # --- serialized states: data only (rodfmu.snapshot_io), no pickle ---------------------------------
@@ -691,10 +503,10 @@ class RodFMU(Fmi2Slave):
             return False
         except self._pkg.SolverError as err:
             self._refresh_outputs()
-            self.log(f"RodFMU: Newton failed in fmi2DoStep(t = {current_time:.9g} s, step = "
-                     f"{step_size:.6g} s) at t = {err.t:.9g} s, scaled residual "
-                     f"{err.residual:.3g}. The rod stays at t = {sim.t:.9g} s (last accepted "
-                     f"internal step). {fmu_names(str(err))}", Fmi2Status.error)
+            self.log(f"RodFMU: {step_failure(err)} in fmi2DoStep(t = {current_time:.9g} s, "
+                     f"step = {step_size:.6g} s) at t = {err.t:.9g} s. The rod stays at "
+                     f"t = {sim.t:.9g} s (last accepted internal step). {fmu_names(str(err))}",
+                     Fmi2Status.error)
             return False
         self._refresh_outputs()
         return True
@@ -760,7 +572,7 @@ class RodFMU(Fmi2Slave):
                 self._tunable(p, self._sim.set_follower_force, value)
             else:
                 self._check_tip_force(value)
-                self._tunable(p, set_tip_force, self._sim, value)
+                self._tunable(p, self._sim.set_tip_force, value)
         self._params[p.name] = value
 
     def _set_output(self, o: Output, value) -> None:
@@ -789,9 +601,8 @@ class RodFMU(Fmi2Slave):
     def _refusal(self, err: Exception, p: Optional[Parameter] = None) -> FmuError:
         """A rodfmu ValueError as an FmuError naming the FMU variable and its range."""
         text = str(err)
-        if p is None:   # find the parameter from the scene field the message starts with
-            p = next((q for q in sorted(PARAMETERS, key=lambda q: -len(q.field))
-                      if text.startswith(q.field + " ")), None)
+        if p is None:
+            p = parameter_of(err)
         if p is None:
             return FmuError(f"RodFMU: {fmu_names(text)}")
         kind = "input" if p.tunable else "parameter"
@@ -881,8 +692,7 @@ class RodFMU(Fmi2Slave):
                 sim = self._pkg.Simulation(scene, state=blank, rates=blank, t0=float(t0))
             saved = sim.get_state() if sim is self._sim else None
             try:
-                sim.set_state(state["sim"])     # checked first: shapes, finiteness, par
-                set_tip_force(sim, self._params["P_tip"])
+                sim.set_state(state["sim"])     # checked first; it carries the loads
             except BaseException:
                 if saved is not None:
                     sim.set_state(saved)
