@@ -74,6 +74,22 @@ def cache_root() -> Path:
     return Path(tempfile.mkdtemp(prefix="rodfmu-cache-"))
 
 
+def numba_cache_files() -> list:
+    """numba's compiled kernels of rodfmu (``*.nbi`` index and ``*.nbc`` data files): in the
+    ``__pycache__`` folders of this package and of the FMU's unpacked copies of it
+    (``cache_root()/bundle-*``). Base states are not among them. ``make clean`` deletes these;
+    numba compiles again on first use (about 10 s of CPU, docs/performance.md). A folder a
+    user named in ``$NUMBA_CACHE_DIR`` is theirs to empty."""
+    roots = [Path(__file__).resolve().parent]
+    cache = cache_root()
+    roots += sorted(p for p in cache.glob("bundle-*") if p.is_dir())
+    found = []
+    for root in roots:
+        for pattern in ("*.nbi", "*.nbc"):
+            found += [p for p in root.rglob(pattern) if p.parent.name == "__pycache__"]
+    return sorted(found)
+
+
 # --- output files ---------------------------------------------------------------------------------
 def check_output_path(path) -> Path:
     """Refuse, before any work, an output path that cannot be written: a folder, a file in

@@ -200,3 +200,19 @@ def test_unwritable_cache_still_returns_the_state(tmp_path):
     with pytest.warns(RuntimeWarning, match="not cached"):
         bs = base_state("FF", 0.2, N=16, cache=blocker)
     assert bs.residual < 1e-10
+
+
+def test_make_clean_lists_the_numba_files_and_keeps_the_base_states(tmp_path, monkeypatch):
+    # `make clean` deletes rodfmu.io.numba_cache_files(): the package's and the FMU bundles'
+    # numba files, never a cached base state
+    from rodfmu.io import numba_cache_files
+    monkeypatch.setenv("RODFMU_CACHE_DIR", str(tmp_path))
+    kernel = tmp_path / "bundle-x" / "pkg" / "core" / "__pycache__" / "k.f-1.py311.nbi"
+    kernel.parent.mkdir(parents=True)
+    kernel.write_bytes(b"")
+    state = tmp_path / "base_states" / "abc.h5"
+    state.parent.mkdir()
+    state.write_bytes(b"")
+    files = numba_cache_files()
+    assert kernel in files and state not in files
+    assert all(p.suffix in (".nbi", ".nbc") and p.parent.name == "__pycache__" for p in files)

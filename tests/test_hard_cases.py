@@ -1,9 +1,10 @@
 """Hard cases of issue 5 stay stable: each finishes, keeps its supports and its energy balance,
 and its key output converges under refinement.
 
-The scenes, the refinement ladders and the measurements are in ``benchmarks/hard_cases.py``
-(the benchmark runs longer ladders of the same cases and writes ``docs/hard_cases.md``); what
-must hold is written here. Every case runs three levels, coarse to fine, and must:
+The scenes, the refinement ladders and the measurements are in ``rodfmu.scenes.hard_cases``
+(``benchmarks/hard_cases.py`` runs longer ladders of the same cases and writes
+``docs/hard_cases.md``); what must hold is written here. Every case runs three levels, coarse
+to fine, and must:
 
 1. finish without SolverError, non-finite values or energy created from nothing
    (``hard_cases.Diverged``);
@@ -20,22 +21,14 @@ Case-specific oracles (the linearised frequency of a kicked state, the decay fac
 gen-α for unresolved torsional waves, Beck's flutter growth, the swirl reversals) follow
 below the generic test.
 """
-import importlib.util
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 from rodfmu import Fluid, Simulation
 from rodfmu.base_state import base_state, linearized_eigenvalues
-
-_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "hard_cases.py"
-_spec = importlib.util.spec_from_file_location("hard_cases", _PATH)
-hc = importlib.util.module_from_spec(_spec)
-sys.modules["hard_cases"] = hc
-_spec.loader.exec_module(hc)
+from rodfmu.scenes import hard_cases as hc
 
 ORDER_MIN = 1.5      # observed order accepted for a second-order claim (scheme order 2)
 

@@ -1,0 +1,1 @@
+"""Scene catalogues shared by the tests and the benchmarks (:mod:`rodfmu.scenes.hard_cases`)."""
