@@ -106,7 +106,10 @@ class BaseState:
         """A :class:`Scene` with this base state's rod, ends and N (other sections from kwargs)."""
         numerics = kwargs.pop("numerics", Numerics(N=self.N))
         if numerics.N != self.N:
-            raise ValueError(f"numerics.N = {numerics.N} differs from the base state's N = {self.N}")
+            raise ParameterError("numerics.N", numerics.N, f"the base state's N = {self.N}",
+                                 "1", low=self.N, high=self.N,
+                                 message=f"numerics.N = {numerics.N} differs from the base "
+                                         f"state's N = {self.N}")
         return Scene.with_ends(self.ends, rod=self.rod, numerics=numerics, **kwargs)
 
 
@@ -152,10 +155,12 @@ def _check_dense_budget(N: int) -> None:
     need = 4 * 8 * rows ** 2        # A, B, ggev's copies and eigenvectors, 8 bytes each
     if need > MAX_DENSE_BYTES:
         n_max = int(math.sqrt(MAX_DENSE_BYTES / 32)) // lay.NVAR - 1
-        raise ValueError(f"N = {N}: the stability analysis of a base state uses dense "
-                         f"matrices of 12(N+1) = {rows} rows, about {need / 2 ** 30:.3g} GiB, "
-                         f"more than the budget of {MAX_DENSE_BYTES / 2 ** 30:.3g} GiB "
-                         f"(rodfmu.base_state.MAX_DENSE_BYTES): use N <= {n_max}")
+        raise ParameterError(
+            "N", N, f"<= {n_max}", "1", high=n_max,
+            message=f"N = {N}: the stability analysis of a base state uses dense "
+                    f"matrices of 12(N+1) = {rows} rows, about {need / 2 ** 30:.3g} GiB, "
+                    f"more than the budget of {MAX_DENSE_BYTES / 2 ** 30:.3g} GiB "
+                    f"(rodfmu.base_state.MAX_DENSE_BYTES): use N <= {n_max}")
 
 
 def planar_equilibrium(ends: str, slack: float, rod: Rod = Rod(), N: int = 64):
@@ -179,8 +184,10 @@ def secondary_bifurcation_slack(rod: Rod = Rod(), N: int = 32, bracket=(0.3, 0.7
     lo, hi = bracket
     f_lo, f_hi = omega2(lo), omega2(hi)
     if f_lo * f_hi > 0:
-        raise ValueError(f"no secondary bifurcation of the FF planar branch for slack in "
-                         f"[{lo}, {hi}] at A = {rod.A}: out-of-plane ω² = {f_lo:.3g}, {f_hi:.3g}")
+        raise ParameterError("bracket", bracket, "slacks on both sides of the bifurcation", "1",
+                             message=f"no secondary bifurcation of the FF planar branch for "
+                                     f"slack in [{lo}, {hi}] at A = {rod.A}: out-of-plane "
+                                     f"ω² = {f_lo:.3g}, {f_hi:.3g}")
     return float(brentq(omega2, lo, hi, xtol=xtol))
 
 

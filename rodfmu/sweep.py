@@ -164,7 +164,7 @@ def _table(spec, name, required=False) -> Mapping:
     value = spec.get(name)
     if value is None:
         if required:
-            raise ValueError(f"a sweep needs a [{name}] table")
+            raise ParameterError(name, None, "a table", message=f"a sweep needs a [{name}] table")
         return {}
     if not isinstance(value, Mapping):
         raise ParameterError(name, value, "a table",
@@ -229,7 +229,8 @@ def _assign(scene: dict, base: dict, name: str, value) -> None:
     else:
         section = scene.setdefault(head, {})
         if not isinstance(section, dict):
-            raise ValueError(f"[scene.{head}] must be a table to set grid key {name!r}")
+            raise ParameterError(f"scene.{head}", section, "a table", message=f"[scene.{head}] "
+                                 f"must be a table to set grid key {name!r}")
         section[tail] = value
 
 
