@@ -223,38 +223,32 @@ def _best_of(fn, calls, repeats=40):
 
 
 def profile_step(N, kind, steps, warmup, repeats):
-    """Per-step time [s] of each kernel of ``Simulation._attempt`` and of the Python around them.
+    """Per-step time [s] of each kernel of a step and of the Python around them.
 
-    The kernels are called on the state of the benchmark (after ``warmup``
-    steps) with the arguments ``Simulation._attempt`` gives them, each in a
-    loop of its own; the Python overhead is the measured step minus the sum.
+    The kernels are called on the state of the benchmark (after ``warmup`` steps)
+    through the stepper's public parts (:class:`rodfmu.stepper.Stepper`: ``prepare``
+    gives the history, the kick and the end values of a step, ``solve`` is its one
+    Newton call), each in a loop of its own; the Python overhead is the measured
+    step minus the sum.
     """
     from rodfmu.core.banded import band_lu, band_solve
     from rodfmu.core.diagnostics import load_powers
     from rodfmu.core.discretization import KL, KU, assemble, cell_history
-    from rodfmu.core.generalized_alpha import predict
-    from rodfmu.core.newton import newton_solve
 
     sim, snap = _prepared(N, kind, warmup)
     window = max(1, steps // 2)          # short windows, many of them: the least disturbed wins
     t_step = min(_timed_steps(sim, snap, window)[0] for _ in range(2 * repeats)) / window
     its = _timed_steps(sim, snap, window)[1]
     sim.set_state(snap)
-    s = sim
-    num = s.scene.numerics
-    coef = s._alpha.newton_coefficients(DT)
-    s._applied_force(s.t, s._fext_a)
-    s._applied_force(s.t + DT, s._fext_b)
-    y1 = np.empty_like(s.y)
-    predict(s.y, s.yd, DT, y1)
-    y_start = y1.copy()
-    ab, res, ipiv, nout = s._ab, s._res, s._ipiv, np.zeros(3)
+    st, m = sim.stepper, sim.model
+    coef, _ = st.prepare(sim.y, sim.yd, sim.t, DT)    # history, kick, end values, predictor
+    y_start = st.y_new.copy()
+    ab, res, ipiv = st.ab, st.res, st.ipiv
 
     def do_assemble():
-        assemble(y1, s.y, s.yd, s._hist, s._par, s._flags, s._fext_b, coef, s._bc_idx,
-                 s._bc_val, s._rowscale, s._varscale, res, ab, True)
+        assemble(st.y_new, sim.y, sim.yd, st.hist, m.par, m.flags, st.fext_new, coef,
+                 m.bc_idx, m.bc_val, m.rowscale, m.varscale, res, ab, True)
 
-    cell_history(s.y, s.yd, s._par, s._flags, s._fext_a, coef[2], coef[3], s._hist)
     do_assemble()
     ab0, res0 = ab.copy(), res.copy()
 
@@ -267,16 +261,14 @@ def profile_step(N, kind, steps, warmup, repeats):
         band_solve(ab, KL, KU, ipiv, res)
 
     def do_newton():
-        y1[:] = y_start
-        newton_solve(y1, s.y, s.yd, s._hist, s._par, s._flags, s._fext_b, coef, s._bc_idx,
-                     s._bc_val, s._rowscale, s._varscale, num.newton_tol, num.max_newton, ab,
-                     ipiv, res, nout)
+        st.y_new[:] = y_start
+        st.solve(sim.y, sim.yd, coef)
 
     copy_ab = _best_of(lambda: ab.__setitem__(slice(None), ab0), 200)
     copy_res = _best_of(lambda: res.__setitem__(slice(None), res0), 200)
     kern = {
-        "cell_history": _best_of(lambda: cell_history(s.y, s.yd, s._par, s._flags, s._fext_a,
-                                                      coef[2], coef[3], s._hist), 50),
+        "cell_history": _best_of(lambda: cell_history(sim.y, sim.yd, m.par, m.flags, st.fext_n,
+                                                      coef[2], coef[3], st.hist), 50),
         "assemble": _best_of(do_assemble, 20),
         "band_lu": _best_of(do_lu, 20) - copy_ab,
     }
@@ -286,23 +278,25 @@ def profile_step(N, kind, steps, warmup, repeats):
     kern["band_solve"] = _best_of(do_solve, 50) - copy_res
     kern["newton_solve"] = _best_of(do_newton, 5)
     pw = np.zeros(3)
-    kern["load_powers"] = _best_of(lambda: load_powers(s.y, s._par, s._flags, s._fext_a, pw), 200)
+    kern["load_powers"] = _best_of(lambda: load_powers(sim.y, m.par, m.flags, st.fext_n, pw), 200)
 
     def do_record():                     # as after a step: the frames are stale
-        s._kinematics_fresh = False
-        s.record()
+        sim.pose.fresh = False
+        sim.record()
     kern["record"] = _best_of(do_record, 200)
-    # Python around the kernels: the pieces of _attempt that are not numba
-    kern["_applied_force"] = _best_of(lambda: s._applied_force(s.t, s._fext_a), 200)
+    # Python around the kernels: the pieces of Stepper.prepare that are not numba
+    kern["applied_force"] = _best_of(lambda: m.applied_force(sim.t, st.fext_n), 200)
     kern["coefficients + end values"] = _best_of(
-        lambda: (s._alpha.newton_coefficients(DT), s._set_end_values(s.t + DT)), 200)
+        lambda: (st.scheme.coefficients(DT), m.set_end_values(sim.t + DT)), 200)
+    max_newton = st.max_newton
 
     def dispatch_only():                 # max_iter = 0: the call returns before any work
-        newton_solve(y1, s.y, s.yd, s._hist, s._par, s._flags, s._fext_b, coef, s._bc_idx,
-                     s._bc_val, s._rowscale, s._varscale, num.newton_tol, 0, ab, ipiv, res, nout)
+        st.max_newton = 0
+        st.solve(sim.y, sim.yd, coef)
     kern["newton_solve call overhead"] = _best_of(dispatch_only, 500)
+    st.max_newton = max_newton
     do_newton()
-    newton_its = int(nout[0]) or its
+    newton_its = int(st.newton_out[0]) or its
     per_step = {
         "cell_history": kern["cell_history"],
         f"assemble ×{its:.2g}": its * kern["assemble"],
@@ -313,10 +307,11 @@ def profile_step(N, kind, steps, warmup, repeats):
     per_step["rest of newton_solve"] = max(0.0, kern["newton_solve"] * its / newton_its - inside)
     per_step["load_powers ×2 (work integrals)"] = 2 * kern["load_powers"]
     per_step["record (outputs + append)"] = kern["record"]
-    per_step["_applied_force ×2 (kick active)"] = 2 * kern["_applied_force"]
-    per_step["newton_coefficients, _set_end_values"] = kern["coefficients + end values"]
+    per_step["applied_force ×2 (kick active)"] = 2 * kern["applied_force"]
+    per_step["coefficients, set_end_values"] = kern["coefficients + end values"]
     per_step["remainder: Python glue, 5 small kernels, cache misses between kernels"] = max(
         0.0, t_step - sum(per_step.values()))
+    sim.set_state(snap)
     return {"N": N, "t_step": t_step, "newton": its, "parts": per_step, "kernels": kern,
             "band": stored}
 
@@ -350,7 +345,7 @@ def compare_lu(rev, kind, ns, steps, repeats, warmup):
                     best[k] = min(best[k], _timed_steps(sim, snap, steps)[0])
             same = bool(np.array_equal(runs["new"][0].y, runs["old"][0].y))   # same steps done
             sim = runs["new"][0]
-            ab0 = sim._ab.copy()            # the last Jacobian the new run assembled
+            ab0 = sim.stepper.ab.copy()     # the last Jacobian the new run assembled
             lu = {}
             for k, fn in (("new", lu_new), ("old", lu_old)):
                 ab, ipiv = ab0.copy(), np.empty(ab0.shape[0], dtype=np.int64)

@@ -177,12 +177,13 @@ def test_rod_jacobian_from_assemble():
     for _ in range(20):
         sim.step()
     from rodfmu.core.discretization import assemble
-    coef = sim._alpha.newton_coefficients(1e-3)
-    n = sim._res.shape[0]
+    st, m = sim.stepper, sim.model
+    coef, _ = st.prepare(sim.y, sim.yd, sim.t, 1e-3)     # history, kick, end values of a step
+    n = st.res.shape[0]
     ab = np.empty((n, band_width(KL, KU)))
     res = np.empty(n)
-    assemble(sim.y + 1e-3 * sim.yd, sim.y, sim.yd, sim._hist, sim._par, sim._flags, sim._fext_b,
-             coef, sim._bc_idx, sim._bc_val, sim._rowscale, sim._varscale, res, ab, True)
+    assemble(sim.y + 1e-3 * sim.yd, sim.y, sim.yd, st.hist, m.par, m.flags, st.fext_new,
+             coef, m.bc_idx, m.bc_val, m.rowscale, m.varscale, res, ab, True)
     A = np.zeros((n, n))
     for j in range(n):
         for i in range(max(0, j - KU), min(n, j + KL + 1)):

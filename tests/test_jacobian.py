@@ -6,7 +6,8 @@ from rodfmu import End, Fluid, Loads, Numerics, Scene
 from rodfmu.core import layout as lay
 from rodfmu.core.banded import band_width
 from rodfmu.core.discretization import KL, KU, assemble
-from rodfmu.simulation import _END_COMPONENTS, characteristic_scales, pack_parameters
+from rodfmu.ends import END_COMPONENTS
+from rodfmu.model import characteristic_scales, pack_parameters
 
 END_PAIRS = [("clamped", "free"), ("clamped", "clamped"), ("clamped", "pinned"),
              ("pinned", "driven"), ("driven", "sliding"), ("free", "clamped")]
@@ -43,7 +44,7 @@ def test_jacobian_matches_finite_differences(drag, ends, rotary, rows):
     y, y_n, yd_n = (rng.normal(size=(N + 1, lay.NVAR)) for _ in range(3))
     hist, fext = rng.normal(size=(N, lay.NVAR)), rng.normal(size=(N, 3))
     coef = np.array([1.0 / (0.6 * 0.01), 0.3, 0.2, 0.35])
-    bc_idx = np.array([_END_COMPONENTS[ends[0]], _END_COMPONENTS[ends[1]]])
+    bc_idx = np.array([END_COMPONENTS[ends[0]], END_COMPONENTS[ends[1]]])
     bc_val = rng.normal(size=(2, 6))
     res, ab = np.empty(n), np.empty((n, band_width(KL, KU)))
 

@@ -100,3 +100,57 @@ def test_a_kick_turned_about_the_axis_turns_the_response_of_a_straight_rod():
     swirl, w3, _ = mid_span(angle=math.pi / 4, lag=0.5)
     assert off_line(planar) < 1e-9                       # stays on the line x = y
     assert off_line(swirl) > 0.1 and np.abs(w3).max() > 1e-6    # 3D: it twists
+
+
+def test_a_snapshot_carries_the_loads_and_replays_bit_for_bit():
+    """Loads changed before a snapshot come back with it: change F and P_tip, snapshot, change
+    them again, restore: the continuation equals the uninterrupted run bit for bit (in the
+    same simulation, and in a new one restored from the bytes of a state file)."""
+    from rodfmu import snapshot_io as sio
+    sim = Simulation(_cantilever())
+    sim.advance_to(0.1)
+    sim.set_follower_force(3.0)
+    sim.set_tip_force(2.0)
+    snap = sim.get_state()
+    blob = sio.encode(sio.simulation_fields(snap), kind="simulation")
+    sim.advance_to(0.3)
+    reference = sim.y.copy(), dict(sim.work), sim.results
+    sim.set_follower_force(9.0)
+    sim.set_tip_force(-1.0)
+    sim.advance_to(0.35)
+    sim.set_state(snap)
+    assert (sim.follower_force, sim.scene.loads.P_tip) == (3.0, 2.0)
+    other = Simulation(_cantilever())
+    other.set_state(sio.simulation_snapshot(sio.decode(blob, kind="simulation")))
+    for run in (sim, other):
+        run.advance_to(0.3)
+        assert np.array_equal(run.y, reference[0]) and run.work == reference[1]
+        assert all(np.array_equal(run.results[k], reference[2][k]) for k in reference[2])
+
+
+def test_save_writes_the_loads_that_ran(tmp_path):
+    """After set_follower_force/set_tip_force the scene (and the saved file) has the F and P_tip
+    of the steps that ran, not those of the constructor."""
+    import json
+    import h5py
+    sim = Simulation(_cantilever())
+    sim.set_follower_force(4.5)
+    sim.set_tip_force(1.25)
+    sim.step()
+    sim.save(tmp_path / "r.h5")
+    with h5py.File(tmp_path / "r.h5") as fh:
+        loads = json.loads(fh.attrs["scene"])["loads"]
+    assert loads == {"F": 4.5, "P_tip": 1.25}
+    assert sim.scene.loads.F == sim.follower_force == 4.5
+
+
+def test_a_refused_load_changes_nothing():
+    sim = Simulation(_cantilever())
+    with pytest.raises(ValueError, match="F"):
+        sim.set_follower_force(float("inf"))
+    from rodfmu import End
+    clamped = Simulation(Scene(start=End("free"), end=End("clamped"),
+                               numerics=Numerics(N=8, dt=0.01)))
+    with pytest.raises(ValueError, match="P_tip"):
+        clamped.set_tip_force(1.0)
+    assert sim.scene.loads == Loads(F=1.0) and clamped.scene.loads.P_tip == 0.0
