@@ -1,0 +1,208 @@
+"""Continuation of periodic orbits and rotating waves in a load (F or P_tip).
+
+Both problems are written as square systems G(z, p) = 0 for
+:func:`rodfmu.continuation.continue_branch` (pseudo-arclength, folds passed and
+located), in the scaled variables x̃ = x/s:
+
+* periodic orbit, z = (x̃₀, T[, ε]): (Φ^M(x₀; T/M, p) − x₀)/s + ε G x̃₀ = 0, with the
+  phase rows f̃_ref·(x̃₀ − x̃_ref) = 0 and, with the rotation symmetry,
+  G̃x_ref·(x̃₀ − x̃_ref) = 0. ε unfolds the symmetry (it is 0 on every solution and
+  makes the system square);
+* rotating wave, z = (x̃, Ω): (rotate(Φ(x; dt, p), −Ω dt) − x)/s = 0 and
+  G̃x_ref·(x̃ − x̃_ref) = 0.
+
+Each point carries its stability (multipliers or exponents) from the same
+Jacobian, and the events between points are located on the branch: a multiplier
+leaving the unit circle (classified at the located point as fold/branch point
+μ = +1, period doubling μ = −1, Neimark–Sacker μ = e^{±iθ}) or an exponent
+crossing Re λ = 0 (real: fold/branch point; complex pair: torus bifurcation).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..continuation import continue_branch
+from .flow import StepMap
+from .periodic import PeriodicOrbit, floquet, monodromy
+from .rotating import RotatingWave, spectrum, tangent_matrix
+from .symmetry import generator, rotate
+
+CLASSIFY_TOL = 1e-2         # |arg μ| (or |π − arg μ|) below this at a crossing: a real multiplier
+
+
+class _Cache:
+    """The last Jacobian by point, so that the monitor reuses the corrector's work."""
+
+    def __init__(self):
+        self.key = None
+        self.value = None
+
+    def get(self, z, p, make):
+        key = (z.tobytes(), p)
+        if key != self.key:
+            self.key, self.value = key, make()
+        return self.value
+
+
+def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: float, *,
+                 ds: float = 0.05, ds_min: float = 1e-4, ds_max: float = 0.3,
+                 max_points: int = 40, tol: float = 1e-9, progress: bool = False):
+    """Follow ``orbit`` (found at the stepmap's current ``parameter``) to ``p_end``.
+
+    Returns the :class:`rodfmu.continuation.Branch`; each point's data: T [s], amplitude
+    (max |κ| over the orbit's start state [1/m]), the leading nontrivial multiplier and its
+    modulus, and for planar orbits the leading in-plane and out-of-plane ones.
+    """
+    s = stepmap.scales()
+    n, M = stepmap.n, orbit.steps
+    nodes = stepmap.N + 1
+    sym = orbit.neutral is not None
+    x_ref = orbit.x0.copy()
+    f_ref = (stepmap.step(x_ref, orbit.T / M) - x_ref) / s
+    f_ref /= np.linalg.norm(f_ref)
+    g_ref = generator(x_ref, nodes) / s
+    g_ref /= np.linalg.norm(g_ref)
+    cache = _Cache()
+    extra = 2 if sym else 1                 # T[, ε]
+
+    def solve_parts(z, p):
+        def make():
+            stepmap.set(parameter, p)
+            x = z[:n] * s
+            return monodromy(stepmap, x, z[n], M, parameter)
+        return cache.get(z, p, make)
+
+    def residual(z, p):
+        xT, _, _, _ = solve_parts(z, p)
+        x = z[:n] * s
+        r = (xT - x) / s
+        if sym:
+            r = r + z[n + 1] * generator(z[:n], nodes)
+        rows = [f_ref @ (z[:n] - x_ref / s)]
+        if sym:
+            rows.append(g_ref @ (z[:n] - x_ref / s))
+        return np.concatenate([r, rows])
+
+    def jacobian(z, p):
+        _, Mo, dT, dp = solve_parts(z, p)
+        m = n + extra
+        J = np.zeros((m, m + 1))
+        J[:n, :n] = Mo - np.eye(n)
+        J[:n, n] = dT
+        if sym:
+            G = _generator_matrix(n, nodes)
+            J[:n, :n] += z[n + 1] * G
+            J[:n, n + 1] = generator(z[:n], nodes)
+            J[n + 1, :n] = g_ref
+        J[n, :n] = f_ref
+        J[:n, m] = dp
+        return J
+
+    def monitor(z, p):
+        _, Mo, _, _ = solve_parts(z, p)
+        po = _orbit_from(stepmap, z[:n] * s, z[n], M, Mo, sym)
+        y, _ = stepmap.unpack(z[:n] * s)
+        out = {"T": float(z[n]), "amplitude": float(np.abs(y[:, :3]).max()),
+               "leading": po.leading, "modulus": abs(po.leading), "orbit": po}
+        if po.in_plane is not None:
+            out["in_plane"] = complex(po.in_plane[0])
+            out["out_of_plane"] = complex(po.out_of_plane[0])
+        return out
+
+    z0 = np.concatenate([orbit.x0 / s, [orbit.T], [0.0] if sym else []])
+    # the state counts by its RMS change, so that the load moves along the branch
+    size = np.sqrt(n) * np.abs(orbit.x0 / s).max()
+    scale = np.concatenate([np.full(n, size), [orbit.T], [1.0] if sym else [],
+                            [max(abs(p_end), 1.0)]])
+    events = {"multiplier": lambda pt: np.log(abs(pt.data["leading"]))}
+    if orbit.in_plane is not None:
+        events["in_plane"] = lambda pt: np.log(abs(pt.data["in_plane"]))
+        events["out_of_plane"] = lambda pt: np.log(abs(pt.data["out_of_plane"]))
+    p0 = stepmap.get(parameter)
+    branch = continue_branch(residual, jacobian, z0, p0, p_end=p_end, ds=ds, ds_min=ds_min,
+                             ds_max=ds_max, tol=tol, max_points=max_points, scale=scale,
+                             monitor=monitor, events=events,
+                             direction=1 if p_end > p0 else -1, progress=progress)
+    for ev in branch.events:
+        if ev["kind"] != "fold":
+            ev["type"] = classify_multiplier(ev["data"]["leading"] if ev["kind"] == "multiplier"
+                                             else ev["data"][ev["kind"]])
+    return branch
+
+
+def wave_branch(stepmap: StepMap, wave: RotatingWave, parameter: str, p_end: float, *,
+                ds: float = 0.05, ds_min: float = 1e-4, ds_max: float = 0.3,
+                max_points: int = 40, tol: float = 1e-10, progress: bool = False):
+    """Follow the rotating wave ``wave`` in ``parameter`` to ``p_end``; each point's data:
+    Omega [rad/s], amplitude [1/m], the leading exponent [1/s] and its real part."""
+    s = stepmap.scales()
+    n, dt = stepmap.n, wave.dt
+    nodes = stepmap.N + 1
+    g_ref = generator(wave.x, nodes) / s
+    g_ref /= np.linalg.norm(g_ref)
+    x_ref = wave.x.copy()
+    cache = _Cache()
+
+    def parts(z, p):
+        def make():
+            stepmap.set(parameter, p)
+            x1, D, rec = tangent_matrix(stepmap, z[:n] * s, dt)
+            return x1, D, stepmap.dstep(rec, dt, parameter) / s
+        return cache.get(z, p, make)
+
+    def residual(z, p):
+        x1, _, _ = parts(z, p)
+        r = (rotate(x1, -z[n] * dt, nodes) - z[:n] * s) / s
+        return np.concatenate([r, [g_ref @ (z[:n] - x_ref / s)]])
+
+    def jacobian(z, p):
+        x1, D, dp = parts(z, p)
+        phi = -z[n] * dt
+        J = np.zeros((n + 1, n + 2))
+        J[:n, :n] = rotate(D, phi, nodes) - np.eye(n)
+        J[:n, n] = -dt * generator(rotate(x1, phi, nodes), nodes) / s
+        J[:n, n + 1] = rotate(dp, phi, nodes)
+        J[n, :n] = g_ref
+        return J
+
+    def monitor(z, p):
+        x1, D, _ = parts(z, p)
+        rw = spectrum(stepmap, z[:n] * s, z[n], dt, tangent=(x1, D))
+        y, _ = stepmap.unpack(z[:n] * s)
+        return {"Omega": float(z[n]), "amplitude": float(np.abs(y[:, :2]).max()),
+                "leading": rw.leading, "growth": float(rw.leading.real), "wave": rw}
+
+    z0 = np.concatenate([wave.x / s, [wave.Omega]])
+    size = np.sqrt(n) * np.abs(wave.x / s).max()
+    scale = np.concatenate([np.full(n, size), [max(abs(wave.Omega), 0.1)],
+                            [max(abs(p_end), 1.0)]])
+    p0 = stepmap.get(parameter)
+    branch = continue_branch(residual, jacobian, z0, p0, p_end=p_end, ds=ds, ds_min=ds_min,
+                             ds_max=ds_max, tol=tol, max_points=max_points, scale=scale,
+                             monitor=monitor, events={"growth": lambda pt: pt.data["growth"]},
+                             direction=1 if p_end > p0 else -1, progress=progress)
+    for ev in branch.events:
+        if ev["kind"] == "growth":
+            lam = ev["data"]["leading"]
+            ev["type"] = "fold or branch point" if abs(lam.imag) * dt < CLASSIFY_TOL else "torus"
+    return branch
+
+
+def classify_multiplier(mu: complex) -> str:
+    """The bifurcation a multiplier on the unit circle signals."""
+    theta = abs(np.angle(mu))
+    if theta < CLASSIFY_TOL:
+        return "fold of cycles or branch point (μ = +1)"
+    if abs(theta - np.pi) < CLASSIFY_TOL:
+        return "period doubling (μ = −1)"
+    return f"Neimark–Sacker (μ = e^±{theta:.3f}i)"
+
+
+def _orbit_from(stepmap, x0, T, steps, Mo, sym):
+    """A PeriodicOrbit from an already computed monodromy (no second period integration)."""
+    return floquet(stepmap, x0, T, steps, sym, residual=0.0, monodromy_matrix=Mo)
+
+
+def _generator_matrix(n, nodes):
+    """G as an (n, n) matrix (it is linear)."""
+    return generator(np.eye(n), nodes)

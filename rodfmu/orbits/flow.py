@@ -1,0 +1,359 @@
+"""The time stepper as a map, with its exact tangent: the ground the orbit solvers stand on.
+
+A generalized-α step with a fixed step ``dt`` maps a state ``x = (y, ẏ)`` (both
+(N+1, 12), flattened into one vector of ``2 · 12(N+1)`` numbers) to the next one,
+``x₁ = Φ(x; dt, p)``: Newton on the step's residual R(y₁; y₀, ẏ₀) = 0, the new
+rates, and the projection of κ onto the far support (rodfmu.core.supports).
+Periodic orbits are fixed points of Φ^M, rotating waves fixed points of a
+rotated Φ; both need DΦ, which is exact and cheap here:
+
+* R is affine in ẏ₀ and in y₀'s rate term, and its dependence on y₀ through the
+  level-n history is the same box-scheme Jacobian that ``assemble`` builds for
+  y₁, evaluated at y₀ with other weights. So ∂R/∂y₀ and ∂R/∂ẏ₀ are banded
+  matrices assembled by the kernels the stepper uses (:func:`_history_jacobians`),
+  and δy₁ = −(∂R/∂y₁)⁻¹ (∂R/∂y₀ δy₀ + ∂R/∂ẏ₀ δẏ₀): one banded solve per column
+  with the factors of the converged step.
+* The projection onto the support enters through its derivative on κ, by
+  central differences of the projection itself (3(N+1) directions per step; the
+  tangent projector of the constraint manifold is not enough: see
+  :meth:`StepMap._projection_jacobian`).
+* R is affine in the step size's rate coefficient and in the follower loads, so
+  their derivatives are exact one-sided differences of R.
+
+Only autonomous scenes qualify: clamped s = 0 end, no driven ends, no perturbation
+pulse (loads constant in time).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import lapack
+
+from ..core import layout as lay
+from ..core.discretization import KL, KU, NBC, assemble, cell_history
+from ..core.banded import band_width
+from ..core.generalized_alpha import generalized_alpha, new_rates, predict
+from ..core.kinematics import reconstruct
+from ..core.newton import CONVERGED, STATUS_TEXT, newton_solve
+from ..core.supports import SUPPORT_NONE, project_onto_support
+from ..ends import END_COMPONENTS, SUPPORT_CODES
+from ..scene import Scene
+from ..model import characteristic_scales, pack_parameters
+
+NEWTON_TOL = 1e-12        # scaled Newton update of one step: far below the orbit tolerances
+SUPPORT_TOL = 1e-13       # as the stepper's projection
+SUPPORT_MAX_ITER = 8
+PARAMETERS = ("F", "P_tip")
+
+
+class StepFailed(RuntimeError):
+    """Newton did not converge on one step of the map (the message says where)."""
+
+
+@dataclass
+class StepRecord:
+    """What one step leaves for its tangent: the states and the factored ∂R/∂y₁."""
+    x0: np.ndarray
+    x1: np.ndarray
+    y_raw: np.ndarray         # y₁ before the support projection
+    lu: np.ndarray            # LAPACK band LU of ∂R/∂y₁ at the converged y₁
+    piv: np.ndarray
+    dy0: np.ndarray           # ∂R/∂y₀ (band, this module's layout)
+    dyd0: np.ndarray          # ∂R/∂ẏ₀
+    proj: np.ndarray          # ∂κ_projected/∂κ (3(N+1), 3(N+1)), or None (no support)
+    coef: np.ndarray          # the step's (c_rate, c_hist, a_m, a_k)
+
+
+class StepMap:
+    """Φ(x; dt, p) of one autonomous scene, and its tangent.
+
+    Parameters
+    ----------
+    scene : Scene
+        Clamped at s = 0, no driven end, no perturbation; its numerics give ρ∞,
+        the compatibility rows and the Newton iteration limit.
+    far_support : (position (3,) [m], quaternion (4,)), optional
+        Pose of the s = L support (as ``Simulation``'s); default: where ``state``
+        (the first state the map sees, e.g. a base state) puts the far end.
+    state : (N+1, 12), optional
+        Used only to place the far support when ``far_support`` is None.
+    """
+
+    def __init__(self, scene: Scene, far_support=None, state=None):
+        if scene.start.kind != "clamped" or "driven" in (scene.start.kind, scene.end.kind):
+            raise ValueError("orbits need an autonomous scene clamped at s = 0 without driven ends, "
+                             f"got start = {scene.start.kind!r}, end = {scene.end.kind!r}")
+        if scene.perturbation.amplitude != 0.0:
+            raise ValueError("orbits need constant loads: set perturbation.amplitude = 0 "
+                             f"(got {scene.perturbation.amplitude})")
+        self.scene = scene
+        self.N = scene.numerics.N
+        self.shape = (self.N + 1, lay.NVAR)
+        self.ny = lay.NVAR * (self.N + 1)
+        self.n = 2 * self.ny
+        self.alpha = generalized_alpha(scene.numerics.rho_inf)
+        self.par, self.flags = pack_parameters(scene)
+        self.flags[lay.S_FOLLOW] = 1          # F is a parameter here: keep its term in R
+        self.varscale, self.rowscale = characteristic_scales(scene)
+        self.bc_idx = np.array([END_COMPONENTS[scene.start.kind], END_COMPONENTS[scene.end.kind]],
+                               dtype=np.int64)
+        self.bc_val = np.zeros((2, NBC))
+        self.P_tip = scene.loads.P_tip
+        self.ds = self.par[lay.P_DS]
+        self.stiff = self.par[[lay.P_EI1, lay.P_EI2, lay.P_GJ]].copy()
+        self.support = SUPPORT_CODES.get(scene.end.kind, SUPPORT_NONE)
+        self.q0 = np.array([1.0, 0.0, 0.0, 0.0])
+        self.r0 = np.zeros(3)
+        self._quats = np.empty((self.N + 1, 4))
+        self._line = np.empty((self.N + 1, 3))
+        y = np.zeros(self.shape) if state is None else np.asarray(state, float)
+        reconstruct(y, self.ds, self.q0, self.r0, self._quats, self._line)
+        r_far, q_far = self._line[-1].copy(), self._quats[-1].copy()
+        if far_support is not None:
+            r_far = np.asarray(far_support[0], float)
+            q_far = np.asarray(far_support[1], float) / np.linalg.norm(far_support[1])
+        self.r0[:] = -0.5 * r_far
+        self.r_far = r_far + self.r0
+        self.q_far = q_far
+        self._J = np.empty((6, 3 * (self.N + 1)))
+        self._info = np.zeros(2)
+        nb = band_width(KL, KU)
+        self._ab = np.empty((self.ny, nb))
+        self._ipiv = np.empty(self.ny, dtype=np.int64)
+        self._res = np.empty(self.ny)
+        self._out = np.zeros(3)
+        self._hist = np.empty((self.N, lay.NVAR))
+        self._fext = np.zeros((self.N, 3))
+        self._set_loads()
+
+    # --- parameters ----------------------------------------------------------------------
+    def get(self, name: str) -> float:
+        """Value of a parameter of :data:`PARAMETERS` (F [N/m], P_tip [N])."""
+        return float(self.par[lay.P_FOLLOW]) if name == "F" else float(self.P_tip)
+
+    def set(self, name: str, value: float) -> None:
+        """Set F [N/m] or P_tip [N] (the tip force needs a free or sliding far end)."""
+        if name == "F":
+            self.par[lay.P_FOLLOW] = value
+        elif name == "P_tip":
+            if self.scene.end.kind not in ("free", "sliding"):
+                raise ValueError(f"P_tip needs a free or sliding end at s = L, got "
+                                 f"{self.scene.end.kind!r}")
+            self.P_tip = float(value)
+        else:
+            raise ValueError(f"parameter must be one of {PARAMETERS}, got {name!r}")
+        self._set_loads()
+
+    def _set_loads(self):
+        if self.scene.end.kind in ("free", "sliding"):
+            self.bc_val[1, 2] = -self.P_tip          # f3(L) = −P, as in the stepper
+
+    # --- states ------------------------------------------------------------------------------
+    def pack(self, y, yd) -> np.ndarray:
+        """x = (y, ẏ) flattened, (2 · 12(N+1),)."""
+        return np.concatenate([np.ravel(y), np.ravel(yd)])
+
+    def unpack(self, x):
+        """(y, ẏ) views (N+1, 12) of a state vector."""
+        return x[:self.ny].reshape(self.shape), x[self.ny:].reshape(self.shape)
+
+    def scales(self) -> np.ndarray:
+        """Typical sizes of the entries of x (κ, v, ω, f and their rates, the stepper's
+        variable scales; rates per time scale of the rod)."""
+        T = self.scene.rod.time_scale
+        row = np.tile(self.varscale, self.N + 1)
+        return np.concatenate([row, row / T])
+
+    # --- the map -----------------------------------------------------------------------------
+    def coefficients(self, dt):
+        return self.alpha.newton_coefficients(dt)
+
+    def step(self, x0, dt, keep=False):
+        """x₁ = Φ(x₀; dt); with ``keep`` also the :class:`StepRecord` its tangent needs."""
+        y0, yd0 = self.unpack(np.asarray(x0, float))
+        y0, yd0 = y0.copy(), yd0.copy()
+        coef = self.coefficients(dt)
+        cell_history(y0, yd0, self.par, self.flags, self._fext, coef[2], coef[3], self._hist)
+        y1 = np.empty(self.shape)
+        predict(y0, yd0, dt, y1)
+        status = newton_solve(y1, y0, yd0, self._hist, self.par, self.flags, self._fext, coef,
+                              self.bc_idx, self.bc_val, self.rowscale, self.varscale, NEWTON_TOL,
+                              max(self.scene.numerics.max_newton, 20), self._ab, self._ipiv,
+                              self._res, self._out)
+        if status != CONVERGED:
+            raise StepFailed(f"step of {dt:.4g} s: {STATUS_TEXT[status]} (scaled residual "
+                             f"{self._out[2]:.3g})")
+        yd1 = np.empty(self.shape)
+        new_rates(y1, y0, yd0, coef[0], coef[1], yd1)
+        y_raw = y1.copy() if keep else None
+        if self.support != SUPPORT_NONE:
+            self._project(y1)
+        x1 = self.pack(y1, yd1)
+        if not keep:
+            return x1
+        return x1, self._record(y0, yd0, y_raw, x1, coef)
+
+    def flow(self, x0, dt, steps, keep=False):
+        """x after ``steps`` steps of ``dt``; with ``keep`` also the list of records."""
+        x = np.asarray(x0, float)
+        records = []
+        for _ in range(steps):
+            if keep:
+                x, rec = self.step(x, dt, keep=True)
+                records.append(rec)
+            else:
+                x = self.step(x, dt)
+        return (x, records) if keep else x
+
+    # --- the tangent -------------------------------------------------------------------------
+    def _record(self, y0, yd0, y_raw, x1, coef):
+        lu, piv = self._factor(y_raw, y0, yd0, coef)
+        dy0, dyd0 = self._history_jacobians(y0, yd0, coef)
+        proj = self._projection_jacobian(y_raw) if self.support != SUPPORT_NONE else None
+        return StepRecord(self.pack(y0, yd0), x1, y_raw, lu, piv, dy0, dyd0, proj, coef)
+
+    def _assemble(self, y, y_n, yd_n, coef, jacobian=True):
+        cell_history(y_n, yd_n, self.par, self.flags, self._fext, coef[2], coef[3], self._hist)
+        ab = np.zeros((self.ny, band_width(KL, KU)))
+        res = np.empty(self.ny)
+        assemble(y, y_n, yd_n, self._hist, self.par, self.flags, self._fext, coef, self.bc_idx,
+                 self.bc_val, self.rowscale, self.varscale, res, ab, jacobian)
+        return res, ab
+
+    def _factor(self, y1, y0, yd0, coef):
+        """LAPACK band LU of ∂R/∂y₁ at the converged y₁ (fresh: Newton's last factors are one
+        update behind)."""
+        _, ab = self._assemble(y1, y0, yd0, coef)
+        lu, piv, info = lapack.dgbtrf(np.ascontiguousarray(ab.T), KL, KU)
+        if info != 0:
+            raise StepFailed(f"the step Jacobian is singular (dgbtrf info {info})")
+        return lu, piv
+
+    def _history_jacobians(self, y0, yd0, coef):
+        """∂R/∂y₀ and ∂R/∂ẏ₀ (cell rows; the end rows do not depend on level n).
+
+        ``assemble`` at a state z with coefficients (c, c_h, a_m', a_k') differentiates to
+        ½[(1 − a_m') c M + (1 − a_k') G'] ± (1 − a_k') K/ds per cell. R's level-n part is
+        −(1 − a_m) c_rate M ȳ₀ + a_k [K Δy₀ + G(ȳ₀)] + [a_m − (1 − a_m) c_hist] M ẏ̄₀, so
+        the same kernel at y₀ with c = −c_rate, a_k' = 1 − a_k gives ∂R/∂y₀, and with
+        c = [a_m − (1 − a_m) c_hist]/(1 − a_m), a_k' = 1 (no stiffness) gives ∂R/∂ẏ₀.
+        """
+        c_rate, c_hist, a_m, a_k = coef
+        wm = 1.0 - a_m
+        _, dy0 = self._assemble(y0, y0, yd0, np.array([-c_rate, 0.0, a_m, 1.0 - a_k]))
+        _, dyd0 = self._assemble(y0, y0, yd0,
+                                 np.array([(a_m - wm * c_hist) / wm, 0.0, a_m, 1.0]))
+        for ab in (dy0, dyd0):
+            _clear_end_rows(ab, self.ny)
+        return dy0, dyd0
+
+    def _project(self, y):
+        """Project ``y``'s κ onto the far support in place (the stepper's projection)."""
+        project_onto_support(y, self.ds, self.stiff, self.q0, self.r0, self.q_far, self.r_far,
+                             self.support, SUPPORT_TOL, SUPPORT_MAX_ITER, self._quats, self._line,
+                             self._J, self._info)
+
+    def _projection_jacobian(self, y_raw):
+        """∂κ_projected/∂κ (3(N+1), 3(N+1)) at the unprojected y, by central differences.
+
+        The tangent projector Π = I − W⁻¹Jᵀ(JW⁻¹Jᵀ)⁻¹J is this derivative only where the
+        correction vanishes; with the box rows one step's correction is up to ~1e-2 (scaled)
+        at N = 12–24 (docs/orbits.md), and Π would be wrong by as much. The projection is a
+        smooth map converged far below the difference step (1e-13 against h = 1e-6 of κ's
+        scale), so differences are accurate to ~1e-9.
+        """
+        k = 3 * (self.N + 1)
+        h = 1e-6 / self.scene.rod.L
+        D = np.empty((k, k))
+        y = np.array(y_raw)
+        for c in range(k):
+            node, comp = divmod(c, 3)
+            yp = y.copy()
+            yp[node, comp] += h
+            self._project(yp)
+            ym = y.copy()
+            ym[node, comp] -= h
+            self._project(ym)
+            D[:, c] = (yp[:, :3] - ym[:, :3]).ravel() / (2.0 * h)
+        return D
+
+    def tangent(self, rec: StepRecord, V: np.ndarray, dt_column=None) -> np.ndarray:
+        """DΦ V for the columns of V (n, k); ``dt_column`` adds ∂Φ/∂dt (an (n,) vector
+        computed by :meth:`dstep`) — convenience for propagating sensitivities."""
+        V = np.atleast_2d(V.T).T
+        dy, dyd = V[:self.ny], V[self.ny:]
+        coef = rec.coef
+        rhs = _band_matmul(rec.dy0, dy) + _band_matmul(rec.dyd0, dyd)
+        dy1 = -lapack.dgbtrs(rec.lu, KL, KU, rhs, rec.piv)[0]
+        dyd1 = coef[0] * (dy1 - dy) - coef[1] * dyd
+        self._through_projection(rec, dy1)
+        return np.concatenate([dy1, dyd1])
+
+    def _through_projection(self, rec, dy1):
+        if rec.proj is not None:
+            kap = _kappa_rows(self.N)
+            dy1[kap] = rec.proj @ dy1[kap]
+
+    def dstep(self, rec: StepRecord, dt: float, name: str = "dt") -> np.ndarray:
+        """∂Φ/∂dt [per s] or ∂Φ/∂p (p = 'F' [per N/m], 'P_tip' [per N]) at a recorded step.
+
+        R is affine in each (in dt through the rate coefficient c_rate = 1/(γ dt), whose
+        change also moves ẏ₁), so a one-sided difference of R is exact to round-off.
+        """
+        y0, yd0 = self.unpack(rec.x0)
+        y1 = rec.y_raw.copy()
+        coef = self.coefficients(dt)
+        base, _ = self._assemble(y1, y0.copy(), yd0.copy(), coef, jacobian=False)
+        if name == "dt":
+            # R is affine in c_rate = 1/(γ dt): differentiate in c_rate, exactly, then chain
+            h = 1e-6 * coef[0]
+            coef_h = coef.copy()
+            coef_h[0] += h
+            moved, _ = self._assemble(y1, y0.copy(), yd0.copy(), coef_h, jacobian=False)
+        else:
+            old = self.get(name)
+            h = 1e-6 * max(abs(old), 1.0)
+            self.set(name, old + h)
+            moved, _ = self._assemble(y1, y0.copy(), yd0.copy(), coef, jacobian=False)
+            self.set(name, old)
+        dR = (moved - base) / h
+        dy1 = -lapack.dgbtrs(rec.lu, KL, KU, dR, rec.piv)[0]
+        dyd1 = coef[0] * dy1
+        if name == "dt":          # ẏ₁ = c_rate (y₁ − y₀) − c_hist ẏ₀ moves with c_rate too
+            dyd1 = dyd1 + (y1 - y0).ravel()
+            dc_ddt = -coef[0] / dt
+            dy1 *= dc_ddt
+            dyd1 *= dc_ddt
+        self._through_projection(rec, dy1)
+        return np.concatenate([dy1, dyd1])
+
+
+def _kappa_rows(N):
+    """Indices of κ in a flattened y (the rows the support projection moves)."""
+    return (lay.NVAR * np.arange(N + 1)[:, None] + np.arange(3)[None, :]).ravel()
+
+
+def _clear_end_rows(ab, n):
+    """Zero the end-condition rows (first and last NBC) of a band matrix in this layout."""
+    d = KL + KU
+    for i in list(range(NBC)) + list(range(n - NBC, n)):
+        for j in range(max(0, i - KL), min(n, i + KU + 1)):
+            ab[j, d + i - j] = 0.0
+
+
+def _band_matmul(ab, V):
+    """A V for A in this module's band layout (ab[j, kl + ku + i − j] = A[i, j]), V (n, k)."""
+    n = ab.shape[0]
+    d = KL + KU
+    out = np.zeros_like(V)
+    for off in range(-KL, KU + 1):            # off = j − i
+        diag = ab[:, d - off]                 # indexed by j
+        if off >= 0:
+            i = slice(0, n - off)
+            j = slice(off, n)
+        else:
+            i = slice(-off, n)
+            j = slice(0, n + off)
+        out[i] += diag[j, None] * V[j]
+    return out

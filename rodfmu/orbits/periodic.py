@@ -1,0 +1,226 @@
+"""Periodic orbits by shooting on the stepper, and their Floquet multipliers.
+
+A periodic orbit of period T is a fixed point of M steps of dt = T/M:
+``Φ^M(x₀; T/M) = x₀``. Newton solves it for (x₀, T) with the monodromy
+∂Φ^M/∂x₀ and ∂Φ^M/∂T from the exact step tangent (:mod:`.flow`), under two phase
+conditions: x₀ − x_ref is orthogonal to the flow at x_ref (time shift), and, when
+the rod has the rotation symmetry about e3 (:mod:`.symmetry`), to the rotation
+generator at x_ref. The overdetermined but consistent system is solved in the
+least-squares sense, so Newton converges quadratically.
+
+The multipliers are the eigenvalues of the monodromy at the solution. Two are
+1 in the exact problem: the time shift (the "trivial" one, eigenvector the flow
+f₀) and, with the symmetry, the neutral rotation (eigenvector G x₀); they are
+identified by their eigenvectors and set aside. For a planar orbit the
+monodromy is block diagonal in in-plane and out-of-plane components, and the
+two blocks' multipliers are reported separately (the neutral rotation is
+out-of-plane). The generalized-α map has more multipliers than the rod has
+modes (its rates and algebraic unknowns); those are damped by the scheme and
+sit near 0.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Optional
+
+import numpy as np
+
+from .flow import StepMap
+from .symmetry import generator, plane_split, rotate
+
+SYMMETRY_TOL = 1e-8        # relative equivariance defect below which the rotation symmetry holds
+
+
+@dataclass
+class PeriodicOrbit:
+    """A periodic orbit of the stepper.
+
+    x0: state on the orbit (2·12(N+1),); T: period [s]; steps: steps per period (dt = T/steps);
+    multipliers: all nontrivial Floquet multipliers, by decreasing modulus; in_plane /
+    out_of_plane: the same split by plane (None if the orbit is not planar); trivial: the
+    multiplier of the time shift (1 in exact arithmetic); neutral: that of the rotation about
+    e3 (None without the symmetry); residual: scaled ‖Φ^M(x0) − x0‖∞; iterations: Newton's.
+    """
+    x0: np.ndarray
+    T: float
+    steps: int
+    multipliers: np.ndarray
+    in_plane: Optional[np.ndarray]
+    out_of_plane: Optional[np.ndarray]
+    trivial: complex
+    neutral: Optional[complex]
+    residual: float
+    iterations: int
+    history: list = field(default_factory=list)
+
+    @property
+    def stable(self) -> bool:
+        """All nontrivial multipliers inside the unit circle."""
+        return bool(np.all(np.abs(self.multipliers) < 1.0))
+
+    @property
+    def leading(self) -> complex:
+        """The nontrivial multiplier of largest modulus."""
+        return complex(self.multipliers[0])
+
+
+def symmetric(stepmap: StepMap, x: np.ndarray, dt: float) -> bool:
+    """Whether Φ commutes with the rotation about e3 at ``x`` (checked, not assumed)."""
+    n = stepmap.N + 1
+    phi = 0.3
+    a = rotate(stepmap.step(x, dt), phi, n)
+    b = stepmap.step(rotate(x, phi, n), dt)
+    s = stepmap.scales()
+    return bool(np.abs((a - b) / s).max() <= SYMMETRY_TOL * max(1.0, np.abs(a / s).max()))
+
+
+def monodromy(stepmap: StepMap, x0, T, steps, parameter=None):
+    """(x(T), ∂x(T)/∂x₀, ∂x(T)/∂T[, ∂x(T)/∂p]) for ``steps`` steps of T/steps.
+
+    Everything in the scaled variables x/s (s = :meth:`StepMap.scales`), so that the
+    matrix is O(1) and its eigenvalues are the multipliers."""
+    s = stepmap.scales()
+    dt = T / steps
+    V = np.diag(s)                       # ∂x/∂x̃₀
+    w = np.zeros(stepmap.n)
+    wp = np.zeros(stepmap.n) if parameter else None
+    x = np.asarray(x0, float)
+    for _ in range(steps):
+        x, rec = stepmap.step(x, dt, keep=True)
+        V = stepmap.tangent(rec, V)
+        w = stepmap.tangent(rec, w[:, None])[:, 0] + stepmap.dstep(rec, dt, "dt") / steps
+        if parameter:
+            wp = stepmap.tangent(rec, wp[:, None])[:, 0] + stepmap.dstep(rec, dt, parameter)
+    out = (x, V / s[:, None], w / s)
+    return out + (wp / s,) if parameter else out
+
+
+def find_periodic_orbit(stepmap: StepMap, x_guess, T_guess, steps, tol=1e-10, max_iter=15,
+                        progress=False) -> PeriodicOrbit:
+    """Newton on Φ^M(x₀; T/M) = x₀ from a guess (e.g. :func:`guess_from_run`).
+
+    ``tol`` bounds the scaled residual ‖Φ^M(x₀) − x₀‖∞/‖x₀‖∞ and the scaled update.
+    """
+    s = stepmap.scales()
+    x = np.asarray(x_guess, float).copy()
+    T = float(T_guess)
+    dt = T / steps
+    sym = symmetric(stepmap, x, dt)
+    n = stepmap.n
+    x_ref = x.copy()
+    f_ref = (stepmap.step(x_ref, dt) - x_ref) / s
+    rows = [f_ref / np.linalg.norm(f_ref)]
+    if sym:
+        g = generator(x_ref, stepmap.N + 1) / s
+        rows.append(g / np.linalg.norm(g))
+    history = []
+    for it in range(1, max_iter + 1):
+        xT, M, dT = monodromy(stepmap, x, T, steps)
+        r = (xT - x) / s
+        size = np.abs(x / s).max()
+        res = np.abs(r).max() / size
+        A = np.zeros((n + len(rows), n + 1))
+        A[:n, :n] = M - np.eye(n)
+        A[:n, n] = dT
+        b = np.concatenate([-r, [-(row @ ((x - x_ref) / s)) for row in rows]])
+        for k, row in enumerate(rows):
+            A[n + k, :n] = row
+        delta = np.linalg.lstsq(A, b, rcond=None)[0]
+        x = x + delta[:n] * s
+        T = T + delta[n]
+        upd = max(np.abs(delta[:n]).max() / size, abs(delta[n]) / T)
+        history.append({"iteration": it, "residual": res, "update": upd, "T": T})
+        if progress:
+            print(f"  Newton {it}: residual {res:.3e}, update {upd:.3e}, T = {T:.10g} s")
+        if res <= tol and upd <= tol:
+            break
+    else:
+        raise RuntimeError(f"periodic orbit: Newton did not converge in {max_iter} iterations "
+                           f"(residual {res:.3g}, update {upd:.3g})")
+    return floquet(stepmap, x, T, steps, sym, res, it, history)
+
+
+def floquet(stepmap: StepMap, x0, T, steps, sym=None, residual=np.nan, iterations=0,
+            history=(), monodromy_matrix=None) -> PeriodicOrbit:
+    """Multipliers of the orbit through ``x0`` with period ``T`` (see the module docstring);
+    ``monodromy_matrix`` (scaled) if the caller has it already."""
+    s = stepmap.scales()
+    dt = T / steps
+    if sym is None:
+        sym = symmetric(stepmap, x0, dt)
+    if monodromy_matrix is None:
+        xT, M, _ = monodromy(stepmap, x0, T, steps)
+    else:
+        M = monodromy_matrix
+        xT = stepmap.flow(x0, dt, steps) if np.isnan(residual) else None
+    split = plane_split(x0 / s, stepmap.N + 1)
+    in_plane = out_plane = None
+    if split is not None:
+        # planar: the blocks are exact, and each holds one of the special multipliers
+        i, o = split
+        in_plane, trivial = _without_nearest(np.linalg.eigvals(M[np.ix_(i, i)]), 1.0)
+        out_plane, neutral = _without_nearest(np.linalg.eigvals(M[np.ix_(o, o)]), 1.0) \
+            if sym else (_without_nearest(np.linalg.eigvals(M[np.ix_(o, o)]), np.inf)[0], None)
+        rest = np.concatenate([in_plane, out_plane])
+    else:
+        trivial, neutral, rest = _special_by_eigenvector(stepmap, M, x0, dt, sym)
+    rest = rest[np.argsort(-np.abs(rest))]
+    if np.isnan(residual) and xT is not None:
+        residual = np.abs((xT - x0) / s).max() / np.abs(x0 / s).max()
+    return PeriodicOrbit(np.asarray(x0), float(T), int(steps), rest, in_plane, out_plane, trivial,
+                         neutral, residual, iterations, list(history))
+
+
+def _without_nearest(mu, value):
+    """(``mu`` without its entry nearest to ``value``, by decreasing modulus; that entry)."""
+    mu = np.asarray(mu)
+    if not np.isfinite(value):
+        return mu[np.argsort(-np.abs(mu))], None
+    k = int(np.argmin(np.abs(mu - value)))
+    rest = np.delete(mu, k)
+    return rest[np.argsort(-np.abs(rest))], complex(mu[k])
+
+
+def _special_by_eigenvector(stepmap, M, x0, dt, sym):
+    """(trivial, neutral, the others) of a non-planar orbit: the eigenvectors of the
+    multipliers nearest 1 best aligned with the flow f₀ and with the rotation G x₀."""
+    s = stepmap.scales()
+    mu, vec = np.linalg.eig(M)
+    special = [(stepmap.step(x0, dt) - x0) / s]
+    if sym:
+        special.append(generator(x0, stepmap.N + 1) / s)
+    taken = []
+    for v in special:
+        align = np.abs(vec.conj().T @ (v / np.linalg.norm(v)))
+        align[np.abs(mu - 1.0) > 1e-2] = -1.0
+        align[taken] = -1.0
+        taken.append(int(np.argmax(align)) if align.max() > 0 else
+                     int(np.argmin(np.abs(mu - 1.0) + np.isin(np.arange(mu.size), taken))))
+    trivial = complex(mu[taken[0]])
+    neutral = complex(mu[taken[1]]) if sym else None
+    return trivial, neutral, np.delete(mu, taken)
+
+
+def guess_from_run(stepmap: StepMap, x0, dt, t_settle, signal, periods=3):
+    """(x on the orbit, period T [s]) from time stepping: settle for ``t_settle`` [s], then
+    time ``periods`` upward zero crossings of ``signal(x)`` (interpolated linearly)."""
+    x = stepmap.flow(x0, dt, int(round(t_settle / dt)))
+    crossings, states = [], []
+    prev = signal(x)
+    t = 0.0
+    limit = int(round(t_settle / dt)) + 10_000
+    for _ in range(limit):
+        x_new = stepmap.step(x, dt)
+        cur = signal(x_new)
+        if prev < 0.0 <= cur:
+            frac = -prev / (cur - prev)
+            crossings.append(t + frac * dt)
+            states.append(x_new)
+            if len(crossings) > periods:
+                break
+        x, prev, t = x_new, cur, t + dt
+    if len(crossings) <= periods:
+        raise RuntimeError("no periodic motion found: the signal did not cross zero "
+                           f"{periods + 1} times after settling")
+    T = (crossings[-1] - crossings[0]) / periods
+    return states[-1], T

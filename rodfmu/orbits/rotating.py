@@ -1,0 +1,146 @@
+"""Rotating waves: swirls and whirls as steady states of the stepper in a turning frame.
+
+A swirl whose shape turns rigidly about e3 at the rate Ω, while each section
+untwists so that the clamps stay clamped, is in body components a rigid turn of
+every (κ, v, ω, f) by Ω t about the third body axis (:mod:`.symmetry`). For the
+stepper that is a relative fixed point,
+
+    Φ(x; dt) = rotate(x, Ω dt),
+
+a steady state of the map in the co-rotating description. Newton solves it for
+(x, Ω) with one phase condition (x − x_ref ⟂ G x_ref) — one step of the map per
+iteration instead of the thousands of steps time stepping needs to settle. Its
+stability is the spectrum of rotate(·, −Ω dt) ∘ DΦ: multipliers μ of one step,
+exponents λ = log(μ)/dt [1/s]; the rotation's own multiplier is 1 and is set
+aside. The same solver finds the whirl of a cantilever under a tip follower
+force (no far support).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..core import layout as lay
+from .flow import StepMap
+from .symmetry import generator, rotate
+
+
+@dataclass
+class RotatingWave:
+    """A rotating wave of the stepper.
+
+    x: state (2·12(N+1),); Omega: rotation rate of the shape about e3 [rad/s] (its sign is
+    the sense of rotation); dt: the step it is a relative fixed point of [s]; exponents: the
+    nontrivial Floquet exponents log(μ)/dt [1/s] by decreasing real part; neutral: the
+    multiplier of the rotation itself (1 in exact arithmetic); residual, iterations: Newton's.
+    """
+    x: np.ndarray
+    Omega: float
+    dt: float
+    exponents: np.ndarray
+    neutral: complex
+    residual: float
+    iterations: int
+    history: list = field(default_factory=list)
+
+    @property
+    def stable(self) -> bool:
+        """All nontrivial exponents in the left half plane."""
+        return bool(np.all(self.exponents.real < 0.0))
+
+    @property
+    def leading(self) -> complex:
+        return complex(self.exponents[0])
+
+
+def omega_guess(stepmap: StepMap, x_start, dt, t_settle, t_measure=None):
+    """(x, Ω [rad/s]) from time stepping: settle for ``t_settle`` [s], then fit the turning
+    rate of the mid-span curvature (κ1, κ2) over ``t_measure`` [s] (default 10 % of
+    ``t_settle``)."""
+    t_measure = 0.1 * t_settle if t_measure is None else t_measure
+    x = stepmap.flow(x_start, dt, int(round(t_settle / dt)))
+    mid = stepmap.N // 2
+    angles = []
+    steps = max(2, int(round(t_measure / dt)))
+    for _ in range(steps):
+        y, _ = stepmap.unpack(x)
+        angles.append(np.arctan2(y[mid, lay.KAP + 1], y[mid, lay.KAP]))
+        x = stepmap.step(x, dt)
+    phi = np.unwrap(angles)
+    Omega = np.polyfit(np.arange(steps) * dt, phi, 1)[0]
+    return x, float(Omega)
+
+
+def tangent_matrix(stepmap: StepMap, x, dt):
+    """(Φ(x), DΦ in the scaled variables x/s)."""
+    s = stepmap.scales()
+    x1, rec = stepmap.step(x, dt, keep=True)
+    return x1, stepmap.tangent(rec, np.diag(s)) / s[:, None], rec
+
+
+def find_rotating_wave(stepmap: StepMap, x_guess, Omega_guess, dt, tol=1e-11, max_iter=20,
+                       progress=False) -> RotatingWave:
+    """Newton on rotate(Φ(x; dt), −Ω dt) = x, phase x − x_ref ⟂ G x_ref.
+
+    ``tol`` bounds the scaled residual (relative to ‖x‖∞) and the scaled update.
+    """
+    s = stepmap.scales()
+    nodes = stepmap.N + 1
+    x = np.asarray(x_guess, float).copy()
+    Omega = float(Omega_guess)
+    x_ref = x.copy()
+    g_ref = generator(x_ref, nodes) / s
+    g_ref /= np.linalg.norm(g_ref)
+    n = stepmap.n
+    history = []
+    for it in range(1, max_iter + 1):
+        x1, D, _ = tangent_matrix(stepmap, x, dt)
+        back = rotate(x1, -Omega * dt, nodes)
+        r = (back - x) / s
+        size = np.abs(x / s).max()
+        res = np.abs(r).max() / size
+        A = np.zeros((n + 1, n + 1))
+        A[:n, :n] = _rotate_rows(D, -Omega * dt, nodes) - np.eye(n)
+        A[:n, n] = -dt * generator(back, nodes) / s
+        A[n, :n] = g_ref
+        b = np.concatenate([-r, [-(g_ref @ ((x - x_ref) / s))]])
+        delta = np.linalg.solve(A, b)
+        x = x + delta[:n] * s
+        Omega += delta[n]
+        upd = max(np.abs(delta[:n]).max() / size, abs(delta[n]) * dt)
+        history.append({"iteration": it, "residual": res, "update": upd, "Omega": Omega})
+        if progress:
+            print(f"  Newton {it}: residual {res:.3e}, update {upd:.3e}, Ω = {Omega:.10g} rad/s")
+        if res <= tol and upd <= tol:
+            break
+    else:
+        raise RuntimeError(f"rotating wave: Newton did not converge in {max_iter} iterations "
+                           f"(residual {res:.3g}, update {upd:.3g})")
+    return spectrum(stepmap, x, Omega, dt, res, it, history)
+
+
+def spectrum(stepmap: StepMap, x, Omega, dt, residual=np.nan, iterations=0, history=(),
+             tangent=None):
+    """The rotating wave through ``x`` with its exponents (see the module docstring);
+    ``tangent`` = (Φ(x), scaled DΦ) if the caller has them."""
+    s = stepmap.scales()
+    nodes = stepmap.N + 1
+    x1, D = tangent if tangent is not None else tangent_matrix(stepmap, x, dt)[:2]
+    mu = np.linalg.eigvals(_rotate_rows(D, -Omega * dt, nodes))
+    k = int(np.argmin(np.abs(mu - 1.0)))
+    neutral = complex(mu[k])
+    mu = np.delete(mu, k)
+    mu = mu[np.abs(mu) > 1e-300]
+    lam = np.log(mu.astype(complex)) / dt
+    lam = lam[np.argsort(-lam.real)]
+    if np.isnan(residual):
+        residual = np.abs((rotate(x1, -Omega * dt, nodes) - x) / s).max() / np.abs(x / s).max()
+    return RotatingWave(np.asarray(x), float(Omega), float(dt), lam, neutral, float(residual),
+                        int(iterations), list(history))
+
+
+def _rotate_rows(D, phi, nodes):
+    """rotate(·, φ) applied to every column of D (the rotation mixes only components of
+    equal scale, so it commutes with the scaling)."""
+    return rotate(D, phi, nodes)

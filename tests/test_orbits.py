@@ -1,0 +1,135 @@
+"""Periodic orbits and rotating waves computed directly, against the time stepper.
+
+Oracles: central differences of the step map (its tangent), the public Simulation
+(time stepping with the same scheme: an orbit is its attractor, a rotating wave its
+swirl), the rotation about e3 being an exact symmetry of the discrete map (its
+multiplier is 1 to round-off), and the decay onto a stable orbit at the rate its
+leading multiplier predicts.
+"""
+import numpy as np
+import pytest
+
+from rodfmu import Fluid, Loads, Numerics, Outputs, Simulation
+from rodfmu.base_state import base_state
+from rodfmu.core import layout as lay
+from rodfmu.orbits import StepMap
+from rodfmu.orbits.periodic import find_periodic_orbit, guess_from_run, monodromy
+from rodfmu.orbits.rotating import find_rotating_wave, omega_guess
+
+N_FLAP, DT = 8, 0.02
+F_FLAP = 12.0                 # FF slack 0.3: a planar flapping orbit, stable in 3D at N = 8
+N_SWIRL, F_SWIRL = 12, 2.0    # FF slack 0.65, A = 0.8: the twisted swirl
+
+
+def _flapping_map():
+    bs = base_state("FF", 0.3, N=N_FLAP)
+    scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F_FLAP),
+                     numerics=Numerics(N=N_FLAP, dt=DT))
+    return bs, StepMap(scene, state=bs.state)
+
+
+@pytest.fixture(scope="module")
+def flapping():
+    bs, m = _flapping_map()
+    y = bs.state.copy()
+    y[:, lay.VEL] = 1e-2 * np.sin(np.pi * np.arange(N_FLAP + 1) / N_FLAP)
+    x_guess, T = guess_from_run(m, m.pack(y, np.zeros_like(y)), DT, 60.0,
+                                lambda x: m.unpack(x)[0][N_FLAP // 2, lay.VEL])
+    orbit = find_periodic_orbit(m, x_guess, T, int(round(T / DT)), tol=1e-10)
+    return bs, m, orbit
+
+
+def test_step_tangent_equals_central_differences(flapping):
+    _, m, orbit = flapping
+    x = orbit.x0
+    dt = orbit.T / orbit.steps
+    _, rec = m.step(x, dt, keep=True)
+    rng = np.random.default_rng(1)
+    V = rng.standard_normal((m.n, 3)) * m.scales()[:, None]
+    W = m.tangent(rec, V)
+    eps = 1e-5
+    fd = np.column_stack([(m.step(x + eps * v, dt) - m.step(x - eps * v, dt)) / (2 * eps)
+                          for v in V.T])
+    assert np.abs(fd - W).max() / np.abs(W).max() < 1e-8
+    for name, h in (("dt", 1e-4 * dt), ("F", 1e-3)):
+        d = m.dstep(rec, dt, name)
+        if name == "dt":
+            fd = (m.step(x, dt + h) - m.step(x, dt - h)) / (2 * h)
+        else:
+            m.set("F", F_FLAP + h)
+            a = m.step(x, dt)
+            m.set("F", F_FLAP - h)
+            b = m.step(x, dt)
+            m.set("F", F_FLAP)
+            fd = (a - b) / (2 * h)
+        assert np.abs(fd - d).max() / np.abs(d).max() < 1e-6, name
+
+
+def test_orbit_is_what_the_time_stepper_repeats(flapping):
+    """The public Simulation, started on the orbit with dt = T/M, comes back to the start
+    after every M steps and crosses mid-span at intervals T (to 1e-6 relative)."""
+    bs, m, orbit = flapping
+    y0, yd0 = m.unpack(orbit.x0)
+    scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F_FLAP),
+                     numerics=Numerics(N=N_FLAP, dt=orbit.T / orbit.steps),
+                     outputs=Outputs(state=True, energies=False, end_loads=False),
+                     t_end=20 * orbit.T)
+    r = Simulation(scene, state=y0.copy(), rates=yd0.copy()).run()
+    state, t = r["state"], r["t"]
+    back = state[orbit.steps * np.arange(1, 21)]
+    scale = m.scales()[:m.ny].reshape(y0.shape)
+    assert np.abs((back - y0) / scale).max() < 1e-7 * np.abs(y0 / scale).max()
+    v = state[:, N_FLAP // 2, lay.VEL]
+    up = np.nonzero((v[:-1] < 0) & (v[1:] >= 0))[0]
+    crossings = t[up] - v[up] * (t[up + 1] - t[up]) / (v[up + 1] - v[up])
+    period = (crossings[-1] - crossings[0]) / (len(crossings) - 1)
+    assert abs(period / orbit.T - 1.0) < 1e-6
+
+
+def test_special_multipliers(flapping):
+    """The rotation about e3 is an exact symmetry of the discrete map: its multiplier is 1 to
+    round-off. The time shift is not (the map has a step): its multiplier differs from 1 by
+    the scheme's error over a period, O(dt²) — far below the stepper's own error estimate."""
+    _, m, orbit = flapping
+    assert abs(orbit.neutral - 1.0) < 1e-9
+    assert abs(orbit.trivial - 1.0) < 1e-3
+    assert orbit.stable and orbit.in_plane is not None
+
+
+def test_stepper_decays_onto_the_orbit_at_the_leading_multiplier(flapping):
+    """Kicked along the leading Floquet mode, the nonlinear time stepper's deviation from the
+    orbit, read through that mode's left eigenvector, is multiplied by the leading multiplier
+    (modulus and phase) every period."""
+    _, m, orbit = flapping
+    s = m.scales()
+    _, M, _ = monodromy(m, orbit.x0, orbit.T, orbit.steps)
+    mu, right = np.linalg.eig(M)
+    lead = int(np.argmin(np.abs(mu - orbit.leading)))
+    left = np.linalg.inv(right)[lead]
+    x = orbit.x0 + 1e-6 * np.real(right[:, lead]) * s
+    dt = orbit.T / orbit.steps
+    c = []
+    for _ in range(12):
+        x = m.flow(x, dt, orbit.steps)
+        c.append(left @ ((x - orbit.x0) / s))
+    ratios = np.array(c[1:]) / np.array(c[:-1])
+    assert abs(orbit.leading) < 1.0
+    assert np.abs(ratios - orbit.leading).max() < 1e-4, (ratios, orbit.leading)
+
+
+def test_rotating_wave_turns_at_the_time_steppers_swirl_rate():
+    bs = base_state("FF", 0.65, N=N_SWIRL)
+    scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F_SWIRL),
+                     numerics=Numerics(N=N_SWIRL, dt=DT), t_end=80.0,
+                     outputs=Outputs(end_loads=True, every=5))
+    m = StepMap(scene, state=bs.state)
+    x_guess, Omega = omega_guess(m, m.pack(bs.state, np.zeros_like(bs.state)), DT, 20.0)
+    wave = find_rotating_wave(m, x_guess, Omega, DT)
+    assert abs(wave.neutral - 1.0) < 1e-8
+    assert wave.stable
+    r = Simulation(scene, state=bs.state).run()
+    t, mid = r["t"], r["r_mid"]
+    late = t > 60.0
+    phi = np.unwrap(np.arctan2(mid[:, 1], mid[:, 0]))
+    rate = np.polyfit(t[late], phi[late], 1)[0]
+    assert abs(rate / wave.Omega - 1.0) < 1e-6, (rate, wave.Omega)
