@@ -77,29 +77,33 @@ def states_api():
     st = sim.get_state
     cases = {"y (5, 12)": ("y", np.zeros((5, 12))), "y NaN": ("y", np.full((9, 12), math.nan)),
              "yd inf": ("yd", np.full((9, 12), math.inf)), "t inf": ("t", math.inf),
-             "t NaN": ("t", math.nan), "n_steps -1": ("n_steps", -1),
-             "n_newton 1.5": ("n_newton", 1.5), "par short": ("par", np.zeros(3)),
-             "par of another rod": ("par", None), "q0 not unit": ("_q0", np.ones(4)),
-             "work missing entry": ("work", {"W_drag": 0.0}), "controller str": ("_controller", "pi"),
-             "unknown field": ("__dict__", {}), "method name": ("step", 1),
-             "records ragged": ("_records", None)}
+             "t NaN": ("t", math.nan), "n_steps -1": ("counters.n_steps", -1),
+             "n_newton 1.5": ("counters.n_newton", 1.5), "par short": ("model.par", np.zeros(3)),
+             "par of another rod": ("model.par", None), "q0 not unit": ("pose.q0", np.ones(4)),
+             "work missing entry": ("work", {"W_drag": 0.0}), "controller str": ("controller", "pi"),
+             "unknown field": ("stepper.__dict__", {}), "F NaN": ("model.F", math.nan),
+             "records ragged": ("recorder.records", None)}
     refused = 0
     for key, value in cases.values():
         snap = st()
-        if key == "par":
-            value = snap["par"].copy()
+        part, _, entry = key.partition(".")
+        if key == "model.par":
+            value = snap.model["par"][:3] if value is not None else snap.model["par"].copy()
             value[1] *= 2.0
-        if key == "_records":
-            value = dict(snap["_records"])
+        if key == "recorder.records":
+            value = dict(snap.recorder["records"])
             first = next(iter(value))
             value[first] = value[first][:-1]
-        snap[key] = value
+        if entry:
+            getattr(snap, part)[entry] = value
+        else:
+            setattr(snap, part, value)
         before = sim.get_state()
         try:
             sim.set_state(snap)
         except sio.StateError:
             after = sim.get_state()
-            refused += np.array_equal(after["y"], before["y"]) and after["t"] == before["t"]
+            refused += np.array_equal(after.y, before.y) and after.t == before.t
     row("Simulation.set_state: wrong shapes, non-finite, foreign fields", len(cases),
         f"{refused} refused, state unchanged", len(cases) - refused)
 
@@ -266,11 +270,10 @@ def extreme_values():
             named += any(f"rod.{k}" in str(err) or "time scale" in str(err) for k in kw)
     row("Rod: extreme or meaningless values (1e±300, 1e±31, inf, NaN, <= 0, bad groups)",
         tried, f"{named} refused naming the field", tried - named)
-    sim = Simulation(Scene.with_ends("CF", numerics=Numerics(N=8, dt=0.01)))
+    sim = Simulation(Scene.with_ends("CF", numerics=Numerics(N=8, dt=0.01), t_end=1e12))
     calls = [(sim.step, math.inf), (sim.step, math.nan), (sim.step, -1.0), (sim.step, 0.0),
              (sim.advance_to, math.nan), (sim.advance_to, math.inf), (sim.advance_to, "x"),
              (sim.advance_to, 1e300), (sim.advance_to, 1e9), (sim.run, None)]
-    sim.scene = sim.scene.replace(t_end=1e12)
     refused = 0
     for func, arg in calls:
         t0 = time.monotonic()

@@ -68,6 +68,18 @@ def characteristic_scales(scene: Scene):
     return var, row
 
 
+def checked_array(name, value, shape):
+    """``value`` as a finite float array of ``shape`` (zeros if None), or a ValueError."""
+    if value is None:
+        return np.zeros(shape)
+    arr = np.array(value, dtype=float)
+    if arr.shape != shape:
+        raise ValueError(f"{name} must have shape {shape} (N+1 nodes × 12), got {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite everywhere")
+    return arr
+
+
 def ends_do_work(scene: Scene) -> bool:
     """True if the ends can do work on the rod: a driven end, or a tip force P_tip ≠ 0.
 

@@ -7,7 +7,8 @@ Each observer reads the state the stepper produced and never changes it:
   and the initial energy E0 for E_balance.
 * :class:`Pose` — the pose (q0, r0) of the s = 0 section, advanced with its
   velocities, the far support's pose, and the frames and centerline rebuilt from κ.
-* :class:`Recorder` — the recorded samples, within a byte budget.
+* :class:`Recorder` — the recorded samples, within a byte budget;
+  :func:`sample_outputs` — the outputs a scene asks for, at one time.
 
 Each gives its state as a dict (``state()``) and takes it back (``restore``), for
 :class:`rodfmu.simulation.Snapshot`.
@@ -21,8 +22,9 @@ import numpy as np
 from . import budget
 from .budget import SAMPLE_OVERHEAD, BudgetError
 from .core import layout as lay
-from .core.diagnostics import end_power, energies, load_powers
+from .core.diagnostics import end_loads, end_power, energies, follower_moment, load_powers
 from .core.kinematics import advance_pose, reconstruct
+from .model import checked_array
 
 WORK_NAMES = ("W_follower", "W_drag", "W_applied", "W_ends", "W_supports")
 
@@ -86,7 +88,7 @@ class Pose:
     The origin is midway between the supports; ``far_support`` (position [m], quaternion)
     relative to the s = 0 support, default: where ``y`` puts the far end."""
 
-    def __init__(self, model, y, far_support=None, checked=None):
+    def __init__(self, model, y, far_support=None):
         n = model.scene.numerics.N
         self.model = model
         self.q0 = np.array([1.0, 0.0, 0.0, 0.0])
@@ -96,8 +98,8 @@ class Pose:
         reconstruct(y, model.ds, self.q0, self.r0, self.quats, self.centerline)
         r_far, q_far = self.centerline[-1].copy(), self.quats[-1].copy()
         if far_support is not None:
-            r_far = checked("far_support position", far_support[0], (3,))
-            q_far = checked("far_support quaternion", far_support[1], (4,))
+            r_far = checked_array("far_support position", far_support[0], (3,))
+            q_far = checked_array("far_support quaternion", far_support[1], (4,))
             q_far /= np.linalg.norm(q_far)
         self.r0[:] = -0.5 * r_far                 # origin midway between the supports
         self.q_far = q_far
@@ -177,3 +179,42 @@ class Recorder:
         self.steps_since_record = st["steps_since_record"]
         self.bytes = sum(np.asarray(r).nbytes + SAMPLE_OVERHEAD
                          for rows in self.records.values() for r in rows)
+
+
+def sample_outputs(model, pose, work, y, counters: dict) -> dict:
+    """The outputs ``model.scene.outputs`` asks for, of the state ``y`` (README, "Outputs"):
+    energies [J], E_balance, omega3_mid [rad/s], r_mid [m], end loads [N, N m], Mf [N m],
+    the shape; ``counters`` (t, newton_iterations, step_rejections) first."""
+    sc, m = model.scene.outputs, model
+    out: dict = dict(counters)
+    if sc.energies:
+        e = np.empty(4)
+        energies(y, m.par, m.flags, e)
+        out.update(E_bend=e[0], E_twist=e[1], E_strain=e[0] + e[1], E_kin=e[2] + e[3],
+                   E_kin_rot=e[3], **work.work)
+        out["E_balance"] = (e.sum() - work.E0 - sum(work.work.values()))
+    if sc.omega3_mid:
+        out["omega3_mid"] = at_mid_span(y[:, lay.OMG + 2])
+    if sc.kinematics:
+        pose.update(y)
+        out["r_mid"] = np.array([at_mid_span(pose.centerline[:, i]) for i in range(3)])
+    if sc.end_loads:
+        loads = np.empty((4, 3))
+        end_loads(y, m.par, pose.quats[0], pose.quats[-1], loads)
+        out.update(F0=loads[0], M0=loads[1], FL=loads[2], ML=loads[3])
+    if sc.follower_moment:
+        mf = np.empty(3)
+        follower_moment(pose.quats, pose.centerline, m.par, mf)
+        out["Mf"] = mf
+    if sc.shape:
+        out["centerline"] = pose.centerline.copy()
+        out["quaternions"] = pose.quats.copy()
+    if sc.state:
+        out["state"] = y.copy()
+    return out
+
+
+def at_mid_span(nodal) -> float:
+    """Value at s = L/2 of a nodal array (N+1,): the middle node, or the mean of two."""
+    n = nodal.shape[0] - 1
+    return float(nodal[n // 2]) if n % 2 == 0 else float(0.5 * (nodal[n // 2] + nodal[n // 2 + 1]))

@@ -20,10 +20,10 @@ from .budget import (MAX_RECORD_BYTES, MAX_STEPS_PER_CALL, MAX_WORK_PER_CALL,  #
                      sample_bytes, work_estimate)
 from .controllers import StepController
 from .core import layout as lay
-from .core.diagnostics import end_loads, energies, follower_moment
 from .ends import END_COMPONENTS as _END_COMPONENTS, SUPPORT_CODES as _SUPPORT_CODES  # noqa: F401
-from .model import Model, characteristic_scales, compatibility_rows, pack_parameters  # noqa: F401
-from .observers import Pose, Recorder, WorkIntegrals
+from .model import (Model, characteristic_scales, checked_array,  # noqa: F401
+                    compatibility_rows, pack_parameters)
+from .observers import Pose, Recorder, WorkIntegrals, sample_outputs
 from .scene import Scene
 from .snapshot import PARTS, Snapshot
 from .stepper import SUPPORT_MAX_ITER, SUPPORT_TOL, Stepper, failure_text  # noqa: F401
@@ -62,15 +62,15 @@ class Simulation:
                 "end is taut (its tension is indeterminate and the Jacobian singular): start from a "
                 "base state (rodfmu.base_state.base_state(...).state) or use a 'sliding' end")
         shape = (scene.numerics.N + 1, lay.NVAR)
-        self.y = _checked_array("state", state, shape)
-        self.yd = _checked_array("rates", rates, shape)
+        self.y = checked_array("state", state, shape)
+        self.yd = checked_array("rates", rates, shape)
         self.t = float(t0)
         self.model = Model(scene)
         self.controller = StepController(scene.numerics, shape, self.model.varscale,
                                          9 if scene.rotary_inertia else 6)
         self.stepper = Stepper(self.model, self.controller,
                                start_with_euler=state is not None and rates is None)
-        self.pose = Pose(self.model, self.y, far_support, _checked_array)
+        self.pose = Pose(self.model, self.y, far_support)
         if self.stepper.holds_support:
             self.stepper.hold_supports(self.y, self.pose)
         self.pose.fresh = False
@@ -260,34 +260,9 @@ class Simulation:
     # --- outputs -----------------------------------------------------------------------------
     def outputs(self) -> dict:
         """Current values of the outputs the scene asks for (a dict of floats and arrays)."""
-        sc, m, pose = self.scene.outputs, self.model, self.pose
-        out: dict = {"t": self.t, "newton_iterations": self.n_newton,
-                     "step_rejections": self.n_rejected}
-        if sc.energies:
-            e = np.empty(4)
-            energies(self.y, m.par, m.flags, e)
-            out.update(E_bend=e[0], E_twist=e[1], E_strain=e[0] + e[1], E_kin=e[2] + e[3],
-                       E_kin_rot=e[3], **self.work)
-            out["E_balance"] = (e.sum() - self.work_integrals.E0 - sum(self.work.values()))
-        if sc.omega3_mid:
-            out["omega3_mid"] = _at_mid_span(self.y[:, lay.OMG + 2])
-        if sc.kinematics:
-            pose.update(self.y)
-            out["r_mid"] = np.array([_at_mid_span(pose.centerline[:, i]) for i in range(3)])
-        if sc.end_loads:
-            loads = np.empty((4, 3))
-            end_loads(self.y, m.par, pose.quats[0], pose.quats[-1], loads)
-            out.update(F0=loads[0], M0=loads[1], FL=loads[2], ML=loads[3])
-        if sc.follower_moment:
-            mf = np.empty(3)
-            follower_moment(pose.quats, pose.centerline, m.par, mf)
-            out["Mf"] = mf
-        if sc.shape:
-            out["centerline"] = pose.centerline.copy()
-            out["quaternions"] = pose.quats.copy()
-        if sc.state:
-            out["state"] = self.y.copy()
-        return out
+        return sample_outputs(self.model, self.pose, self.work_integrals, self.y,
+                              {"t": self.t, "newton_iterations": self.n_newton,
+                               "step_rejections": self.n_rejected})
 
     def record(self) -> None:
         """Append the current outputs to :attr:`results` (at most :data:`MAX_RECORD_BYTES`)."""
@@ -351,24 +326,6 @@ class Simulation:
         if xdmf or (xdmf is None and self.scene.outputs.shape):
             from .viz.xdmf import write_xdmf
             write_xdmf(path)
-
-
-def _at_mid_span(nodal) -> float:
-    """Value at s = L/2 of a nodal array (N+1,): the middle node, or the mean of two."""
-    n = nodal.shape[0] - 1
-    return float(nodal[n // 2]) if n % 2 == 0 else float(0.5 * (nodal[n // 2] + nodal[n // 2 + 1]))
-
-
-def _checked_array(name, value, shape):
-    """``value`` as a finite float array of ``shape`` (zeros if None), or a ValueError."""
-    if value is None:
-        return np.zeros(shape)
-    arr = np.array(value, dtype=float)
-    if arr.shape != shape:
-        raise ValueError(f"{name} must have shape {shape} (N+1 nodes × 12), got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"{name} must be finite everywhere")
-    return arr
 
 
 __all__ = ["Simulation", "Snapshot", "SolverError", "BudgetError", "Interrupted",
