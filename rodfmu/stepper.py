@@ -75,7 +75,7 @@ class TimeScheme:
         self.start_with_euler = False
 
 
-@dataclass
+@dataclass(slots=True)
 class StepResult:
     """What :meth:`Stepper.attempt` did. ``y``, ``yd`` are the stepper's work arrays
     (valid until its next attempt): the solution at ``t`` + ``dt`` when Newton converged.
