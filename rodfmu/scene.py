@@ -16,7 +16,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence
 
 from .errors import ParameterError
 
-END_KINDS = ("clamped", "pinned", "free", "sliding", "driven")
+END_KINDS = ("clamped", "pinned", "free", "sliding", "driven", "hinge")
 DRAG_LAWS = ("none", "morison", "linear")
 PLANES = ("in", "out")
 END_CODES = {"FF": ("clamped", "clamped"), "PF": ("clamped", "pinned"), "CF": ("clamped", "free")}
@@ -151,7 +151,7 @@ def load_toml(path) -> dict:
         raise ValueError(f"{path}: invalid TOML: {exc}") from None
 
 
-HELD_ENDS = ("clamped", "pinned", "driven")
+HELD_ENDS = ("clamped", "pinned", "driven", "hinge")
 
 
 def taut_without_state(scene) -> Optional[str]:
@@ -264,7 +264,9 @@ class End:
 
     kind: 'clamped' (v = ω = 0), 'pinned' (v = 0, κ = 0), 'free' (f = applied
     force, κ = 0), 'sliding' (a clamp that slides freely along a3: v⊥ = 0, ω = 0,
-    f3 = applied axial force) or 'driven' (v and ω prescribed). ``motion(t)`` returns the
+    f3 = applied axial force), 'hinge' (v = 0, turns only about the section's a2 axis, no
+    moment about it: ω1 = ω3 = 0, κ2 = 0; a2 is normal to the plane planar base states
+    buckle in) or 'driven' (v and ω prescribed). ``motion(t)`` returns the
     body-frame (v [m/s], ω [rad/s]) of a driven end at time t [s]; Python API only.
     """
     kind: str = "clamped"

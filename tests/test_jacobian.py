@@ -10,7 +10,7 @@ from rodfmu.ends import END_COMPONENTS
 from rodfmu.model import characteristic_scales, pack_parameters
 
 END_PAIRS = [("clamped", "free"), ("clamped", "clamped"), ("clamped", "pinned"),
-             ("pinned", "driven"), ("driven", "sliding"), ("free", "clamped")]
+             ("pinned", "driven"), ("driven", "sliding"), ("free", "clamped"), ("hinge", "hinge")]
 
 
 def _end(kind):

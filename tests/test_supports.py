@@ -14,7 +14,9 @@ import pytest
 
 from rodfmu import End, Fluid, Loads, Numerics, Outputs, Perturbation, Rod, Scene, Simulation
 from rodfmu.base_state import base_state, static_jacobian
-from rodfmu.core.supports import SUPPORT_CLAMP, support_error
+from rodfmu.core.kinematics import reconstruct
+from rodfmu.core.supports import (SUPPORT_CLAMP, SUPPORT_HINGE, SUPPORT_PIN, SUPPORT_SLIDE,
+                                  support_error, support_jacobian)
 
 CASES = [("FF", 0.3, 0.8, "planar"), ("FF", 0.65, 0.8, "twisted"), ("PF", 0.4, 0.8, "planar")]
 
@@ -91,3 +93,42 @@ def test_geometric_rows_make_the_far_pose_an_invariant_up_to_the_time_error():
     assert 1.8 < np.log2(geo[0] / geo[1]) < 2.6          # O(dt²): measured 2.1
     assert box[1] > 0.5 * box[0]                          # does not shrink with dt
     assert geo[1] < 0.2 * box[1]
+
+
+@pytest.mark.parametrize("kind", [SUPPORT_CLAMP, SUPPORT_PIN, SUPPORT_SLIDE, SUPPORT_HINGE])
+def test_support_jacobian_matches_finite_differences(kind):
+    """At g = 0 (the support where the rod's far end is) for every kind; the hinge's rows
+    (position, and its axis a2 along the support's s2) are exact off the support too."""
+    rng = np.random.default_rng(kind)
+    N, L = 7, 2.0
+    ds = L / N
+    y = np.zeros((N + 1, 12))
+    y[:, :3] = rng.normal(size=(N + 1, 3))           # bent and twisted, O(1) turns [1/m]
+    q0, r0 = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)
+    quats, cl = np.empty((N + 1, 4)), np.empty((N + 1, 3))
+    reconstruct(y, ds, q0, r0, quats, cl)
+    poses = [(quats[-1].copy(), cl[-1].copy())]
+    if kind == SUPPORT_HINGE:
+        q_off = quats[-1] + 0.2 * rng.normal(size=4)
+        poses.append((q_off / np.linalg.norm(q_off), cl[-1] + 0.1 * L))
+
+    def g_of(yk, q_s, r_s):
+        g = np.zeros(6)
+        m = support_error(yk, ds, q0, r0, q_s, r_s, kind, np.empty((N + 1, 4)),
+                          np.empty((N + 1, 3)), g)
+        return g[:m]
+
+    for q_s, r_s in poses:
+        g = np.zeros(6)
+        m = support_error(y, ds, q0, r0, q_s, r_s, kind, quats, cl, g)
+        J = np.zeros((6, 3 * (N + 1)))
+        assert support_jacobian(y, ds, q_s, kind, quats, cl, J) == m
+        J_fd = np.zeros((m, 3 * (N + 1)))
+        for c in range(3 * (N + 1)):
+            h = 1e-6
+            yp, ym = y.copy(), y.copy()
+            yp[c // 3, c % 3] += h
+            ym[c // 3, c % 3] -= h
+            J_fd[:, c] = (g_of(yp, q_s, r_s) - g_of(ym, q_s, r_s)) / (2 * h)
+        # central differences with h = 1e-6: truncation ~h² |g'''|, round-off ~1e-16/h
+        assert np.abs(J[:m] - J_fd).max() <= 1e-8 * np.abs(J_fd).max()

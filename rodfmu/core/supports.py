@@ -7,10 +7,11 @@ time-stepping error moves it along the directions that the velocity
 conditions cannot see. After each accepted step the nodal κ are therefore
 projected onto the support constraints g(κ) = 0 — six for a clamp (position and
 orientation), three for a pin, five for a sliding clamp (lateral position and
-orientation) — by the correction that changes the elastic energy norm
-½ Σ w_k δκ_k·B δκ_k least (Gauss–Newton, O(N) per iteration). This is
-coordinate projection onto the constraint manifold (Hairer, Lubich & Wanner,
-*Geometric Numerical Integration*, §IV.4); it keeps the integrator's order.
+orientation), five for a hinge (position and the direction of its axis) — by
+the correction that changes the elastic energy norm ½ Σ w_k δκ_k·B δκ_k least
+(Gauss–Newton, O(N) per iteration). This is coordinate projection onto the
+constraint manifold (Hairer, Lubich & Wanner, *Geometric Numerical Integration*,
+§IV.4); it keeps the integrator's order.
 It does not hold the energy: undoing a drift δg of the support costs the
 reaction's work λ·δg, and near a loaded equilibrium ∇E lies in the span of ∇g
 (the reactions are its multipliers), so no correction could hold it.
@@ -19,8 +20,9 @@ The same g and its Jacobian J = ∂g/∂κ close the static problem of a base st
 (the far velocity rows, redundant at rest, give way to g = 0).
 
 Shapes: y (N+1, 12); J (6, 3(N+1)), columns κ of node k at 3k..3k+2; g (6,).
-Rows: position error [m] (pin: 3; clamp: 3; sliding: 2 lateral), then
-orientation error [rad] (clamp, sliding: 3), all global components.
+Rows: position error [m] (pin: 3; clamp: 3; sliding: 2 lateral; hinge: 3), then
+orientation error [rad] (clamp, sliding: 3, global components; hinge: 2, the tilt of the
+end section's hinge axis a2 about the support's axes s1 and s3: a2·s3 and −a2·s1).
 """
 import math
 
@@ -29,7 +31,9 @@ from numba import njit
 
 from .kinematics import cell_chord, cell_parameter, reconstruct, rotate
 
-SUPPORT_NONE, SUPPORT_CLAMP, SUPPORT_PIN, SUPPORT_SLIDE = 0, 1, 2, 3
+SUPPORT_NONE, SUPPORT_CLAMP, SUPPORT_PIN, SUPPORT_SLIDE, SUPPORT_HINGE = 0, 1, 2, 3, 4
+HINGE_AXIS = 1      # the hinge turns about body axis a2 (0-based 1): normal to the e1–e3 plane
+                    # in which planar base states buckle (curvature κ2)
 
 
 @njit(cache=True)
@@ -39,7 +43,7 @@ def support_rows(kind):
         return 6
     if kind == SUPPORT_PIN:
         return 3
-    if kind == SUPPORT_SLIDE:
+    if kind == SUPPORT_SLIDE or kind == SUPPORT_HINGE:
         return 5
     return 0
 
@@ -49,7 +53,7 @@ def position_rows(kind):
     """How many of a support kind's rows are position errors [m] (the first ones)."""
     if kind == SUPPORT_SLIDE:
         return 2
-    return 3 if kind in (SUPPORT_CLAMP, SUPPORT_PIN) else 0
+    return 3 if kind in (SUPPORT_CLAMP, SUPPORT_PIN, SUPPORT_HINGE) else 0
 
 
 @njit(cache=True)
@@ -77,7 +81,7 @@ def support_error(y, ds, q0, r0, q_s, r_s, kind, quats, centerline, g):
     dr = np.empty(3)
     for i in range(3):
         dr[i] = centerline[n, i] - r_s[i]
-    if kind == SUPPORT_CLAMP or kind == SUPPORT_PIN:
+    if kind == SUPPORT_CLAMP or kind == SUPPORT_PIN or kind == SUPPORT_HINGE:
         for i in range(3):
             g[i] = dr[i]
         m = 3
@@ -99,6 +103,20 @@ def support_error(y, ds, q0, r0, q_s, r_s, kind, quats, centerline, g):
         g[m + 1] = sgn * vy
         g[m + 2] = sgn * vz
         m += 3
+    elif kind == SUPPORT_HINGE:
+        # the end section may turn about its hinge axis a2 only: a2 stays along the
+        # support's s2, i.e. its components along s3 and s1 vanish. Ordered and signed as
+        # small turns about s1 and s3 (a turn φ about s1 gives a2·s3 = sin φ, about s3
+        # −a2·s1 = sin φ), so that they take the static slots of ω1 and ω3 (base_state.py).
+        rs = np.empty((3, 3))
+        _matrix(q_s, rs)
+        a2 = np.zeros(3)
+        e = np.zeros(3)
+        e[HINGE_AXIS] = 1.0
+        rotate(quats[n], e, a2)
+        g[m] = a2[0] * rs[0, 2] + a2[1] * rs[1, 2] + a2[2] * rs[2, 2]
+        g[m + 1] = -(a2[0] * rs[0, 0] + a2[1] * rs[1, 0] + a2[2] * rs[2, 0])
+        m += 2
     return m
 
 
@@ -109,12 +127,26 @@ def support_jacobian(y, ds, q_s, kind, quats, centerline, J):
     A change δx_j of cell j's Cayley parameter turns every frame past the cell by
     the global angle Φ_j δx_j, Φ_j = R_{j+1} · 2(I − x̂_j)/(1 + |x_j|²), and moves
     the far end by ds R_j C_j δx_j (its own chord, C = ∂chord/∂x) plus that turn
-    about r_{j+1}; and x_j = ds (κ_j + κ_{j+1})/4.
+    about r_{j+1}; and x_j = ds (κ_j + κ_{j+1})/4. The hinge rows a2·s3 and −a2·s1 change
+    by δθ·(a2 × s3) and δθ·(s1 × a2) under a global turn δθ of the end frame (exact for
+    every κ, not only on the support).
     """
     n = y.shape[0] - 1
     J[:, :] = 0.0
     rs = np.empty((3, 3))
     _matrix(q_s, rs)
+    h = np.zeros((2, 3))          # hinge: δg[3 + a] = h[a] · δθ_global
+    if kind == SUPPORT_HINGE:
+        a2 = np.zeros(3)
+        e = np.zeros(3)
+        e[HINGE_AXIS] = 1.0
+        rotate(quats[n], e, a2)
+        h[0, 0] = a2[1] * rs[2, 2] - a2[2] * rs[1, 2]      # a2 × s3
+        h[0, 1] = a2[2] * rs[0, 2] - a2[0] * rs[2, 2]
+        h[0, 2] = a2[0] * rs[1, 2] - a2[1] * rs[0, 2]
+        h[1, 0] = rs[1, 0] * a2[2] - rs[2, 0] * a2[1]      # s1 × a2
+        h[1, 1] = rs[2, 0] * a2[0] - rs[0, 0] * a2[2]
+        h[1, 2] = rs[0, 0] * a2[1] - rs[1, 0] * a2[0]
     ra = np.empty((3, 3))
     rb = np.empty((3, 3))
     x = np.empty(3)
@@ -169,7 +201,7 @@ def support_jacobian(y, ds, q_s, kind, quats, centerline, J):
         for node in (j, j + 1):
             col = 3 * node
             m = 0
-            if kind == SUPPORT_CLAMP or kind == SUPPORT_PIN:
+            if kind == SUPPORT_CLAMP or kind == SUPPORT_PIN or kind == SUPPORT_HINGE:
                 for a in range(3):
                     for b in range(3):
                         J[a, col + b] += w * jr[a, b]
@@ -184,6 +216,11 @@ def support_jacobian(y, ds, q_s, kind, quats, centerline, J):
                 for a in range(3):
                     for b in range(3):
                         J[m + a, col + b] += w * phi[a, b]
+            elif kind == SUPPORT_HINGE:
+                for a in range(2):
+                    for b in range(3):
+                        J[m + a, col + b] += w * (h[a, 0] * phi[0, b] + h[a, 1] * phi[1, b]
+                                                  + h[a, 2] * phi[2, b])
     return support_rows(kind)
 
 
@@ -192,9 +229,10 @@ def project_onto_support(y, ds, stiff, q0, r0, q_s, r_s, kind, tol, max_iter, qu
                          info):
     """Move the nodal κ of ``y`` (in place) least in the energy norm so that g(κ) = 0.
 
-    ``stiff`` (3,) = (EI1, EI2, GJ); ``tol`` bounds the scaled error (position/L,
-    angle). Returns the scaled error after the last iteration (quats/centerline
-    then hold the rebuilt rod); ``info`` (2,) = (scaled error before, iterations).
+    ``stiff`` (3,) = (EI1, EI2, GJ) [N m²]; ``tol`` bounds the scaled error (position/L,
+    angle). The far node's κ components that its end rows fix (pin: κ; hinge: κ2) are
+    not moved. Returns the scaled error after the last iteration (quats/centerline then
+    hold the rebuilt rod); ``info`` (2,) = (scaled error before, iterations).
     """
     n = y.shape[0] - 1
     L = ds * n
@@ -213,6 +251,14 @@ def project_onto_support(y, ds, stiff, q0, r0, q_s, r_s, kind, tol, max_iter, qu
         wk = ds if 0 < k < n else 0.5 * ds
         for i in range(3):
             winv[3 * k + i] = 1.0 / (wk * stiff[i])
+    # κ components the far end's own rows fix (a pin's κ = 0, a hinge's κ2 = 0: no moment)
+    # are not moved: a correction there would break those end rows until the next step's
+    # Newton restores them, and its rates would see a jump (the other nodes have room)
+    if kind == SUPPORT_PIN:
+        for i in range(3):
+            winv[3 * n + i] = 0.0
+    elif kind == SUPPORT_HINGE:
+        winv[3 * n + HINGE_AXIS] = 0.0
     err = 0.0
     for a in range(m):
         err = max(err, abs(g[a]) * scale[a])
