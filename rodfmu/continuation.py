@@ -29,6 +29,7 @@ MAX_TURN = 0.8           # least cos(angle) between consecutive tangents: more i
 EVENT_ITERATIONS = 40    # secant iterations to locate an event
 EVENT_RTOL = 1e-10       # ... until |fn| ≤ EVENT_RTOL · max |fn| at the bracket, or
 EVENT_STOL = 1e-9        # ... the bracket in arclength is below EVENT_STOL · ds
+PLANE_TOL = 1e-12        # |t · (w − w_target)| of a converged pseudo-arclength correction
 
 
 @dataclass
@@ -103,7 +104,8 @@ class _Problem:
             g = np.asarray(self.residual(z, p), float)
             if not np.all(np.isfinite(g)):
                 return None, "non-finite residual"
-            if np.abs(g).max() <= self.tol:
+            on_plane = t is None or abs(t @ (w - target)) <= PLANE_TOL
+            if np.abs(g).max() <= self.tol and on_plane:
                 return w, it
             if it == self.max_newton:
                 break
@@ -224,12 +226,13 @@ def _locate(prob, a, b, fn, fa, fb, monitor):
     wa, wb = _w(a, prob.scale), _w(b, prob.scale)
     t = a.tangent
     lo, hi = 0.0, float(t @ (wb - wa))
+    span = hi
     flo, fhi = fa, fb
     ftol = EVENT_RTOL * max(abs(fa), abs(fb))
     best, side = None, 0
     for _ in range(EVENT_ITERATIONS):
         s = hi - fhi * (hi - lo) / (fhi - flo)
-        guess = wa + s * t + (s / hi) * (wb - wa - hi * t)       # on the chord's curve
+        guess = wa + s * t + (s / span) * (wb - wa - span * t)   # on the chord's curve
         w, _ = prob.correct(guess, t, wa + s * t)
         if w is None:
             return best
@@ -247,6 +250,6 @@ def _locate(prob, a, b, fn, fa, fb, monitor):
             if side == -1:
                 fhi *= 0.5
             side = -1
-        if abs(hi - lo) <= EVENT_STOL * abs(t @ (wb - wa)):
+        if abs(hi - lo) <= EVENT_STOL * abs(span):
             return best
     return best
