@@ -1,4 +1,4 @@
-"""Command line: ``rodfmu run | validate | base-state | sweep | schema``.
+"""Command line: ``rodfmu run | validate | base-state | sweep | orbit | schema`` (and the plots).
 
 Each subcommand is one small function that calls only the public API
 (:class:`~rodfmu.Scene`, :class:`~rodfmu.Simulation`, ``rodfmu.base_state``,
@@ -520,6 +520,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     from .viz.commands import add_subcommands as add_viz_subcommands   # animate, plot, export-xdmf
     add_viz_subcommands(sub, _subparser)
+    from .orbits.commands import add_subcommands as add_orbit_subcommands   # orbit
+    add_orbit_subcommands(sub, _subparser)
 
     _subparser(sub, "schema", cmd_schema, "print every scene key: default, unit, allowed range",
                "  rodfmu schema > table.md\n")

@@ -133,3 +133,15 @@ def test_rotating_wave_turns_at_the_time_steppers_swirl_rate():
     phi = np.unwrap(np.arctan2(mid[:, 1], mid[:, 0]))
     rate = np.polyfit(t[late], phi[late], 1)[0]
     assert abs(rate / wave.Omega - 1.0) < 1e-6, (rate, wave.Omega)
+
+
+def test_orbit_command(tmp_path, capsys):
+    from rodfmu.cli import main
+    assert main(["orbit", "--ends", "FF", "--slack", "2", "--F", "2"]) == 2
+    assert "slack must be in [0.0001, 0.7]" in capsys.readouterr().err
+    out = tmp_path / "swirl.json"
+    assert main(["orbit", "--ends", "FF", "--slack", "0.65", "--F", "2", "--N", str(N_SWIRL),
+                 "--kind", "wave", "--settle", "20", "--json", str(out)]) == 0
+    import json
+    result = json.loads(out.read_text())
+    assert result["stable"] and abs(result["Omega"]) > 0.5
