@@ -21,8 +21,9 @@ class ParameterError(ValueError):
     value : Any
         The value that was given.
     allowed : str
-        The allowed range or choices in words (``"[1e-4, 0.7]"``, ``"> 0"``,
-        ``"one of 'FF', 'PF', 'CF'"``).
+        The field's whole rule in words, whatever the value broke (``"[0.0001, 0.7]"``,
+        ``"> 0"``, ``"integer in [4, 100000]"``, ``"one of 'FF', 'PF', 'CF'"``,
+        ``"true or false"``): ``rodfmu schema`` prints it as the allowed range.
     unit : str
         SI unit of the field (``"1"`` for dimensionless, ``""`` for none).
     low, high : float or None
