@@ -28,6 +28,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 from scipy.linalg import lapack
 
 from ..core import layout as lay
@@ -59,9 +60,8 @@ class StepRecord:
     y_raw: np.ndarray         # y₁ before the support projection
     lu: np.ndarray            # LAPACK band LU of ∂R/∂y₁ at the converged y₁
     piv: np.ndarray
-    dy0: np.ndarray           # ∂R/∂y₀ (band, this module's layout)
-    dyd0: np.ndarray          # ∂R/∂ẏ₀
-    proj: np.ndarray          # ∂κ_projected/∂κ (3(N+1), 3(N+1)), or None (no support)
+    history: sparse.csr_matrix  # [∂R/∂y₀ | ∂R/∂ẏ₀] (12(N+1), 24(N+1))
+    proj: sparse.csr_matrix     # ∂y_projected/∂y (κ rows: the projection's derivative), or None
     coef: np.ndarray          # the step's (c_rate, c_hist, a_m, a_k)
 
 
@@ -210,8 +210,11 @@ class StepMap:
     def _record(self, y0, yd0, y_raw, x1, coef):
         lu, piv = self._factor(y_raw, y0, yd0, coef)
         dy0, dyd0 = self._history_jacobians(y0, yd0, coef)
-        proj = self._projection_jacobian(y_raw) if self.support != SUPPORT_NONE else None
-        return StepRecord(self.pack(y0, yd0), x1, y_raw, lu, piv, dy0, dyd0, proj, coef)
+        history = sparse.hstack([_band_to_sparse(dy0), _band_to_sparse(dyd0)]).tocsr()
+        proj = None
+        if self.support != SUPPORT_NONE:
+            proj = _embed_kappa(self._projection_jacobian(y_raw), self.N, self.ny)
+        return StepRecord(self.pack(y0, yd0), x1, y_raw, lu, piv, history, proj, coef)
 
     def _assemble(self, y, y_n, yd_n, coef, jacobian=True):
         cell_history(y_n, yd_n, self.par, self.flags, self._fext, coef[2], coef[3], self._hist)
@@ -284,7 +287,7 @@ class StepMap:
         V = np.atleast_2d(V.T).T
         dy, dyd = V[:self.ny], V[self.ny:]
         coef = rec.coef
-        rhs = _band_matmul(rec.dy0, dy) + _band_matmul(rec.dyd0, dyd)
+        rhs = rec.history @ V
         dy1 = -lapack.dgbtrs(rec.lu, KL, KU, rhs, rec.piv)[0]
         dyd1 = coef[0] * (dy1 - dy) - coef[1] * dyd
         self._through_projection(rec, dy1)
@@ -292,8 +295,7 @@ class StepMap:
 
     def _through_projection(self, rec, dy1):
         if rec.proj is not None:
-            kap = _kappa_rows(self.N)
-            dy1[kap] = rec.proj @ dy1[kap]
+            dy1[:] = rec.proj @ dy1
 
     def dstep(self, rec: StepRecord, dt: float, name: str = "dt") -> np.ndarray:
         """∂Φ/∂dt [per s] or ∂Φ/∂p (p = 'F' [per N/m], 'P_tip' [per N]) at a recorded step.
@@ -342,18 +344,20 @@ def _clear_end_rows(ab, n):
             ab[j, d + i - j] = 0.0
 
 
-def _band_matmul(ab, V):
-    """A V for A in this module's band layout (ab[j, kl + ku + i − j] = A[i, j]), V (n, k)."""
-    n = ab.shape[0]
+def _band_to_sparse(ab):
+    """A in scipy's DIA format from this module's band layout (ab[j, kl + ku + i − j] = A[i, j]:
+    the column of ab for offset j − i is exactly DIA's data row of that offset)."""
     d = KL + KU
-    out = np.zeros_like(V)
-    for off in range(-KL, KU + 1):            # off = j − i
-        diag = ab[:, d - off]                 # indexed by j
-        if off >= 0:
-            i = slice(0, n - off)
-            j = slice(off, n)
-        else:
-            i = slice(-off, n)
-            j = slice(0, n + off)
-        out[i] += diag[j, None] * V[j]
-    return out
+    offsets = np.arange(-KL, KU + 1)
+    n = ab.shape[0]
+    return sparse.dia_matrix((ab[:, d - offsets].T, offsets), shape=(n, n))
+
+
+def _embed_kappa(D, N, ny):
+    """The (ny, ny) sparse identity with the κ rows and columns replaced by D."""
+    kap = _kappa_rows(N)
+    keep = np.setdiff1d(np.arange(ny), kap)
+    rows = np.concatenate([keep, np.repeat(kap, kap.size)])
+    cols = np.concatenate([keep, np.tile(kap, kap.size)])
+    vals = np.concatenate([np.ones(keep.size), D.ravel()])
+    return sparse.csr_matrix((vals, (rows, cols)), shape=(ny, ny))
