@@ -126,7 +126,7 @@ def continue_branch(residual: Callable, jacobian: Callable, z0, p0: float, *, p_
                     ds: float, ds_min: float, ds_max: float, tol: float = 1e-10,
                     max_points: int = 200, max_newton: int = 8, scale=None,
                     monitor: Optional[Callable] = None, events: Optional[dict] = None,
-                    direction: int = +1, progress: bool = False) -> Branch:
+                    direction: int = +1, progress: bool = False, stop_at=()) -> Branch:
     """Follow G(z, p) = 0 from (z0, p0) by pseudo-arclength continuation.
 
     residual(z, p) -> (n,); jacobian(z, p) -> (n, n + 1) dense [∂G/∂z | ∂G/∂p]. z0 need not
@@ -138,7 +138,9 @@ def continue_branch(residual: Callable, jacobian: Callable, z0, p0: float, *, p_
     the tangent) are always detected and located the same way. direction: sign of dp at the
     start. Step control: halve on Newton failure (down to ds_min), grow by 1.3 up to ds_max
     after easy corrections. Stops at p_end (lands on it exactly), max_points, or ds < ds_min.
-    tol: max |G| of a converged point (G as the caller scales it).
+    tol: max |G| of a converged point (G as the caller scales it). stop_at: event kinds
+    (e.g. ("fold",)) after whose first occurrence the continuation stops, one point past it
+    (stopped = "event <kind>").
     """
     z0 = np.asarray(z0, float)
     scale = np.ones(z0.size + 1) if scale is None else np.asarray(scale, float)
@@ -173,6 +175,9 @@ def continue_branch(residual: Callable, jacobian: Callable, z0, p0: float, *, p_
         points.append(new)
         if progress:
             print(f"  point {len(points) - 1}: p = {new.p:.6g}, ds = {ds:.3g}, {it} Newton")
+        hit = [e["kind"] for e in found if e["kind"] in stop_at]
+        if hit:
+            return Branch(points, found, f"event {hit[0]}")
         if it <= EASY_NEWTON:
             ds = min(GROW * ds, ds_max)
 

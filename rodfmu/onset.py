@@ -305,16 +305,18 @@ def spectrum(problem: StaticProblem, z, p, out_of_plane: bool = True) -> dict:
     < 0 past a Hopf point); the same with _out for the
     out-of-plane family, whose neutral rotation (|λ| T < NEUTRAL_BAND) is set aside;
     stable_in, stable (both families); residual; x_mid [m], the in-plane mid-span
-    displacement; M0 [N m], the clamp moment EI κ2(0). Without ``out_of_plane`` (a straight
-    isotropic cantilever: its out-of-plane bending is the in-plane one) the _out entries are
-    copies of the in-plane ones."""
+    displacement; M0 [N m], the clamp moment EI κ2(0). Without ``out_of_plane`` the _out
+    entries are NaN, or for the straight isotropic cantilever (its out-of-plane bending is
+    the in-plane one) copies of the in-plane ones."""
     rod = problem.rod
     T, cap = rod.time_scale, frequency_cap(rod, problem.N)
     out = {"residual": float(np.abs(problem.residual(z, p)).max())}
     for family, tag in (("planar", ""), ("out_of_plane", "_out")):
         if tag and not out_of_plane:
-            out.update({k + tag: out[k] for k in ("eigenvalues", "leading", "oscillatory",
-                                                  "slowest", "omega2_min", "collision")})
+            keys = ("eigenvalues", "leading", "oscillatory", "slowest", "omega2_min", "collision")
+            nan = {"eigenvalues": np.zeros(0, complex), "omega2_min": np.nan, "collision": np.nan}
+            out.update({k + tag: out[k] if problem.ends == "CF" else nan.get(k, complex(np.nan))
+                        for k in keys})
             continue
         lam = eigenvalues_near_axis(*problem.pencil(z, p, family), cap, T)
         if tag:
@@ -328,6 +330,8 @@ def spectrum(problem: StaticProblem, z, p, out_of_plane: bool = True) -> dict:
         out["collision" + tag] = _collision(osc)
     out["stable_in"] = bool(out["leading"].real * T <= GROWTH_TOL)
     out["stable"] = bool(out["stable_in"] and not out["leading_out"].real * T > GROWTH_TOL)
+    if not np.isfinite(out["leading_out"]):
+        out["stable"] = None                      # not known: out of plane not computed
     out.update(_shape_measures(problem, z))
     return out
 
@@ -409,7 +413,7 @@ def _start(ends, slack, rod, N):
 def static_branch(ends: str, slack: float, rod: Rod = Rod(), N: int = 32, p_end: float = 40.0,
                   p_ref: Optional[float] = None, load: str = "F", max_points: int = 200,
                   rotary_inertia: bool = True, progress: bool = False,
-                  p_start: float = 0.0) -> Branch:
+                  p_start: float = 0.0, out_of_plane: bool = True, stop_at=()) -> Branch:
     """The planar static branch of ``ends`` at ``slack`` from load 0 toward ``p_end`` (F [N/m]
     or, with load='P_tip', the cantilever's tip follower force [N]), through its folds, with
     :func:`spectrum` on every point and the events fold, hopf, divergence, hopf_out_of_plane,
@@ -420,15 +424,15 @@ def static_branch(ends: str, slack: float, rod: Rod = Rod(), N: int = 32, p_end:
     p_ref = p_end / 20.0 if p_ref is None else p_ref
     z0 = problem.unknowns(_start(ends, slack, rod, N))
     events = _events(rod.time_scale)
-    if ends != "CF":
-        monitor = lambda z, p: spectrum(problem, z, p)
-    else:       # the straight cantilever: out of plane = in plane
-        monitor = lambda z, p: spectrum(problem, z, p, out_of_plane=False)
+    out_of_plane = out_of_plane and ends != "CF"    # the straight cantilever: out = in plane
+    monitor = lambda z, p: spectrum(problem, z, p, out_of_plane=out_of_plane)
+    if not out_of_plane:
         events = {k: v for k, v in events.items() if not k.endswith("out_of_plane")}
     return continue_branch(problem.residual, problem.jacobian, z0, p_start,
                            p_end=p_end, ds=0.25, ds_min=1e-6, ds_max=1.0, tol=TRACK_TOL,
                            max_points=max_points, scale=problem.scale(p_ref),
-                           monitor=monitor, events=events, progress=progress)
+                           monitor=monitor, events=events, progress=progress,
+                           stop_at=stop_at)
 
 
 def _branch_point(problem, pt) -> BranchPoint:
@@ -438,7 +442,10 @@ def _branch_point(problem, pt) -> BranchPoint:
                        eigenvalues=d["eigenvalues"], state=problem.state(pt.z))
 
 
-def first_loss(branch: Branch, families=("hopf", "fold", "divergence")) -> Optional[dict]:
+LOSSES = ("hopf", "fold", "divergence")      # in-plane losses of the planar static state
+
+
+def first_loss(branch: Branch, families=LOSSES) -> Optional[dict]:
     """The first event of the given kinds along the branch (by point index, then arclength
     order of detection), or None."""
     hits = [e for e in branch.events if e["kind"] in families]
@@ -447,17 +454,20 @@ def first_loss(branch: Branch, families=("hopf", "fold", "divergence")) -> Optio
 
 def flapping_onset(ends: str, slack: float, rod: Rod = Rod(), N: int = 32, F_max: float = 40.0,
                    n_scan: int = 20, rtol: float = 1e-3, load: str = "F",
-                   rotary_inertia: bool = True, F_min: float = 0.0) -> Onset:
+                   rotary_inertia: bool = True, F_min: float = 0.0,
+                   out_of_plane: bool = False) -> Onset:
     """Smallest load at which the planar static state loses in-plane stability, and how.
 
     The branch is continued from load 0 with steps of at most F_max/n_scan in the load; the
     first in-plane Hopf point, fold or divergence met is located on it by the continuation's
     event location (to about 1e-9 of the step in arclength: far below ``rtol``, which is
     kept for callers). F_min: where the search starts (the state below it is taken as
-    stable). Raises ValueError if the static state is stable up to F_max."""
+    stable). out_of_plane: compute the out-of-plane spectrum too (BranchPoint's
+    leading_out_of_plane; NaN without). The continuation stops at the first loss. Raises
+    ValueError if the static state is stable up to F_max."""
     br = static_branch(ends, slack, rod, N, p_end=F_max, p_ref=(F_max - F_min) / n_scan,
                        load=load, max_points=20 * n_scan, rotary_inertia=rotary_inertia,
-                       p_start=F_min)
+                       p_start=F_min, out_of_plane=out_of_plane, stop_at=LOSSES)
     problem = _problem(ends, slack, rod, N, load, rotary_inertia)
     hit = first_loss(br)
     if hit is None:
