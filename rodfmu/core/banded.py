@@ -24,6 +24,15 @@ band algorithm (LAPACK ``dgbtf2``):
 Skipped operations are exactly those that would add ``0 · x``; NaN and inf in
 the matrix still reach the factors (a NaN multiplier is nonzero, a NaN pivot
 row entry is nonzero), so nothing is hidden from the caller's finiteness test.
+
+A simplified Newton iteration solves many right-hand sides with one set of
+factors, so the solve is worth trimming too: given an ``ext`` array (n, 2),
+:func:`band_lu` also records each column's *extents* (how many multipliers
+below the pivot reach its last nonzero one; how many rows of U above the
+diagonal start at its first possibly nonzero one), and :func:`band_solve` with
+that array loops only over them (about half of the band at N = 64,
+docs/performance.md). The skipped entries are exact zeros, so the solution is
+bitwise that of the full-band loops for finite data.
 """
 import numpy as np
 from numba import njit, uint64
@@ -53,13 +62,17 @@ def _row_end(ab, kl, ku, i):
 
 
 @njit(cache=True)
-def band_lu(ab, kl, ku, ipiv):
+def band_lu(ab, kl, ku, ipiv, ext=None):
     """Factor A = P L U in place. Returns 0, or k + 1 if the pivot of column k is zero.
 
     ``ab`` (n, 2·kl + ku + 1) in the storage of the module docstring; on exit
     it holds U (diagonals ``0 … kl + ku``) and the multipliers of L (below),
     ``ipiv`` (n,) the row interchanges: row k was swapped with row ``ipiv[k]``
-    before column k was eliminated (LAPACK's convention, 0-based).
+    before column k was eliminated (LAPACK's convention, 0-based). With
+    ``ext`` (n, 2) int64, also the extents for :func:`band_solve`: ``ext[k, 0]``
+    multipliers of column k up to its last nonzero one, ``ext[k, 1]`` rows of U
+    above the diagonal of column k from the first row whose U part reaches
+    column k (valid only when 0 is returned).
     """
     n = ab.shape[0]
     d = kl + ku
@@ -119,12 +132,37 @@ def band_lu(ab, kl, ku, ipiv):
             if akc != 0.0:
                 for t in range(m):
                     colc[o + ridx[t]] -= lval[t] * akc
+    if ext is not None:
+        _extents(ab, kl, ku, rowend, ext)
     return 0
 
 
 @njit(cache=True)
-def band_solve(ab, kl, ku, ipiv, b):
-    """Solve A x = b in place with the factors of :func:`band_lu`; ``b`` (n,)."""
+def _extents(ab, kl, ku, rowend, ext):
+    """The solve's loop extents of factors (see band_lu); ``rowend`` the final last nonzero
+    column of every row of U. Kept out of the elimination loop, whose speed it would cost."""
+    n = ab.shape[0]
+    d = kl + ku
+    for k in range(n):
+        colk = ab[k]
+        m = min(kl, n - 1 - k)
+        while m > 0 and colk[d + m] == 0.0:
+            m -= 1
+        ext[k, 0] = m
+    # the first U row reaching column c is the first row k whose rowend ≥ c: a running
+    # maximum of rowend (an interior zero of that row is then looped over, harmlessly)
+    ext[0, 1] = 0
+    reach = 0
+    for k in range(n):
+        while reach < rowend[k]:
+            reach += 1
+            ext[reach, 1] = reach - k
+
+
+@njit(cache=True)
+def band_solve(ab, kl, ku, ipiv, b, ext=None):
+    """Solve A x = b in place with the factors of :func:`band_lu`; ``b`` (n,). With the
+    ``ext`` that band_lu filled, only the columns' nonzero extents are looped over."""
     n = ab.shape[0]
     d = kl + ku
     ud = uint64(d)
@@ -138,7 +176,8 @@ def band_solve(ab, kl, ku, ipiv, b):
         if bk != 0.0:
             colk = ab[k]
             uk = uint64(k)
-            for i in range(1, min(kl, n - 1 - k) + 1):
+            m = min(kl, n - 1 - k) if ext is None else ext[k, 0]
+            for i in range(1, m + 1):
                 ui = uint64(i)
                 b[uk + ui] -= colk[ud + ui] * bk
     for k in range(n - 1, -1, -1):         # U, column by column from the last
@@ -146,7 +185,7 @@ def band_solve(ab, kl, ku, ipiv, b):
         bk = b[k] / colk[d]
         b[k] = bk
         if bk != 0.0:
-            m = min(d, k)
+            m = min(d, k) if ext is None else ext[k, 1]
             top = uint64(k - m)
             off = uint64(d - m)
             for i in range(m):
