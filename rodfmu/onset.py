@@ -37,14 +37,14 @@ import scipy.sparse.linalg
 from . import base_state as _bs
 from .base_state import (OUT_OF_PLANE, OUT_OF_PLANE_ROWS, PLANAR, PLANAR_ROWS, far_support,
                          planar_equilibrium)
-from .continuation import Branch, continue_branch
+from .continuation import Branch, ContinuationPoint, continue_branch
 from .core import layout as lay
 from .core.banded import band_width
 from .core.discretization import KL, KU, assemble
 from .core.kinematics import reconstruct
 from .core.supports import position_rows, support_error, support_jacobian, support_rows
 from .ends import END_COMPONENTS, SUPPORT_CODES
-from .scene import Fluid, Loads, Numerics, Rod, Scene
+from .scene import Fluid, Numerics, Rod, Scene
 from .simulation import characteristic_scales, pack_parameters
 
 _polish = getattr(_bs, "polish", None) or getattr(_bs, "_polish")
@@ -511,7 +511,6 @@ def branch_point(ends: str, rod: Rod, y: np.ndarray, F: float, slack: Optional[f
                                          else _far_pose(rod, y))
     problem = StaticProblem(ends, rod, N, support=support)
     z = problem.unknowns(y)
-    from .continuation import ContinuationPoint
     pt = ContinuationPoint(z=z, p=float(F), tangent=np.zeros(z.size + 1),
                            data=spectrum(problem, z, F))
     return _branch_point(problem, pt)
