@@ -14,6 +14,16 @@ Two layers, so that the time discretisation can be tested on its own:
 
 A :class:`StepResult` says what happened; nothing is committed by :meth:`attempt`:
 the caller (``Simulation``) books work and pose, projects, and swaps the state in.
+
+Extending (one place each):
+
+* another time scheme: its coefficients in :meth:`TimeScheme.coefficients` (the 4-vector
+  ``(c_rate, c_hist, a_m, a_k)`` that ``discretization.assemble`` and ``cell_history``
+  read), its rate update in :meth:`TimeScheme.rates`, its start rule in
+  :meth:`TimeScheme.member`/:meth:`TimeScheme.started`;
+* another Newton (a simplified one that keeps its factors): :meth:`Stepper.solve`, the only
+  call of the core's Newton; state that must survive a rollback goes into
+  :meth:`Stepper.state`/:meth:`Stepper.restore` (the snapshot and its checks follow).
 """
 from __future__ import annotations
 
