@@ -2,6 +2,8 @@
 
     python examples/paper/orbits_study.py swirl      # twisted FF swirl: Ω, stability vs N, Ω(F)
     python examples/paper/orbits_study.py cantilever # tip follower (Fig. 8): planar cycle, whirl
+    python examples/paper/orbits_study.py flapping   # FF slack 0.3: the planar cycle's branch in F
+    python examples/paper/orbits_study.py pinned     # PF ball joint vs hinge: out-of-plane multipliers
 
 Prints markdown tables; figures go to docs/img/orbits_*.png.
 """
@@ -18,7 +20,7 @@ from rodfmu.base_state import base_state
 from rodfmu.core import layout as lay
 from rodfmu.orbits import StepMap
 from rodfmu.orbits.branches import orbit_branch, wave_branch
-from rodfmu.orbits.periodic import find_periodic_orbit, guess_from_run
+from rodfmu.orbits.periodic import find_periodic_orbit, guess_by_recurrence, guess_from_run
 from rodfmu.orbits.rotating import find_rotating_wave, omega_guess
 
 IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
@@ -120,11 +122,99 @@ def cantilever(N=12, P_scaled=25.0):
         print(f"whirl: not found from the 3D kick ({err})")
 
 
+def flapping(Ns=(16, 24), F0=12.0, F_low=2.0, F_high=40.0, slack=0.3):
+    """The planar flapping cycle of FF slack 0.3 followed in F both ways from F0."""
+    branches = {}
+    for N in Ns:
+        t0 = time.process_time()
+        bs = base_state("FF", slack, N=N)
+        m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F0),
+                             numerics=Numerics(N=N, dt=DT)), state=bs.state)
+        y = bs.state.copy()
+        y[:, lay.VEL] = 1e-2 * np.sin(np.pi * np.arange(N + 1) / N)
+        xg, T = guess_from_run(m, m.pack(y, np.zeros_like(y)), DT, 60.0,
+                               lambda x: m.unpack(x)[0][N // 2, lay.VEL])
+        po = find_periodic_orbit(m, xg, T, int(round(T / DT)))
+        rows = []
+        for p_end in (F_low, F_high):
+            m.set("F", F0)
+            br = orbit_branch(m, po, "F", p_end, ds=0.05, ds_max=0.4, max_points=40)
+            rows += [(pt.p, pt.data["T"], pt.data["amplitude"], abs(pt.data["in_plane"]),
+                      abs(pt.data["out_of_plane"])) for pt in br.points]
+            print(f"N = {N}, towards F = {p_end}: {len(br.points)} points, stopped: {br.stopped}")
+            for ev in br.events:
+                print(f"  event {ev['kind']} at F = {ev['p']:.6g} N/m ({ev.get('type', '')}), "
+                      f"T = {ev['data']['T']:.6f} s")
+        rows = np.array(sorted(set(rows)))
+        branches[N] = rows
+        print(f"N = {N}: CPU {time.process_time() - t0:.0f} s")
+        print("| F [N/m] | T [s] | ω [rad/s] | max κ [1/m] | in-plane |μ| | out-of-plane |μ| |")
+        print("|---|---|---|---|---|---|")
+        for F, T, a, mi, mo in rows[::2]:
+            print(f"| {F:.4g} | {T:.6f} | {2 * np.pi / T:.5f} | {a:.4f} | {mi:.4f} | {mo:.4f} |")
+        high = rows[:, 0] >= 20.0
+        if high.sum() >= 3:
+            k = np.polyfit(np.log(rows[high, 0]), np.log(2 * np.pi / rows[high, 1]), 1)[0]
+            print(f"N = {N}: ω ∝ F^{k:.4f} over F = {rows[high, 0].min():.3g}…"
+                  f"{rows[high, 0].max():.3g} N/m (5/6 = 0.8333)", flush=True)
+    _plot_flapping(branches)
+
+
+def _plot_flapping(branches):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(9, 3.5))
+    for N, r in branches.items():
+        planar_stable = r[:, 3] < 1.0
+        stable3d = planar_stable & (r[:, 4] < 1.0)
+        line, = ax.plot(r[:, 0], r[:, 2], "--", lw=1, label=f"N = {N}")
+        ax.plot(np.where(planar_stable, r[:, 0], np.nan), r[:, 2], "-", color=line.get_color())
+        ax.plot(r[stable3d, 0], r[stable3d, 2], "o", ms=3, color=line.get_color())
+        bx.loglog(r[:, 0], 2 * np.pi / r[:, 1], "-", color=line.get_color(), label=f"N = {N}")
+    F = np.array([20.0, 40.0])
+    bx.loglog(F, 4.0 * (F / 20.0) ** (5 / 6), "k:", label="∝ F^(5/6)")
+    ax.set_xlabel("F [N/m]")
+    ax.set_ylabel("max |κ| on the orbit [1/m]")
+    ax.set_title("planar flapping cycle, FF slack 0.3\nsolid: stable in plane, dots: stable in 3D")
+    bx.set_xlabel("F [N/m]")
+    bx.set_ylabel("ω = 2π/T [rad/s]")
+    for a in (ax, bx):
+        a.legend(fontsize=8)
+    fig.tight_layout()
+    IMG.mkdir(parents=True, exist_ok=True)
+    fig.savefig(IMG / "orbits_flapping_branch.png", dpi=120)
+    print(f"wrote {IMG / 'orbits_flapping_branch.png'}")
+
+
+def pinned(Ns=(12, 16), F=10.0, slack=0.3):
+    """Planar flapping of a rod clamped at s = 0 and held at s = L by a ball joint (PF) or a
+    hinge (HF, axis normal to the plane of the base state): which one keeps it planar."""
+    from rodfmu.scene import END_CODES
+    codes = [c for c in ("PF", "HF") if c in END_CODES]
+    print("| ends | N | T [s] | in-plane |μ| | out-of-plane μ (leading) | rotation μ | 3D stable |")
+    print("|---|---|---|---|---|---|---|")
+    for ends in codes:
+        for N in Ns:
+            bs = base_state(ends, slack, N=N)
+            m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
+                                 numerics=Numerics(N=N, dt=DT)), state=bs.state)
+            y = bs.state.copy()
+            plane = lay.VEL if abs(bs.state[:, lay.KAP + 1]).max() > 0 else lay.VEL + 1
+            y[:, plane] = 1e-2 * np.sin(np.pi * np.arange(N + 1) / N)
+            xg, T = guess_by_recurrence(m, m.pack(y, np.zeros_like(y)), DT, 120.0, 12.0)
+            po = find_periodic_orbit(m, xg, T, int(round(T / DT)))
+            out = po.out_of_plane[0]
+            neutral = "—" if po.neutral is None else f"{po.neutral.real:.10f}"
+            print(f"| {ends} | {N} | {po.T:.6f} | {abs(po.in_plane[0]):.5f} | {out:.5f} "
+                  f"(|μ| = {abs(out):.5f}) | {neutral} | {po.stable} |", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=("swirl", "cantilever"))
+    ap.add_argument("what", choices=("swirl", "cantilever", "flapping", "pinned"))
     args = ap.parse_args()
-    {"swirl": swirl, "cantilever": cantilever}[args.what]()
+    {"swirl": swirl, "cantilever": cantilever, "flapping": flapping, "pinned": pinned}[args.what]()
 
 
 if __name__ == "__main__":

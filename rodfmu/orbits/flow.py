@@ -25,26 +25,26 @@ pulse (loads constant in time).
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 from scipy import sparse
 from scipy.linalg import lapack
 
+from ..controllers import StepController
 from ..core import layout as lay
-from ..core.discretization import KL, KU, NBC, assemble, cell_history
 from ..core.banded import band_width
-from ..core.generalized_alpha import generalized_alpha, new_rates, predict
-from ..core.kinematics import reconstruct
-from ..core.newton import CONVERGED, STATUS_TEXT, newton_solve
-from ..core.supports import SUPPORT_NONE, project_onto_support
-from ..ends import END_COMPONENTS, SUPPORT_CODES
+from ..core.discretization import KL, KU, NBC, assemble, cell_history
+from ..core.newton import CONVERGED, STATUS_TEXT
+from ..core.supports import SUPPORT_NONE
+from ..errors import ParameterError
+from ..model import Model
+from ..observers import Pose
 from ..scene import Scene
-from ..model import characteristic_scales, pack_parameters
+from ..stepper import Stepper
 
 NEWTON_TOL = 1e-12        # scaled Newton update of one step: far below the orbit tolerances
-SUPPORT_TOL = 1e-13       # as the stepper's projection
-SUPPORT_MAX_ITER = 8
 PARAMETERS = ("F", "P_tip")
 
 
@@ -82,72 +82,50 @@ class StepMap:
 
     def __init__(self, scene: Scene, far_support=None, state=None):
         if scene.start.kind != "clamped" or "driven" in (scene.start.kind, scene.end.kind):
-            raise ValueError("orbits need an autonomous scene clamped at s = 0 without driven ends, "
-                             f"got start = {scene.start.kind!r}, end = {scene.end.kind!r}")
+            raise ParameterError("start.kind", scene.start.kind, "'clamped' at s = 0 and no "
+                                 "driven end (orbits need an autonomous scene)")
         if scene.perturbation.amplitude != 0.0:
-            raise ValueError("orbits need constant loads: set perturbation.amplitude = 0 "
-                             f"(got {scene.perturbation.amplitude})")
-        self.scene = scene
-        self.N = scene.numerics.N
+            raise ParameterError("perturbation.amplitude", scene.perturbation.amplitude,
+                                 "0 (orbits need loads constant in time)", "N/m")
+        if scene.numerics.scheme != "generalized-alpha":
+            raise ParameterError("numerics.scheme", scene.numerics.scheme,
+                                 "'generalized-alpha' (the tangent is that scheme's)")
+        # the stepper's own step, with a Newton tolerance far below the orbit tolerances
+        num = dataclasses.replace(scene.numerics, newton_tol=NEWTON_TOL,
+                                  max_newton=max(scene.numerics.max_newton, 20),
+                                  controller="constant")
+        self.scene = scene = dataclasses.replace(scene, numerics=num)
+        self.N = num.N
         self.shape = (self.N + 1, lay.NVAR)
         self.ny = lay.NVAR * (self.N + 1)
         self.n = 2 * self.ny
-        self.alpha = generalized_alpha(scene.numerics.rho_inf)
-        self.par, self.flags = pack_parameters(scene)
-        self.flags[lay.S_FOLLOW] = 1          # F is a parameter here: keep its term in R
-        self.varscale, self.rowscale = characteristic_scales(scene)
-        self.bc_idx = np.array([END_COMPONENTS[scene.start.kind], END_COMPONENTS[scene.end.kind]],
-                               dtype=np.int64)
-        self.bc_val = np.zeros((2, NBC))
-        self.P_tip = scene.loads.P_tip
-        self.ds = self.par[lay.P_DS]
-        self.stiff = self.par[[lay.P_EI1, lay.P_EI2, lay.P_GJ]].copy()
-        self.support = SUPPORT_CODES.get(scene.end.kind, SUPPORT_NONE)
-        self.q0 = np.array([1.0, 0.0, 0.0, 0.0])
-        self.r0 = np.zeros(3)
-        self._quats = np.empty((self.N + 1, 4))
-        self._line = np.empty((self.N + 1, 3))
+        self.model = Model(scene)
         y = np.zeros(self.shape) if state is None else np.asarray(state, float)
-        reconstruct(y, self.ds, self.q0, self.r0, self._quats, self._line)
-        r_far, q_far = self._line[-1].copy(), self._quats[-1].copy()
-        if far_support is not None:
-            r_far = np.asarray(far_support[0], float)
-            q_far = np.asarray(far_support[1], float) / np.linalg.norm(far_support[1])
-        self.r0[:] = -0.5 * r_far
-        self.r_far = r_far + self.r0
-        self.q_far = q_far
-        self._J = np.empty((6, 3 * (self.N + 1)))
-        self._info = np.zeros(2)
-        nb = band_width(KL, KU)
-        self._ab = np.empty((self.ny, nb))
-        self._ipiv = np.empty(self.ny, dtype=np.int64)
-        self._res = np.empty(self.ny)
-        self._out = np.zeros(3)
-        self._hist = np.empty((self.N, lay.NVAR))
+        self.pose = Pose(self.model, y, far_support)
+        controller = StepController(num, self.shape, self.model.varscale, 9)
+        self.stepper = Stepper(self.model, controller)
+        self.par, self.flags = self.model.par, self.model.flags
+        self.varscale, self.rowscale = self.model.varscale, self.model.rowscale
+        self.bc_idx, self.bc_val = self.model.bc_idx, self.model.bc_val
+        self.support = self.stepper.support
         self._fext = np.zeros((self.N, 3))
-        self._set_loads()
+        self._hist = np.empty((self.N, lay.NVAR))
+        self.set("F", scene.loads.F)
 
     # --- parameters ----------------------------------------------------------------------
     def get(self, name: str) -> float:
         """Value of a parameter of :data:`PARAMETERS` (F [N/m], P_tip [N])."""
-        return float(self.par[lay.P_FOLLOW]) if name == "F" else float(self.P_tip)
+        if name not in PARAMETERS:
+            raise ParameterError("parameter", name, f"one of {PARAMETERS}")
+        return float(getattr(self.model.scene.loads, name))
 
     def set(self, name: str, value: float) -> None:
         """Set F [N/m] or P_tip [N] (the tip force needs a free or sliding far end)."""
-        if name == "F":
-            self.par[lay.P_FOLLOW] = value
-        elif name == "P_tip":
-            if self.scene.end.kind not in ("free", "sliding"):
-                raise ValueError(f"P_tip needs a free or sliding end at s = L, got "
-                                 f"{self.scene.end.kind!r}")
-            self.P_tip = float(value)
-        else:
-            raise ValueError(f"parameter must be one of {PARAMETERS}, got {name!r}")
-        self._set_loads()
-
-    def _set_loads(self):
-        if self.scene.end.kind in ("free", "sliding"):
-            self.bc_val[1, 2] = -self.P_tip          # f3(L) = −P, as in the stepper
+        if name not in PARAMETERS:
+            raise ParameterError("parameter", name, f"one of {PARAMETERS}")
+        self.model.set_loads(**{name: float(value)})
+        self.flags[lay.S_FOLLOW] = 1          # F is a parameter here: keep its term in R
+        self.model.set_end_values(0.0)
 
     # --- states ------------------------------------------------------------------------------
     def pack(self, y, yd) -> np.ndarray:
@@ -167,25 +145,22 @@ class StepMap:
 
     # --- the map -----------------------------------------------------------------------------
     def coefficients(self, dt):
-        return self.alpha.newton_coefficients(dt)
+        return self.stepper.scheme.coefficients(dt)
 
     def step(self, x0, dt, keep=False):
-        """x₁ = Φ(x₀; dt); with ``keep`` also the :class:`StepRecord` its tangent needs."""
+        """x₁ = Φ(x₀; dt): the stepper's step (rodfmu.stepper); with ``keep`` also the
+        :class:`StepRecord` its tangent needs."""
         y0, yd0 = self.unpack(np.asarray(x0, float))
         y0, yd0 = y0.copy(), yd0.copy()
-        coef = self.coefficients(dt)
-        cell_history(y0, yd0, self.par, self.flags, self._fext, coef[2], coef[3], self._hist)
-        y1 = np.empty(self.shape)
-        predict(y0, yd0, dt, y1)
-        status = newton_solve(y1, y0, yd0, self._hist, self.par, self.flags, self._fext, coef,
-                              self.bc_idx, self.bc_val, self.rowscale, self.varscale, NEWTON_TOL,
-                              max(self.scene.numerics.max_newton, 20), self._ab, self._ipiv,
-                              self._res, self._out)
+        st = self.stepper
+        coef, _ = st.prepare(y0, yd0, 0.0, dt)
+        status = st.solve(y0, yd0, coef)
         if status != CONVERGED:
             raise StepFailed(f"step of {dt:.4g} s: {STATUS_TEXT[status]} (scaled residual "
-                             f"{self._out[2]:.3g})")
+                             f"{st.newton_out[2]:.3g})")
+        y1 = st.y_new.copy()
         yd1 = np.empty(self.shape)
-        new_rates(y1, y0, yd0, coef[0], coef[1], yd1)
+        st.scheme.rates(y1, y0, yd0, coef, yd1)
         y_raw = y1.copy() if keep else None
         if self.support != SUPPORT_NONE:
             self._project(y1)
@@ -253,9 +228,7 @@ class StepMap:
 
     def _project(self, y):
         """Project ``y``'s κ onto the far support in place (the stepper's projection)."""
-        project_onto_support(y, self.ds, self.stiff, self.q0, self.r0, self.q_far, self.r_far,
-                             self.support, SUPPORT_TOL, SUPPORT_MAX_ITER, self._quats, self._line,
-                             self._J, self._info)
+        self.stepper.hold_supports(y, self.pose)
 
     def _projection_jacobian(self, y_raw):
         """∂κ_projected/∂κ (3(N+1), 3(N+1)) at the unprojected y, by central differences.
@@ -267,7 +240,7 @@ class StepMap:
         scale), so differences are accurate to ~1e-9.
         """
         k = 3 * (self.N + 1)
-        h = 1e-6 / self.scene.rod.L
+        h = 1e-6 / self.scene.rod.L        # against the projection's tolerance of 1e-13
         D = np.empty((k, k))
         y = np.array(y_raw)
         for c in range(k):

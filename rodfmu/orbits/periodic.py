@@ -224,3 +224,28 @@ def guess_from_run(stepmap: StepMap, x0, dt, t_settle, signal, periods=3):
                            f"{periods + 1} times after settling")
     T = (crossings[-1] - crossings[0]) / periods
     return states[-1], T
+
+
+def guess_by_recurrence(stepmap: StepMap, x0, dt, t_settle, t_window, min_period=None):
+    """(x on the orbit, period T [s]) from time stepping: settle for ``t_settle`` [s], then take
+    T as the first return of the state close to where the window starts (the deepest minimum
+    of the scaled distance ‖x(t) − x(0)‖ over t in [min_period, t_window], the minimum refined by
+    a parabola). Robust for motions with several zero crossings per period."""
+    s = stepmap.scales()
+    x = stepmap.flow(x0, dt, int(round(t_settle / dt)))
+    start = x.copy()
+    dist = [0.0]
+    for _ in range(int(round(t_window / dt))):
+        x = stepmap.step(x, dt)
+        dist.append(np.linalg.norm((x - start) / s))
+    dist = np.array(dist)
+    first = int(np.ceil((min_period or 0.0) / dt))
+    # skip the start's own neighbourhood: until the distance has risen to half its maximum
+    rise = max(first, int(np.argmax(dist > 0.5 * dist.max())))
+    k = rise + int(np.argmin(dist[rise:]))
+    if 0 < k < dist.size - 1:
+        a, b, c = dist[k - 1], dist[k], dist[k + 1]
+        shift = 0.5 * (a - c) / (a - 2 * b + c) if a - 2 * b + c > 0 else 0.0
+    else:
+        shift = 0.0
+    return start, (k + shift) * dt
