@@ -42,7 +42,8 @@ from .scene import (BASE_STATE_ENDS, SECTIONS, SLACK_RANGE, check_base_state_end
 PYTHON_ONLY = ("start.motion", "end.motion")
 
 FIELD_HELP = {
-    "ends": "shortcut for [start]/[end]: FF clamped–clamped, PF clamped–pinned, CF clamped–free",
+    "ends": "shortcut for [start]/[end]: FF clamped–clamped, PF clamped–pinned, CF clamped–free, "
+            "HF clamped–hinged",
     "rotary_inertia": "include the rotary inertia I_m of eq. (2)",
     "t_end": "time `rodfmu run` integrates to",
     "rod.EI": "bending stiffness",
@@ -86,7 +87,7 @@ FIELD_HELP = {
     "outputs.state": "record the nodal state (κ, v, ω, f) per sample (large files; tension movies)",
     "outputs.every": "record one sample every `every` steps",
     "base_state.slack": "CLI only: start at rest from the stable base state at slack 1 − L_ee/L "
-                        "(FF or PF ends)",
+                        "(FF, PF or HF ends)",
 }
 
 EPILOG = """\
@@ -493,9 +494,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "compute a stable buckled base state and print its end loads",
                    "  rodfmu base-state --ends FF --slack 0.3\n"
                    "  rodfmu base-state --ends FF --slack 0.65 --A 0.8 --N 128   twisted branch\n"
-                   "  rodfmu base-state --ends PF --slack 0.5\n")
+                   "  rodfmu base-state --ends PF --slack 0.5\n"
+                   "  rodfmu base-state --ends HF --slack 0.5                    hinged far end\n")
     p.add_argument("--ends", choices=BASE_STATE_ENDS, required=True,
-                   help="FF clamped-clamped, PF clamped-pinned")
+                   help="FF clamped-clamped, PF clamped-pinned, HF clamped-hinged")
     p.add_argument("--slack", type=float, required=True,
                    help=f"1 - L_ee/L, in [{SLACK_RANGE[0]:g}, {SLACK_RANGE[1]:g}]")
     p.add_argument("--A", type=float, default=0.8, help="GJ/EI (default 0.8); other rod "

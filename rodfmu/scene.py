@@ -19,10 +19,11 @@ from .errors import ParameterError
 END_KINDS = ("clamped", "pinned", "free", "sliding", "driven", "hinge")
 DRAG_LAWS = ("none", "morison", "linear")
 PLANES = ("in", "out")
-END_CODES = {"FF": ("clamped", "clamped"), "PF": ("clamped", "pinned"), "CF": ("clamped", "free")}
+END_CODES = {"FF": ("clamped", "clamped"), "PF": ("clamped", "pinned"), "CF": ("clamped", "free"),
+             "HF": ("clamped", "hinge")}
 # The end codes a base state (rodfmu.base_state) exists for: a buckled rod between two held
 # ends. The one list of the API, the CLI, sweeps and the FMU.
-BASE_STATE_ENDS = ("FF", "PF")
+BASE_STATE_ENDS = ("FF", "PF", "HF")
 # Scene's keys that are not tables (``ends`` is the shortcut for [start]/[end]).
 TOP_LEVEL_KEYS = ("ends", "rotary_inertia", "t_end")
 
@@ -94,7 +95,7 @@ def _flag(name: str, value: Any) -> bool:
     return value
 
 
-SLACK_RANGE = (1e-4, 0.7)      # slack = 1 - L_ee/L of a base state (FF, PF), inclusive
+SLACK_RANGE = (1e-4, 0.7)      # slack = 1 - L_ee/L of a base state (FF, PF, HF), inclusive
 
 
 def check_slack(value: Any, name: str = "slack") -> float:
@@ -113,14 +114,15 @@ def base_state_ends(start_kind: str, end_kind: str) -> Optional[str]:
 
 
 def check_base_state_ends(start_kind: str, end_kind: str) -> str:
-    """The base-state code ('FF' or 'PF') of these end kinds; a ParameterError (field
+    """The base-state code ('FF', 'PF' or 'HF') of these end kinds; a ParameterError (field
     ``ends``) if no base state exists for them."""
     code = base_state_ends(start_kind, end_kind)
     if code is None:
         raise ParameterError(
             "ends", (start_kind, end_kind), " or ".join(map(repr, BASE_STATE_ENDS)),
             choices=BASE_STATE_ENDS,
-            message="base_state.slack needs ends 'FF' (clamped-clamped) or 'PF' (clamped-pinned), "
+            message="base_state.slack needs ends 'FF' (clamped-clamped), 'PF' (clamped-pinned) "
+                    "or 'HF' (clamped-hinged), "
                     f"got start.kind = {start_kind!r}, end.kind = {end_kind!r}")
     return code
 
@@ -454,7 +456,7 @@ class Scene:
     @classmethod
     def with_ends(cls, code: str, **kwargs) -> "Scene":
         """Scene with the paper's end codes: 'FF' clamped–clamped, 'PF' clamped–pinned,
-        'CF' clamped–free (cantilever)."""
+        'CF' clamped–free (cantilever); and 'HF', clamped at s = 0, hinged at s = L."""
         _choice("ends", code, tuple(END_CODES))
         a, b = END_CODES[code]
         return cls(start=End(a), end=End(b), **kwargs)
@@ -476,7 +478,7 @@ class Scene:
             _choice("ends", code, tuple(END_CODES))
             if "start" in data or "end" in data:
                 raise ParameterError("ends", code, "absent when [start] or [end] is given",
-                                     message="give either ends = 'FF'|'PF'|'CF' or "
+                                     message="give either ends = 'FF'|'PF'|'CF'|'HF' or "
                                              "[start]/[end], not both")
             kwargs["start"], kwargs["end"] = (End(k) for k in END_CODES[code])
         for key, value in data.items():

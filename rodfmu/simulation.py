@@ -44,7 +44,7 @@ class Simulation:
         Initial time [s].
     far_support : (position (3,) [m], quaternion (4,)), optional
         Pose of the s = L support relative to the s = 0 support (in its frame). Default:
-        where ``state`` puts the far end. A clamped, pinned or sliding end at s = L is held
+        where ``state`` puts the far end. A clamped, pinned, hinged or sliding end at s = L is held
         there at position level (see :mod:`rodfmu.core.supports`).
 
     Counters: ``n_steps`` (accepted steps, halved ones included),
@@ -55,7 +55,7 @@ class Simulation:
                  rates: Optional[np.ndarray] = None, t0: float = 0.0, far_support=None):
         if not isinstance(scene, Scene):
             raise ValueError(f"scene must be a rodfmu.Scene, got {type(scene).__name__}")
-        held = {"clamped", "pinned", "driven"}
+        held = {"clamped", "pinned", "driven", "hinge"}
         if state is None and scene.start.kind in held and scene.end.kind in held:
             raise ValueError(
                 f"a straight inextensible rod between a {scene.start.kind} and a {scene.end.kind} "

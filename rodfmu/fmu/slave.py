@@ -122,7 +122,9 @@ def _num(x) -> str:
 # flapping frequency within about 1 %, 30× faster than real time; docs/fmu.md).
 BC_CHOICES = (("FF", "clamped at s = 0, clamped at s = L"),
               ("PF", "clamped at s = 0, pinned at s = L"),
-              ("CF", "clamped at s = 0, free at s = L (cantilever)"))
+              ("CF", "clamped at s = 0, free at s = L (cantilever)"),
+              ("HF", "clamped at s = 0, hinged at s = L (turns about a2 only, the normal of the "
+                     "base state's plane)"))
 DRAG_CHOICES = (("none", "no fluid"),
                 ("morison", "Morison drag (quadratic, rho_f, C_n, C_t, d)"),
                 ("linear", "linear (resistive-force) drag (c_n, c_t)"))
@@ -143,8 +145,9 @@ PARAMETERS = (
               "column); input: a new value acts from the next doStep on", tunable=True,
               quantity="Force"),
     Parameter("slack", Real, 0.3, "1", "slack",
-              "pre-stress 1 - L_ee/L of the base state: 1e-4 <= slack <= 0.7 for bc = FF or "
-              "PF, slack = 0 for bc = CF (the straight rod)", quantity="Strain", lo=0.0, hi=0.7),
+              "pre-stress 1 - L_ee/L of the base state: 1e-4 <= slack <= 0.7 for bc = FF, "
+              "PF or HF, slack = 0 for bc = CF (the straight rod)", quantity="Strain", lo=0.0,
+              hi=0.7),
     Parameter("A", Real, 0.8, "1", "rod.A", "torsional-to-bending stiffness ratio GJ/EI (> 0)",
               quantity="StiffnessRatio", lo=0.0, lo_open=True),
     Parameter("C_n", Real, 0.1, "1", "fluid.C_n",
@@ -358,8 +361,8 @@ def dense_message(text: str, N: int) -> str:
     limit = re.search(r"use N <= (\d+)", text)
     bound = f"N <= {limit.group(1)}" if limit else "a smaller N"
     return (f"RodFMU parameter N = {N} is too large for a pre-stressed rod (slack > 0, "
-            f"which starts from a base state): {detail}; use {bound} with bc = 1 (FF) or "
-            f"2 (PF), or bc = 3 (CF) with slack = 0 (no base state; there "
+            f"which starts from a base state): {detail}; use {bound} with bc = 1 (FF), "
+            f"2 (PF) or 4 (HF), or bc = 3 (CF) with slack = 0 (no base state; there "
             f"{PARAMETER['N'].range_text()})")
 
 
@@ -371,7 +374,7 @@ def initial_state(pkg, bc: str, slack: float, rod, N: int, cache_dir: Path):
     computes it, or loads it from ``cache_dir`` (it validates ``slack`` itself).
     Builds whose rodfmu has no ``base_state`` module refuse ``slack != 0``.
     """
-    held = bc in ("FF", "PF")
+    held = bc in ("FF", "PF", "HF")
     code = f"{[item for item, _ in BC_CHOICES].index(bc) + 1} ({bc})"    # as the FMU numbers it
     if slack == 0.0:
         if held:
