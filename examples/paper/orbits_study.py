@@ -122,7 +122,8 @@ def cantilever(N=12, P_scaled=25.0):
         print(f"whirl: not found from the 3D kick ({err})")
 
 
-def flapping(Ns=(16, 24), F0=12.0, F_low=2.0, F_high=40.0, slack=0.3):
+def flapping(Ns=(16, 24), F0=12.0, F_low=2.0, F_high=40.0, slack=0.3, max_points=40,
+             tag=""):
     """The planar flapping cycle of FF slack 0.3 followed in F both ways from F0."""
     branches = {}
     for N in Ns:
@@ -138,7 +139,7 @@ def flapping(Ns=(16, 24), F0=12.0, F_low=2.0, F_high=40.0, slack=0.3):
         rows = []
         for p_end in (F_low, F_high):
             m.set("F", F0)
-            br = orbit_branch(m, po, "F", p_end, ds=0.05, ds_max=0.4, max_points=40)
+            br = orbit_branch(m, po, "F", p_end, ds=0.05, ds_max=0.4, max_points=max_points)
             rows += [(pt.p, pt.data["T"], pt.data["amplitude"], abs(pt.data["in_plane"]),
                       abs(pt.data["out_of_plane"])) for pt in br.points]
             print(f"N = {N}, towards F = {p_end}: {len(br.points)} points, stopped: {br.stopped}")
@@ -157,10 +158,13 @@ def flapping(Ns=(16, 24), F0=12.0, F_low=2.0, F_high=40.0, slack=0.3):
             k = np.polyfit(np.log(rows[high, 0]), np.log(2 * np.pi / rows[high, 1]), 1)[0]
             print(f"N = {N}: ω ∝ F^{k:.4f} over F = {rows[high, 0].min():.3g}…"
                   f"{rows[high, 0].max():.3g} N/m (5/6 = 0.8333)", flush=True)
-    _plot_flapping(branches)
+    _plot_flapping(branches, tag)
+    out = Path("results")
+    out.mkdir(exist_ok=True)
+    np.savez(out / f"orbits_flapping{tag}.npz", **{f"N{N}": r for N, r in branches.items()})
 
 
-def _plot_flapping(branches):
+def _plot_flapping(branches, tag=""):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -183,8 +187,8 @@ def _plot_flapping(branches):
         a.legend(fontsize=8)
     fig.tight_layout()
     IMG.mkdir(parents=True, exist_ok=True)
-    fig.savefig(IMG / "orbits_flapping_branch.png", dpi=120)
-    print(f"wrote {IMG / 'orbits_flapping_branch.png'}")
+    fig.savefig(IMG / f"orbits_flapping_branch{tag}.png", dpi=120)
+    print(f"wrote {IMG / f'orbits_flapping_branch{tag}.png'}")
 
 
 def pinned(Ns=(12, 16), F=10.0, slack=0.3):
@@ -213,8 +217,22 @@ def pinned(Ns=(12, 16), F=10.0, slack=0.3):
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("what", choices=("swirl", "cantilever", "flapping", "pinned"))
+    ap.add_argument("--N", type=int, nargs="+", help="resolutions (flapping, pinned)")
+    ap.add_argument("--F0", type=float, help="load of the first orbit [N/m] (flapping)")
+    ap.add_argument("--F-low", type=float, help="follow the branch down to this F (flapping)")
+    ap.add_argument("--F-high", type=float, help="follow the branch up to this F (flapping)")
+    ap.add_argument("--max-points", type=int, help="points per direction (flapping)")
+    ap.add_argument("--tag", default="", help="suffix of the figure and data files (flapping)")
     args = ap.parse_args()
-    {"swirl": swirl, "cantilever": cantilever, "flapping": flapping, "pinned": pinned}[args.what]()
+    if args.what == "flapping":
+        opts = {k: v for k, v in (("Ns", args.N), ("F0", args.F0), ("F_low", args.F_low),
+                                  ("F_high", args.F_high), ("max_points", args.max_points))
+                if v is not None}
+        flapping(tag=args.tag, **opts)
+    elif args.what == "pinned" and args.N:
+        pinned(Ns=tuple(args.N))
+    else:
+        {"swirl": swirl, "cantilever": cantilever, "pinned": pinned}[args.what]()
 
 
 if __name__ == "__main__":
