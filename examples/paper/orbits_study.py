@@ -38,8 +38,11 @@ def swirl(Ns=(12, 16, 24), F=2.0):
             bs = base_state("FF", slack, rod=Rod(A=A), N=N)
             m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
                                  numerics=Numerics(N=N, dt=DT)), state=bs.state)
+            # a small 3D kick: from the exact equilibrium the swirl would grow from round-off
+            y = bs.state.copy()
+            y[:, lay.VEL:lay.VEL + 2] += 1e-3 * np.sin(np.pi * np.arange(N + 1) / N)[:, None]
             settle = 30.0 if A < 1.0 else 200.0        # A = 1.0 sits near its bifurcation: slow start
-            xg, om = omega_guess(m, m.pack(bs.state, np.zeros_like(bs.state)), DT, settle)
+            xg, om = omega_guess(m, m.pack(y, np.zeros_like(y)), DT, settle)
             rw = find_rotating_wave(m, xg, om, DT)
             waves[(A, N)] = (m, rw)
             lam = rw.leading

@@ -29,6 +29,8 @@ from .flow import StepMap
 from .symmetry import generator, plane_split, rotate
 
 SYMMETRY_TOL = 1e-8        # relative equivariance defect below which the rotation symmetry holds
+MAX_PERIOD_CHANGE = 0.1    # largest relative change of T in one Newton step
+MAX_STATE_CHANGE = 0.5     # largest scaled change of x₀ (relative to max |x₀|) in one step
 
 
 @dataclass
@@ -126,6 +128,11 @@ def find_periodic_orbit(stepmap: StepMap, x_guess, T_guess, steps, tol=1e-10, ma
         for k, row in enumerate(rows):
             A[n + k, :n] = row
         delta = np.linalg.lstsq(A, b, rcond=None)[0]
+        # damped: a guess off by much (a wrong period from the crossings) must not send the
+        # map to steps it cannot take; full steps near the solution (quadratic convergence)
+        size_dx = np.abs(delta[:n]).max() / size
+        limit = max(abs(delta[n]) / (MAX_PERIOD_CHANGE * T), size_dx / MAX_STATE_CHANGE, 1.0)
+        delta /= limit
         x = x + delta[:n] * s
         T = T + delta[n]
         upd = max(np.abs(delta[:n]).max() / size, abs(delta[n]) / T)
