@@ -7,7 +7,8 @@ a clamp for bending and torsion and the load is the clamped–clamped 4π² EI/L
 (pinned end) gives 20.19 EI/L² in both planes. The loads are the smallest compressions P at
 which the static problem of the straight rod, linearised, becomes singular in one plane: a
 generalized eigenproblem in P of the solver's own static Jacobian (box rows, end rows, the far
-support's position-level rows), whose error must fall at the box scheme's second order in N.
+support's position-level rows), whose error must fall at the box scheme's second order in N;
+the compression of the HF base state at a tiny slack is the same in-plane load.
 Then the base state HF: the planar problem of a hinge is the pin's, so the HF state is the PF
 state (checked against an independent shooting solver in test_base_state.py), but the hinge
 also holds the rotation about e3 that a ball joint leaves neutral. And the hinge holds its
@@ -76,6 +77,18 @@ def test_euler_load_in_and_out_of_the_hinge_plane_at_second_order(ends, plane, c
     # 2.6e-6 and 8.8e-6 relative, 0.3 % and 0.55 % of it; the bound is 2 % of it
     extrapolated = (4.0 * loads[-1] - loads[-2]) / 3.0
     assert abs(extrapolated / EXACT[column] - 1.0) < 0.02 * abs(err[-1]) / EXACT[column]
+
+
+def test_hf_base_state_at_tiny_slack_carries_the_discrete_euler_load():
+    """The other route to the in-plane load: the compression of the HF base state as the slack
+    goes to zero is the N = 16 eigenvalue above. Near onset an Euler column's load rises
+    linearly in the slack, P/P_cr − 1 = c·slack with c of order one (1/2 for a pinned–pinned
+    column), so at slack 1e-4 the two agree to well within 1e-4 (measured 4.0e-5)."""
+    N, slack = 16, 1e-4
+    bs = base_state("HF", slack, N=N, cache=None)
+    P = -bs.end_loads["F0"][2] * ROD.L ** 2 / ROD.EI
+    assert bs.branch == "planar"
+    assert 0.0 < P / buckling_load("HF", "in", N) - 1.0 < slack
 
 
 def _a2(q):
