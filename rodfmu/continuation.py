@@ -202,6 +202,7 @@ def _land(prob, points, found, w_new, p_end, monitor, events):
     if w is None:
         return Branch(points, found, f"newton failed landing on p_end = {p_end}: {info}")
     new = _point(prob, w, prob.tangent(w, last.tangent), monitor)
+    new.p = float(p_end)                  # not p_end / scale * scale, which may differ by an ulp
     found += _events_between(prob, last, new, monitor, events, len(points) - 1)
     points.append(new)
     return Branch(points, found, "reached p_end")
