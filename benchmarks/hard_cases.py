@@ -8,6 +8,7 @@ writes the tables. Run from the repository root::
     .venv/bin/python benchmarks/hard_cases.py --write         # long ladders -> docs (≈ 16 min)
     .venv/bin/python benchmarks/hard_cases.py --short         # the ladders the tests run
     .venv/bin/python benchmarks/hard_cases.py --case beck-2x  # one case (repeatable)
+    .venv/bin/python benchmarks/hard_cases.py --short --case rho1-strong-torsion --scheme generalized-alpha
 """
 from __future__ import annotations
 
@@ -22,7 +23,7 @@ import numpy as np
 from rodfmu import Fluid, Loads, Numerics, Scene, Simulation, SolverError
 from rodfmu.scenes.hard_cases import (BY_ID, CASES, ROD, SWIRL_FLIPS_LONG, SWIRL_FLIPS_SHORT, Case,
                                       Diverged, differences, flips, observed_orders, run_level,
-                                      swirl_flip_run)
+                                      swirl_flip_run, with_scheme)
 
 HERE = Path(__file__).resolve().parent
 REPORT = HERE.parent / "docs" / "hard_cases.md"
@@ -140,11 +141,17 @@ def main(argv=None) -> None:
     ap.add_argument("--case", action="append", help="case id (repeatable); default: all")
     ap.add_argument("--write", action="store_true",
                     help=f"put the tables into {REPORT.relative_to(REPORT.parents[1])}")
+    ap.add_argument("--scheme", choices=("generalized-alpha", "midpoint"),
+                    help="run the chosen cases with this numerics.scheme (rho1-strong-torsion "
+                         "with generalized-alpha: the divergence the midpoint scheme removes)")
     args = ap.parse_args(argv)
     chosen = [BY_ID[c] for c in args.case] if args.case else CASES
+    if args.scheme:
+        chosen = [with_scheme(c, args.scheme) for c in chosen]
     long = not args.short
     command = ("benchmarks/hard_cases.py" + (" --short" if args.short else "")
-               + "".join(f" --case {c.id}" for c in chosen if args.case))
+               + "".join(f" --case {c.id}" for c in chosen if args.case)
+               + (f" --scheme {args.scheme}" if args.scheme else ""))
     lines = [f"Measured by `.venv/bin/python {command}` on {platform.machine()}, Python "
              f"{platform.python_version()}, {time.strftime('%Y-%m-%d')}; wall times are of a "
              "shared 2-core machine.", ""]

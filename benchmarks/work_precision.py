@@ -39,8 +39,11 @@ Run (from the repository root)::
     nice .venv/bin/python benchmarks/work_precision.py --scene swirling   # ≈ 8 min
     nice .venv/bin/python benchmarks/work_precision.py --scene static     # 0.5–4 min
     nice .venv/bin/python benchmarks/work_precision.py --scene flapping --quick   # smoke run
+    nice .venv/bin/python benchmarks/work_precision.py --scene flapping --midpoint  # ≈ 3 min
 
 Writes docs/img/wp_<scene>.png and benchmarks/results/work_precision_<scene>.{md,json}.
+``--midpoint`` runs only the implicit midpoint scheme's dt curve at N = 32 beside
+generalized-α ρ∞ = 0.5 and 1 (:func:`midpoint_scene`; ..._<scene>_midpoint.md, no figure).
 """
 from __future__ import annotations
 
@@ -127,6 +130,7 @@ class Run:
     ee_drift: float = math.nan     # [m] change of the end-to-end distance over the run
     values: dict = field(default_factory=dict)
     failure: str = ""
+    scheme: str = "generalized-alpha"   # Numerics.scheme ('midpoint' ignores rho_inf)
 
     @property
     def cpu_per_s(self) -> float:
@@ -138,6 +142,8 @@ class Run:
 
     def label(self) -> str:
         ctl = f"PI rtol={self.rtol:g}" if self.rtol is not None else f"dt={self.dt:g}"
+        if self.scheme == "midpoint":
+            return f"N={self.N} {ctl} midpoint"
         return f"N={self.N} {ctl} ρ∞={self.rho_inf:g}"
 
 
@@ -187,9 +193,9 @@ VALUES = {"flapping": flapping_values, "swirling": swirling_values}
 
 
 # --- one run --------------------------------------------------------------------------------
-def _numerics(N, dt, rho_inf, rtol):
+def _numerics(N, dt, rho_inf, rtol, scheme="generalized-alpha"):
     if rtol is None:
-        return Numerics(N=N, dt=dt, rho_inf=rho_inf)
+        return Numerics(N=N, dt=dt, rho_inf=rho_inf, scheme=scheme)
     return Numerics(N=N, dt=dt, rho_inf=rho_inf, controller="pi", rtol=rtol, atol=rtol)
 
 
@@ -199,7 +205,7 @@ def measure(spec: SceneSpec, run: Run, snapshot: dict = None) -> Run:
     bs = base_state("FF", spec.slack, rod=Rod(A=0.8), N=run.N)
     sc = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=spec.F),
                   perturbation=Perturbation(amplitude=spec.kick, plane="in"),
-                  numerics=_numerics(run.N, run.dt, run.rho_inf, run.rtol),
+                  numerics=_numerics(run.N, run.dt, run.rho_inf, run.rtol, run.scheme),
                   outputs=Outputs(energies=True, end_loads=True, omega3_mid=True),
                   t_end=spec.t_end)
     # rates=None: the first step is backward Euler, which makes the rates consistent with the
@@ -451,6 +457,41 @@ def peer_runs(spec, snap, ref, args) -> list:
     return out
 
 
+def midpoint_scene(spec: SceneSpec) -> list:
+    """The midpoint scheme's rows: its fixed-dt curve at N_TIME next to generalized-α
+    (ρ∞ = 0.5 and 1) on the same steps, in one invocation (cost ratios are within one run).
+    Time errors against the dt → 0 Richardson reference of each scheme (dt_ref): both
+    integrate the same semi-discrete system, so the two references must agree (their gap is
+    printed), and each curve is measured against both. No PyElastica, no N curves."""
+    warm_up(spec)
+    log(f"[{spec.name}] midpoint rows at N = {N_TIME}, dt = {spec.dts}, references dt = {spec.dt_ref}")
+    refs = {}
+    for scheme in ("generalized-alpha", "midpoint"):
+        pair = measure_all(spec, [Run("dt ref", N_TIME, d, 0.5, scheme=scheme) for d in spec.dt_ref])
+        refs[scheme] = richardson(pair[0].values, pair[1].values, spec.dt_ref[0] / spec.dt_ref[1])
+    gap = rel_err(refs["midpoint"], refs["generalized-alpha"])
+    curves = [("midpoint", 1.0)] + [("generalized-alpha", rho) for rho in (0.5, 1.0)]
+    runs = []
+    for scheme, rho in curves:
+        name = "dt, midpoint" if scheme == "midpoint" else f"dt, ρ∞={rho:g}"
+        runs += measure_all(spec, [Run(name, N_TIME, d, rho, scheme=scheme) for d in spec.dts])
+    lines = [f"## Midpoint scheme: {spec.name}", "",
+             f"Command: `nice .venv/bin/python benchmarks/work_precision.py --scene {spec.name} "
+             "--midpoint`", "",
+             "dt → 0 references at N = {} (Richardson, dt = {}): generalized-α ρ∞ = 0.5: {}; "
+             "midpoint: {}; relative gap: {}".format(
+                 N_TIME, spec.dt_ref,
+                 ", ".join(f"{q} = {v:.8g}" for q, v in refs["generalized-alpha"].items()),
+                 ", ".join(f"{q} = {v:.8g}" for q, v in refs["midpoint"].items()),
+                 ", ".join(f"{q} {v:.1e}" for q, v in gap.items())), ""]
+    for scheme in ("generalized-alpha", "midpoint"):
+        ref = refs[scheme]
+        label = "generalized-α ρ∞ = 0.5" if scheme == "generalized-alpha" else "midpoint"
+        lines += runs_table(spec, runs, [rel_err(r.values, ref) for r in runs],
+                            f"time error at N = {N_TIME} against the {label} reference") + [""]
+    return lines
+
+
 def all_rodfmu_runs(d):
     runs = d["space"] + d["coarse"] + d["tref_runs"] + sum(d["fixed"].values(), []) + d["pi"]
     for row in d["table"]:
@@ -614,6 +655,8 @@ def main(argv=None):
     ap.add_argument("--scene", choices=("flapping", "swirling", "static"), required=True)
     ap.add_argument("--quick", action="store_true", help="a few coarse points (smoke run)")
     ap.add_argument("--no-peer", dest="peer", action="store_false", help="skip PyElastica")
+    ap.add_argument("--midpoint", action="store_true",
+                    help="only the implicit midpoint scheme's dt curve beside generalized-α")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(HERE))
     RESULTS.mkdir(exist_ok=True)
@@ -621,6 +664,9 @@ def main(argv=None):
     t0 = time.perf_counter()
     if args.scene == "static":
         lines, data = static_scene(args), {}
+    elif args.midpoint:
+        spec = SCENES[args.scene]
+        lines, data = midpoint_scene(quick(spec) if args.quick else spec), {}
     else:
         spec = SCENES[args.scene]
         spec = quick(spec) if args.quick else spec
@@ -629,7 +675,8 @@ def main(argv=None):
     lines.append(f"\nTotal wall time of this invocation: {time.perf_counter() - t0:.0f} s.")
     text = "\n".join(lines)
     print("\n" + text)
-    stem = f"work_precision_{args.scene}" + ("_quick" if args.quick else "")
+    stem = (f"work_precision_{args.scene}" + ("_midpoint" if args.midpoint else "")
+            + ("_quick" if args.quick else ""))
     (RESULTS / f"{stem}.md").write_text(text + "\n")
     (RESULTS / f"{stem}.json").write_text(json.dumps(to_jsonable(data), indent=1, default=str))
 

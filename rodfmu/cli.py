@@ -77,8 +77,10 @@ FIELD_HELP = {
     "numerics.atol": "absolute tolerance of the 'pi' controller, in the rod's characteristic scales",
     "numerics.dt_max": "largest step of the 'pi' controller (0: no limit)",
     "numerics.compatibility": "rows of eqs. (3)-(4): 'box', 'geometric' (exact derivatives of the "
-                              "rebuilt geometry) or 'auto' (geometric for 'pi' with a held far "
-                              "end); docs/supports.md",
+                              "rebuilt geometry) or 'auto' (geometric for 'pi' or 'midpoint' "
+                              "with a held far end); docs/supports.md",
+    "numerics.scheme": "time integrator: 'generalized-alpha' (damping by rho_inf) or 'midpoint' "
+                       "(energy-conserving, ignores rho_inf, constant steps); docs/hard_cases.md",
     "outputs.energies": "record E_bend, E_twist, E_strain, E_kin, work integrals, E_balance",
     "outputs.end_loads": "record the end loads F0, M0, FL, ML (global frame)",
     "outputs.omega3_mid": "record ω·a3 at mid-span",

@@ -27,7 +27,11 @@ def compatibility_rows(scene: Scene) -> str:
     rows = scene.numerics.compatibility
     if rows == "auto":
         held = scene.end.kind in SUPPORT_CODES
-        rows = "geometric" if held and scene.numerics.controller == "pi" else "box"
+        # the 'pi' estimate would read the box rows' projected drift as an error; the midpoint
+        # rule has no damping for the energy that projecting that drift feeds into torsional
+        # waves (docs/hard_cases.md): both take the rows whose far pose is an invariant
+        needs_invariant = scene.numerics.controller == "pi" or scene.numerics.scheme == "midpoint"
+        rows = "geometric" if held and needs_invariant else "box"
     return rows
 
 

@@ -342,6 +342,7 @@ class Perturbation:
 
 CONTROLLERS = ("constant", "pi")
 COMPATIBILITY = ("auto", "box", "geometric")     # see docs/supports.md
+SCHEMES = ("generalized-alpha", "midpoint")       # time integrators, see Numerics
 
 
 @dataclass(frozen=True)
@@ -357,8 +358,13 @@ class Numerics:
     W_supports) or 'geometric' (exact time derivatives of the rebuilt frames and chords:
     the far pose is an exact invariant, at an O(ds²) energy-balance defect); 'auto' (the
     default) is 'geometric' for the 'pi' controller with a held far end (its error
-    estimate would see the box rows' projected drift as an error no step removes) and
-    'box' otherwise; see docs/supports.md."""
+    estimate would see the box rows' projected drift as an error no step removes) and for
+    the midpoint scheme with a held far end (projecting that drift feeds energy into
+    torsional waves it does not damp), 'box' otherwise; see docs/supports.md. scheme: the
+    time integrator, 'generalized-alpha' (numerical damping of unresolved waves set by
+    rho_inf) or 'midpoint' (the implicit midpoint rule: with the box rows the energy
+    balance holds exactly at any dt, for conservative runs and fast waves that must not
+    be damped; rho_inf is ignored; controller must be 'constant'; docs/hard_cases.md)."""
     N: int = 64
     dt: float = 1e-3
     rho_inf: float = 0.5
@@ -370,6 +376,7 @@ class Numerics:
     atol: float = 1e-4
     dt_max: float = 0.0
     compatibility: str = "auto"
+    scheme: str = "generalized-alpha"
 
     def __post_init__(self):
         object.__setattr__(self, "N", _integer("numerics.N", self.N, 4, 100_000))
@@ -385,6 +392,13 @@ class Numerics:
         object.__setattr__(self, "atol", _in_range("numerics.atol", self.atol, 1e-14, 1.0))
         object.__setattr__(self, "dt_max", _non_negative("numerics.dt_max", self.dt_max, "s"))
         _choice("numerics.compatibility", self.compatibility, COMPATIBILITY)
+        _choice("numerics.scheme", self.scheme, SCHEMES)
+        if self.scheme == "midpoint" and self.controller == "pi":
+            raise ParameterError("numerics.scheme", self.scheme, "'generalized-alpha' when "
+                                 "numerics.controller is 'pi'", choices=("generalized-alpha",),
+                                 message="numerics.scheme = 'midpoint' needs numerics.controller"
+                                         " = 'constant': the 'pi' controller's error estimate "
+                                         "is the trapezoidal rule's")
 
 
 @dataclass(frozen=True)

@@ -9,6 +9,7 @@ recorded samples); it keeps the state (t, y, ẏ) and the counters.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from typing import Optional
 
@@ -230,9 +231,12 @@ class Simulation:
         if not result.accepted:
             self._failure = result
             return result
-        if self.work_integrals.active:          # the work sees the state Newton solved for
-            self.work_integrals.accumulate(self.y, result, st.fext_n, st.fext_new)
-        self.pose.advance(self.y, result.y, dt)
+        # the work and the pose see the state Newton solved for (for the midpoint scheme, y_m)
+        y_a, seen = (self.y, result) if result.y_mid is None else (
+            result.y_mid, dataclasses.replace(result, y=result.y_mid))
+        if self.work_integrals.active:
+            self.work_integrals.accumulate(y_a, seen, st.fext_n, st.fext_new)
+        self.pose.advance(y_a, seen.y, dt)
         if st.holds_support:
             self.work_integrals.book_supports(
                 st.hold_supports(result.y, self.pose, energy=self.work_integrals.active))

@@ -17,7 +17,8 @@ the caller (``Simulation``) books work and pose, projects, and swaps the state i
 
 Extending (one place each):
 
-* another time scheme: its coefficients in :meth:`TimeScheme.coefficients` (the 4-vector
+* another time scheme: like :class:`MidpointScheme` (a branch in :meth:`Stepper.prepare` and
+  :meth:`Stepper.attempt`), or its coefficients in :meth:`TimeScheme.coefficients` (the 4-vector
   ``(c_rate, c_hist, a_m, a_k)`` that ``discretization.assemble`` and ``cell_history``
   read), its rate update in :meth:`TimeScheme.rates`, its start rule in
   :meth:`TimeScheme.member`/:meth:`TimeScheme.started`;
@@ -85,6 +86,55 @@ class TimeScheme:
         self.start_with_euler = False
 
 
+class MidpointScheme:
+    """The implicit midpoint rule for ``M ẏ + Φ(y) = 0`` (``Numerics(scheme="midpoint")``):
+
+        M (y_{n+1} − y_n)/dt + Φ((y_n + y_{n+1})/2) = 0.
+
+    It is a backward-Euler step of dt/2 to the midpoint y_m (the unknown of Newton, with
+    backward Euler's coefficients at dt/2: no level-n history, no ẏ_n), then
+    y_{n+1} = 2 y_m − y_n. The rod's energy is a quadratic form of the cell means of
+    (κ, v, ω) and the box rows balance its rate exactly at any state, so every step gives
+    E_{n+1} − E_n = dt · P(y_m) (P: power of loads, drag and ends) to the Newton tolerance:
+    no energy is created or removed at any dt, whatever ρ∞ says (ρ∞ is not used).
+
+    The algebraic unknowns (f, and ω without rotary inertia) carry no mass: the next step
+    never reads them, and 2 y_m − y_n would carry any inconsistency of y_n (a start with
+    f = 0, a load switched on) as an undamped ± alternation. They are the constraint forces
+    (and rates) of the midpoint and are reported there, y_{n+1} := y_m (as values at
+    t_{n+1} first order in dt; their means and ranges are not shifted). The rates are the
+    step's secant, ẏ_{n+1} := (y_{n+1} − y_n)/dt, used only by the predictor and as outputs.
+    """
+
+    start_with_euler = False          # needs no ẏ_n: every step is the same
+
+    def __init__(self, rotary_inertia: bool):
+        # columns of the algebraic unknowns: f (9–11), and ω (6–8) without rotary inertia
+        first = lay.FRC if rotary_inertia else lay.OMG
+        self.algebraic = slice(first, lay.FRC + 3)
+
+    @staticmethod
+    def coefficients(dt: float) -> np.ndarray:
+        """Backward Euler's (c_rate, c_hist, a_m, a_k) for the half step dt/2 [s] to y_m."""
+        return BACKWARD_EULER.newton_coefficients(0.5 * dt)
+
+    @staticmethod
+    def predict(y_n, yd_n, dt, out) -> None:
+        """Newton's starting point for the midpoint, ``y_n + (dt/2) ẏ_n``, into ``out``."""
+        predict(y_n, yd_n, 0.5 * dt, out)
+
+    def finish(self, y_m, y_n, yd_n, dt, y_out, yd_out) -> None:
+        """From the midpoint ``y_m`` (copied, untouched) to y_{n+1} in ``y_out`` and
+        ẏ_{n+1} = (y_{n+1} − y_n)/dt in ``yd_out``."""
+        np.multiply(y_m, 2.0, out=y_out)
+        y_out -= y_n
+        y_out[:, self.algebraic] = y_m[:, self.algebraic]
+        new_rates(y_out, y_n, yd_n, 1.0 / dt, 0.0, yd_out)
+
+    def started(self) -> None:
+        """Nothing changes from step to step."""
+
+
 @dataclass(slots=True)
 class StepResult:
     """What :meth:`Stepper.attempt` did. ``y``, ``yd`` are the stepper's work arrays
@@ -108,6 +158,7 @@ class StepResult:
     error: Optional[float]
     dt_next: float
     external: bool
+    y_mid: Optional[np.ndarray] = None      # the midpoint scheme's y_m: loads and pose act there
 
     @property
     def newton_failed(self) -> bool:
@@ -127,7 +178,9 @@ class Stepper:
         self.model = model
         self.controller = controller
         num = model.scene.numerics
-        self.scheme = TimeScheme(num.rho_inf, start_with_euler)
+        self.midpoint = num.scheme == "midpoint"
+        self.scheme = (MidpointScheme(model.scene.rotary_inertia) if self.midpoint
+                       else TimeScheme(num.rho_inf, start_with_euler))
         self.newton_tol, self.max_newton = num.newton_tol, num.max_newton
         n = num.N
         shape = (n + 1, lay.NVAR)
@@ -140,6 +193,7 @@ class Stepper:
         self.ipiv = np.empty(lay.NVAR * (n + 1), dtype=np.int64)
         self.res = np.empty(lay.NVAR * (n + 1))
         self.newton_out = np.zeros(3)
+        self.y_mid = np.empty(shape) if self.midpoint else None
         self.support = SUPPORT_CODES.get(model.scene.end.kind, SUPPORT_NONE)
         self.support_J = np.empty((6, 3 * (n + 1)) if self.support != SUPPORT_NONE else (0, 0))
         self.support_info = np.zeros(2)
@@ -153,10 +207,25 @@ class Stepper:
         Returns (coefficients, external)."""
         m = self.model
         coef = self.scheme.coefficients(dt)
-        m.set_end_values(t + dt)
-        external = m.applied_force(t, self.fext_n) | m.applied_force(t + dt, self.fext_new)
+        if self.midpoint:
+            # the rows hold at the midpoint: end values the mean of both ends' (so that
+            # 2 y_m − y_n lands on the value at t + dt), the kick at t + dt/2 (both arrays,
+            # so that the work's trapezoidal rule sees the force the step used)
+            m.set_end_values(t + dt)
+            late = m.bc_val.copy()
+            m.set_end_values(t)
+            m.bc_val += late
+            m.bc_val *= 0.5
+            external = m.applied_force(t + 0.5 * dt, self.fext_new)
+            self.fext_n[:] = self.fext_new
+        else:
+            m.set_end_values(t + dt)
+            external = m.applied_force(t, self.fext_n) | m.applied_force(t + dt, self.fext_new)
         m.flags[lay.S_EXTERNAL] = external
-        cell_history(y, yd, m.par, m.flags, self.fext_n, coef[2], coef[3], self.hist)
+        if self.midpoint:          # backward Euler's a_m = a_k = 0: no level-n history
+            self.hist[:] = 0.0
+        else:
+            cell_history(y, yd, m.par, m.flags, self.fext_n, coef[2], coef[3], self.hist)
         self.scheme.predict(y, yd, dt, self.y_new)
         return coef, external
 
@@ -178,6 +247,12 @@ class Stepper:
             _, dt_next = self.controller.adapt_step_size(dt, None)
             return StepResult(False, STATUS_TEXT[status], t, dt, self.y_new, self.yd_new,
                               int(its), upd, res, None, dt_next, external)
+        if self.midpoint:       # Newton solved for y_m; the constant controller accepts
+            self.y_mid[:] = self.y_new
+            self.scheme.finish(self.y_mid, y, yd, dt, self.y_new, self.yd_new)
+            _, dt_next = self.controller.adapt_step_size(dt, 0.0)
+            return StepResult(True, "converged", t, dt, self.y_new, self.yd_new, int(its), upd,
+                              res, 0.0, dt_next, external, self.y_mid)
         self.scheme.rates(self.y_new, y, yd, coef, self.yd_new)
         err = self.controller.error_norm(yd, self.yd_new, self.y_new, dt)
         accepted, dt_next = self.controller.adapt_step_size(dt, err)

@@ -3,8 +3,8 @@ and its key output converges under refinement.
 
 The scenes, the refinement ladders and the measurements are in ``rodfmu.scenes.hard_cases``
 (``benchmarks/hard_cases.py`` runs longer ladders of the same cases and writes
-``docs/hard_cases.md``); what must hold is written here. Every case runs three levels, coarse
-to fine, and must:
+``docs/hard_cases.md``); what must hold is written here. Every case runs its short ladder (three
+levels; five for ``rho1-strong-torsion``), coarse to fine, and must:
 
 1. finish without SolverError, non-finite values or energy created from nothing
    (``hard_cases.Diverged``);
@@ -13,7 +13,8 @@ to fine, and must:
    end goes where its own velocity took it, to the O(ds²) of rebuilding positions from κ: that
    error must fall at order ≥ 1.5 when ds is halved, and must not grow when only dt is refined;
 3. keep the energy balance: |E_balance| relative to the energy scale falls strictly along
-   the ladder;
+   the ladder (with the midpoint scheme, which conserves it exactly, it must be below the
+   Newton tolerance at every level);
 4. converge in its key output: the differences between levels shrink (Cauchy); cases that
    claim order 2 must show an observed order ≥ 1.5 on the finest pair.
 
@@ -32,14 +33,7 @@ from rodfmu.scenes import hard_cases as hc
 
 ORDER_MIN = 1.5      # observed order accepted for a second-order claim (scheme order 2)
 
-XFAIL = {
-    "rho1-strong-torsion": (
-        "ρ∞ = 1 (no numerical damping) is unstable when unresolved torsional waves carry as much "
-        "energy as the bending: N = 16, dt = 0.005 (ω_t dt = 3.1) creates energy from nothing "
-        "(E from 0.79 J to 2.1 J by t = 4.7 s, Newton fails later); dt = 0.01 runs but loses a "
-        "third of the energy; dt = 0.0025 is fine. Reproduce: .venv/bin/python "
-        "benchmarks/hard_cases.py --short --case rho1-strong-torsion (docs/hard_cases.md)."),
-}
+XFAIL: dict = {}       # case id -> reason, for a case that is known to fail (strict)
 TESTED = [c.id for c in hc.CASES]
 
 
@@ -83,9 +77,14 @@ def test_hard_case_is_stable_and_converges(case_id):
         assert math.log2(err[-2] / err[-1]) >= ORDER_MIN, err
     else:
         assert err[-1] <= err[0], err
-    # 3. energy balance
+    # 3. energy balance: falls with the step; the midpoint scheme's is exact at every level
+    #    (to the Newton tolerance: a discrete conservation law, tests/test_midpoint.py)
     rel = np.array([r.relative_balance for r in runs])
-    assert np.all(np.diff(rel) < 0), rel
+    numerics = case.setup(*case.short[0])[0].numerics
+    if numerics.scheme == "midpoint":
+        assert rel.max() < numerics.newton_tol, rel
+    else:
+        assert np.all(np.diff(rel) < 0), rel
     # 4. key output
     d = hc.differences([r.key for r in runs])
     assert d[1] < d[0], ([r.key for r in runs], d)
@@ -114,6 +113,19 @@ def test_morison_at_rest_oscillates_at_the_linearised_frequency():
     sim = Simulation(scene.replace(fluid=Fluid(drag="none")), state=state, rates=rates)
     sim.advance_to(coarse.t_end)
     assert coarse.n_newton <= sim.n_newton and coarse.n_rejected == 0
+
+
+def test_strong_torsion_without_numerical_damping_needs_the_midpoint_rule():
+    """``rho1-strong-torsion`` with the trapezoidal rule (generalized-α, ρ∞ = 1) at
+    dt = 0.005 s (ω_t dt = 3.1) creates energy from nothing (E from 0.79 J past 1.6 J within
+    5 s); the midpoint rule at the same step, and at dt = 0.01 s, keeps E to the Newton
+    tolerance (the generic test refines its ladder from dt = 0.005 s)."""
+    case = hc.BY_ID["rho1-strong-torsion"]
+    with pytest.raises(hc.Diverged):
+        hc.run_level(hc.with_scheme(case, "generalized-alpha"), 16, 0.005, case.t_short)
+    for dt in (0.01, 0.005):
+        run = hc.run_level(case, 16, dt, case.t_short)
+        assert run.relative_balance < case.setup(16, dt)[0].numerics.newton_tol, run.balance
 
 
 def _gen_alpha_torsion_decay(rho_inf, omega_dt, steps):

@@ -30,6 +30,7 @@ what must hold is written in the test, the tables are written by the benchmark::
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -168,11 +169,11 @@ def spinning_cantilever(N: int, omega3: float, speed: float = BEND_SPEED) -> np.
     return y
 
 
-def _spinning(omega3, rho_inf, record_dt):
+def _spinning(omega3, rho_inf, record_dt, scheme="generalized-alpha"):
     """Cantilever of :func:`spinning_cantilever`, no drag (energy must be conserved)."""
     def setup(N, dt):
         scene = Scene.with_ends("CF", rod=ROD, fluid=Fluid(drag="none"),
-                                numerics=Numerics(N=N, dt=dt, rho_inf=rho_inf),
+                                numerics=Numerics(N=N, dt=dt, rho_inf=rho_inf, scheme=scheme),
                                 outputs=_outputs(dt, record_dt), rotary_inertia=True)
         return scene, spinning_cantilever(N, omega3), None
     return setup
@@ -242,6 +243,11 @@ LADDER_FLAP_LONG = (LADDER_FLAP + ((128, 0.0025),),)
 LADDER_FLAP_FF = ((24, 0.015), (48, 0.0075), (96, 0.00375))
 SPIN_DT = ((16, 0.01), (16, 0.005), (16, 0.0025))
 SPIN_NDT = ((16, 0.01), (32, 0.005), (64, 0.0025))
+# From ω_t dt = 3.1 (where the trapezoidal rule diverges) down to ω_t dt = 0.19: the tip at
+# 10 s depends on the phase of the strong torsional wave, which no second-order scheme gets
+# right above ω_t dt ≈ 1 (midpoint: differences 0.056, 0.165, 0.127 m from dt = 0.01 on),
+# so the ladder refines until the torsion is resolved (docs/hard_cases.md)
+SPIN_RESOLVE = ((16, 0.005), (16, 0.0025), (16, 0.00125), (16, 0.000625), (16, 0.0003125))
 COARSE_DT = ((16, 0.1), (16, 0.05), (16, 0.025))
 COARSE_NDT = ((16, 0.1), (32, 0.05), (64, 0.025))
 
@@ -264,10 +270,13 @@ CASES = [
          "ρ∞ = 1, rotary inertia, no drag", _spinning(TORSION_MODERATE, 1.0, 0.01), SPIN_DT,
          (SPIN_DT + ((16, 0.00125),), SPIN_NDT), 10.0, 10.0, tip_position,
          "tip position at t_end [m]", "order 2", first_step=True),
+    # no numerical damping asked for (ρ∞ = 1): the energy-conserving midpoint rule, since the
+    # trapezoidal rule (generalized-α, ρ∞ = 1) diverges here at dt = 0.005 (docs/hard_cases.md)
     Case("rho1-strong-torsion", f"cantilever, 3D bending + twist rate {TORSION_STRONG:g} rad/s "
-         "(torsional energy ≈ bending), ρ∞ = 1, rotary inertia, no drag",
-         _spinning(TORSION_STRONG, 1.0, 0.01), SPIN_DT,
-         (SPIN_DT + ((16, 0.00125), (16, 0.000625)), ((32, 0.005), (32, 0.0025), (32, 0.00125))),
+         "(torsional energy ≈ bending), no numerical damping (implicit midpoint), rotary "
+         "inertia, no drag",
+         _spinning(TORSION_STRONG, 1.0, 0.01, scheme="midpoint"), SPIN_RESOLVE,
+         (((16, 0.01),) + SPIN_RESOLVE, ((32, 0.005), (32, 0.0025), (32, 0.00125), (32, 0.000625))),
          10.0, 10.0, tip_position, "tip position at t_end [m]", "order 2", first_step=True),
     Case("coarse-dt-damps-torsion", f"same cantilever, twist rate {TORSION_MODERATE:g} rad/s, "
          "ρ∞ = 0.5, dt ≫ torsional period 0.0101 s", _spinning(TORSION_MODERATE, 0.5, 0.1),
@@ -392,6 +401,16 @@ def run_level(case: Case, N: int, dt: float, t_end: float) -> Run:
     run.extra["torsion_steps"] = np.array(torsion)
     run.key = np.atleast_1d(case.key(run))
     return run
+
+
+def with_scheme(case: Case, scheme: str) -> Case:
+    """``case`` with ``numerics.scheme = scheme`` at every level (ladders unchanged): e.g.
+    ``rho1-strong-torsion`` with 'generalized-alpha', the trapezoidal rule that diverges."""
+    def setup(N, dt):
+        scene, state, rates = case.setup(N, dt)
+        numerics = dataclasses.replace(scene.numerics, scheme=scheme)
+        return scene.replace(numerics=numerics), state, rates
+    return dataclasses.replace(case, setup=setup, title=f"{case.title} [scheme: {scheme}]")
 
 
 def run_ladder(case: Case) -> list:
