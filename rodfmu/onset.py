@@ -34,9 +34,8 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from . import base_state as _bs
 from .base_state import (OUT_OF_PLANE, OUT_OF_PLANE_ROWS, PLANAR, PLANAR_ROWS, far_support,
-                         planar_equilibrium)
+                         planar_equilibrium, polish)
 from .continuation import Branch, ContinuationPoint, continue_branch
 from .core import layout as lay
 from .core.banded import band_width
@@ -45,9 +44,7 @@ from .core.kinematics import reconstruct
 from .core.supports import position_rows, support_error, support_jacobian, support_rows
 from .ends import END_COMPONENTS, SUPPORT_CODES
 from .scene import Fluid, Numerics, Rod, Scene
-from .simulation import characteristic_scales, pack_parameters
-
-_polish = getattr(_bs, "polish", None) or getattr(_bs, "_polish")
+from .model import characteristic_scales, pack_parameters
 
 NEUTRAL_LAMBDA = 0.7      # Im λ T above this: an oscillatory eigenvalue
 NEUTRAL_BAND = 1e-3       # |λ| T below this: the neutral rotation about e3, a defective double
@@ -506,7 +503,7 @@ def branch_point(ends: str, rod: Rod, y: np.ndarray, F: float, slack: Optional[f
     """Polish ``y`` to the equilibrium at follower force F (far support where ``y`` puts it, or
     at ``slack``) and analyse its stability."""
     N = y.shape[0] - 1
-    y, residual = _polish(ends, rod, N, y, F=F, slack=slack)
+    y, residual = polish(ends, rod, N, y, F=F, slack=slack)
     support = None if ends == "CF" else (far_support(rod, slack) if slack is not None
                                          else _far_pose(rod, y))
     problem = StaticProblem(ends, rod, N, support=support)
