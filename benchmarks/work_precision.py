@@ -39,7 +39,7 @@ Run (from the repository root)::
     nice .venv/bin/python benchmarks/work_precision.py --scene swirling   # ≈ 8 min
     nice .venv/bin/python benchmarks/work_precision.py --scene static     # 0.5–4 min
     nice .venv/bin/python benchmarks/work_precision.py --scene flapping --quick   # smoke run
-    nice .venv/bin/python benchmarks/work_precision.py --scene flapping --midpoint  # ≈ 3 min
+    nice .venv/bin/python benchmarks/work_precision.py --scene flapping --midpoint  # 2–5 min
 
 Writes docs/img/wp_<scene>.png and benchmarks/results/work_precision_<scene>.{md,json}.
 ``--midpoint`` runs only the implicit midpoint scheme's dt curve at N = 32 beside
