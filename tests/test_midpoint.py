@@ -85,8 +85,8 @@ def test_energy_is_conserved_with_steps_of_five_torsional_periods():
     assert sim.t == pytest.approx(10.0) and len(e) >= 200
     drift = np.abs(e / e[0] - 1.0).max()
     assert drift < sim.scene.numerics.newton_tol, drift        # measured 4e-16
-    # the trapezoidal rule at the same step: the energy jumps by far more than 1 % within 1 s
-    # (measured −34 % at 0.5 s, ×14 at 1 s, Newton fails at 1.76 s)
+    # the trapezoidal rule at the same step: the energy jumps by far more than 10 % within 1 s
+    # (measured −34 % at 0.5 s, ×15 at 1 s, Newton fails at 1.76 s)
     e_ga, _ = _energies("generalized-alpha", dt, 1.0)
     assert np.abs(e_ga / e_ga[0] - 1.0).max() > 0.1
 
