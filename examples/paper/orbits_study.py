@@ -194,7 +194,7 @@ def _plot_flapping(branches, tag=""):
     print(f"wrote {IMG / f'orbits_flapping_branch{tag}.png'}")
 
 
-def pinned(Ns=(12, 16), F=10.0, slack=0.3):
+def pinned(Ns=(16,), F=20.0, slack=0.3):
     """Planar flapping of a rod clamped at s = 0 and held at s = L by a ball joint (PF) or a
     hinge (HF, axis normal to the plane of the base state): which one keeps it planar."""
     from rodfmu.scene import END_CODES
@@ -209,7 +209,7 @@ def pinned(Ns=(12, 16), F=10.0, slack=0.3):
             y = bs.state.copy()
             plane = lay.VEL if abs(bs.state[:, lay.KAP + 1]).max() > 0 else lay.VEL + 1
             y[:, plane] = 1e-2 * np.sin(np.pi * np.arange(N + 1) / N)
-            xg, T = guess_by_recurrence(m, m.pack(y, np.zeros_like(y)), DT, 120.0, 12.0)
+            xg, T = guess_by_recurrence(m, m.pack(y, np.zeros_like(y)), DT, 200.0, 5.0)
             po = find_periodic_orbit(m, xg, T, int(round(T / DT)))
             out = po.out_of_plane[0]
             neutral = "—" if po.neutral is None else f"{po.neutral.real:.10f}"

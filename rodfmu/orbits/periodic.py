@@ -244,7 +244,7 @@ def guess_by_recurrence(stepmap: StepMap, x0, dt, t_settle, t_window, min_period
     dist = [0.0]
     for _ in range(int(round(t_window / dt))):
         x = stepmap.step(x, dt)
-        dist.append(np.linalg.norm((x - start) / s))
+        dist.append(np.linalg.norm(((x - start) / s)[:stepmap.ny]))   # y only: rates are noisier
     dist = np.array(dist)
     first = int(np.ceil((min_period or 0.0) / dt))
     # skip the start's own neighbourhood: until the distance has risen to half its maximum
