@@ -138,16 +138,25 @@ def _prepared(N, kind, warmup, pkg=rodfmu, **opts):
     return sim, sim.get_state()
 
 
+def factorizations(sim) -> int:
+    """Jacobians assembled and factored so far: the simplified Newton counts them
+    (``rodfmu.core.newton.NS_FACTORIZATIONS``); a package without it does full Newton,
+    one per iteration."""
+    state = getattr(sim.stepper, "newton_state", None) if hasattr(sim, "stepper") else None
+    return sim.n_newton if state is None else int(state[6])    # NS_FACTORIZATIONS
+
+
 def _timed_steps(sim, snapshot, steps):
     """CPU time [s] of ``steps`` steps from ``snapshot``, Newton iterations per step, step cuts,
-    and the wall time [s]."""
+    the wall time [s] and factorizations per step."""
     sim.set_state(snapshot)
-    n0, r0 = sim.n_newton, sim.n_rejected
+    n0, r0, f0 = sim.n_newton, sim.n_rejected, factorizations(sim)
     w0, t0 = time.perf_counter(), CLOCK()
     for _ in range(steps):
         sim.step()
     elapsed, wall = CLOCK() - t0, time.perf_counter() - w0
-    return elapsed, (sim.n_newton - n0) / steps, sim.n_rejected - r0, wall
+    return (elapsed, (sim.n_newton - n0) / steps, sim.n_rejected - r0, wall,
+            (factorizations(sim) - f0) / steps)
 
 
 def measure_variants(N, kind, steps, repeats, warmup):
@@ -158,12 +167,13 @@ def measure_variants(N, kind, steps, repeats, warmup):
     info = {}
     for _ in range(repeats):
         for name, (sim, snap) in runs.items():
-            elapsed, its, rej, w = _timed_steps(sim, snap, steps)
+            elapsed, its, rej, w, fac = _timed_steps(sim, snap, steps)
             best[name] = min(best[name], elapsed)
             wall[name] = min(wall[name], w)
-            info[name] = (its, rej)
+            info[name] = (its, rej, fac)
     return {name: {"t_step": best[name] / steps, "wall_step": wall[name] / steps,
-                   "newton": info[name][0], "rejected": info[name][1]} for name in runs}
+                   "newton": info[name][0], "rejected": info[name][1],
+                   "factorizations": info[name][2]} for name in runs}
 
 
 def fit_exponent(ns, times):
@@ -228,8 +238,11 @@ def profile_step(N, kind, steps, warmup, repeats):
     The kernels are called on the state of the benchmark (after ``warmup`` steps)
     through the stepper's public parts (:class:`rodfmu.stepper.Stepper`: ``prepare``
     gives the history, the kick and the end values of a step, ``solve`` is its one
-    Newton call), each in a loop of its own; the Python overhead is the measured
-    step minus the sum.
+    Newton call), each in a loop of its own, and weighted by how often a step calls them
+    (measured over the timed windows): the simplified Newton assembles the Jacobian and
+    factors it ``f`` times per step, and does ``k`` iterations, each a solve, of which
+    ``k − f`` assemble only the residual. The Python overhead is the measured step minus
+    the sum.
     """
     from rodfmu.core.banded import band_lu, band_solve
     from rodfmu.core.diagnostics import load_powers
@@ -238,45 +251,46 @@ def profile_step(N, kind, steps, warmup, repeats):
     sim, snap = _prepared(N, kind, warmup)
     window = max(1, steps // 2)          # short windows, many of them: the least disturbed wins
     t_step = min(_timed_steps(sim, snap, window)[0] for _ in range(2 * repeats)) / window
-    its = _timed_steps(sim, snap, window)[1]
+    _, its, _, _, fac = _timed_steps(sim, snap, steps)
     sim.set_state(snap)
     st, m = sim.stepper, sim.model
     coef, _ = st.prepare(sim.y, sim.yd, sim.t, DT)    # history, kick, end values, predictor
-    y_start = st.y_new.copy()
-    ab, res, ipiv = st.ab, st.res, st.ipiv
+    ab, res = np.empty_like(st.ab), np.empty_like(st.res)     # the stepper's factor kept intact
+    ipiv, ext = np.empty_like(st.ipiv), np.empty((ab.shape[0], 2), dtype=np.int64)
 
-    def do_assemble():
+    def do_assemble(jacobian):
         assemble(st.y_new, sim.y, sim.yd, st.hist, m.par, m.flags, st.fext_new, coef,
-                 m.bc_idx, m.bc_val, m.rowscale, m.varscale, res, ab, True)
+                 m.bc_idx, m.bc_val, m.rowscale, m.varscale, res, ab, jacobian)
 
-    do_assemble()
+    do_assemble(True)
     ab0, res0 = ab.copy(), res.copy()
 
     def do_lu():
         ab[:] = ab0
-        band_lu(ab, KL, KU, ipiv)
+        band_lu(ab, KL, KU, ipiv, ext)
 
     def do_solve():
         res[:] = res0
-        band_solve(ab, KL, KU, ipiv, res)
-
-    def do_newton():
-        st.y_new[:] = y_start
-        st.solve(sim.y, sim.yd, coef)
+        band_solve(ab, KL, KU, ipiv, res, ext)
 
     copy_ab = _best_of(lambda: ab.__setitem__(slice(None), ab0), 200)
     copy_res = _best_of(lambda: res.__setitem__(slice(None), res0), 200)
     kern = {
         "cell_history": _best_of(lambda: cell_history(sim.y, sim.yd, m.par, m.flags, st.fext_n,
                                                       coef[2], coef[3], st.hist), 50),
-        "assemble": _best_of(do_assemble, 20),
-        "band_lu": _best_of(do_lu, 20) - copy_ab,
+        "assemble (residual and Jacobian)": _best_of(lambda: do_assemble(True), 20),
+        "assemble (residual only)": _best_of(lambda: do_assemble(False), 50),
+        "band_lu (with the extents)": _best_of(do_lu, 20) - copy_ab,
     }
     do_lu()
     stored = {"entries": ab0.size, "nonzero before band_lu": int(np.count_nonzero(ab0)),
-              "nonzero after band_lu": int(np.count_nonzero(ab))}
-    kern["band_solve"] = _best_of(do_solve, 50) - copy_res
-    kern["newton_solve"] = _best_of(do_newton, 5)
+              "nonzero after band_lu": int(np.count_nonzero(ab)),
+              "looped over by band_solve": int(ext.sum()) + ab.shape[0]}
+    kern["band_solve (over the extents)"] = _best_of(do_solve, 50) - copy_res
+    res[:] = res0
+    kern["band_solve (whole band)"] = _best_of(
+        lambda: (res.__setitem__(slice(None), res0), band_solve(ab, KL, KU, ipiv, res)), 50) \
+        - copy_res
     pw = np.zeros(3)
     kern["load_powers"] = _best_of(lambda: load_powers(sim.y, m.par, m.flags, st.fext_n, pw), 200)
 
@@ -293,27 +307,24 @@ def profile_step(N, kind, steps, warmup, repeats):
     def dispatch_only():                 # max_iter = 0: the call returns before any work
         st.max_newton = 0
         st.solve(sim.y, sim.yd, coef)
-    kern["newton_solve call overhead"] = _best_of(dispatch_only, 500)
+    kern["Stepper.solve call overhead"] = _best_of(dispatch_only, 500)
     st.max_newton = max_newton
-    do_newton()
-    newton_its = int(st.newton_out[0]) or its
     per_step = {
         "cell_history": kern["cell_history"],
-        f"assemble ×{its:.2g}": its * kern["assemble"],
-        f"band_lu ×{its:.2g}": its * kern["band_lu"],
-        f"band_solve ×{its:.2g}": its * kern["band_solve"],
+        f"assemble with Jacobian ×{fac:.2g}": fac * kern["assemble (residual and Jacobian)"],
+        f"band_lu ×{fac:.2g}": fac * kern["band_lu (with the extents)"],
+        f"assemble residual only ×{its - fac:.2g}": (its - fac) * kern["assemble (residual only)"],
+        f"band_solve ×{its:.2g}": its * kern["band_solve (over the extents)"],
     }
-    inside = its * (kern["assemble"] + kern["band_lu"] + kern["band_solve"])
-    per_step["rest of newton_solve"] = max(0.0, kern["newton_solve"] * its / newton_its - inside)
     per_step["load_powers ×2 (work integrals)"] = 2 * kern["load_powers"]
     per_step["record (outputs + append)"] = kern["record"]
     per_step["applied_force ×2 (kick active)"] = 2 * kern["applied_force"]
     per_step["coefficients, set_end_values"] = kern["coefficients + end values"]
-    per_step["remainder: Python glue, 5 small kernels, cache misses between kernels"] = max(
-        0.0, t_step - sum(per_step.values()))
+    per_step["remainder: Python glue, Newton's updates and norms, small kernels, cache misses"] = \
+        max(0.0, t_step - sum(per_step.values()))
     sim.set_state(snap)
-    return {"N": N, "t_step": t_step, "newton": its, "parts": per_step, "kernels": kern,
-            "band": stored}
+    return {"N": N, "t_step": t_step, "newton": its, "factorizations": fac, "parts": per_step,
+            "kernels": kern, "band": stored}
 
 
 # --- old versus new band LU in one run --------------------------------------------------------
@@ -386,19 +397,24 @@ def compare_baseline(rev, kinds, ns, steps, repeats, warmup):
             for N in ns:
                 runs = {"new": _prepared(N, kind, warmup), "old": _prepared(N, kind, warmup, pkg=old)}
                 best = {k: math.inf for k in runs}
-                its = {}
+                its, fac = {}, {}
                 for _ in range(repeats):
                     for k, (sim, snap) in runs.items():
-                        elapsed, it, _, _ = _timed_steps(sim, snap, steps)
+                        elapsed, it, _, _, f = _timed_steps(sim, snap, steps)
                         best[k] = min(best[k], elapsed)
-                        its[k] = it
+                        its[k], fac[k] = it, f
+                # the same steps from the same state: how far apart the two solvers' answers are
+                scaled = np.max(np.abs(runs["new"][0].y - runs["old"][0].y)
+                                / runs["new"][0].model.varscale)
                 row = {"scene": kind, "N": N, "step_old": best["old"] / steps,
                        "step_new": best["new"] / steps, "newton_old": its["old"],
-                       "newton_new": its["new"]}
+                       "newton_new": its["new"], "factor_old": fac["old"],
+                       "factor_new": fac["new"], "state_gap": float(scaled)}
                 out.append(row)
-                print(f"  {kind} N = {N:4d}: {1e6 * row['step_old']:8.1f} us ({its['old']:.2f} Newton) "
-                      f"-> {1e6 * row['step_new']:8.1f} us ({its['new']:.2f} Newton): "
-                      f"x{row['step_new'] / row['step_old']:.3f}", flush=True)
+                print(f"  {kind} N = {N:4d}: {1e6 * row['step_old']:8.1f} us ({its['old']:.2f} Newton, "
+                      f"{fac['old']:.2f} LU) -> {1e6 * row['step_new']:8.1f} us ({its['new']:.2f} "
+                      f"Newton, {fac['new']:.2f} LU): x{row['step_new'] / row['step_old']:.3f}, "
+                      f"state gap {scaled:.1e}", flush=True)
     return out
 
 
@@ -408,10 +424,16 @@ def _baseline_section(args, report):
                             args.warmup)
     report["baseline"] = {"rev": args.baseline, "rows": rows}
     return [f"## `{args.baseline}` (old) versus this tree (new), one run", "",
-            "| scene | N | old µs/step | new µs/step | new/old | Newton/step old | new |",
-            "|---|---|---|---|---|---|---|"] + [
-        f"| {r['scene']} | {r['N']} | {1e6 * r['step_old']:.1f} | {1e6 * r['step_new']:.1f} | "
-        f"{r['step_new'] / r['step_old']:.3f} | {r['newton_old']:.2f} | {r['newton_new']:.2f} |"
+            "Steps/s of one core; Newton iterations and Jacobian factorizations per step; the "
+            "last column is the largest scaled difference of the two states after the same "
+            f"{args.warmup} + {args.steps} steps from the same initial state (the Newton tolerance "
+            "is on that scale).", "",
+            "| scene | N | old steps/s | new steps/s | new/old speed | Newton/step old | new | "
+            "factorizations/step old | new | state gap |",
+            "|---|---|---|---|---|---|---|---|---|---|"] + [
+        f"| {r['scene']} | {r['N']} | {1 / r['step_old']:.0f} | {1 / r['step_new']:.0f} | "
+        f"{r['step_old'] / r['step_new']:.2f} | {r['newton_old']:.2f} | {r['newton_new']:.2f} | "
+        f"{r['factor_old']:.2f} | {r['factor_new']:.2f} | {r['state_gap']:.1e} |"
         for r in rows] + [""]
 
 
@@ -438,6 +460,7 @@ def table_rows(results):
         row = {"N": N, "steps/s": 1.0 / full["t_step"], "wall steps/s": 1.0 / full["wall_step"],
                "us/step": 1e6 * full["t_step"],
                "Newton/step": full["newton"],
+               "factorizations/step": full["factorizations"],
                "us/Newton": 1e6 * full["t_step"] / full["newton"]}
         for name in VARIANTS:
             if name != "full":
@@ -460,7 +483,7 @@ def markdown_table(rows, fmt=None):
 
 
 FMT = {"steps/s": "{:.0f}", "wall steps/s": "{:.0f}", "us/step": "{:.0f}",
-       "Newton/step": "{:.2f}", "us/Newton": "{:.0f}"}
+       "Newton/step": "{:.2f}", "factorizations/step": "{:.2f}", "us/Newton": "{:.0f}"}
 
 
 def variant_table(results):
@@ -578,11 +601,13 @@ def _profile_section(args, report):
         tab = markdown_table(profile_table(prof), {"us": "{:.1f}", "%": "{:.0f}"})
         calls = markdown_table([{"call": k, "us": 1e6 * v} for k, v in prof["kernels"].items()],
                                {"us": "{:.1f}"})
-        print(f"\nProfile, N = {N} (full scene, {prof['newton']:.2f} Newton iterations/step):\n"
+        print(f"\nProfile, N = {N} (full scene, {prof['newton']:.2f} Newton iterations and "
+              f"{prof['factorizations']:.2f} factorizations per step):\n"
               + tab + "\n" + calls)
         band = ", ".join(f"{k} {v}" for k, v in prof["band"].items())
         print("band storage: " + band)
-        md += [f"N = {N}, full scene, {prof['newton']:.2f} Newton iterations per step; kernels "
+        md += [f"N = {N}, full scene, {prof['newton']:.2f} Newton iterations and "
+               f"{prof['factorizations']:.2f} factorizations per step; kernels "
                "timed one by one on the benchmark's state, the remainder is the measured step "
                "minus their sum:", "", tab, "", "Time per call:", "", calls, "",
                f"Band storage of the Jacobian: {band}.", ""]

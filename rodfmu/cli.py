@@ -81,6 +81,9 @@ FIELD_HELP = {
                               "with a held far end); docs/supports.md",
     "numerics.scheme": "time integrator: 'generalized-alpha' (damping by rho_inf) or 'midpoint' "
                        "(energy-conserving, ignores rho_inf, constant steps); docs/hard_cases.md",
+    "numerics.newton": "solver of a step: 'simplified' (keeps the factorization while it "
+                       "contracts), 'full' (new Jacobian every iteration) or 'auto' (full for "
+                       "'midpoint'); docs/performance.md",
     "outputs.energies": "record E_bend, E_twist, E_strain, E_kin, work integrals, E_balance",
     "outputs.end_loads": "record the end loads F0, M0, FL, ML (global frame)",
     "outputs.omega3_mid": "record ω·a3 at mid-span",

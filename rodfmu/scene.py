@@ -343,6 +343,7 @@ class Perturbation:
 CONTROLLERS = ("constant", "pi")
 COMPATIBILITY = ("auto", "box", "geometric")     # see docs/supports.md
 SCHEMES = ("generalized-alpha", "midpoint")       # time integrators, see Numerics
+NEWTON_SOLVERS = ("auto", "simplified", "full")   # the step's Newton, see Numerics
 
 
 @dataclass(frozen=True)
@@ -364,7 +365,13 @@ class Numerics:
     time integrator, 'generalized-alpha' (numerical damping of unresolved waves set by
     rho_inf) or 'midpoint' (the implicit midpoint rule: with the box rows the energy
     balance holds exactly at any dt, for conservative runs and fast waves that must not
-    be damped; rho_inf is ignored; controller must be 'constant'; docs/hard_cases.md)."""
+    be damped; rho_inf is ignored; controller must be 'constant'; docs/hard_cases.md).
+    newton: the solver of each step, 'simplified' (keeps one Jacobian factorization over
+    iterations and steps while it contracts: each answer within the Newton tolerance of full
+    Newton's, 2–2.5× faster per step) or 'full' (a new Jacobian every iteration: converged
+    to round-off, for a conservation law that must hold to the tolerance over very many
+    steps); 'auto' (the default) is 'full' for the midpoint scheme (its exact energy
+    balance), 'simplified' otherwise; docs/performance.md."""
     N: int = 64
     dt: float = 1e-3
     rho_inf: float = 0.5
@@ -377,6 +384,7 @@ class Numerics:
     dt_max: float = 0.0
     compatibility: str = "auto"
     scheme: str = "generalized-alpha"
+    newton: str = "auto"
 
     def __post_init__(self):
         object.__setattr__(self, "N", _integer("numerics.N", self.N, 4, 100_000))
@@ -393,6 +401,7 @@ class Numerics:
         object.__setattr__(self, "dt_max", _non_negative("numerics.dt_max", self.dt_max, "s"))
         _choice("numerics.compatibility", self.compatibility, COMPATIBILITY)
         _choice("numerics.scheme", self.scheme, SCHEMES)
+        _choice("numerics.newton", self.newton, NEWTON_SOLVERS)
         if self.scheme == "midpoint" and self.controller == "pi":
             raise ParameterError("numerics.scheme", self.scheme, "'generalized-alpha' when "
                                  "numerics.controller is 'pi'", choices=("generalized-alpha",),

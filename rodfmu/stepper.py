@@ -37,7 +37,8 @@ from .core import layout as lay
 from .core.banded import band_width
 from .core.discretization import KL, KU, cell_history
 from .core.generalized_alpha import BACKWARD_EULER, generalized_alpha, new_rates, predict
-from .core.newton import CONVERGED, STATUS_TEXT, newton_solve
+from .core.newton import (CONVERGED, STATUS_TEXT, forget_factor, newton_solve, newton_state,
+                          restored_factor, simplified_newton_solve)
 from .core.supports import SUPPORT_NONE, project_onto_support, strain_energy
 from .ends import SUPPORT_CODES
 
@@ -193,6 +194,16 @@ class Stepper:
         self.ipiv = np.empty(lay.NVAR * (n + 1), dtype=np.int64)
         self.res = np.empty(lay.NVAR * (n + 1))
         self.newton_out = np.zeros(3)
+        # the simplified Newton's kept factorization (rodfmu.core.newton): its state array, the
+        # point its Jacobian was taken at (a snapshot carries both) and the factors' extents
+        self.newton_state = newton_state()
+        # Numerics.newton 'auto': full Newton for the midpoint rule, whose exact energy balance
+        # must hold to the tolerance over any number of steps (the simplified Newton's answers,
+        # within 0.15 tol of full Newton's, let it drift by 1.7e-10 over 8000 steps)
+        solver = num.newton if num.newton != "auto" else ("full" if self.midpoint else "simplified")
+        self.full_newton = solver == "full"
+        self.y_jac = np.zeros(shape)
+        self.ext = np.zeros((lay.NVAR * (n + 1), 2), dtype=np.int64)
         self.y_mid = np.empty(shape) if self.midpoint else None
         self.support = SUPPORT_CODES.get(model.scene.end.kind, SUPPORT_NONE)
         self.support_J = np.empty((6, 3 * (n + 1)) if self.support != SUPPORT_NONE else (0, 0))
@@ -232,11 +243,19 @@ class Stepper:
     def solve(self, y, yd, coef) -> int:
         """Newton on the step's residual for ``y_new`` (in place, from its content): the one
         call of the core's Newton. Returns its status; ``newton_out`` holds (iterations,
-        scaled update, scaled residual)."""
+        scaled update, scaled residual). The simplified Newton keeps its factorization in
+        ``ab``, ``ipiv``, ``ext`` from call to call (described by ``newton_state`` and
+        ``y_jac``): nothing else may write them."""
         m = self.model
-        return newton_solve(self.y_new, y, yd, self.hist, m.par, m.flags, self.fext_new, coef,
-                            m.bc_idx, m.bc_val, m.rowscale, m.varscale, self.newton_tol,
-                            self.max_newton, self.ab, self.ipiv, self.res, self.newton_out)
+        if self.full_newton:
+            return newton_solve(self.y_new, y, yd, self.hist, m.par, m.flags, self.fext_new,
+                                coef, m.bc_idx, m.bc_val, m.rowscale, m.varscale,
+                                self.newton_tol, self.max_newton, self.ab, self.ipiv, self.res,
+                                self.newton_out)
+        return simplified_newton_solve(
+            self.y_new, y, yd, self.hist, m.par, m.flags, self.fext_new, coef, m.bc_idx,
+            m.bc_val, m.rowscale, m.varscale, self.newton_tol, self.max_newton, self.ab,
+            self.ipiv, self.ext, self.res, self.newton_out, self.newton_state, self.y_jac)
 
     def attempt(self, y, yd, t, dt) -> StepResult:
         """Try one step of ``dt`` [s] from (``y``, ``yd``) at ``t`` [s]; nothing is committed."""
@@ -256,6 +275,8 @@ class Stepper:
         self.scheme.rates(self.y_new, y, yd, coef, self.yd_new)
         err = self.controller.error_norm(yd, self.yd_new, self.y_new, dt)
         accepted, dt_next = self.controller.adapt_step_size(dt, err)
+        if not accepted:
+            forget_factor(self.newton_state)      # the retry is another problem
         return StepResult(accepted, "converged" if accepted else "error", t, dt, self.y_new,
                           self.yd_new, int(its), upd, res, err, dt_next, external)
 
@@ -290,12 +311,15 @@ class Stepper:
     def state(self) -> dict:
         return {"start_with_euler": self.scheme.start_with_euler,
                 "support_error": self.support_error,
-                "support_correction": self.support_correction}
+                "support_correction": self.support_correction,
+                "newton": self.newton_state, "y_jac": self.y_jac}
 
     def restore(self, st: dict) -> None:
         self.scheme.start_with_euler = st["start_with_euler"]
         self.support_error = st["support_error"]
         self.support_correction = st["support_correction"]
+        self.newton_state[:], self.y_jac[:] = st["newton"], st["y_jac"]
+        restored_factor(self.newton_state)        # rebuilt from y_jac: replays bit for bit
 
 
 def failure_text(result: StepResult) -> str:

@@ -97,7 +97,8 @@ def test_morison_at_rest_oscillates_at_the_linearised_frequency():
     """The kicked base state oscillates at ω of the linearised undamped dynamics at the same N
     (eigenvalues of the in-plane linearisation, no time stepping); the gap is the time-stepping
     error, O(dt²). Newton needs no more iterations than without drag: the kink of |v × t| at
-    v = 0 costs nothing."""
+    v = 0 costs nothing (to 1 %: the simplified Newton keeps its factorization across steps,
+    so its count moves by a few iterations with any change of the Jacobian)."""
     runs = ladder("morison-at-rest")
     gaps = []
     for r in runs:
@@ -112,7 +113,7 @@ def test_morison_at_rest_oscillates_at_the_linearised_frequency():
     scene, state, rates = case.setup(coarse.N, coarse.dt)
     sim = Simulation(scene.replace(fluid=Fluid(drag="none")), state=state, rates=rates)
     sim.advance_to(coarse.t_end)
-    assert coarse.n_newton <= sim.n_newton and coarse.n_rejected == 0
+    assert coarse.n_newton <= 1.01 * sim.n_newton and coarse.n_rejected == 0
 
 
 def test_strong_torsion_without_numerical_damping_needs_the_midpoint_rule():

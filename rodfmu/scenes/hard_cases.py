@@ -169,11 +169,12 @@ def spinning_cantilever(N: int, omega3: float, speed: float = BEND_SPEED) -> np.
     return y
 
 
-def _spinning(omega3, rho_inf, record_dt, scheme="generalized-alpha"):
+def _spinning(omega3, rho_inf, record_dt, scheme="generalized-alpha", newton="auto"):
     """Cantilever of :func:`spinning_cantilever`, no drag (energy must be conserved)."""
     def setup(N, dt):
         scene = Scene.with_ends("CF", rod=ROD, fluid=Fluid(drag="none"),
-                                numerics=Numerics(N=N, dt=dt, rho_inf=rho_inf, scheme=scheme),
+                                numerics=Numerics(N=N, dt=dt, rho_inf=rho_inf, scheme=scheme,
+                                                  newton=newton),
                                 outputs=_outputs(dt, record_dt), rotary_inertia=True)
         return scene, spinning_cantilever(N, omega3), None
     return setup
@@ -275,7 +276,9 @@ CASES = [
     Case("rho1-strong-torsion", f"cantilever, 3D bending + twist rate {TORSION_STRONG:g} rad/s "
          "(torsional energy ≈ bending), no numerical damping (implicit midpoint), rotary "
          "inertia, no drag",
-         _spinning(TORSION_STRONG, 1.0, 0.01, scheme="midpoint"), SPIN_RESOLVE,
+         # full Newton also when switched to the trapezoidal rule (with_scheme): the time at
+         # which that unstable run blows up is a property of one trajectory, measured with it
+         _spinning(TORSION_STRONG, 1.0, 0.01, scheme="midpoint", newton="full"), SPIN_RESOLVE,
          (((16, 0.01),) + SPIN_RESOLVE, ((32, 0.005), (32, 0.0025), (32, 0.00125), (32, 0.000625))),
          10.0, 10.0, tip_position, "tip position at t_end [m]", "order 2", first_step=True),
     Case("coarse-dt-damps-torsion", f"same cantilever, twist rate {TORSION_MODERATE:g} rad/s, "
