@@ -234,6 +234,9 @@ def main():
         flapping(tag=args.tag, **opts)
     elif args.what == "pinned" and args.N:
         pinned(Ns=tuple(args.N))
+    elif args.what == "cantilever" and args.N:
+        for N in args.N:
+            cantilever(N=N)
     else:
         {"swirl": swirl, "cantilever": cantilever, "pinned": pinned}[args.what]()
 
