@@ -90,10 +90,12 @@ class StepMap:
         if scene.numerics.scheme != "generalized-alpha":
             raise ParameterError("numerics.scheme", scene.numerics.scheme,
                                  "'generalized-alpha' (the tangent is that scheme's)")
-        # the stepper's own step, with a Newton tolerance far below the orbit tolerances
+        # the stepper's own step, with a Newton tolerance far below the orbit tolerances and
+        # full Newton: a kept factorization would make the step depend (within the tolerance)
+        # on the steps before, and the map must be a function of its argument alone
         num = dataclasses.replace(scene.numerics, newton_tol=NEWTON_TOL,
                                   max_newton=max(scene.numerics.max_newton, 20),
-                                  controller="constant")
+                                  controller="constant", newton="full")
         self.scene = scene = dataclasses.replace(scene, numerics=num)
         self.N = num.N
         self.shape = (self.N + 1, lay.NVAR)
