@@ -152,7 +152,7 @@ def flapping(Ns=(16, 24), F0=12.0, F_low=2.0, F_high=40.0, slack=0.3, max_points
         rows = np.array(sorted(set(rows)))
         branches[N] = rows
         print(f"N = {N}: CPU {time.process_time() - t0:.0f} s")
-        print("| F [N/m] | T [s] | ω [rad/s] | max κ [1/m] | in-plane |μ| | out-of-plane |μ| |")
+        print("| F [N/m] | T [s] | ω [rad/s] | max speed [m/s] | in-plane |μ| | out-of-plane |μ| |")
         print("|---|---|---|---|---|---|")
         for F, T, a, mi, mo in rows[::2]:
             print(f"| {F:.4g} | {T:.6f} | {2 * np.pi / T:.5f} | {a:.4f} | {mi:.4f} | {mo:.4f} |")
@@ -182,7 +182,7 @@ def _plot_flapping(branches, tag=""):
     F = np.array([20.0, 40.0])
     bx.loglog(F, 4.0 * (F / 20.0) ** (5 / 6), "k:", label="∝ F^(5/6)")
     ax.set_xlabel("F [N/m]")
-    ax.set_ylabel("max |κ| on the orbit [1/m]")
+    ax.set_ylabel("largest speed on the orbit [m/s]")
     ax.set_title("planar flapping cycle, FF slack 0.3\nsolid: stable in plane, dots: stable in 3D")
     bx.set_xlabel("F [N/m]")
     bx.set_ylabel("ω = 2π/T [rad/s]")

@@ -50,8 +50,9 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
     """Follow ``orbit`` (found at the stepmap's current ``parameter``) to ``p_end``.
 
     Returns the :class:`rodfmu.continuation.Branch`; each point's data: T [s], amplitude
-    (max |κ| over the orbit's start state [1/m]), the leading nontrivial multiplier and its
-    modulus, and for planar orbits the leading in-plane and out-of-plane ones.
+    (the largest speed over the orbit, :func:`velocity_amplitude` [m/s]), the leading
+    nontrivial multiplier and its modulus, and for planar orbits the leading in-plane and
+    out-of-plane ones.
     """
     s = stepmap.scales()
     n, M = stepmap.n, orbit.steps
@@ -101,8 +102,7 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
     def monitor(z, p):
         _, Mo, _, _ = solve_parts(z, p)
         po = _orbit_from(stepmap, z[:n] * s, z[n], M, Mo, sym)
-        y, _ = stepmap.unpack(z[:n] * s)
-        out = {"T": float(z[n]), "amplitude": float(np.abs(y[:, :3]).max()),
+        out = {"T": float(z[n]), "amplitude": velocity_amplitude(stepmap, po),
                "leading": po.leading, "modulus": abs(po.leading), "orbit": po}
         if po.in_plane is not None:
             out["in_plane"] = complex(po.in_plane[0])
@@ -186,6 +186,17 @@ def wave_branch(stepmap: StepMap, wave: RotatingWave, parameter: str, p_end: flo
             lam = ev["data"]["leading"]
             ev["type"] = "fold or branch point" if abs(lam.imag) * dt < CLASSIFY_TOL else "torus"
     return branch
+
+
+def velocity_amplitude(stepmap: StepMap, orbit: PeriodicOrbit) -> float:
+    """Largest speed |v| [m/s] of any node over one period of ``orbit`` (0 at a static state)."""
+    dt = orbit.T / orbit.steps
+    x, top = orbit.x0, 0.0
+    for _ in range(orbit.steps):
+        y, _ = stepmap.unpack(x)
+        top = max(top, float(np.linalg.norm(y[:, 3:6], axis=1).max()))
+        x = stepmap.step(x, dt)
+    return top
 
 
 def classify_multiplier(mu: complex) -> str:
