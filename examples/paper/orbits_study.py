@@ -4,6 +4,7 @@
     python examples/paper/orbits_study.py cantilever # tip follower (Fig. 8): planar cycle, whirl
     python examples/paper/orbits_study.py flapping   # FF slack 0.3: the planar cycle's branch in F
     python examples/paper/orbits_study.py pinned     # PF ball joint vs hinge: out-of-plane multipliers
+    python examples/paper/orbits_study.py diagram    # FF cycles A and B in one figure (after flapping)
 
 Prints markdown tables; figures go to docs/img/orbits_*.png.
 """
@@ -217,9 +218,41 @@ def pinned(Ns=(16,), F=20.0, slack=0.3):
                   f"(|μ| = {abs(out):.5f}) | {neutral} | {po.stable} |", flush=True)
 
 
+def diagram(N=16, static_fold=13.138, divergence=12.995):
+    """Families A and B (results/orbits_flapping_A.npz, _B.npz) and the static fold in one
+    bifurcation diagram: docs/img/orbits_flapping_diagram.png."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.8))
+    for tag, color in (("A", "C0"), ("B", "C3")):
+        r = np.load(Path("results") / f"orbits_flapping_{tag}.npz")[f"N{N}"]
+        r = r[np.argsort(r[:, 0])]
+        inplane = r[:, 3] < 1.0
+        both = inplane & (r[:, 4] < 1.0)
+        for a, y in ((ax, r[:, 2]), (bx, 2 * np.pi / r[:, 1])):
+            a.plot(r[:, 0], y, "--", color=color, lw=1)
+            a.plot(np.where(inplane, r[:, 0], np.nan), y, "-", color=color, lw=2,
+                   label=f"cycle {tag}: solid stable in plane")
+            a.plot(r[both, 0], y[both], "o", color=color, ms=3, label=f"cycle {tag}: stable in 3D")
+    for a in (ax, bx):
+        a.axvline(static_fold, color="k", lw=0.8, ls=":")
+        a.axvline(divergence, color="0.5", lw=0.8, ls=":")
+        a.set_xlabel("F [N/m]")
+    ax.plot([0, static_fold], [0, 0], "k-", lw=2, label="static state (stable in plane)")
+    ax.set_ylabel("largest speed on the orbit [m/s]")
+    bx.set_ylabel("ω = 2π/T [rad/s]")
+    ax.set_title(f"FF slack 0.3, N = {N}: planar cycles; dotted: static fold, divergence",
+                 fontsize=9)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(IMG / "orbits_flapping_diagram.png", dpi=120)
+    print(f"wrote {IMG / 'orbits_flapping_diagram.png'}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=("swirl", "cantilever", "flapping", "pinned"))
+    ap.add_argument("what", choices=("swirl", "cantilever", "flapping", "pinned", "diagram"))
     ap.add_argument("--N", type=int, nargs="+", help="resolutions (flapping, pinned)")
     ap.add_argument("--F0", type=float, help="load of the first orbit [N/m] (flapping)")
     ap.add_argument("--F-low", type=float, help="follow the branch down to this F (flapping)")
@@ -238,7 +271,7 @@ def main():
         for N in args.N:
             cantilever(N=N)
     else:
-        {"swirl": swirl, "cantilever": cantilever, "pinned": pinned}[args.what]()
+        {"swirl": swirl, "cantilever": cantilever, "pinned": pinned, "diagram": diagram}[args.what]()
 
 
 if __name__ == "__main__":
