@@ -202,6 +202,7 @@ class Stepper:
         # within 0.15 tol of full Newton's, let it drift by 1.7e-10 over 8000 steps)
         solver = num.newton if num.newton != "auto" else ("full" if self.midpoint else "simplified")
         self.full_newton = solver == "full"
+        self.factor_restored = False         # a restore happened: rebuild before the next solve
         self.y_jac = np.zeros(shape)
         self.ext = np.zeros((lay.NVAR * (n + 1), 2), dtype=np.int64)
         self.y_mid = np.empty(shape) if self.midpoint else None
@@ -247,6 +248,9 @@ class Stepper:
         ``ab``, ``ipiv``, ``ext`` from call to call (described by ``newton_state`` and
         ``y_jac``): nothing else may write them."""
         m = self.model
+        if self.factor_restored:             # marked here, not in restore: a snapshot taken
+            restored_factor(self.newton_state)   # before the next step stays the restored one
+            self.factor_restored = False
         if self.full_newton:
             return newton_solve(self.y_new, y, yd, self.hist, m.par, m.flags, self.fext_new,
                                 coef, m.bc_idx, m.bc_val, m.rowscale, m.varscale,
@@ -319,7 +323,7 @@ class Stepper:
         self.support_error = st["support_error"]
         self.support_correction = st["support_correction"]
         self.newton_state[:], self.y_jac[:] = st["newton"], st["y_jac"]
-        restored_factor(self.newton_state)        # rebuilt from y_jac: replays bit for bit
+        self.factor_restored = True               # rebuilt from y_jac: replays bit for bit
 
 
 def failure_text(result: StepResult) -> str:

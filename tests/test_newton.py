@@ -167,3 +167,18 @@ def test_changed_step_coefficients_refactor():
     sim.advance_to(sim.t + 0.3 * dt)                         # one step of 0.3 dt
     assert newton[NS_FACTORIZATIONS] > before
     assert newton[NS_COEF] == pytest.approx(sim.stepper.scheme.coefficients(0.3 * dt)[0], rel=1e-9)
+
+
+@pytest.mark.parametrize("scheme, newton, full", [
+    ("generalized-alpha", "auto", False), ("midpoint", "auto", True),
+    ("generalized-alpha", "full", True), ("midpoint", "simplified", False)])
+def test_numerics_newton_chooses_the_solver(scheme, newton, full):
+    """'auto': full Newton for the midpoint scheme (its exact energy balance), else simplified;
+    a full-Newton stepper keeps no factor."""
+    scene, state = _kicked_cantilever()
+    scene = scene.replace(numerics=Numerics(N=16, dt=1e-3, scheme=scheme, newton=newton))
+    sim = Simulation(scene, state=state)
+    for _ in range(3):
+        sim.step()
+    assert sim.stepper.full_newton == full
+    assert (sim.stepper.newton_state[NS_FACTORIZATIONS] == 0) == full
