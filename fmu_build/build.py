@@ -4,9 +4,10 @@
 
 The bundled package is renamed ``rodfmu_v<version>_<hash>`` (``<hash>``: the
 first 12 hex digits of a SHA-256 over the package files and the loader source).
-The slave (``rodfmu/fmu/slave.py``) and its runtime loader (``rodfmu/fmu/loader.py``)
-become the top-level modules ``rodfmu_slave_<same>`` and ``rodfmu_fmu_loader_<same>``
-of ``resources/``; the loader's :data:`~rodfmu.fmu.loader.BUNDLE` is stamped with these
+The slave (``rodfmu/fmu/slave.py``), its runtime loader (``rodfmu/fmu/loader.py``) and its
+pythonfmu workarounds (``rodfmu/fmu/completion.py``)
+become the top-level modules ``rodfmu_slave_<same>``, ``rodfmu_fmu_loader_<same>`` and
+``rodfmu_fmu_completion_<same>`` of ``resources/``; the loader's :data:`~rodfmu.fmu.loader.BUNDLE` is stamped with these
 names and the package hash. All FMUs of a host process share one ``sys.modules``:
 distinct names keep two builds from ever running each other's code, and identical
 builds share one import (the same code).
@@ -80,7 +81,8 @@ def bundle_identity(package_dir: Path = PACKAGE) -> dict:
     tag_hash = hashlib.sha256(sha.encode() + b"\0" + loader).hexdigest()[:12]
     tag = f"v{re.sub(r'[^0-9A-Za-z]', '_', version)}_{tag_hash}"
     return {"package": f"rodfmu_{tag}", "version": version, "sha256": sha, "tag": tag,
-            "slave_module": f"rodfmu_slave_{tag}", "loader_module": f"rodfmu_fmu_loader_{tag}"}
+            "slave_module": f"rodfmu_slave_{tag}", "loader_module": f"rodfmu_fmu_loader_{tag}",
+            "completion_module": f"rodfmu_fmu_completion_{tag}"}
 
 
 def _check_relative_imports(package_dir: Path) -> None:
@@ -115,6 +117,8 @@ def build_fmu(dest=DEFAULT_DEST, package_dir=PACKAGE) -> Path:
         script.write_text((package_dir / "fmu" / "slave.py").read_text())
         loader = tmp / f"{identity['loader_module']}.py"
         loader.write_text(_stamped_loader(package_dir, identity))
+        completion = tmp / f"{identity['completion_module']}.py"     # pythonfmu workarounds
+        completion.write_text((package_dir / "fmu" / "completion.py").read_text())
         bundled = tmp / identity["package"]
         shutil.copytree(package_dir, bundled,
                         ignore=shutil.ignore_patterns("__pycache__", "*.pyc", ".*"))
@@ -122,11 +126,11 @@ def build_fmu(dest=DEFAULT_DEST, package_dir=PACKAGE) -> Path:
             raise RuntimeError("the copied package does not match its hash (files changing "
                                "during the build?)")
         try:
-            path = FmuBuilder.build_FMU(script, dest=dest, project_files=[bundled, loader],
+            path = FmuBuilder.build_FMU(script, dest=dest, project_files=[bundled, loader, completion],
                                         canGetAndSetFMUstate=True, canSerializeFMUstate=True)
         finally:
             # the builder imports the slave from tmp and leaves it on sys.path / sys.modules
-            for name in ("slave_module", "loader_module"):
+            for name in ("slave_module", "loader_module", "completion_module"):
                 sys.modules.pop(identity[name], None)
             while str(tmp) in sys.path:
                 sys.path.remove(str(tmp))
@@ -178,7 +182,7 @@ def is_current(fmu: Path, package_dir: Path = PACKAGE) -> bool:
     if not Path(fmu).is_file():
         return False
     identity = bundle_identity(Path(package_dir))
-    names = [f"resources/{identity[k]}.py" for k in ("slave_module", "loader_module")]
+    names = [f"resources/{identity[k]}.py" for k in ("slave_module", "loader_module", "completion_module")]
     with zipfile.ZipFile(fmu) as zf:
         if not all(n in zf.namelist() for n in names) or NATIVE_STAMP not in zf.namelist():
             return False

@@ -38,18 +38,21 @@ import re
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Optional
-from xml.etree.ElementTree import Element, SubElement
+from xml.etree.ElementTree import Element
 
 import numpy as np
 
-from pythonfmu import Boolean, Fmi2Causality, Fmi2Slave, Integer, Real, String
+from pythonfmu import Boolean, Fmi2Causality, Integer, Real
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status, Fmi2Variability
 
 try:                                  # rodfmu.fmu.slave, in the source tree
+    from . import completion as _completion
     from . import loader as _loader
-except ImportError:                   # a top-level module of a built FMU's resources/
+except ImportError:                   # top-level modules of a built FMU's resources/
     _loader = importlib.import_module(__name__.replace("rodfmu_slave_", "rodfmu_fmu_loader_", 1))
+    _completion = importlib.import_module(
+        __name__.replace("rodfmu_slave_", "rodfmu_fmu_completion_", 1))
 BUNDLE, load_bundle, cache_root = _loader.BUNDLE, _loader.load_bundle, _loader.cache_root
 
 STATE_MAGIC = b"RodFMU-state-2\n"    # first bytes of a serialized FMU state (snapshot_io.MAGIC)
@@ -110,9 +113,7 @@ class Output:
     initial: tuple = ()
 
 
-def _num(x) -> str:
-    """Shortest text that reads back as the same number (0.0096, not 0.009599999999999999)."""
-    return repr(int(x)) if isinstance(x, int) and not isinstance(x, bool) else repr(float(x))
+_num = _completion.shortest
 
 
 # The start values are the paper's Table 1 (= rodfmu's Rod, Fluid defaults; a test checks),
@@ -351,15 +352,12 @@ def budget_message(text: str, current_time: float, step_size: float, reached: fl
             f"t = {reached:.9g} s (last accepted internal step); {hint}")
 
 
-_DENSE_RE = re.compile(r"N = (\d+): the stability analysis of a base state uses dense")
-
-
-def dense_message(text: str, N: int) -> str:
-    """rodfmu.base_state's refusal of an N whose dense stability analysis is over budget,
-    naming the FMU variable N (the base state is what slack > 0 asks for)."""
-    detail = text.split(": ", 1)[1].split(" (rodfmu.base_state.")[0]
-    limit = re.search(r"use N <= (\d+)", text)
-    bound = f"N <= {limit.group(1)}" if limit else "a smaller N"
+def dense_message(err, N: int) -> str:
+    """rodfmu.base_state's refusal (a ParameterError on N, ``high`` its largest value) of an N
+    whose dense stability analysis is over budget, naming the FMU variable N (the base state
+    is what slack > 0 asks for)."""
+    detail = str(err).split(": ", 1)[-1].split(" (rodfmu.base_state.")[0]
+    bound = f"N <= {err.high}" if getattr(err, "high", None) is not None else "a smaller N"
     return (f"RodFMU parameter N = {N} is too large for a pre-stressed rod (slack > 0, "
             f"which starts from a base state): {detail}; use {bound} with bc = 1 (FF), "
             f"2 (PF) or 4 (HF), or bc = 3 (CF) with slack = 0 (no base state; there "
@@ -372,9 +370,8 @@ def initial_state(pkg, bc: str, slack: float, rod, N: int, cache_dir: Path):
 
     This is the only place that asks for a base state: ``rodfmu.base_state.base_state``
     computes it, or loads it from ``cache_dir`` (it validates ``slack`` itself).
-    Builds whose rodfmu has no ``base_state`` module refuse ``slack != 0``.
     """
-    held = bc in ("FF", "PF", "HF")
+    held = bc in importlib.import_module(f"{pkg.__name__}.scene").BASE_STATE_ENDS
     code = f"{[item for item, _ in BC_CHOICES].index(bc) + 1} ({bc})"    # as the FMU numbers it
     if slack == 0.0:
         if held:
@@ -385,14 +382,7 @@ def initial_state(pkg, bc: str, slack: float, rod, N: int, cache_dir: Path):
     if not held:
         raise ValueError(f"slack must be 0 for bc = {code} (only a rod held at both ends can be "
                          f"compressed), got {slack!r}")
-    name = f"{pkg.__name__}.base_state"
-    try:
-        base_state = importlib.import_module(name).base_state
-    except ModuleNotFoundError as err:
-        if err.name != name:
-            raise
-        raise ValueError("slack > 0 is not available: this build of rodfmu has no base_state "
-                         "module (pre-stressed base states)") from None
+    base_state = importlib.import_module(f"{pkg.__name__}.base_state").base_state
     return base_state(bc, slack, rod=rod, N=N, cache=cache_dir).state
 
 
@@ -407,7 +397,7 @@ def _snapshot_io():
 _STOP, _START, _STEP = 20.0, 0.0, 0.05     # DefaultExperiment: 20 s of 3D flapping, 400 doSteps
 
 
-class RodFMU(Fmi2Slave):
+class RodFMU(_completion.CompletedSlave):
     """Nonlinear 3D dynamics of a pre-stressed active Kirchhoff rod (rodfmu), FMI 2.0 CS."""
 
     author = "rodfmu developers"
@@ -467,8 +457,8 @@ class RodFMU(Fmi2Slave):
             state = initial_state(self._pkg, p["bc"], p["slack"], scene.rod, scene.numerics.N,
                                   cache)
         except ValueError as err:
-            if _DENSE_RE.match(str(err)):   # N too large for a base state's dense analysis
-                raise FmuError(dense_message(str(err), p["N"])) from None
+            if getattr(err, "field", None) == "N":   # N too large for a base state's analysis
+                raise FmuError(dense_message(err, p["N"])) from None
             raise self._refusal(err, PARAMETER["slack"]) from None
         # A base state is at rest: zero rates (as examples/demo.py does). With a tolerance
         # (the PI controller) no rates: a backward-Euler first step, as zero rates do not fit
@@ -522,34 +512,19 @@ class RodFMU(Fmi2Slave):
         for fmi2GetRealStatus(fmi2LastSuccessfulTime); None before initialization."""
         return None if self._sim is None else float(self._sim.t)
 
-    # Clear refusals for a wrong type or an unknown value reference (pythonfmu's own say
-    # "NoneType is not callable" or raise a KeyError).
-    def set_real(self, vrs, values):
-        self._set(Real, "fmi2SetReal", vrs, values)
+    # pythonfmu's setters do not check a variable's type (rodfmu/fmu/completion.py)
+    def refusal(self, message: str) -> Exception:
+        return FmuError(f"RodFMU: {message}")
 
-    def set_integer(self, vrs, values):
-        self._set(Integer, "fmi2SetInteger", vrs, values)
+    def type_name_of(self, var) -> str:
+        spec = PARAMETER.get(var.name)
+        return "Enumeration" if spec is not None and spec.choices else type(var).__name__
 
-    def set_boolean(self, vrs, values):
-        self._set(Boolean, "fmi2SetBoolean", vrs, values)
-
-    def set_string(self, vrs, values):
-        self._set(String, "fmi2SetString", vrs, values)
-
-    def _set(self, kind, function, vrs, values):
-        for vr, value in zip(vrs, values):
-            var = self.vars.get(vr)
-            if var is None:
-                raise FmuError(f"RodFMU: {function}: no variable has value reference {vr}")
-            if not isinstance(var, kind):
-                spec = PARAMETER.get(var.name)
-                right = ("fmi2SetInteger (an Enumeration: " + spec.range_text() + ")"
-                         if spec is not None and spec.choices else
-                         f"fmi2Set{type(var).__name__}")
-                raise FmuError(f"RodFMU: {function} on {var.name}, which is of type "
-                               f"{'Enumeration' if spec and spec.choices else type(var).__name__}"
-                               f": use {right}")
-            var.setter(value)
+    def right_call_for(self, var) -> str:
+        spec = PARAMETER.get(var.name)
+        if spec is not None and spec.choices:
+            return "fmi2SetInteger (an Enumeration: " + spec.range_text() + ")"
+        return f"fmi2Set{type(var).__name__}"
 
     # --- parameters --------------------------------------------------------------------------
     def _get_parameter(self, p: Parameter):
@@ -742,70 +717,12 @@ class RodFMU(Fmi2Slave):
 
     # --- modelDescription ----------------------------------------------------------------------
     def to_xml(self, model_options=dict()) -> Element:
-        """pythonfmu's modelDescription, completed: units and quantities, min/max, shortest
-        round-trip numbers, Enumerations (TypeDefinitions), outputs ``calculated`` with their
-        InitialUnknowns, inputs without direct feedthrough (pythonfmu 0.7 has none of these)."""
-        root = super().to_xml(model_options)
-        spec = {v.name: v for v in (*PARAMETERS, *OUTPUTS)}
-        index = {}                              # variable name -> 1-based index
-        for i, sv in enumerate(root.find("ModelVariables"), 1):
-            name = sv.get("name")
-            index[name] = i
-            v = spec[name]
-            child = next(iter(sv))
-            if isinstance(v, Parameter):
-                child.set("start", self._start_text(v))
-                if v.choices:
-                    child.tag = "Enumeration"
-                    child.set("declaredType", v.type_name)
-            if v.kind is Real:
-                for key, value in (("quantity", v.quantity), ("unit", v.unit)):
-                    if value is not None:
-                        child.set(key, value)
-            if isinstance(v, Parameter) and not v.choices:
-                for key, value in (("min", v.lo), ("max", v.hi)):
-                    if value is not None:
-                        child.set(key, _num(value))
-            # attribute order as the schema lists them (cosmetic; readers do not care)
-            ordered = sorted(child.attrib.items(), key=lambda kv: _ATTR_ORDER.get(kv[0], 99))
-            child.attrib.clear()
-            child.attrib.update(ordered)
-
-        definitions = Element("UnitDefinitions")
-        for name in sorted({v.unit for v in spec.values() if v.unit is not None}):
-            unit = SubElement(definitions, "Unit", name=name)
-            SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
-        types = Element("TypeDefinitions")
-        for p in PARAMETERS:
-            if p.choices:
-                simple = SubElement(types, "SimpleType", name=p.type_name,
-                                    description=p.description)
-                enum = SubElement(simple, "Enumeration")
-                for value, (item, text) in enumerate(p.choices, 1):
-                    SubElement(enum, "Item", name=item, value=str(value), description=text)
-        # the schema's order: CoSimulation, UnitDefinitions, TypeDefinitions, LogCategories, ...
-        at = list(root).index(root.find("CoSimulation")) + 1
-        root.insert(at, definitions)
-        root.insert(at + 1, types)
-
-        experiment = root.find("DefaultExperiment")
-        if experiment is not None:
-            for key, value in (("startTime", _START), ("stopTime", _STOP), ("stepSize", _STEP)):
-                experiment.set(key, _num(value))
-
-        structure = root.find("ModelStructure")
-        for child in list(structure):
-            structure.remove(child)
-        outputs = SubElement(structure, "Outputs")
-        initial = SubElement(structure, "InitialUnknowns")
-        for o in OUTPUTS:
-            # a communication point's outputs come from the step before it: an input set
-            # now acts from the next doStep on, so no output depends directly on an input
-            SubElement(outputs, "Unknown", index=str(index[o.name]), dependencies="")
-            SubElement(initial, "Unknown", index=str(index[o.name]),
-                       dependencies=" ".join(str(index[n]) for n in sorted(
-                           o.initial, key=index.get)))
-        return root
+        """pythonfmu's modelDescription, completed (rodfmu/fmu/completion.py): units and
+        quantities, min/max, shortest round-trip numbers, Enumerations, outputs
+        ``calculated`` with their InitialUnknowns, inputs without direct feedthrough."""
+        return _completion.complete_model_description(
+            super().to_xml(model_options), PARAMETERS, OUTPUTS, UNITS, (_START, _STOP, _STEP),
+            self._start_text)
 
     @staticmethod
     def _start_text(p: Parameter) -> str:
@@ -814,8 +731,3 @@ class RodFMU(Fmi2Slave):
         if p.kind is Boolean:
             return "true" if p.default else "false"
         return _num(p.default)
-
-
-_ATTR_ORDER = {k: i for i, k in enumerate(
-    ("declaredType", "quantity", "unit", "displayUnit", "relativeQuantity", "min", "max",
-     "nominal", "unbounded", "start", "derivative", "reinit"))}
