@@ -22,7 +22,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..continuation import continue_branch
-from .flow import StepMap
+from .flow import StepFailed, StepMap
 from .periodic import PeriodicOrbit, floquet, monodromy
 from .rotating import RotatingWave, spectrum, tangent_matrix
 from .symmetry import generator, rotate
@@ -69,12 +69,17 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
     def solve_parts(z, p):
         def make():
             stepmap.set(parameter, p)
-            x = z[:n] * s
-            return monodromy(stepmap, x, z[n], M, parameter)
+            try:
+                return monodromy(stepmap, z[:n] * s, z[n], M, parameter)
+            except StepFailed:          # a trial point the stepper cannot take: the
+                return None             # corrector sees NaN and halves its step
         return cache.get(z, p, make)
 
     def residual(z, p):
-        xT, _, _, _ = solve_parts(z, p)
+        parts = solve_parts(z, p)
+        if parts is None:
+            return np.full(n + extra, np.nan)
+        xT = parts[0]
         x = z[:n] * s
         r = (xT - x) / s
         if sym:
@@ -146,11 +151,16 @@ def wave_branch(stepmap: StepMap, wave: RotatingWave, parameter: str, p_end: flo
     def parts(z, p):
         def make():
             stepmap.set(parameter, p)
-            x1, D, rec = tangent_matrix(stepmap, z[:n] * s, dt)
+            try:
+                x1, D, rec = tangent_matrix(stepmap, z[:n] * s, dt)
+            except StepFailed:          # the corrector sees NaN and halves its step
+                return None
             return x1, D, stepmap.dstep(rec, dt, parameter) / s
         return cache.get(z, p, make)
 
     def residual(z, p):
+        if parts(z, p) is None:
+            return np.full(n + 1, np.nan)
         x1, _, _ = parts(z, p)
         r = (rotate(x1, -z[n] * dt, nodes) - z[:n] * s) / s
         return np.concatenate([r, [g_ref @ (z[:n] - x_ref / s)]])
