@@ -26,6 +26,7 @@ from typing import Optional
 import numpy as np
 
 from .flow import StepMap
+from .newton_log import not_converged, record
 from .symmetry import generator, plane_split, rotate
 
 SYMMETRY_TOL = 1e-8        # relative equivariance defect below which the rotation symmetry holds
@@ -136,14 +137,10 @@ def find_periodic_orbit(stepmap: StepMap, x_guess, T_guess, steps, tol=1e-10, ma
         x = x + delta[:n] * s
         T = T + delta[n]
         upd = max(np.abs(delta[:n]).max() / size, abs(delta[n]) / T)
-        history.append({"iteration": it, "residual": res, "update": upd, "T": T})
-        if progress:
-            print(f"  Newton {it}: residual {res:.3e}, update {upd:.3e}, T = {T:.10g} s")
-        if res <= tol and upd <= tol:
+        if record(history, progress, it, res, upd, tol, "T", T, "s"):
             break
     else:
-        raise RuntimeError(f"periodic orbit: Newton did not converge in {max_iter} iterations "
-                           f"(residual {res:.3g}, update {upd:.3g})")
+        raise not_converged("periodic orbit", max_iter, res, upd)
     return floquet(stepmap, x, T, steps, sym, res, it, history)
 
 

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..core import layout as lay
 from .flow import StepMap
+from .newton_log import not_converged, record
 from .symmetry import generator, rotate
 
 
@@ -109,14 +110,10 @@ def find_rotating_wave(stepmap: StepMap, x_guess, Omega_guess, dt, tol=1e-11, ma
         x = x + delta[:n] * s
         Omega += delta[n]
         upd = max(np.abs(delta[:n]).max() / size, abs(delta[n]) * dt)
-        history.append({"iteration": it, "residual": res, "update": upd, "Omega": Omega})
-        if progress:
-            print(f"  Newton {it}: residual {res:.3e}, update {upd:.3e}, Ω = {Omega:.10g} rad/s")
-        if res <= tol and upd <= tol:
+        if record(history, progress, it, res, upd, tol, "Omega", Omega, "rad/s"):
             break
     else:
-        raise RuntimeError(f"rotating wave: Newton did not converge in {max_iter} iterations "
-                           f"(residual {res:.3g}, update {upd:.3g})")
+        raise not_converged("rotating wave", max_iter, res, upd)
     return spectrum(stepmap, x, Omega, dt, res, it, history)
 
 
