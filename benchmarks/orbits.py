@@ -54,7 +54,7 @@ def flapping(N, F=12.0, settle=60.0):
             last = tc
         prev = cur
     stepping = time.process_time() - t0
-    return "flapping FF 0.3, F = %g" % F, N, orbit.T, direct, stepping, t
+    return "FF 0.3 cycle from a small kick (docs/orbits.md: A), F = %g" % F, N, orbit.T, direct, stepping, t
 
 
 def swirl(N, F=2.0, settle=20.0):
