@@ -17,7 +17,7 @@ from rodfmu.orbits.periodic import find_periodic_orbit, guess_from_run, monodrom
 from rodfmu.orbits.rotating import find_rotating_wave, omega_guess
 
 N_FLAP, DT = 8, 0.02
-F_FLAP = 12.0                 # FF slack 0.3: a planar flapping orbit, stable in 3D at N = 8
+F_FLAP = 12.0                 # FF slack 0.3: a planar cycle (small, docs/orbits.md), stable in 3D at N = 8
 N_SWIRL, F_SWIRL = 12, 2.0    # FF slack 0.65, A = 0.8: the twisted swirl
 
 
