@@ -305,9 +305,11 @@ def polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None, tol=PO
 # problem: at rest the far velocity rows are implied by the others (the compatibility rows
 # carry v = ω = 0 from s = 0 to s = L), so the support's pose rows replace them and the
 # static system stays square, with only the physical null space left.
-_SUPPORT_SLOTS = {SUPPORT_CLAMP: (0, 1, 2, 3, 4, 5), SUPPORT_PIN: (0, 1, 2),
-                  SUPPORT_SLIDE: (0, 1, 3, 4, 5),
-                  SUPPORT_HINGE: (0, 1, 2, 3, 4)}    # v, then ω1, ω3 (κ2 = 0 stays)
+# the far end rows that a support's pose rows replace in the static problem (one table: the
+# base states and rodfmu.onset)
+SUPPORT_SLOTS = {SUPPORT_CLAMP: (0, 1, 2, 3, 4, 5), SUPPORT_PIN: (0, 1, 2),
+                 SUPPORT_SLIDE: (0, 1, 3, 4, 5),
+                 SUPPORT_HINGE: (0, 1, 2, 3, 4)}    # v, then ω1, ω3 (κ2 = 0 stays)
 
 
 def _support_rows(ends, rod, y, support, want_jacobian):
@@ -341,7 +343,7 @@ def _support_rows(ends, rod, y, support, want_jacobian):
         for k in range(N + 1):
             J[:, lay.NVAR * k + lay.KAP:lay.NVAR * k + lay.KAP + 3] = Jk[:m, 3 * k:3 * k + 3]
         J *= scale[:, None]
-    return kind, _SUPPORT_SLOTS[kind], g[:m] * scale, J
+    return kind, SUPPORT_SLOTS[kind], g[:m] * scale, J
 
 
 def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none"), support=None,

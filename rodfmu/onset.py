@@ -34,8 +34,8 @@ import numpy as np
 import scipy.sparse
 import scipy.sparse.linalg
 
-from .base_state import (OUT_OF_PLANE, OUT_OF_PLANE_ROWS, PLANAR, PLANAR_ROWS, far_support,
-                         planar_equilibrium, polish)
+from .base_state import (OUT_OF_PLANE, OUT_OF_PLANE_ROWS, PLANAR, PLANAR_ROWS, SUPPORT_SLOTS,
+                         far_support, planar_equilibrium, polish)
 from .continuation import Branch, ContinuationPoint, continue_branch
 from .core import layout as lay
 from .core.banded import band_width
@@ -58,7 +58,6 @@ MAX_SHIFTS = 200
 BACKWARD_TOL = 1e-12      # largest backward error of an eigenpair kept
 # the far rows each held end's pose rows replace (the velocity rows, implied at rest by the
 # compatibility rows: docs/supports.md), for the end kinds of FF and PF
-_SUPPORT_SLOTS = {"clamped": (0, 1, 2, 3, 4, 5), "pinned": (0, 1, 2)}
 _FAMILIES = {"planar": (PLANAR, PLANAR_ROWS), "out_of_plane": (OUT_OF_PLANE, OUT_OF_PLANE_ROWS)}
 
 
@@ -141,7 +140,7 @@ class StaticProblem:
                  coef, self.bc_idx, bc_val, self.row, self.var, res, ab, want_jac)
         J = _dense(ab, n) if want_jac else None
         if self.kind is not None:
-            far = [n - 6 + k for k in _SUPPORT_SLOTS[self.end_kind]]
+            far = [n - 6 + k for k in SUPPORT_SLOTS[self.kind]]
             g, G = self._pose_rows(y, want_jac)
             res[far] = g
             if want_jac:
