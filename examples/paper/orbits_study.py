@@ -5,6 +5,7 @@
     python examples/paper/orbits_study.py flapping   # FF slack 0.3: the planar cycle's branch in F
     python examples/paper/orbits_study.py pinned     # PF ball joint vs hinge: out-of-plane multipliers
     python examples/paper/orbits_study.py diagram    # FF cycles A and B in one figure (after flapping)
+    python examples/paper/orbits_study.py exponent --N 16 24 32   # ω(40)/ω(20) on cycle B vs N
 
 Prints markdown tables; figures go to docs/img/orbits_*.png.
 """
@@ -250,15 +251,43 @@ def diagram(N=16, static_fold=13.138, divergence=12.995):
     print(f"wrote {IMG / 'orbits_flapping_diagram.png'}")
 
 
+def exponent(Ns=(16, 24, 32), loads=(20.0, 40.0), slack=0.3, dt=DT):
+    """The flapping cycle (B) at two loads by shooting, at each N: the exponent of ω ∝ F^k
+    between them, k = ln(ω2/ω1)/ln(F2/F1), and its convergence in N."""
+    print(f"dt = {dt} s")
+    print("| N | F [N/m] | T [s] | ω [rad/s] | in-plane |μ| |")
+    print("|---|---|---|---|---|")
+    ks = []
+    for N in Ns:
+        bs = base_state("FF", slack, N=N)
+        om = []
+        for F in loads:
+            m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
+                                 numerics=Numerics(N=N, dt=dt)), state=bs.state)
+            y = bs.state.copy()
+            y[:, lay.VEL] = 1e-2 * np.sin(np.pi * np.arange(N + 1) / N)
+            x = m.pack(y, np.zeros_like(y))
+            xg, T = guess_by_recurrence(m, x, dt, 60.0, 4.0)
+            po = find_periodic_orbit(m, xg, T, int(round(T / dt)))
+            om.append(2 * np.pi / po.T)
+            print(f"| {N} | {F:g} | {po.T:.6f} | {om[-1]:.5f} | {abs(po.in_plane[0]):.5f} |",
+                  flush=True)
+        ks.append(np.log(om[1] / om[0]) / np.log(loads[1] / loads[0]))
+        print(f"N = {N}: k = {ks[-1]:.4f}", flush=True)
+    print("exponents:", ", ".join(f"{k:.4f}" for k in ks), "(5/6 = 0.8333)")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("what", choices=("swirl", "cantilever", "flapping", "pinned", "diagram"))
+    ap.add_argument("what", choices=("swirl", "cantilever", "flapping", "pinned", "diagram",
+                                     "exponent"))
     ap.add_argument("--N", type=int, nargs="+", help="resolutions (flapping, pinned)")
     ap.add_argument("--F0", type=float, help="load of the first orbit [N/m] (flapping)")
     ap.add_argument("--F-low", type=float, help="follow the branch down to this F (flapping)")
     ap.add_argument("--F-high", type=float, help="follow the branch up to this F (flapping)")
     ap.add_argument("--max-points", type=int, help="points per direction (flapping)")
     ap.add_argument("--tag", default="", help="suffix of the figure and data files (flapping)")
+    ap.add_argument("--dt", type=float, default=DT, help="time step [s] (exponent)")
     args = ap.parse_args()
     if args.what == "flapping":
         opts = {k: v for k, v in (("Ns", args.N), ("F0", args.F0), ("F_low", args.F_low),
@@ -267,6 +296,8 @@ def main():
         flapping(tag=args.tag, **opts)
     elif args.what == "pinned" and args.N:
         pinned(Ns=tuple(args.N))
+    elif args.what == "exponent":
+        exponent(Ns=tuple(args.N) if args.N else (16, 24, 32), dt=args.dt)
     elif args.what == "cantilever" and args.N:
         for N in args.N:
             cantilever(N=N)

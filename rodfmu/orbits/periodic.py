@@ -246,7 +246,11 @@ def guess_by_recurrence(stepmap: StepMap, x0, dt, t_settle, t_window, min_period
     first = int(np.ceil((min_period or 0.0) / dt))
     # skip the start's own neighbourhood: until the distance has risen to half its maximum
     rise = max(first, int(np.argmax(dist > 0.5 * dist.max())))
-    k = rise + int(np.argmin(dist[rise:]))
+    best = rise + int(np.argmin(dist[rise:]))
+    # the first return, not a multiple of it: the earliest local minimum nearly as deep
+    close = max(2.0 * dist[best], 0.05 * dist.max())
+    k = next(j for j in range(rise, best + 1)
+             if dist[j] <= close and dist[j] <= dist[j - 1] and dist[j] <= dist[min(j + 1, best)])
     if 0 < k < dist.size - 1:
         a, b, c = dist[k - 1], dist[k], dist[k + 1]
         shift = 0.5 * (a - c) / (a - 2 * b + c) if a - 2 * b + c > 0 else 0.0
