@@ -9,43 +9,18 @@ import numpy as np
 import pytest
 
 from rodfmu import Fluid, Loads, Numerics, Perturbation, Scene, Simulation
-from rodfmu.core.banded import band_lu, band_solve, band_width
+from rodfmu.core.banded import band_lu, band_solve
 from rodfmu.core.discretization import KL, KU
+from test_banded import staircase, to_band        # the rod Jacobian's pattern, band storage
 from rodfmu.core.newton import (CONVERGED, NS_COEF, NS_FACTOR, NS_FACTORIZATIONS,
                                 NS_FALLBACKS, newton_solve)
-
-NBLOCK, NBC = 12, 6
-
-
-def staircase(rng, ncell, density, diag_scale=1e-8):
-    """The rod Jacobian's pattern (as tests/test_banded.py), a tiny diagonal: pivoting."""
-    n = NBLOCK * (ncell + 1)
-    A = np.zeros((n, n))
-    A[:NBC, :NBLOCK] = rng.normal(size=(NBC, NBLOCK))
-    for j in range(ncell):
-        shape = (NBLOCK, 2 * NBLOCK)
-        A[NBC + NBLOCK * j:NBC + NBLOCK * (j + 1), NBLOCK * j:NBLOCK * (j + 2)] = (
-            rng.normal(size=shape) * (rng.random(shape) < density))
-    A[n - NBC:, n - NBLOCK:] = rng.normal(size=(NBC, NBLOCK))
-    A[np.diag_indices(n)] *= diag_scale
-    return A
-
-
-def to_band(A):
-    n = A.shape[0]
-    ab = np.zeros((n, band_width(KL, KU)))
-    for j in range(n):
-        for i in range(max(0, j - KU), min(n, j + KL + 1)):
-            ab[j, KL + KU + i - j] = A[i, j]
-    return ab
-
 
 @pytest.mark.parametrize("density", [0.5, 0.8, 1.0])
 def test_solve_over_the_extents_is_bitwise_the_full_band_solve(density):
     rng = np.random.default_rng(11)
     A = staircase(rng, 9, density)
     n = A.shape[0]
-    ab, ab_ext = to_band(A), to_band(A)
+    ab, ab_ext = to_band(A, KL, KU), to_band(A, KL, KU)
     ipiv, ipiv_ext = np.empty(n, dtype=np.int64), np.empty(n, dtype=np.int64)
     ext = np.full((n, 2), -1, dtype=np.int64)
     assert band_lu(ab, KL, KU, ipiv) == 0 and band_lu(ab_ext, KL, KU, ipiv_ext, ext) == 0
