@@ -14,7 +14,6 @@ MAX_STEPS_PER_CALL = 1_000_000      # internal steps one advance_to/run may take
 MAX_WORK_PER_CALL = 1e10            # steps × (N + 1) nodes one call may take
 MAX_RECORD_BYTES = 2 ** 30          # memory the recorded samples of one Simulation may hold
 SAMPLE_OVERHEAD = 112               # bytes of a numpy array object around a recorded value
-_SAMPLE_OVERHEAD = SAMPLE_OVERHEAD
 
 
 class SolverError(RuntimeError):
@@ -63,7 +62,8 @@ def sample_bytes(scene) -> int:
     estimate for :func:`work_estimate` before a Simulation exists)."""
     o, nodes = scene.outputs, scene.numerics.N + 1
     sizes = [1, 1, 1]                                    # t, newton_iterations, step_rejections
-    sizes += [1] * 10 if o.energies else []
+    # E_bend, E_twist, E_strain, E_kin, E_kin_rot, the five W_*, E_balance
+    sizes += [1] * 11 if o.energies else []
     sizes += [1] if o.omega3_mid else []
     sizes += [3] if o.kinematics else []
     sizes += [3] * 4 if o.end_loads else []

@@ -1,4 +1,7 @@
-"""The exceptions rodfmu raises on purpose, in one place.
+"""The error for bad input, shared by every layer that checks input.
+
+(How a run stops — SolverError, BudgetError, Interrupted — is in :mod:`rodfmu.budget`;
+a refused state file is :class:`rodfmu.snapshot_io.StateError`.)
 
 A :class:`ParameterError` carries what a host needs to react without reading the
 message: the field (dotted, as in a TOML scene: ``"numerics.dt"``), the value

@@ -17,7 +17,7 @@ import numpy as np
 
 from . import budget
 from .budget import (MAX_RECORD_BYTES, MAX_STEPS_PER_CALL, MAX_WORK_PER_CALL,  # noqa: F401
-                     _SAMPLE_OVERHEAD, BudgetError, Interrupted, SolverError, finite_time,
+                     BudgetError, Interrupted, SolverError, finite_time,
                      sample_bytes, work_estimate)
 from .controllers import StepController
 from .core import layout as lay

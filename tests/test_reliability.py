@@ -295,6 +295,16 @@ def test_recording_is_capped_with_a_message(monkeypatch):
     assert res["t"][-1] < sim.t                              # the last step was not recorded
 
 
+@pytest.mark.parametrize("outputs", [Outputs(), Outputs(energies=False, end_loads=False),
+                                     Outputs(shape=True, state=True, follower_moment=True)],
+                         ids=["default", "minimal", "everything"])
+def test_the_estimate_of_a_sample_is_what_the_recorder_holds(outputs):
+    """The recording budget is checked before any step from sample_bytes(scene): it must be
+    the bytes a recorded sample really takes, output by output (it missed one energy)."""
+    sim = Simulation(_cantilever().replace(outputs=outputs))
+    assert budget_module.sample_bytes(sim.scene) == sim.recorder.sample_bytes()
+
+
 # --- files: atomic, flushed, no stale temporaries --------------------------------------------------
 def test_atomic_write_fsyncs_before_the_rename(tmp_path, monkeypatch):
     events = []
