@@ -106,7 +106,7 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
 
     def monitor(z, p):
         _, Mo, _, _ = solve_parts(z, p)
-        po = _orbit_from(stepmap, z[:n] * s, z[n], M, Mo, sym)
+        po = floquet(stepmap, z[:n] * s, z[n], M, sym, residual=0.0, monodromy_matrix=Mo)
         out = {"T": float(z[n]), "amplitude": velocity_amplitude(stepmap, po),
                "leading": po.leading, "modulus": abs(po.leading), "orbit": po}
         if po.in_plane is not None:
@@ -217,11 +217,6 @@ def classify_multiplier(mu: complex) -> str:
     if abs(theta - np.pi) < CLASSIFY_TOL:
         return "period doubling (μ = −1)"
     return f"Neimark–Sacker (μ = e^±{theta:.3f}i)"
-
-
-def _orbit_from(stepmap, x0, T, steps, Mo, sym):
-    """A PeriodicOrbit from an already computed monodromy (no second period integration)."""
-    return floquet(stepmap, x0, T, steps, sym, residual=0.0, monodromy_matrix=Mo)
 
 
 def _generator_matrix(n, nodes):

@@ -171,17 +171,12 @@ class StepMap:
             return x1
         return x1, self._record(y0, yd0, y_raw, x1, coef)
 
-    def flow(self, x0, dt, steps, keep=False):
-        """x after ``steps`` steps of ``dt``; with ``keep`` also the list of records."""
+    def flow(self, x0, dt, steps):
+        """x after ``steps`` steps of ``dt`` [s]."""
         x = np.asarray(x0, float)
-        records = []
         for _ in range(steps):
-            if keep:
-                x, rec = self.step(x, dt, keep=True)
-                records.append(rec)
-            else:
-                x = self.step(x, dt)
-        return (x, records) if keep else x
+            x = self.step(x, dt)
+        return x
 
     # --- the tangent -------------------------------------------------------------------------
     def _record(self, y0, yd0, y_raw, x1, coef):
@@ -256,9 +251,8 @@ class StepMap:
             D[:, c] = (yp[:, :3] - ym[:, :3]).ravel() / (2.0 * h)
         return D
 
-    def tangent(self, rec: StepRecord, V: np.ndarray, dt_column=None) -> np.ndarray:
-        """DΦ V for the columns of V (n, k); ``dt_column`` adds ∂Φ/∂dt (an (n,) vector
-        computed by :meth:`dstep`) — convenience for propagating sensitivities."""
+    def tangent(self, rec: StepRecord, V: np.ndarray) -> np.ndarray:
+        """DΦ V for the columns of V (n, k) (∂Φ/∂dt, ∂Φ/∂p: :meth:`dstep`)."""
         V = np.atleast_2d(V.T).T
         dy, dyd = V[:self.ny], V[self.ny:]
         coef = rec.coef

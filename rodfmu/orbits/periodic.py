@@ -84,18 +84,20 @@ def monodromy(stepmap: StepMap, x0, T, steps, parameter=None):
     matrix is O(1) and its eigenvalues are the multipliers."""
     s = stepmap.scales()
     dt = T / steps
-    V = np.diag(s)                       # ∂x/∂x̃₀
-    w = np.zeros(stepmap.n)
-    wp = np.zeros(stepmap.n) if parameter else None
+    n = stepmap.n
+    # columns: ∂x/∂x̃₀ (n), ∂x/∂T, and ∂x/∂p if asked: one tangent solve per step for all
+    W = np.zeros((n, n + (2 if parameter else 1)))
+    W[:, :n] = np.diag(s)
     x = np.asarray(x0, float)
     for _ in range(steps):
         x, rec = stepmap.step(x, dt, keep=True)
-        V = stepmap.tangent(rec, V)
-        w = stepmap.tangent(rec, w[:, None])[:, 0] + stepmap.dstep(rec, dt, "dt") / steps
+        W = stepmap.tangent(rec, W)
+        W[:, n] += stepmap.dstep(rec, dt, "dt") / steps
         if parameter:
-            wp = stepmap.tangent(rec, wp[:, None])[:, 0] + stepmap.dstep(rec, dt, parameter)
-    out = (x, V / s[:, None], w / s)
-    return out + (wp / s,) if parameter else out
+            W[:, n + 1] += stepmap.dstep(rec, dt, parameter)
+    W /= s[:, None]
+    out = (x, W[:, :n], W[:, n])
+    return out + (W[:, n + 1],) if parameter else out
 
 
 def find_periodic_orbit(stepmap: StepMap, x_guess, T_guess, steps, tol=1e-10, max_iter=15,

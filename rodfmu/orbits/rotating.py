@@ -102,7 +102,8 @@ def find_rotating_wave(stepmap: StepMap, x_guess, Omega_guess, dt, tol=1e-11, ma
         size = np.abs(x / s).max()
         res = np.abs(r).max() / size
         A = np.zeros((n + 1, n + 1))
-        A[:n, :n] = _rotate_rows(D, -Omega * dt, nodes) - np.eye(n)
+        # rotate mixes only components of equal scale: it commutes with the scaling of D
+        A[:n, :n] = rotate(D, -Omega * dt, nodes) - np.eye(n)
         A[:n, n] = -dt * generator(back, nodes) / s
         A[n, :n] = g_ref
         b = np.concatenate([-r, [-(g_ref @ ((x - x_ref) / s))]])
@@ -124,7 +125,7 @@ def spectrum(stepmap: StepMap, x, Omega, dt, residual=np.nan, iterations=0, hist
     s = stepmap.scales()
     nodes = stepmap.N + 1
     x1, D = tangent if tangent is not None else tangent_matrix(stepmap, x, dt)[:2]
-    mu = np.linalg.eigvals(_rotate_rows(D, -Omega * dt, nodes))
+    mu = np.linalg.eigvals(rotate(D, -Omega * dt, nodes))
     k = int(np.argmin(np.abs(mu - 1.0)))
     neutral = complex(mu[k])
     mu = np.delete(mu, k)
@@ -135,9 +136,3 @@ def spectrum(stepmap: StepMap, x, Omega, dt, residual=np.nan, iterations=0, hist
         residual = np.abs((rotate(x1, -Omega * dt, nodes) - x) / s).max() / np.abs(x / s).max()
     return RotatingWave(np.asarray(x), float(Omega), float(dt), lam, neutral, float(residual),
                         int(iterations), list(history))
-
-
-def _rotate_rows(D, phi, nodes):
-    """rotate(·, φ) applied to every column of D (the rotation mixes only components of
-    equal scale, so it commutes with the scaling)."""
-    return rotate(D, phi, nodes)
