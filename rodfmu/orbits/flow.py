@@ -112,6 +112,7 @@ class StepMap:
         self.support = self.stepper.support
         self._fext = np.zeros((self.N, 3))
         self._hist = np.empty((self.N, lay.NVAR))
+        self._scratch_band = np.empty((self.ny, band_width(KL, KU)))
         self.set("F", scene.loads.F)
 
     # --- parameters ----------------------------------------------------------------------
@@ -189,8 +190,10 @@ class StepMap:
         return StepRecord(self.pack(y0, yd0), x1, y_raw, lu, piv, history, proj, coef)
 
     def _assemble(self, y, y_n, yd_n, coef, jacobian=True):
+        """(scaled residual, band Jacobian) of the step; without ``jacobian`` the band is a
+        scratch array that assemble leaves untouched (not to be kept)."""
         cell_history(y_n, yd_n, self.par, self.flags, self._fext, coef[2], coef[3], self._hist)
-        ab = np.zeros((self.ny, band_width(KL, KU)))
+        ab = np.empty((self.ny, band_width(KL, KU))) if jacobian else self._scratch_band
         res = np.empty(self.ny)
         assemble(y, y_n, yd_n, self._hist, self.par, self.flags, self._fext, coef, self.bc_idx,
                  self.bc_val, self.rowscale, self.varscale, res, ab, jacobian)
