@@ -112,16 +112,28 @@ def amplification_radius(rho_inf, M, K, dt=1.0):
 @pytest.mark.parametrize("rho_inf", RHOS)
 @pytest.mark.parametrize("problem", ["oscillator", "decay"])
 def test_spectral_radius_at_infinite_step_is_rho_inf(rho_inf, problem):
-    """The radius at ω dt (or λ dt for the decay ẏ = −λ y) = 1e6 and 1e8 tends to ρ∞: at least
-    as fast as (ω dt)^(-1/2), the rate of a double eigenvalue (a Jordan block, as at ρ∞ = 0)
-    moved by an O(1/(ω dt)) perturbation; distinct eigenvalues move as 1/(ω dt)."""
-    def radius(stiffness):
+    """The radius at z = ω dt (or λ dt for the decay ẏ = −λ y) → ∞ tends to ρ∞, at least as
+    fast as z^(-1/2): the rate of a double eigenvalue (a Jordan block: ρ∞ = 0, and the
+    oscillator's pair ±iω) moved by an O(1/z) perturbation; distinct eigenvalues move as 1/z.
+
+    Oracle: that rate, and the bound |radius − ρ∞| ≤ z^(-1/2) (at ρ∞ = 0 the radius is
+    ρ∞ + (2z)^(-1/2) to leading order). z stays ≤ 1e6: beyond it the amplification matrix,
+    built from residual differences of K ~ z², carries round-off of the size being measured.
+    """
+    zs = (1e2, 1e4, 1e6)
+
+    def deviation(z):
         if problem == "oscillator":
-            return amplification_radius(rho_inf, *oscillator(stiffness))
-        return amplification_radius(rho_inf, np.eye(1), np.array([[stiffness]]))
-    d6, d8 = abs(radius(1e6) - rho_inf), abs(radius(1e8) - rho_inf)
-    assert d8 <= 1.01 * d6 / 10.0 or d8 < 1e-14, (d6, d8)
-    assert d8 < 1e-4
+            return abs(amplification_radius(rho_inf, *oscillator(z)) - rho_inf)
+        return abs(amplification_radius(rho_inf, np.eye(1), np.array([[z]])) - rho_inf)
+
+    d = np.array([deviation(z) for z in zs])
+    assert np.all(d <= np.array(zs) ** -0.5), d
+    if rho_inf == 1.0:              # the trapezoidal member: no numerical damping at all
+        assert np.all(d < 1e-13), d
+        return
+    rates = np.log(d[:-1] / d[1:]) / np.log(zs[1] / zs[0])
+    assert np.all(rates > 0.45), (d, rates)      # 0.500-0.520 (Jordan) or 1.000 (distinct)
 
 
 def test_backward_euler_start_is_the_first_step_only():
