@@ -1,7 +1,6 @@
-# Everything starts from a machine with python3, make and gcc. The FMU's FMI face is C,
-# compiled against the venv's Python: it needs that Python's headers and shared library
-# (Debian/Ubuntu: sudo apt-get install gcc python3-dev, which brings both); where one is
-# missing, fmu_build/build.py stops and says what to install.
+# Everything starts from a machine with python3, make and gcc. The FMU carries its own
+# runtime (PyInstaller) and its C face is compiled with gcc; the frozen runtime is kept in
+# build/fmu-runtime/ between builds (a new one only when rodfmu's sources change).
 PY      ?= python3
 VENV    := .venv
 PYBIN   := $(VENV)/bin/python
@@ -17,24 +16,25 @@ $(STAMP): pyproject.toml | $(PYBIN)
 	$(PYBIN) -m pip install -q -e '.[test]'
 	rm -f $(VENV)/.installed-* && touch $@
 
+FMU_BUILD := $(PYBIN) -m rodfmu.fmu.build --cache build/fmu-runtime -o build/RodFMU.fmu
+
 demo: $(STAMP)
-	$(PYBIN) fmu_build/build.py --if-stale --warm
+	$(FMU_BUILD) --if-stale
 	$(PYBIN) examples/fmu_flapping.py
 	$(PYBIN) examples/demo.py
 
 test: $(STAMP)
 	$(PYBIN) -m pytest -q
 
-# the FMU's FMI face is C (fmu_build/native), compiled here with gcc for the venv's Python;
-# --warm runs the new FMU once so numba compiles its kernels now, not in a user's first run
+# build/RodFMU.fmu: the C face (rodfmu/fmu/native), the frozen runtime and its kernels
 fmu: $(STAMP)
-	$(PYBIN) fmu_build/build.py --dest build/RodFMU.fmu --warm
+	$(FMU_BUILD)
 
 # the FMI cross-check submission folder of the FMU's default experiment, checked with
 # fmpy's validate_vendor_repo: build/cross-check/fmus/2.0/cs/linux64/rodfmu/<version>/RodFMU/
 cross-check: $(STAMP)
-	$(PYBIN) fmu_build/build.py --dest build/RodFMU.fmu --if-stale --warm
-	$(PYBIN) fmu_build/cross_check.py --fmu build/RodFMU.fmu --dest build/cross-check
+	$(FMU_BUILD) --if-stale
+	$(PYBIN) -m rodfmu.fmu.crosscheck --fmu build/RodFMU.fmu --dest build/cross-check
 
 bench: $(STAMP)
 	$(PYBIN) benchmarks/bench_core.py

@@ -1,7 +1,32 @@
 """rodfmu: nonlinear 3D dynamics of pre-stressed active Kirchhoff rods, as an FMI 2.0 FMU."""
-from .scene import End, Fluid, Loads, Numerics, Outputs, Perturbation, Rod, Scene
-from .simulation import Simulation, SolverError
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING
 
 __version__ = "0.1.0"
 __all__ = ["End", "Fluid", "Loads", "Numerics", "Outputs", "Perturbation", "Rod", "Scene",
            "Simulation", "SolverError", "__version__"]
+
+# The public names are imported on first use (PEP 562), so that ``import rodfmu.fmu.protocol``
+# (the FMU's runtime, its build) does not import numba and decorate the kernels before the
+# runtime has told numba where their cache lives.
+_HOME = {"End": "scene", "Fluid": "scene", "Loads": "scene", "Numerics": "scene",
+         "Outputs": "scene", "Perturbation": "scene", "Rod": "scene", "Scene": "scene",
+         "Simulation": "simulation", "SolverError": "simulation"}
+
+if TYPE_CHECKING:
+    from .scene import End, Fluid, Loads, Numerics, Outputs, Perturbation, Rod, Scene
+    from .simulation import Simulation, SolverError
+
+
+def __getattr__(name: str):
+    if name in _HOME:
+        value = getattr(importlib.import_module(f".{_HOME[name]}", __name__), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'rodfmu' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))

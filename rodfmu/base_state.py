@@ -539,6 +539,12 @@ def _cache_folder(cache):
     return Path(cache) / "base_states"
 
 
+def cache_key(ends: str, slack: float, rod: Rod, N: int) -> str:
+    """The name a base state of these parameters is stored under (32 hex digits): the cache
+    here, and the base states the FMU ships (rodfmu.fmu)."""
+    return _cache_key(ends, slack, rod, N)
+
+
 def _cache_key(ends, slack, rod, N):
     ident = json.dumps({"ends": ends, "slack": slack, "rod": asdict(rod), "N": N,
                         "method": METHOD_VERSION}, sort_keys=True)

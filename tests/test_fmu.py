@@ -5,8 +5,9 @@ parameter list (not through the slave's mapping); the FF elastica in closed form
 and a shooting solution for PF (extrapolated in N at the scheme's order 2); the
 energy balance converging at order 2 in dt; bit-identical replays.
 
-The FMU is built once per session into a temporary folder, with its cache
-(``RODFMU_CACHE_DIR``) there too, so the first instance compiles cold.
+The FMU is built once per session into a temporary folder; its frozen runtime and kernels
+come from the build cache (``build/fmu-runtime``, made once per version of the sources). The
+FMU runs in a model process of its own: nothing of it is imported into this process.
 
 Enumerations (``bc``, ``drag``, ``perturbation_plane``, ``step_control``) take their item
 numbers (``bc = 1`` is FF); :func:`item` gives them by name.
@@ -14,7 +15,7 @@ numbers (``bc = 1`` is FF); :func:`item` gives them by name.
 from __future__ import annotations
 
 import ctypes
-import importlib.util
+import json
 import math
 import os
 import subprocess
@@ -44,15 +45,8 @@ ROOT = Path(__file__).resolve().parents[1]
 DISCARD, ERROR = 2, 3
 
 
-def _load(name, path):
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module
-    spec.loader.exec_module(module)
-    return module
-
-
-fmu_build = _load("rodfmu_fmu_build", ROOT / "fmu_build" / "build.py")
+from rodfmu.fmu import build as fmu_build  # noqa: E402
+BUILD_CACHE = ROOT / "build" / "fmu-runtime"   # shared with make fmu
 import rodfmu.fmu.slave as slave  # noqa: E402  (the variables' table)
 OUTPUT_NAMES = [o.name for o in slave.OUTPUTS]
 ENUMS = {p.name: [name for name, _ in p.choices] for p in slave.PARAMETERS if p.choices}
@@ -98,7 +92,7 @@ def fmu_cache(tmp_path_factory):
 def fmu(tmp_path_factory, fmu_cache):
     path = tmp_path_factory.getbasetemp() / "fmu" / "RodFMU.fmu"
     if not path.exists():
-        fmu_build.build_fmu(path)
+        fmu_build.build_fmu(path, cache_dir=BUILD_CACHE)
     return path
 
 
@@ -114,8 +108,8 @@ def refs(fmu):
 
 @pytest.fixture(scope="session")
 def bundle_cache(fmu_cache):
-    """Where the FMU keeps its base states (the Python API reads the same cache files)."""
-    return fmu_cache / f"bundle-{fmu_build.bundle_identity()['tag']}"
+    """Where the Python API keeps the base states it compares the FMU with."""
+    return fmu_cache / "python-api"
 
 
 # fmpy's logger proxy (the FMI logger is variadic: ctypes cannot receive it) formats the
@@ -249,8 +243,18 @@ def assert_round_off(a, b):
     assert not bad, f"FMU and Python API differ (relative to scale): {bad}"
 
 
+_EXTRACTED: dict = {}
+
+
+def extracted(fmu) -> str:
+    """The FMU unzipped once per session (simulate_fmu would unzip its 120 MB every call)."""
+    if str(fmu) not in _EXTRACTED:
+        _EXTRACTED[str(fmu)] = extract(fmu) if Path(fmu).is_file() else str(fmu)
+    return _EXTRACTED[str(fmu)]
+
+
 def fmpy_run(fmu, values, stop=T_END, **kwargs):
-    r = simulate_fmu(fmu, start_values=values, stop_time=stop, output_interval=H,
+    r = simulate_fmu(extracted(fmu), start_values=values, stop_time=stop, output_interval=H,
                      output=OUTPUT_NAMES, **kwargs)
     return r["time"], np.column_stack([r[n] for n in OUTPUT_NAMES]).astype(float)
 
@@ -359,7 +363,7 @@ def test_defaults_are_rodfmus_and_the_default_experiment_flaps(fmu):
         assert type(value)(start[name]) == value, name
     ex = md.defaultExperiment
     assert (float(ex.startTime), float(ex.stopTime), float(ex.stepSize)) == (0.0, 20.0, 0.05)
-    r = simulate_fmu(fmu, stop_time=6.0, output=["r_mid_x", "r_mid_y", "omega3_mid"])
+    r = simulate_fmu(extracted(fmu), stop_time=6.0, output=["r_mid_x", "r_mid_y", "omega3_mid"])
     assert np.ptp(r["r_mid_x"]) > 1.0 and np.ptp(r["r_mid_y"]) > 0.1      # it flaps, in 3D
     assert np.abs(r["omega3_mid"]).max() > 0.01
 
@@ -796,15 +800,28 @@ def test_foreign_bytes_are_refused_as_a_state(unzipped, refs):
     _alive(unzipped, refs)
 
 
-def test_fmu_runs_the_bundled_copy_not_the_installed_rodfmu(fmu, fmu_cache):
-    simulate_fmu(fmu, start_values=SCENES["CF"], stop_time=2 * H, output_interval=H)
-    with zipfile.ZipFile(fmu) as zf:        # the package the FMU was built with (rodfmu's
-        package = next(n.split("/")[1] for n in zf.namelist()   # sources may have moved on)
-                       if n.startswith("resources/rodfmu_v") and n.count("/") > 1)
-    bundled = sys.modules[package]
-    assert bundled is not rodfmu and bundled.__version__ == rodfmu.__version__
-    assert Path(bundled.__file__).is_relative_to(
-        fmu_cache / f"bundle-{package.removeprefix('rodfmu_')}")
+def test_fmu_runs_its_own_runtime_not_the_hosts_packages(fmu, tmp_path):
+    """A host whose numpy, numba and rodfmu are broken (each raises on import, first on its
+    PYTHONPATH) runs the FMU with the same numbers: none of them is loaded into the host,
+    and the model process takes none of the host's PYTHON* variables."""
+    broken = tmp_path / "broken"
+    for name in ("numpy", "numba", "rodfmu", "scipy"):
+        (broken / name).mkdir(parents=True)
+        (broken / name / "__init__.py").write_text(f"raise ImportError('broken {name}')\n")
+    code = ("import sys, json; from fmpy import simulate_fmu; "
+            "r = simulate_fmu(sys.argv[1], start_values=json.loads(sys.argv[2]), "
+            "stop_time=0.05, output_interval=0.01, output=['E_kin', 'F0_z']); "
+            "print(json.dumps({'numbers': [float(r['E_kin'][-1]), float(r['F0_z'][-1])], "
+            "'loaded': [m for m in ('numpy', 'numba', 'rodfmu') if m in sys.modules]}))")
+    env = os.environ | {"PYTHONPATH": str(broken)}
+    done = subprocess.run([sys.executable, "-c", code, str(fmu), json.dumps(SCENES["CF"])],
+                          env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    got = json.loads(done.stdout.strip().splitlines()[-1])
+    assert got["loaded"] == []
+    _, want = fmpy_run(fmu, SCENES["CF"], stop=0.05)
+    assert got["numbers"] == [want[-1, OUTPUT_NAMES.index("E_kin")],
+                              want[-1, OUTPUT_NAMES.index("F0_z")]]
 
 
 # --- inputs, tolerance, disturbances in any direction ---------------------------------------------
@@ -851,7 +868,7 @@ def test_a_turning_kick_through_the_fmu_starts_a_swirl(fmu):
     direction gives planar flapping (the mid-span stays on that line, ω3 = 0); with the a2
     component lagging, the mid-span circles the axis one way, on and on, and the rod twists."""
     def mid_span(lag):
-        r = simulate_fmu(fmu, start_values=SWIRL | {"perturbation_lag": lag}, stop_time=8.0,
+        r = simulate_fmu(extracted(fmu), start_values=SWIRL | {"perturbation_lag": lag}, stop_time=8.0,
                          output_interval=0.05, output=["r_mid_x", "r_mid_y", "omega3_mid"])
         return r["time"], r["r_mid_x"], r["r_mid_y"], r["omega3_mid"]
 
@@ -882,7 +899,7 @@ def test_the_fmu_carries_its_documentation(fmu):
 def test_cross_check_folder_validates(fmu, tmp_path):
     """fmpy's vendor-repository check finds the FMU and no problem; the reference is the
     default experiment with at most 10 signals, and the rod flaps in it."""
-    cross_check = _load("rodfmu_cross_check", ROOT / "fmu_build" / "cross_check.py")
+    from rodfmu.fmu import crosscheck as cross_check
     folder = cross_check.write_cross_check(fmu, tmp_path)
     assert cross_check.validate(tmp_path) == (1, [])
     ref = np.genfromtxt(folder / "RodFMU_ref.csv", delimiter=",", names=True)

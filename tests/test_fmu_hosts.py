@@ -1,11 +1,14 @@
-"""RodFMU in other hosts and other processes: warm numba cache, unwritable HOME, untouched
-resources, checkpoint/restart, two builds in one process, a damaged bundle, a missing
-package; libcosimpy with a second FMU driving the rod's input F; a plain C host (no
-environment variables) through RodFMU's native FMI face: refusals, the state machine,
-a Discard and its status, a double free, memory over 300 instantiate/free cycles.
+"""RodFMU in other hosts and other processes, as a recipient would run it.
 
-Each subprocess test states what it measures through observable facts (numba's cache
-statistics, files, exit codes, statuses, logged messages), never through timings.
+A clean Debian root with no Python, as an unprivileged user with an empty environment; fmpy
+on other CPython versions with nothing but fmpy; a plain C host: refusals, the state
+machine, a Discard, a double free, a model process killed or hung during doStep, 20
+instances in one host, a host killed without freeing, an extraction path that needs
+percent-encoding; libcosimpy with a second FMU driving the rod's input F; shipped kernels
+that are tampered with; checkpoint/restart across processes.
+
+Each subprocess test states what it measures through observable facts (statuses, logged
+messages, processes, files, numbers), never through timings.
 """
 from __future__ import annotations
 
@@ -14,6 +17,7 @@ import os
 import shutil
 import subprocess
 import sys
+import time
 import zipfile
 from pathlib import Path
 
@@ -21,7 +25,7 @@ import numpy as np
 import pytest
 from fmpy import extract, read_model_description, simulate_fmu
 
-from test_fmu import fmu, fmu_build, fmu_cache, refs, unzipped  # noqa: F401  (fixtures)
+from test_fmu import extracted, fmu, fmu_build, fmu_cache, refs, unzipped  # noqa: F401
 
 H = 0.01
 # a small scene: cantilever, straight, at rest, kicked, follower loads on, no fluid
@@ -45,27 +49,9 @@ def typed(fmu_path, values: dict) -> dict:
 
 
 def fmpy_outputs(fmu_path, values, outputs=OUTPUTS, stop=T_SMALL, **kwargs):
-    r = simulate_fmu(fmu_path, start_values=typed(fmu_path, values), stop_time=stop,
+    r = simulate_fmu(extracted(fmu_path), start_values=typed(fmu_path, values), stop_time=stop,
                      output_interval=H, output=outputs, **kwargs)
     return r["time"], np.column_stack([r[n] for n in outputs]).astype(float)
-
-
-RUN_AND_REPORT = r"""
-import json, sys
-from fmpy import simulate_fmu
-from numba.core.registry import CPUDispatcher
-path, package, values = sys.argv[1], sys.argv[2], json.loads(sys.argv[3])
-r = simulate_fmu(path, start_values=values, stop_time=0.02, output_interval=0.01)
-hits = misses = 0
-for name, module in list(sys.modules.items()):
-    if name == package or name.startswith(package + "."):
-        for obj in vars(module).values():
-            if isinstance(obj, CPUDispatcher):
-                hits += sum(obj.stats.cache_hits.values())
-                misses += sum(obj.stats.cache_misses.values())
-print(json.dumps({"hits": hits, "misses": misses, "E_kin": float(r["E_kin"][-1]),
-                  "file": sys.modules[package].__file__}))
-"""
 
 
 def _python(args, env_changes, cwd):
@@ -77,98 +63,6 @@ def _python(args, env_changes, cwd):
             env[key] = value
     return subprocess.run([sys.executable, *args], env=env, cwd=cwd, capture_output=True,
                           text=True, timeout=600)
-
-
-def bundled_package(fmu_path) -> str:
-    """Name of the rodfmu copy inside the FMU (read from it: sources may change meanwhile)."""
-    if Path(fmu_path).is_dir():
-        names = [p.relative_to(fmu_path).as_posix() for p in Path(fmu_path).rglob("*")]
-    else:
-        names = zipfile.ZipFile(fmu_path).namelist()
-    return next(n.split("/")[1] for n in names
-                if n.startswith("resources/rodfmu_v") and n.endswith("/__init__.py"))
-
-
-def _report(fmu_path, env_changes, cwd):
-    package = bundled_package(fmu_path)
-    done = _python(["-c", RUN_AND_REPORT, str(fmu_path), package,
-                    json.dumps(typed(fmu_path, SMALL))], env_changes, cwd)
-    assert done.returncode == 0, done.stderr[-3000:]
-    return json.loads(done.stdout.strip().splitlines()[-1])
-
-
-# --- numba's cache across processes ---------------------------------------------------------------
-def test_second_process_finds_a_warm_numba_cache(fmu, fmu_cache, tmp_path):
-    """simulate_fmu extracts to a fresh temporary folder each time; the second process must
-    still load every compiled function from the cache (no cache miss at all)."""
-    env = {"RODFMU_CACHE_DIR": str(fmu_cache)}
-    first = _report(fmu, env, tmp_path)
-    (tmp_path / "elsewhere").mkdir()
-    second = _report(fmu, env, tmp_path / "elsewhere")
-    assert second["misses"] == 0 and second["hits"] > 0, second
-    assert second["E_kin"] == first["E_kin"]
-
-
-def test_unwritable_home_and_read_only_resources(fmu, fmu_cache, tmp_path):
-    """HOME cannot be created (it sits under a file): the cache falls back to the user's
-    private folder in TMPDIR; the extracted FMU's files are never written to."""
-    blocker = tmp_path / "not-a-folder"
-    blocker.write_text("")
-    folder = Path(extract(fmu, unzipdir=tmp_path / "fmu"))
-    for path in folder.rglob("*"):
-        path.chmod(path.stat().st_mode & ~0o222)
-    before = {p: p.stat().st_mtime_ns for p in folder.rglob("*")}
-    try:
-        got = _report(folder, {"HOME": str(blocker / "home"), "XDG_CACHE_HOME": None,
-                               "RODFMU_CACHE_DIR": None, "TMPDIR": str(fmu_cache.parent)},
-                      tmp_path)
-        after = {p: p.stat().st_mtime_ns for p in folder.rglob("*")}
-    finally:
-        for path in folder.rglob("*"):
-            path.chmod(path.stat().st_mode | 0o200)
-    assert after == before
-    assert Path(got["file"]).is_relative_to(fmu_cache)
-
-
-# --- failures before the slave can run: reported with logging off, status fmi2Error -------------
-FAILING_RUN = r"""
-import sys
-from fmpy import simulate_fmu
-from fmpy.fmi1 import FMICallException
-if sys.argv[2] == "hide-numba":          # this process's Python lacks numba
-    class Hide:
-        def find_spec(self, name, path=None, target=None):
-            if name == "numba" or name.startswith("numba."):
-                raise ModuleNotFoundError(f"No module named {name!r}", name=name)
-    sys.meta_path.insert(0, Hide())
-messages = []
-try:
-    simulate_fmu(sys.argv[1], start_values={"slack": 0.0, "bc": 3}, stop_time=0.01,
-                 output_interval=0.01, debug_logging=False,
-                 logger=lambda *args: messages.append(args))
-except FMICallException as err:
-    print("STATUS", err.status)
-for _, _, status, category, text in messages:
-    print("LOG", status, category.decode(), text.decode())
-"""
-
-
-@pytest.mark.parametrize("case", ["damaged", "hide-numba"])
-def test_failure_before_the_model_runs_reaches_the_logger_with_logging_off(fmu, tmp_path, case):
-    """A damaged bundle, a Python without numba: fmi2Error (not fatal), the reason and what
-    to do in the logger (category set) although the host turned logging off."""
-    folder = Path(extract(fmu, unzipdir=tmp_path / "fmu"))
-    if case == "damaged":
-        scene = folder / "resources" / bundled_package(fmu) / "scene.py"
-        scene.write_text(scene.read_text() + "\n# edited\n")
-    done = _python(["-c", FAILING_RUN, str(folder), case],
-                   {"RODFMU_CACHE_DIR": str(tmp_path / "cache")}, tmp_path)
-    assert done.returncode == 0, done.stderr[-3000:]
-    assert "STATUS 3" in done.stdout, done.stdout
-    errors = [line for line in done.stdout.splitlines() if line.startswith("LOG 3 logStatusError")]
-    want = ("does not match the hash stamped at build time" if case == "damaged"
-            else f"install it with: {sys.executable} -m pip install numba")
-    assert any(want in line for line in errors), done.stdout
 
 
 CHECKPOINT = r"""
@@ -224,43 +118,6 @@ def test_serialized_state_restarts_in_a_new_process(fmu, fmu_cache, tmp_path):
                                   np.load(tmp_path / "save.npy"))
 
 
-# --- two builds in one process ----------------------------------------------------------------------
-def test_two_builds_in_one_process_each_run_their_own_code(fmu, tmp_path):
-    from fmpy.fmi2 import FMU2Slave
-    source = tmp_path / "rodfmu"
-    shutil.copytree(Path(fmu_build.ROOT) / "rodfmu", source,
-                    ignore=shutil.ignore_patterns("__pycache__"))
-    init = source / "__init__.py"
-    init.write_text(init.read_text().replace('__version__ = "', '__version__ = "9.9.9+'))
-    other = fmu_build.build_fmu(tmp_path / "other" / "RodFMU.fmu", package_dir=source)
-    package_a, ident_b = bundled_package(fmu), fmu_build.bundle_identity(source)
-    assert package_a != ident_b["package"] == bundled_package(other)
-    rows, instances = [], []
-    for path in (fmu, other):
-        md = read_model_description(path)
-        kind = {v.name: v for v in md.modelVariables}
-        inst = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="RodFMU",
-                         instanceName=str(path))
-        inst.instantiate()
-        inst.setupExperiment(startTime=0.0)
-        for name, value in typed(path, SMALL).items():
-            setter = inst.setReal if kind[name].type == "Real" else inst.setInteger
-            setter([kind[name].valueReference], [value])
-        inst.enterInitializationMode()
-        inst.exitInitializationMode()
-        inst.doStep(0.0, H)
-        rows.append(inst.getReal([kind[n].valueReference for n in OUTPUTS]))
-        instances.append(inst)
-    pkg_a, pkg_b = sys.modules[package_a], sys.modules[ident_b["package"]]
-    assert pkg_a.__version__ != pkg_b.__version__ == ident_b["version"]
-    assert pkg_a.Simulation is not pkg_b.Simulation
-    np.testing.assert_array_equal(rows[0], rows[1])         # same physics, own code
-    for inst in instances:
-        inst.terminate()
-        inst.freeInstance()
-
-
-# --- a second importer: libcosimpy, with a second FMU driving the rod's input F ----------------
 STEP_FMU_C = r"""
 /* "Step": a tiny FMI 2.0 co-simulation FMU in C: output y = level for t >= t_on, else 0. */
 #include <stdlib.h>
@@ -436,12 +293,20 @@ C_HOST = r"""
  * mode run:    an instance with the bad values (if any) first: its status, then free it;
  *              then one with the good values, stepped to t_end, never terminated or freed
  * mode fsm:    the state machine's refusals, a double free, a Discard and its status
- * mode cycles: instantiate/initialize/step/free N times, resident memory along the way */
+ * mode cycles: instantiate/initialize/step/free N times, resident memory along the way
+ * mode kill | stop: one doStep of t_end, during which a thread sends SIGKILL | SIGSTOP to the
+ *              model process after 1 s; its status; then a new instance runs (ROW lines)
+ * mode many:N: N instances initialized, stepped round-robin to t_end; their model processes
+ * mode orphan: an instance initialized, its model process's pid printed; then sleep */
+#include <dirent.h>
 #include <dlfcn.h>
 #include <math.h>
+#include <pthread.h>
+#include <signal.h>
 #include <stdio.h>
 #include <stdlib.h>
 #include <string.h>
+#include <unistd.h>
 
 typedef void *fmi2Component;
 typedef unsigned int fmi2ValueReference;
@@ -524,6 +389,56 @@ static fmi2Component initialized(const char *name, int argc, char **argv, int ba
     return c;
 }
 
+/* The pids of this process's children (the model processes). */
+static int children(int *pids, int max) {
+    int n = 0;
+    DIR *d = opendir("/proc");
+    struct dirent *e;
+    while (d && (e = readdir(d)) && n < max) {
+        char path[300], buf[512];
+        snprintf(path, sizeof path, "/proc/%s/stat", e->d_name);
+        FILE *f = fopen(path, "r");
+        if (!f) continue;
+        size_t k = fread(buf, 1, sizeof buf - 1, f);
+        fclose(f);
+        buf[k] = 0;
+        char *close_paren = strrchr(buf, ')');
+        int ppid = 0;
+        char state;
+        if (close_paren && sscanf(close_paren + 2, "%c %d", &state, &ppid) == 2 &&
+            ppid == getpid())
+            pids[n++] = atoi(e->d_name);
+    }
+    if (d) closedir(d);
+    return n;
+}
+
+static int signal_to_send;
+static void *send_signal_later(void *unused) {
+    (void)unused;
+    sleep(1);
+    int pids[64], n = children(pids, 64);
+    for (int i = 0; i < n; i++) kill(pids[i], signal_to_send);
+    printf("SIGNALLED %d\n", n);
+    fflush(stdout);
+    return NULL;
+}
+
+static void print_rows(fmi2Component c, int n_steps, double h, const fmi2ValueReference *out,
+                       size_t n_out) {
+    double y[64], t = 0.0;
+    for (int k = 0; k < n_steps; k++) {    /* communication points as fmpy makes them */
+        double next = (k + 1) * h;
+        fmi2Status s = do_step(c, t, next - t, 1);
+        if (s != fmi2OK) { printf("STEP %d\n", (int)s); return; }
+        t = next;
+        get_real(c, out, n_out, y);
+        printf("ROW %.17g", t);
+        for (size_t j = 0; j < n_out; j++) printf(",%.17g", y[j]);
+        printf("\n");
+    }
+}
+
 static long resident_kb(void) {
     long pages = 0, rss = 0;
     FILE *f = fopen("/proc/self/statm", "r");
@@ -576,16 +491,7 @@ int main(int argc, char **argv) {
         }
         fmi2Component c = initialized("good", argc, argv, 0, &s);
         if (s != fmi2OK) { printf("GOOD init %d\n", (int)s); return 3; }
-        double y[64], t = 0.0;
-        for (int k = 0; k < n_steps; k++) {    /* communication points as fmpy makes them */
-            double next = (k + 1) * h;
-            if ((s = do_step(c, t, next - t, 1)) != fmi2OK) { printf("GOOD step %d\n", (int)s); return 3; }
-            t = next;
-            get_real(c, out, n_out, y);
-            printf("ROW %.17g", t);
-            for (size_t j = 0; j < n_out; j++) printf(",%.17g", y[j]);
-            printf("\n");
-        }
+        print_rows(c, n_steps, h, out, n_out);
         return 0;       /* neither fmi2Terminate nor fmi2FreeInstance: the exit must be clean */
     }
 
@@ -631,6 +537,61 @@ int main(int argc, char **argv) {
         return 0;
     }
 
+    if (strcmp(mode, "kill") == 0 || strcmp(mode, "stop") == 0) {
+        fmi2Component a = initialized("victim", argc, argv, 0, &s);
+        if (s != fmi2OK) { printf("victim init %d\n", (int)s); return 3; }
+        signal_to_send = strcmp(mode, "kill") == 0 ? SIGKILL : SIGSTOP;
+        pthread_t thread;
+        pthread_create(&thread, NULL, send_signal_later, NULL);
+        printf("LONG_STEP %d\n", (int)do_step(a, 0.0, 1000.0, 1));
+        pthread_join(thread, NULL);
+        double y;
+        printf("GET_AFTER %d\n", (int)get_real(a, out, 1, &y));
+        free_instance(a);
+        int pids[64];
+        printf("CHILDREN_AFTER_FREE %d\n", children(pids, 64));
+        fmi2Component b = initialized("fresh", argc, argv, 0, &s);
+        printf("FRESH %d\n", (int)s);
+        print_rows(b, (int)(0.1 / h + 0.5), h, out, n_out);
+        free_instance(b);
+        return 0;
+    }
+
+    if (strncmp(mode, "many:", 5) == 0) {
+        int n = atoi(mode + 5), pids[256];
+        fmi2Component cs[256];
+        for (int k = 0; k < n; k++) {
+            char name[32];
+            snprintf(name, sizeof name, "rod%d", k);
+            cs[k] = initialized(name, argc, argv, 0, &s);
+            if (s != fmi2OK) { printf("instance %d init %d\n", k, (int)s); return 3; }
+        }
+        printf("CHILDREN %d\n", children(pids, 256));
+        double t = 0.0, y[64];
+        for (int j = 0; j < n_steps; j++, t += h)
+            for (int k = 0; k < n; k++)
+                if ((s = do_step(cs[k], t, h, 1)) != fmi2OK) { printf("STEP %d\n", s); return 3; }
+        for (int k = 0; k < n; k++) {
+            get_real(cs[k], out, n_out, y);
+            printf("LAST %d", k);
+            for (size_t j = 0; j < n_out; j++) printf(",%.17g", y[j]);
+            printf("\n");
+            free_instance(cs[k]);
+        }
+        printf("CHILDREN_AFTER_FREE %d\n", children(pids, 256));
+        return 0;
+    }
+
+    if (strcmp(mode, "orphan") == 0) {
+        fmi2Component c = initialized("orphan", argc, argv, 0, &s);
+        int pids[8];
+        printf("INIT %d CHILD %d\n", (int)s, children(pids, 8) == 1 ? pids[0] : -1);
+        fflush(stdout);
+        (void)c;
+        sleep(600);
+        return 0;
+    }
+
     if (strncmp(mode, "cycles:", 7) == 0) {
         int n = atoi(mode + 7);
         double t;
@@ -641,7 +602,9 @@ int main(int argc, char **argv) {
             for (int j = 0; j < n_steps; j++, t += h) do_step(c, t, h, 1);
             terminate(c);
             free_instance(c);
-            if (k % 50 == 0 || k == n / 6 || k == n) printf("RSS %d %ld\n", k, resident_kb());
+            int pids[8];
+            if (k % 10 == 0 || k == n) printf("RSS %d %ld %d\n", k, resident_kb(),
+                                              children(pids, 8));
         }
         return 0;
     }
@@ -655,14 +618,16 @@ def c_host(tmp_path_factory):
     folder = tmp_path_factory.mktemp("c_host")
     (folder / "host.c").write_text(C_HOST)
     subprocess.run([gcc(), "-O1", "-Wall", "-Werror", "-o", str(folder / "host"),
-                    str(folder / "host.c"), "-ldl", "-lm"], check=True, capture_output=True)
+                    str(folder / "host.c"), "-ldl", "-lm", "-lpthread"], check=True,
+                   capture_output=True)
     return folder / "host"
 
 
-def _run_c_host(c_host, fmu, fmu_cache, mode, values, outputs, cwd, extra=(), t_end=T_SMALL):
-    """Run the C host with **no environment** but RodFMU's cache folder (so the test does
-    not write to the user's cache): no LD_PRELOAD, no PYTHONPATH, no PATH, no HOME."""
-    folder = cwd / "fmu"
+def _run_c_host(c_host, fmu, fmu_cache, mode, values, outputs, cwd, extra=(), t_end=T_SMALL,
+                env=None, folder=None, popen=False):
+    """Run the C host with **no environment** (unless ``env``): no LD_PRELOAD, no
+    PYTHONPATH, no PATH, no HOME."""
+    folder = folder or cwd / "fmu"
     if not folder.exists():
         extract(fmu, unzipdir=folder)
     md = read_model_description(fmu)
@@ -677,8 +642,30 @@ def _run_c_host(c_host, fmu, fmu_cache, mode, values, outputs, cwd, extra=(), t_
         return f"{kind[v.type]}:{v.valueReference}={value if isinstance(value, str) else repr(value)}"
     args += [item(k, v) for k, v in typed(fmu, values).items()]
     args += list(extra) if not callable(extra) else extra(item, by_name)
-    return subprocess.run(args, env={"RODFMU_CACHE_DIR": str(fmu_cache)}, cwd=cwd,
-                          capture_output=True, text=True, timeout=600)
+    if popen:
+        return subprocess.Popen(args, env=env or {}, cwd=cwd, stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+    return subprocess.run(args, env=env or {}, cwd=cwd, capture_output=True, text=True,
+                          timeout=600)
+
+
+def runtime_processes(folder: Path) -> list:
+    """pids of model processes started from the FMU extracted in ``folder``."""
+    found = []
+    for proc in Path("/proc").iterdir():
+        try:
+            if proc.name.isdigit() and Path(os.readlink(proc / "exe")).is_relative_to(folder):
+                found.append(int(proc.name))
+        except OSError:
+            continue
+    return found
+
+
+def _gone(folder: Path, seconds=5.0) -> bool:
+    deadline = time.monotonic() + seconds
+    while runtime_processes(folder) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return not runtime_processes(folder)
 
 
 def _logged(stderr):
@@ -705,12 +692,20 @@ def test_c_host_refuses_a_bad_parameter_then_runs_and_exits_without_freeing(
     errors = [m for m in _logged(done.stderr) if m[0] == 3]
     assert errors and all(cat == "logStatusError" for _, cat, _ in errors)
     assert any("EI" in text and "-1" in text for _, _, text in errors), errors
+    assert_rows_equal_fmpy(done.stdout, fmu, SMALL)
+    assert _gone(tmp_path / "fmu")          # exit without freeing: no model process left
+
+
+def assert_rows_equal_fmpy(stdout, fmu, values, t_end=T_SMALL):
+    """The C host's ROW lines are fmpy's numbers for the same scene: the same model process
+    code, so equal to 1e-12 of each output's scale (they are bit for bit in practice)."""
     rows = np.array([[float(x) for x in line[4:].split(",")]
-                     for line in done.stdout.splitlines() if line.startswith("ROW ")])
-    times, want = fmpy_outputs(fmu, SMALL)
+                     for line in stdout.splitlines() if line.startswith("ROW ")])
+    times, want = fmpy_outputs(fmu, values, stop=t_end)
+    assert rows.shape == (len(times) - 1, len(OUTPUTS) + 1), stdout[-2000:]
     np.testing.assert_allclose(rows[:, 0], times[1:], rtol=1e-12)
     scale = np.abs(want[1:]).max(axis=0)
-    assert np.all(np.abs(rows[:, 1:] - want[1:]) <= 1e-10 * scale)
+    assert np.all(np.abs(rows[:, 1:] - want[1:]) <= 1e-12 * scale)
 
 
 def test_c_host_state_machine_discard_and_double_free(c_host, fmu, fmu_cache, tmp_path):
@@ -747,62 +742,152 @@ def test_c_host_state_machine_discard_and_double_free(c_host, fmu, fmu_cache, tm
         assert needle in texts, needle
 
 
-def test_c_host_300_instantiate_free_cycles_do_not_grow(c_host, fmu, fmu_cache, tmp_path):
-    """300 cycles of instantiate, initialize, two steps, terminate, free in one process:
-    resident memory grows by less than 4 MB from cycle 100 to 300 (13 kB per cycle;
-    pythonfmu's library kept a class object alive per instance, 85 kB per cycle)."""
-    done = _run_c_host(c_host, fmu, fmu_cache, "cycles:300", SMALL, ["E_kin"], tmp_path,
+def test_c_host_instantiate_free_cycles_leave_nothing_behind(c_host, fmu, fmu_cache, tmp_path):
+    """30 cycles of instantiate, initialize, two steps, terminate, free in one process: each
+    model process is reaped by fmi2FreeInstance (none left after any cycle) and the host's
+    resident memory grows by less than 1 MB from cycle 10 to 30."""
+    done = _run_c_host(c_host, fmu, fmu_cache, "cycles:30", SMALL, ["E_kin"], tmp_path,
                        t_end=2 * H)
     assert done.returncode == 0, done.stdout + done.stderr[-3000:]
-    rss = {int(k): int(v) for _, k, v in (line.split() for line in done.stdout.splitlines()
-                                           if line.startswith("RSS "))}
-    assert rss[300] - rss[100] < 4096, rss
+    rss = {int(k): (int(v), int(n)) for _, k, v, n in
+           (line.split() for line in done.stdout.splitlines() if line.startswith("RSS "))}
+    assert all(children == 0 for _, children in rss.values()), rss
+    assert rss[30][0] - rss[10][0] < 1024, rss
+
+
+@pytest.mark.parametrize("how", ["kill", "stop"])
+def test_a_model_process_killed_or_hung_in_do_step_is_an_error_and_a_new_instance_works(
+        c_host, fmu, fmu_cache, tmp_path, how):
+    """kill -9 of the model process during a long fmi2DoStep, or SIGSTOP (a hang, bounded
+    by RODFMU_CALL_TIMEOUT = 3 s): the host gets fmi2Error with what happened, the instance
+    refuses further calls, fmi2FreeInstance reaps the child, and a new instance in the same
+    host runs and agrees with fmpy."""
+    done = _run_c_host(c_host, fmu, fmu_cache, how, SMALL, OUTPUTS, tmp_path,
+                       env={"RODFMU_CALL_TIMEOUT": "3"})
+    assert done.returncode == 0, done.stdout + done.stderr[-3000:]
+    got = dict(line.split(" ", 1) for line in done.stdout.splitlines()
+               if not line.startswith("ROW "))
+    assert got["SIGNALLED"] == "1" and got["LONG_STEP"] == "3" and got["GET_AFTER"] == "3"
+    assert got["CHILDREN_AFTER_FREE"] == "0" and got["FRESH"] == "0"
+    texts = " | ".join(t for s, _, t in _logged(done.stderr) if s == 3)
+    want = ("was killed by signal 9" if how == "kill"
+            else "gave no answer within 3 s (RODFMU_CALL_TIMEOUT)")
+    assert want in texts and "fmi2Reset starts a new model process" in texts, texts
+    assert_rows_equal_fmpy(done.stdout, fmu, SMALL)
+
+
+def test_twenty_instances_in_one_host_each_in_its_own_process(c_host, fmu, fmu_cache, tmp_path):
+    """20 instances at once: 20 model processes, stepped in turn, each ending where one
+    instance alone ends (fmpy), all reaped by fmi2FreeInstance."""
+    done = _run_c_host(c_host, fmu, fmu_cache, "many:20", SMALL, OUTPUTS, tmp_path,
+                       t_end=5 * H)
+    assert done.returncode == 0, done.stdout + done.stderr[-3000:]
+    got = [line for line in done.stdout.splitlines()]
+    assert "CHILDREN 20" in got and "CHILDREN_AFTER_FREE 0" in got
+    last = np.array([[float(x) for x in line.split(",")[1:]] for line in got
+                     if line.startswith("LAST ")])
+    _, want = fmpy_outputs(fmu, SMALL, stop=5 * H)
+    assert last.shape == (20, len(OUTPUTS))
+    assert np.all(last == want[-1]), (last, want[-1])
+
+
+def test_a_host_killed_without_freeing_leaves_no_model_process(c_host, fmu, fmu_cache, tmp_path):
+    """kill -9 of the host itself: the model process sees its socket close and ends."""
+    proc = _run_c_host(c_host, fmu, fmu_cache, "orphan", SMALL, ["E_kin"], tmp_path,
+                       popen=True)
+    line = proc.stdout.readline()
+    assert line.startswith("INIT 0 CHILD "), line + proc.stderr.read()
+    child = int(line.split()[-1])
+    assert child > 0 and runtime_processes(tmp_path / "fmu") == [child]
+    proc.kill()
+    proc.wait()
+    assert _gone(tmp_path / "fmu")
+
+
+def test_a_resource_uri_with_a_space_and_an_accent_is_decoded(c_host, fmu, fmu_cache, tmp_path):
+    """fmuResourceLocation is a URI: an extraction folder "é x" arrives as %C3%A9%20x."""
+    folder = tmp_path / "dossier é x" / "fmu"
+    extract(fmu, unzipdir=folder)
+    assert "%C3%A9%20x" in (folder / "resources").as_uri()
+    done = _run_c_host(c_host, fmu, fmu_cache, "run", SMALL, OUTPUTS, tmp_path, folder=folder)
+    assert done.returncode == 0, done.stdout + done.stderr[-3000:]
+    assert_rows_equal_fmpy(done.stdout, fmu, SMALL)
+
+
+def test_tampered_kernels_are_not_loaded_and_the_fmu_still_runs(c_host, fmu, fmu_cache,
+                                                                 tmp_path):
+    """A shipped kernel file replaced by another pickle (code, if numba unpickled it): the
+    manifest check refuses it before numba sees it, the host is warned, the kernel is
+    compiled instead and the numbers are the same."""
+    folder = tmp_path / "fmu"
+    extract(fmu, unzipdir=folder)
+    victim = sorted((folder / "resources" / "kernels").glob("*.nbc"))[0]
+    marker = tmp_path / "pwned"
+    import pickle
+    victim.write_bytes(pickle.dumps(_Evil(str(marker))))
+    done = _run_c_host(c_host, fmu, fmu_cache, "run", SMALL, OUTPUTS, tmp_path, folder=folder)
+    assert done.returncode == 0, done.stdout + done.stderr[-3000:]
+    assert not marker.exists()
+    warnings = [t for s, _, t in _logged(done.stderr) if s == 1]
+    assert any("checksum mismatch" in t and victim.name in t for t in warnings), warnings
+    assert_rows_equal_fmpy(done.stdout, fmu, SMALL)
+
+
+class _Evil:
+    def __init__(self, path):
+        self.path = path
+
+    def __reduce__(self):
+        return (open, (self.path, "w"))
 
 
 # --- Python hosts: another CPython version, exit without freeing, freeing at shutdown ---------------
-CTYPES_HOST = r"""
-import ctypes, pathlib, re, sys
-folder = pathlib.Path(sys.argv[1])
-guid = re.search(r'guid="([^"]+)"', (folder / "modelDescription.xml").read_text()).group(1)
-lib = ctypes.CDLL(str(folder / "binaries" / "linux64" / "RodFMU.so"))
-LOG = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_char_p, ctypes.c_int, ctypes.c_char_p,
-                       ctypes.c_char_p)
-logger = LOG(lambda env, name, status, cat, msg: print("LOG", status, cat.decode(), msg.decode()))
-class Callbacks(ctypes.Structure):
-    _fields_ = [("logger", LOG), ("allocate", ctypes.c_void_p), ("free", ctypes.c_void_p),
-                ("step_finished", ctypes.c_void_p), ("environment", ctypes.c_void_p)]
-callbacks = Callbacks(logger, None, None, None, None)
-lib.fmi2Instantiate.restype = ctypes.c_void_p
-c = lib.fmi2Instantiate(b"other", 1, guid.encode(), (folder / "resources").as_uri().encode(),
-                        ctypes.byref(callbacks), 0, 0)
-print("COMPONENT", c)
+# --- fmpy on other CPython versions, with nothing but fmpy installed ----------------------------------
+def _pyenv_python(minor: int) -> str:
+    root = Path(os.environ.get("PYENV_ROOT", Path.home() / ".pyenv")) / "versions"
+    found = sorted(root.glob(f"3.{minor}.*/bin/python3.{minor}")) if root.is_dir() else []
+    exe = shutil.which(f"python3.{minor}") or (str(found[-1]) if found else None)
+    if exe is None:
+        pytest.skip(f"no CPython 3.{minor} on this machine (pyenv or PATH)")
+    return exe
+
+
+@pytest.fixture(scope="module", params=[9, 13], ids=["cpython3.9", "cpython3.13"])
+def other_python(request):
+    """A venv of another CPython with only fmpy in it (kept in build/hosts/ between runs)."""
+    venv = Path(__file__).resolve().parents[1] / "build" / "hosts" / f"py3{request.param}"
+    python = venv / "bin" / "python"
+    if not (venv / ".ready").exists():
+        subprocess.run([_pyenv_python(request.param), "-m", "venv", "--clear", str(venv)],
+                       check=True, capture_output=True)
+        subprocess.run([str(python), "-m", "pip", "install", "-q", "fmpy"], check=True,
+                       capture_output=True, timeout=600)
+        (venv / ".ready").write_text("fmpy\n")
+    return str(python)
+
+
+OTHER_HOST = r"""
+import json, sys
+from fmpy import simulate_fmu
+r = simulate_fmu(sys.argv[1], start_values=json.loads(sys.argv[2]), stop_time=0.1,
+                 output_interval=0.01, output=json.loads(sys.argv[3]))
+print(json.dumps([[float(r[n][-1]) for n in json.loads(sys.argv[3])],
+                  sys.version.split()[0], sorted(m for m in ("numpy", "numba") if m in sys.modules)]))
 """
 
 
-def _other_cpython():
-    """A CPython 3.x, x != ours: on PATH, or installed next to ours (pyenv's layout)."""
-    for minor in range(9, 15):
-        if minor == sys.version_info.minor:
-            continue
-        found = [shutil.which(f"python3.{minor}"),
-                 *sorted(Path(sys.base_prefix).parent.glob(f"3.{minor}.*/bin/python3.{minor}"))]
-        for exe in filter(None, found):
-            if subprocess.run([exe, "-c", "pass"], capture_output=True).returncode == 0:
-                return str(exe), f"3.{minor}"
-    pytest.skip("no CPython of another minor version on PATH or next to this one")
-
-
-def test_a_python_host_of_another_version_gets_a_clear_refusal(unzipped, tmp_path):
-    """The face is compiled for the build's CPython: another version's process is told so
-    (fmi2Instantiate returns NULL, an error with a category), and nothing crashes."""
-    exe, version = _other_cpython()
-    done = subprocess.run([exe, "-c", CTYPES_HOST, str(unzipped)], capture_output=True,
-                          text=True, timeout=120, cwd=tmp_path)
+def test_fmpy_on_another_cpython_runs_the_fmu_with_the_same_numbers(other_python, fmu, tmp_path):
+    """The FMU carries its runtime: fmpy on CPython 3.9 or 3.13 (numpy is fmpy's, no numba,
+    no rodfmu) gets the numbers fmpy on this Python gets."""
+    done = subprocess.run([other_python, "-c", OTHER_HOST, str(fmu),
+                           json.dumps(typed(fmu, SMALL)), json.dumps(OUTPUTS)],
+                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
-    assert "COMPONENT None" in done.stdout
-    want = (f"LOG 3 logStatusError RodFMU was built for CPython {sys.version_info.major}."
-            f"{sys.version_info.minor}, but this process runs Python {version}")
-    assert want in done.stdout, done.stdout
+    values, version, loaded = json.loads(done.stdout.strip().splitlines()[-1])
+    assert version.split(".")[:2] != [str(v) for v in sys.version_info[:2]]
+    assert "numba" not in loaded
+    _, want = fmpy_outputs(fmu, SMALL)
+    assert values == list(want[-1])
 
 
 LEFT_ALIVE = r"""
@@ -842,16 +927,14 @@ def test_a_python_host_that_never_frees_or_frees_at_shutdown_exits_cleanly(fmu, 
 
 # --- the build says what to install ------------------------------------------------------------------
 def test_the_build_says_what_to_install_when_a_piece_is_missing(monkeypatch):
-    """No C compiler, no Python headers: the build stops and names the package to install."""
-    native = fmu_build.native       # fmu_build/native/compile.py, as build.py uses it
+    """No C compiler, no PyInstaller: the build stops before anything long, naming the fix."""
     monkeypatch.setenv("CC", "no-such-compiler-rodfmu")
-    with pytest.raises(native.NativeBuildError, match=r"apt-get install gcc"):
-        native.compiler()
-    monkeypatch.setattr(native.sysconfig, "get_paths",
-                        lambda *a, **k: {"include": "/no/such/include", "purelib": "/no"})
-    version = f"{sys.version_info.major}.{sys.version_info.minor}"
-    with pytest.raises(native.NativeBuildError, match=rf"apt-get install python{version}-dev"):
-        native.python_facts()
+    with pytest.raises(fmu_build.BuildError, match=r"apt-get install gcc"):
+        fmu_build.compiler()
+    monkeypatch.delenv("CC")
+    monkeypatch.setitem(sys.modules, "PyInstaller", None)
+    with pytest.raises(fmu_build.BuildError, match=r"pip install 'rodfmu\[fmu\]'"):
+        fmu_build.freeze_runtime(Path("/nonexistent"), Path("/nonexistent"))
 
 
 LIBCOSIM_RUN = r"""

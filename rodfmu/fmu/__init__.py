@@ -1,7 +1,12 @@
-"""RodFMU, the FMI 2.0 co-simulation face of rodfmu.
+"""RodFMU, the FMI 2.0 co-simulation face of rodfmu: an FMU that needs nothing on the target.
 
-slave   the pythonfmu ``Fmi2Slave`` (the variables' table, FMI calls -> Simulation)
-loader  the runtime loader of a built FMU (the bundle's unique name, its stable copy)
+slave       the variables' table and the FMI calls -> :class:`rodfmu.Simulation` (an adapter)
+runtime     the model process: one instance, served over a socket to the C face
+protocol    the wire format between the C face and the model process
+native/     the C face (binaries/linux64/RodFMU.so): FMI state machine, child process, states
+warmup      what the build runs in the frozen runtime: every kernel, the defaults' base states
+build       ``python -m rodfmu.fmu.build``: freeze the runtime, compile the face, zip the FMU
+crosscheck  documentation/index.html and the FMI cross-check folder
 
-Neither is imported by ``import rodfmu``; ``fmu_build/build.py`` turns them into an FMU.
+None of these is imported by ``import rodfmu``.
 """

@@ -4,15 +4,12 @@ The slave is an adapter and nothing more: FMI parameters build a
 :class:`rodfmu.Scene`, ``doStep`` calls :meth:`rodfmu.Simulation.advance_to`,
 outputs are read from :meth:`rodfmu.Simulation.outputs`. No physics lives here.
 
-It imports nothing of rodfmu when it is imported: in a built FMU this file is a
-top-level module of ``resources/`` (``rodfmu_slave_<tag>``), and the bundled package
-is loaded at ``fmi2ExitInitializationMode`` by the runtime loader,
-:mod:`rodfmu.fmu.loader` (``rodfmu_fmu_loader_<tag>`` there: the stamped
-:data:`~rodfmu.fmu.loader.BUNDLE`, the version-unique package name, the stable copy
-that keeps numba's cache warm). In the source tree it is ``rodfmu.fmu.slave``.
+It runs in RodFMU's model process (:mod:`rodfmu.fmu.runtime`), a frozen program with its own
+Python that the FMU's C face starts for each instance; rodfmu itself is imported at
+``fmi2ExitInitializationMode`` (not at ``fmi2Instantiate``, which stays quick).
 
-The slave is a pythonfmu ``Fmi2Slave`` called by RodFMU's own FMI face
-(``fmu_build/native``), which turns an exception's ``fmi2_status`` attribute into
+The slave is a pythonfmu ``Fmi2Slave`` called through RodFMU's own FMI face
+(``rodfmu/fmu/native``, over :mod:`rodfmu.fmu.protocol`), which turns an exception's ``fmi2_status`` attribute into
 the FMI status (none: ``fmi2Error``) and sends every message to the host's logger.
 Failures and the status they give:
 
@@ -46,14 +43,10 @@ from pythonfmu import Boolean, Fmi2Causality, Integer, Real
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status, Fmi2Variability
 
-try:                                  # rodfmu.fmu.slave, in the source tree
-    from . import completion as _completion
-    from . import loader as _loader
-except ImportError:                   # top-level modules of a built FMU's resources/
-    _loader = importlib.import_module(__name__.replace("rodfmu_slave_", "rodfmu_fmu_loader_", 1))
-    _completion = importlib.import_module(
-        __name__.replace("rodfmu_slave_", "rodfmu_fmu_completion_", 1))
-BUNDLE, load_bundle, cache_root = _loader.BUNDLE, _loader.load_bundle, _loader.cache_root
+from . import completion as _completion
+
+# What this build is; the runtime fills it before the first instance (the C face passes it).
+BUILD: dict = {"id": "unbuilt", "version": "unbuilt", "seeds": None}
 
 STATE_MAGIC = b"RodFMU-state-2\n"    # first bytes of a serialized FMU state (snapshot_io.MAGIC)
 _RECORD_NEVER = 10 ** 9              # Outputs.every: the FMU keeps no history in memory
@@ -365,11 +358,13 @@ def dense_message(err, N: int) -> str:
 
 
 # --- the one call into base states -------------------------------------------------------------
-def initial_state(pkg, bc: str, slack: float, rod, N: int, cache_dir: Path):
+def initial_state(pkg, bc: str, slack: float, rod, N: int, seeds: Optional[str]):
     """Rest state (N+1, 12) of the rod pre-stressed to ``slack``; None = the straight rod.
 
-    This is the only place that asks for a base state: ``rodfmu.base_state.base_state``
-    computes it, or loads it from ``cache_dir`` (it validates ``slack`` itself).
+    This is the only place that asks for a base state: a verified copy of one the FMU ships
+    (``seeds``: the defaults' base states, made at build time) or
+    ``rodfmu.base_state.base_state``, computed here (it validates ``slack`` itself). The
+    model process has no HDF5: computed states are kept in memory for its lifetime.
     """
     held = bc in importlib.import_module(f"{pkg.__name__}.scene").BASE_STATE_ENDS
     code = f"{[item for item, _ in BC_CHOICES].index(bc) + 1} ({bc})"    # as the FMU numbers it
@@ -382,15 +377,42 @@ def initial_state(pkg, bc: str, slack: float, rod, N: int, cache_dir: Path):
     if not held:
         raise ValueError(f"slack must be 0 for bc = {code} (only a rod held at both ends can be "
                          f"compressed), got {slack!r}")
-    base_state = importlib.import_module(f"{pkg.__name__}.base_state").base_state
-    return base_state(bc, slack, rod=rod, N=N, cache=cache_dir).state
+    bs = importlib.import_module(f"{pkg.__name__}.base_state")
+    key = bs.cache_key(bc, slack, rod, N)
+    if key not in _BASE_STATES:
+        _BASE_STATES[key] = (_seed(seeds, key, N)
+                             or bs.base_state(bc, slack, rod=rod, N=N, cache=None)).state
+    return _BASE_STATES[key].copy()
+
+
+_BASE_STATES: dict = {}      # base-state key -> state, for the model process's lifetime
+
+
+def _seed(folder: Optional[str], key: str, N: int):
+    """A shipped base state (``<key>.npz``: numbers only, no pickle), or None."""
+    path = Path(folder or "") / f"{key}.npz"
+    if not folder or not path.is_file():
+        return None
+    with np.load(path, allow_pickle=False) as data:
+        state = np.array(data["state"], dtype=np.float64)
+    if state.shape != (N + 1, 12) or not np.all(np.isfinite(state)):
+        return None
+    return _Seed(state)
+
+
+@dataclass(frozen=True)
+class _Seed:
+    state: np.ndarray
 
 
 # --- serialized states: data only (rodfmu.snapshot_io), no pickle ---------------------------------
+def _package():
+    """rodfmu itself, imported when a scene is first built (numpy, numba, the kernels)."""
+    return importlib.import_module(__name__.rsplit(".", 2)[0])
+
+
 def _snapshot_io():
-    """The bundled rodfmu.snapshot_io (loads the bundle in a process that has not yet)."""
-    return importlib.import_module(
-        f"{load_bundle(Path(__file__).resolve().parent).__name__}.snapshot_io")
+    return importlib.import_module(__name__.rsplit(".", 2)[0] + ".snapshot_io")
 
 
 # --- the slave ---------------------------------------------------------------------------------
@@ -409,11 +431,11 @@ class RodFMU(_completion.CompletedSlave):
         "dt = 0.02 s: within 0.5 %, 17x. step_control = tolerance uses the tolerance of "
         "fmi2SetupExperiment for error-controlled steps (<= dt): costlier. Needs Python with "
         "numpy and numba (scipy, h5py for slack > 0).")
-    version = BUNDLE["version"] or "unbuilt"
     default_experiment = DefaultExperiment(start_time=_START, stop_time=_STOP, step_size=_STEP)
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
+        self.version = BUILD["version"]
         # item names for Enumerations; "_tolerance" travels with FMU states
         self._params = {p.name: p.default for p in PARAMETERS} | {"_tolerance": None}
         self._values = {o.name: 0 if o.kind is Integer else 0.0 for o in OUTPUTS}
@@ -449,13 +471,12 @@ class RodFMU(_completion.CompletedSlave):
                                       else None)
 
     def exit_initialization_mode(self):
-        self._pkg = load_bundle(self.resources)
+        self._pkg = _package()
         scene = self._scene()
         p = self._params
-        cache = cache_root() / f"bundle-{BUNDLE['tag']}"    # base_state adds base_states/
         try:
             state = initial_state(self._pkg, p["bc"], p["slack"], scene.rod, scene.numerics.N,
-                                  cache)
+                                  BUILD["seeds"])
         except ValueError as err:
             if getattr(err, "field", None) == "N":   # N too large for a base state's analysis
                 raise FmuError(dense_message(err, p["N"])) from None
@@ -632,7 +653,7 @@ class RodFMU(_completion.CompletedSlave):
 
     def _get_fmu_state(self):
         # F and P_tip are tunable parameters: the loads travel with params
-        return {"bundle": BUNDLE["sha256"], "params": dict(self._params), "t0": self._t0,
+        return {"bundle": BUILD["id"], "params": dict(self._params), "t0": self._t0,
                 "sim": None if self._sim is None else self._sim.get_state()}
 
     def _set_fmu_state(self, state) -> None:
@@ -640,10 +661,10 @@ class RodFMU(_completion.CompletedSlave):
         and the simulation it describes before anything of this instance changes."""
         if "invalid" in state:
             raise FmuError(state["invalid"])
-        if state.get("bundle") != BUNDLE["sha256"]:
+        if state.get("bundle") != BUILD["id"]:
             raise FmuError("RodFMU: this FMU state was made by a different RodFMU build "
-                           f"(bundle {str(state.get('bundle'))[:16]}, this one is "
-                           f"{str(BUNDLE['sha256'])[:16]})")
+                           f"(build {str(state.get('bundle'))[:16]}, this one is "
+                           f"{str(BUILD['id'])[:16]})")
         params, t0 = state.get("params"), state.get("t0")
         names = {p.name for p in PARAMETERS}
         if (not isinstance(params, dict) or not names <= set(params)
@@ -659,7 +680,7 @@ class RodFMU(_completion.CompletedSlave):
         old = self._params
         fixed_changed = any(params.get(k) != old.get(k) for k in set(params) | set(old)
                             if k not in ("F", "P_tip"))
-        self._pkg = self._pkg or load_bundle(self.resources)
+        self._pkg = self._pkg or _package()
         try:
             self._params = dict(params)
             scene = self._scene()           # validates every parameter, names the bad one

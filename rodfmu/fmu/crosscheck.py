@@ -1,7 +1,7 @@
 """The files that go with RodFMU.fmu: its ``documentation/index.html`` and an FMI cross-check
 submission folder for its default experiment.
 
-    python fmu_build/cross_check.py [--fmu build/RodFMU.fmu] [--dest build/cross-check]
+    python -m rodfmu.fmu.crosscheck [--fmu build/RodFMU.fmu] [--dest build/cross-check]
 
 writes ``<dest>/fmus/2.0/cs/<platform>/rodfmu/<version>/RodFMU/`` with the FMU,
 ``RodFMU_ref.csv`` (at most 10 signals of the default experiment, simulated by fmpy),
@@ -10,21 +10,17 @@ ReadMe, then checks the folder with ``fmpy.cross_check.validate_vendor_repo`` (a
 ``python -m fmpy.cross_check.validate_vendor_repo <dest>`` does) and prints the problems.
 
 ``documentation/index.html`` is generated from the FMU's own modelDescription.xml (so it
-lists exactly what the FMU declares); ``fmu_build/build.py`` adds it to every FMU it builds.
+lists exactly what the FMU declares); :mod:`rodfmu.fmu.build` adds it to every FMU it builds.
 """
 from __future__ import annotations
 
 import argparse
 import html
-import os
 import shutil
 import sys
 import xml.etree.ElementTree as ET
-import zipfile
 from pathlib import Path
 
-HERE = Path(__file__).resolve().parent
-ROOT = HERE.parent
 DOC_PATH = "documentation/index.html"
 MODEL = "RodFMU"
 TOOL = "rodfmu"
@@ -44,9 +40,10 @@ STATUSES = (
                     "shorter communication step, or change dt or N"),
     ("fmi2Error", "a parameter or input out of its range (the message names the variable, its "
                   "range and unit), a fixed parameter changed after initialization, "
-                  "fmi2SetReal on an output, a call out of order, a missing Python package "
-                  "(the message gives the pip command); the instance can still be freed or "
-                  "reset and the process goes on"),
+                  "fmi2SetReal on an output, a call out of order; the instance can still be "
+                  "freed or reset and the process goes on. Also when the model process ends "
+                  "(killed, out of memory) or gives no answer within RODFMU_CALL_TIMEOUT s: "
+                  "fmi2Reset then starts a new one"),
     ("fmi2Fatal", "only where the process state is unknown (never for a failure of the rod)"),
 )
 
@@ -60,8 +57,9 @@ def _rows(root):
                child.attrib, sv.get("description") or "")
 
 
-def documentation_html(model_description: bytes) -> str:
-    """The FMU's documentation page, from its modelDescription.xml."""
+def documentation_html(model_description: bytes, glibc: str = "2.36") -> str:
+    """The FMU's documentation page, from its modelDescription.xml (``glibc``: the oldest
+    C library its binaries run on)."""
     root = ET.fromstring(model_description)
     e = html.escape
     enums = {}
@@ -150,13 +148,13 @@ W_applied</code> ≈ 0 (E0: the energy at the start), second order in <code>dt</
 
 <h2>What the host needs</h2>
 <ul>
-<li>The FMU runs in Python: the Python it was built with is found by the FMU's binary, or the
-host's own Python when the host is a Python program. That Python needs <b>numpy and numba</b>,
-and <b>scipy and h5py</b> for <code>slack</code> &gt; 0; a missing package is reported with the
-command that installs it. The rod's own code is inside the FMU (<code>resources/</code>).</li>
-<li>A writable cache folder (numba's compiled kernels, base states): <code>$RODFMU_CACHE_DIR</code>,
-else <code>$XDG_CACHE_HOME/rodfmu</code> or <code>~/.cache/rodfmu</code>, else a private folder
-in the temporary directory. The first run on a machine compiles for 20–40 s (once).</li>
+<li>Linux on x86-64 with glibc {e(glibc)} or newer, and nothing else: no Python, no
+packages, no compiler. The FMU carries its runtime (<code>resources/runtime/</code>: its own
+CPython, numpy and numba) and the rod's compiled kernels (<code>resources/kernels/</code>,
+checked against their checksums before use). Each instance runs in a model process of its own,
+started by the FMU's binary; whatever the host's Python is, it is not used.</li>
+<li>The folder the FMU is extracted to must let the runtime be executed (the binary sets its
+executable bit if unzipping dropped it).</li>
 <li>Nothing is written into the FMU's own folder. The FMU can get, set and serialize its state.</li>
 </ul>
 </body>
@@ -164,18 +162,9 @@ in the temporary directory. The first run on a machine compiles for 20–40 s (o
 """
 
 
-def add_documentation(fmu: Path) -> None:
-    """Write ``documentation/index.html`` into ``fmu`` (replacing an older one)."""
-    fmu = Path(fmu)
-    with zipfile.ZipFile(fmu) as zf:
-        kept = [(info, zf.read(info)) for info in zf.infolist() if info.filename != DOC_PATH]
-        page = documentation_html(zf.read("modelDescription.xml"))
-    partial = fmu.with_name(fmu.name + ".partial")
-    with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-        for info, data in kept:
-            zf.writestr(info, data)
-        zf.writestr(DOC_PATH, page)
-    os.replace(partial, fmu)
+def add_documentation(files: dict, glibc: str) -> None:
+    """Add ``documentation/index.html`` to ``files`` (FMU path -> bytes)."""
+    files[DOC_PATH] = documentation_html(files["modelDescription.xml"], glibc).encode()
 
 
 # --- the cross-check folder ---------------------------------------------------------------------
@@ -227,8 +216,8 @@ def write_cross_check(fmu: Path, dest: Path) -> Path:
     (folder / "ReadMe.txt").write_text(
         f"{MODEL} {md.version}: a pre-stressed active Kirchhoff rod (rodfmu).\n"
         "Reference: the default experiment (FF rod, follower force F = 25 N/m, a kick),\n"
-        "simulated with fmpy from RodFMU_in.csv. Needs Python with numpy and numba\n"
-        "(and scipy, h5py); see documentation/index.html inside the FMU.\n")
+        "simulated with fmpy from RodFMU_in.csv. Needs Linux x86-64 and nothing else\n"
+        "(the FMU carries its runtime); see documentation/index.html inside the FMU.\n")
     return folder
 
 
@@ -241,11 +230,10 @@ def validate(dest: Path) -> tuple[int, list]:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--fmu", type=Path, default=ROOT / "build" / "RodFMU.fmu")
-    parser.add_argument("--dest", type=Path, default=ROOT / "build" / "cross-check")
+    parser.add_argument("--fmu", type=Path, default=Path("build") / "RodFMU.fmu")
+    parser.add_argument("--dest", type=Path, default=Path("build") / "cross-check")
     args = parser.parse_args(argv)
-    sys.path.insert(0, str(HERE))
-    from build import ensure_fmu
+    from .build import ensure_fmu
     fmu = ensure_fmu(args.fmu)
     folder = write_cross_check(fmu, args.dest)
     count, problems = validate(args.dest)

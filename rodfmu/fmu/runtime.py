@@ -1,0 +1,362 @@
+"""RodFMU's model process: one FMU instance, served to the C face over a socket.
+
+The FMU's C face (``binaries/linux64/RodFMU.so``, source ``rodfmu/fmu/native``) starts this
+program, frozen with its own CPython, numpy and numba (``resources/runtime/``), once per
+``fmi2Instantiate``, and forwards each FMI call as a request (:mod:`rodfmu.fmu.protocol`).
+The host's own Python, if it has one, is never used.
+
+    rodfmu-runtime serve --fd 3 --kernels DIR --manifest SHA256 --build ID
+    rodfmu-runtime warm --kernels DIR          (at build time: compile and save the kernels)
+
+What it guarantees:
+
+- **Ready kernels.** numba's compiled kernels are shipped in the FMU (``DIR``), made at build
+  time for a generic x86-64 CPU. Before numba sees one of them, every file is checked against
+  the manifest, whose SHA-256 the C face carries; the verified bytes are copied into a
+  private folder (mode 0700) and only that copy is used. A file that does not match is never
+  read by numba (its cache files are pickles): the kernel is compiled instead, and the host
+  is told.
+- **No orphan.** A watchdog thread ends the process when its socket closes or its parent
+  changes (the host exited or was killed without fmi2FreeInstance).
+- **Statuses, not crashes.** A Python exception in a slave method becomes the status of its
+  ``fmi2_status`` attribute (default fmi2Error) with its message; the process goes on.
+"""
+from __future__ import annotations
+
+import argparse
+import hashlib
+import json
+import os
+import shutil
+import socket
+import sys
+import tempfile
+import threading
+import time
+import traceback
+
+from . import protocol as P
+
+OK, WARNING, DISCARD, ERROR, FATAL = range(5)
+STATUS_OF = {"ok": OK, "warning": WARNING, "discard": DISCARD, "error": ERROR, "fatal": FATAL}
+CATEGORY_OF = {OK: "logAll", WARNING: "logStatusWarning", DISCARD: "logStatusDiscard",
+               ERROR: "logStatusError", FATAL: "logStatusFatal"}
+MANIFEST = "MANIFEST.json"       # {file name: sha256} of the shipped kernels
+CPU_NAME = "generic"             # the shipped kernels' target: any x86-64
+SHIPPED = (".nbi", ".nbc", ".npz")   # numba's index and data files; base states (numbers only)
+
+
+# --- the shipped numba kernels -----------------------------------------------------------------
+def manifest_digest(text: bytes) -> str:
+    return hashlib.sha256(text).hexdigest()
+
+
+def verified_kernels(shipped: str, expected_manifest: str) -> tuple:
+    """Copy the shipped kernels that match the manifest into a private folder.
+
+    Returns (folder, number of kernels copied, list of problems). The manifest itself must
+    have the SHA-256 the C face carries; a file is copied only from the bytes that were
+    hashed (no second read that could differ).
+    """
+    private = tempfile.mkdtemp(prefix="rodfmu-kernels-")        # mode 0700
+    problems: list = []
+    try:
+        with open(os.path.join(shipped, MANIFEST), "rb") as f:
+            text = f.read(1 << 20)
+    except OSError as err:
+        return private, 0, [f"no kernel manifest ({err.strerror})"]
+    if manifest_digest(text) != expected_manifest:
+        return private, 0, ["the kernel manifest does not match this FMU's binary"]
+    copied = 0
+    for name, digest in sorted(json.loads(text).items()):
+        if os.path.basename(name) != name or not name.endswith(SHIPPED):
+            problems.append(f"{name!r}: not a kernel file name")
+            continue
+        try:
+            with open(os.path.join(shipped, name), "rb") as f:
+                data = f.read()
+        except OSError as err:
+            problems.append(f"{name}: {err.strerror}")
+            continue
+        if hashlib.sha256(data).hexdigest() != digest:
+            problems.append(f"{name}: checksum mismatch")
+            continue
+        with open(os.path.join(private, name), "wb") as f:
+            f.write(data)
+        copied += 1
+    return private, copied, problems
+
+
+def install_locator(folder: str, stamp: str) -> None:
+    """Make numba cache rodfmu's kernels in ``folder``, keyed by ``stamp`` (the build), not by
+    source files: a frozen program has none, and an extraction folder changes every run."""
+    from numba.core import caching
+
+    class ShippedKernels(caching._CacheLocator):
+        def __init__(self, py_func):
+            self._module = py_func.__module__
+
+        def ensure_cache_path(self):
+            os.makedirs(folder, exist_ok=True)
+
+        def get_cache_path(self):
+            return folder
+
+        def get_source_stamp(self):
+            return stamp
+
+        def get_disambiguator(self):
+            return self._module
+
+        @classmethod
+        def from_function(cls, py_func, py_file):
+            module = getattr(py_func, "__module__", "") or ""
+            return cls(py_func) if module.split(".")[0] == "rodfmu" else None
+
+    caching.CacheImpl._locator_classes.insert(0, ShippedKernels)
+
+
+def write_manifest(folder: str) -> str:
+    """Write the manifest of the kernels in ``folder``; returns its SHA-256."""
+    entries = {}
+    for name in sorted(os.listdir(folder)):
+        if name.endswith(SHIPPED):
+            with open(os.path.join(folder, name), "rb") as f:
+                entries[name] = hashlib.sha256(f.read()).hexdigest()
+    text = (json.dumps(entries, indent=0, sort_keys=True) + "\n").encode()
+    with open(os.path.join(folder, MANIFEST), "wb") as f:
+        f.write(text)
+    return manifest_digest(text)
+
+
+# --- exceptions and log messages -> (status, category, text) -------------------------------------
+def describe(exc: BaseException, where: str) -> tuple:
+    """(FMI status, message) of an exception raised by a slave method called for ``where``.
+
+    ``exc.fmi2_status`` ("warning", "discard", "error", "fatal") chooses the status; without
+    it the status is fmi2Error (this instance cannot go on, the process can). A message that
+    does not start with "RodFMU" gets the FMI function, the exception type and the innermost
+    source line, so that a bug is findable.
+    """
+    status = STATUS_OF.get(str(getattr(exc, "fmi2_status", "error")).lower(), ERROR)
+    status = ERROR if status == OK else status
+    text = str(exc) or type(exc).__name__
+    if not text.startswith("RodFMU"):
+        frames = traceback.extract_tb(exc.__traceback__)
+        at = (f" (at {os.path.basename(frames[-1].filename)}:{frames[-1].lineno} in "
+              f"{frames[-1].name})" if frames else "")
+        text = f"RodFMU: {where} failed: {type(exc).__name__}: {text}{at}"
+    return status, text
+
+
+def drain(queue) -> list:
+    """The slave's queued log messages as (status, category, text); empties the queue."""
+    out = []
+    for entry in queue:
+        status = int(getattr(entry, "status", OK))
+        category = getattr(entry, "category", None) or CATEGORY_OF.get(status, "logAll")
+        out.append((status, str(category), str(getattr(entry, "msg", entry))))
+    del queue[:]
+    return out
+
+
+# --- the server --------------------------------------------------------------------------------
+class Server:
+    """One instance: a slave, its FMU states, and the requests of the C face."""
+
+    FUNCTION = {P.NEW: "fmi2Instantiate", P.SETUP: "fmi2SetupExperiment", P.GET: "fmi2Get",
+                P.SET: "fmi2Set", P.STEP: "fmi2DoStep", P.GET_STATE: "fmi2GetFMUstate",
+                P.SET_STATE: "fmi2SetFMUstate", P.FREE_STATE: "fmi2FreeFMUstate",
+                P.STATE_BYTES: "fmi2SerializeFMUstate",
+                P.STATE_FROM_BYTES: "fmi2DeSerializeFMUstate"}
+
+    def __init__(self, notes: list):
+        self.slave = None
+        self.states: dict = {}
+        self.next_handle = 1
+        self.notes = notes              # messages for the host, sent with the next reply
+        self.first_initialization = True
+
+    def handle(self, op: int, r: P.Reader) -> bytes:
+        logs, self.notes[:] = list(self.notes), []
+        where = self.FUNCTION.get(op, "RodFMU")
+        failure = None
+        try:
+            payload, status = self.dispatch(op, r, logs), OK
+        except Exception as exc:        # noqa: BLE001 (every failure is a status)
+            status, text = describe(exc, where)
+            payload, failure = b"", (status, CATEGORY_OF[status], text)
+        if self.slave is not None:          # what the slave logged comes before its failure
+            logs += drain(self.slave._get_log_queue())
+        if failure is not None:
+            logs.append(failure)
+        return P.reply(status, logs, payload)
+
+    def dispatch(self, op: int, r: P.Reader, logs: list) -> bytes:
+        w = P.Writer()
+        if op == P.NEW:
+            return self.new(r.str(), r.str(), bool(r.u8()), w)
+        if op == P.CALL:
+            method = r.str()
+            if method not in ("enter_initialization_mode", "exit_initialization_mode",
+                              "terminate"):
+                raise ValueError(f"RodFMU: no such call {method!r}")
+            if method == "exit_initialization_mode":
+                self.initialize(logs)
+            else:
+                getattr(self.slave, method)()
+            return b""
+        if op == P.SETUP:
+            start, stop_defined, stop = r.f64(), r.u8(), r.f64()
+            tol_defined, tol = r.u8(), r.f64()
+            self.slave.setup_experiment(start, stop if stop_defined else None,
+                                        tol if tol_defined else None)
+            return b""
+        if op == P.GET:
+            kind, n = r.u8(), r.u32()
+            vrs = r.values(P.INTEGER, n)
+            getter = ("get_real", "get_integer", "get_boolean", "get_string")[kind]
+            return w.values(kind, getattr(self.slave, getter)(vrs)).bytes()
+        if op == P.SET:
+            kind, n = r.u8(), r.u32()
+            vrs = r.values(P.INTEGER, n)
+            values = r.values(kind, n)
+            setter = ("set_real", "set_integer", "set_boolean", "set_string")[kind]
+            getattr(self.slave, setter)(vrs, values)
+            return b""
+        if op == P.STEP:
+            t, h = r.f64(), r.f64()
+            done = bool(self.slave.do_step(t, h))
+            reached = self.slave.last_successful_time()
+            return w.u8(done).f64(float("nan") if reached is None else reached).bytes()
+        if op == P.GET_STATE:
+            handle = r.u64()
+            if handle not in self.states:
+                handle, self.next_handle = self.next_handle, self.next_handle + 1
+            self.states[handle] = self.slave._get_fmu_state()
+            return w.u64(handle).bytes()
+        if op == P.SET_STATE:
+            self.slave._set_fmu_state(self.state(r.u64()))
+            return b""
+        if op == P.FREE_STATE:
+            self.states.pop(r.u64(), None)
+            return b""
+        if op == P.STATE_BYTES:
+            return w.raw(self.slave._fmu_state_to_bytes(self.state(r.u64()))).bytes()
+        if op == P.STATE_FROM_BYTES:
+            handle, self.next_handle = self.next_handle, self.next_handle + 1
+            self.states[handle] = self.slave._fmu_state_from_bytes(r.raw())
+            return w.u64(handle).bytes()
+        raise ValueError(f"RodFMU: unknown request {op}")
+
+    def state(self, handle: int):
+        if handle not in self.states:
+            raise ValueError("RodFMU: this FMU state is not held by this instance's model "
+                             "process (freed, or taken before a restart)")
+        return self.states[handle]
+
+    def new(self, resources: str, name: str, visible: bool, w: P.Writer) -> bytes:
+        from .slave import RodFMU
+        self.slave = RodFMU(instance_name=name, resources=resources, visible=visible)
+        categories = list(getattr(self.slave, "log_categories", {}) or {})
+        w.u32(len(categories))
+        for c in categories:
+            w.str(c)
+        return w.bytes()
+
+    def initialize(self, logs: list) -> None:
+        """exit_initialization_mode; the first one loads the kernels: say how long it took."""
+        start = time.perf_counter()
+        self.slave.exit_initialization_mode()
+        if self.first_initialization:
+            self.first_initialization = False
+            logs.append((OK, "logAll", f"RodFMU: the model process initialized in "
+                                       f"{time.perf_counter() - start:.2f} s"))
+
+
+def _watch_parent(sock: socket.socket, parent: int) -> None:
+    """End this process when the C face's end of the socket closes or the parent is gone."""
+    import select
+    poller = select.poll()
+    poller.register(sock.fileno(), select.POLLRDHUP | select.POLLHUP | select.POLLERR)
+    while True:
+        events = poller.poll(500)
+        if any(e & (select.POLLRDHUP | select.POLLHUP | select.POLLERR) for _, e in events) \
+                or os.getppid() != parent:
+            os._exit(0)
+
+
+def _recv_exact(sock: socket.socket, n: int) -> bytes:
+    chunks, got = [], 0
+    while got < n:
+        chunk = sock.recv(min(n - got, 1 << 20))
+        if not chunk:
+            raise EOFError
+        chunks.append(chunk)
+        got += len(chunk)
+    return b"".join(chunks)
+
+
+def serve(fd: int, kernels: str, manifest: str, build: str) -> int:
+    sock = socket.socket(fileno=fd)
+    notes: list = []
+    threading.Thread(target=_watch_parent, args=(sock, os.getppid()), daemon=True).start()
+    if kernels:
+        folder, count, problems = verified_kernels(kernels, manifest)
+        install_locator(folder, build)
+        if problems:
+            notes.append((WARNING, "logStatusWarning",
+                          f"RodFMU: {len(problems)} shipped kernel file(s) not used "
+                          f"({'; '.join(problems[:3])}); numba compiles what they held "
+                          "(about a minute) in " + folder))
+    from . import slave
+    slave.BUILD.update(id=build, version=build.partition("+")[0],
+                       seeds=folder if kernels else None)
+    server = Server(notes)
+    try:
+        while True:
+            (length,) = P._U32.unpack(_recv_exact(sock, 4))
+            if not 1 <= length <= P.MAX_FRAME:
+                return 3
+            body = _recv_exact(sock, length)
+            if body[0] == P.QUIT:
+                sock.sendall(P.reply(OK, []))
+                return 0
+            sock.sendall(server.handle(body[0], P.Reader(body[1:])))
+    except (EOFError, BrokenPipeError, ConnectionResetError):
+        return 0
+
+
+def warm(kernels: str, build: str) -> int:
+    """Compile every kernel the FMU's scenes use into ``kernels`` and write the manifest."""
+    os.makedirs(kernels, exist_ok=True)
+    install_locator(kernels, build)
+    from .warmup import run_scenes
+    run_scenes(kernels)
+    print(write_manifest(kernels))
+    return 0
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(prog="rodfmu-runtime", description=__doc__.splitlines()[0])
+    sub = parser.add_subparsers(dest="command", required=True)
+    s = sub.add_parser("serve")
+    s.add_argument("--fd", type=int, default=3)
+    s.add_argument("--kernels", default="")
+    s.add_argument("--manifest", default="")
+    s.add_argument("--build", default="unbuilt")
+    w = sub.add_parser("warm")
+    w.add_argument("--kernels", required=True)
+    w.add_argument("--build", required=True)
+    args = parser.parse_args(argv)
+    # before numba is imported: the shipped kernels are for any x86-64, and numba must
+    # look for exactly those (its cache key holds the CPU name)
+    os.environ["NUMBA_CPU_NAME"] = CPU_NAME
+    os.environ.pop("NUMBA_CACHE_DIR", None)
+    if args.command == "warm":
+        return warm(args.kernels, args.build)
+    return serve(args.fd, args.kernels, args.manifest, args.build)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

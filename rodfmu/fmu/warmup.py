@@ -1,0 +1,76 @@
+"""What the FMU build runs once inside the frozen runtime: every kernel the FMU can call.
+
+numba compiles a kernel per argument signature, so the scenes below cover each code path
+the FMU's parameters reach (every end condition, drag law, step control, kick plane,
+rotary inertia on and off, states saved, restored and serialized). What they compile is
+saved into the runtime's kernel folder (:func:`rodfmu.fmu.runtime.install_locator`) and
+shipped; the base states of the default parameters are shipped beside them (``seeds``), so
+that a first initialization at the defaults neither compiles nor solves.
+"""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+
+from . import slave as S
+
+# (name, value) overrides of the defaults; every run takes a few internal steps
+SCENES = (
+    {},                                                     # the defaults: FF, Morison
+    {"bc": 2}, {"bc": 4},                                   # PF, HF: their base states
+    {"bc": 3, "slack": 0.0, "P_tip": 5.0},                  # CF with a tip force
+    {"drag": 1}, {"drag": 3},                               # none, linear
+    {"step_control": 2},                                    # the PI controller
+    {"perturbation_plane": 1, "rotary_inertia": False},
+)
+_STEPS = 4
+
+
+def _set(slave, name: str, value) -> None:
+    slave._set_parameter(S.PARAMETER[name], value)
+
+
+def run_scene(overrides: dict, resources: str) -> None:
+    slave = S.RodFMU(instance_name="warmup", resources=resources)
+    for name, value in overrides.items():
+        _set(slave, name, value)
+    slave.setup_experiment(0.0, None, 1e-3 if overrides.get("step_control") == 2 else None)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    dt = S.PARAMETER["dt"].default
+    saved = slave._get_fmu_state()
+    for k in range(_STEPS):
+        if not slave.do_step(k * dt, dt):
+            raise RuntimeError(f"warm-up scene {overrides} failed: "
+                               f"{[m.msg for m in slave._get_log_queue()]}")
+    _set(slave, "F", 20.0)                                  # an input between steps
+    slave.do_step(_STEPS * dt, dt)
+    data = S.RodFMU._fmu_state_to_bytes(saved)
+    slave._set_fmu_state(S.RodFMU._fmu_state_from_bytes(data))
+
+
+def save_seeds(folder: str) -> list:
+    """The defaults' base states (FF, PF, HF) as ``<key>.npz`` in ``folder``; their names."""
+    pkg = S._package()
+    from .. import base_state as bs
+    rod = pkg.Rod(EI=S.PARAMETER["EI"].default, A=S.PARAMETER["A"].default,
+                  m=S.PARAMETER["m"].default, L=S.PARAMETER["L"].default,
+                  d=S.PARAMETER["d"].default)
+    names = []
+    for bc in ("FF", "PF", "HF"):
+        N, slack = S.PARAMETER["N"].default, S.PARAMETER["slack"].default
+        state = bs.base_state(bc, slack, rod=rod, N=N, cache=None).state
+        name = f"{bs.cache_key(bc, slack, rod, N)}.npz"
+        with open(os.path.join(folder, name), "wb") as f:
+            np.savez(f, state=state)
+        names.append(name)
+    return names
+
+
+def run_scenes(folder: str) -> None:
+    """Compile every kernel (saved by numba's locator) and write the seeds into ``folder``."""
+    save_seeds(folder)
+    S.BUILD["seeds"] = folder
+    for overrides in SCENES:
+        run_scene(overrides, folder)
