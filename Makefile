@@ -16,7 +16,7 @@ $(STAMP): pyproject.toml | $(PYBIN)
 	$(PYBIN) -m pip install -q -e '.[test]'
 	rm -f $(VENV)/.installed-* && touch $@
 
-FMU_BUILD := $(PYBIN) -m rodfmu.fmu.build --cache build/fmu-runtime -o build/RodFMU.fmu
+FMU_BUILD := $(PYBIN) -m rodfmu.fmu.build -o build/RodFMU.fmu
 
 demo: $(STAMP)
 	$(FMU_BUILD) --if-stale

@@ -9,18 +9,17 @@
    - fmpy's ``FMU2Slave``: ``doStep`` alone, and with ``getReal`` of every
      Real output after each step (what a master does).
 
-   CPU time of this thread (the FMU runs in it), minimum over ``--repeats``
-   interleaved repetitions from the same state (rolled back with
+   Wall time (the FMU computes in its model process, so this process's CPU time would not
+   see its work), minimum over ``--repeats`` interleaved repetitions from the same state (rolled back with
    ``Simulation.set_state`` and ``fmi2SetFMUstate``). The ratio FMU / Python
    API, like for like, is the FMI overhead.
 
 2. **Time to initialise**, each in a fresh process, with the FMU extracted to a
-   fresh folder by ``simulate_fmu`` (as any host does), for three cache states:
-   cold (empty cache: numba compiles, the base state is built), warm numba cache
-   (base state removed from the cache), and warm numba cache with a cached base
-   state. Wall time of ``fmi2Instantiate``, ``fmi2ExitInitializationMode``
-   (bundle import, base state, Simulation) and the first ``fmi2DoStep`` (where the
-   stepping kernels compile when cold), and of the whole process.
+   fresh folder and an empty HOME and cache (a machine that never ran RodFMU): at the
+   default parameters (their base state is shipped in the FMU) and at slack 0.25 (its base
+   state is computed). Wall time of ``fmi2Instantiate`` (the model process starts),
+   ``fmi2ExitInitializationMode`` (kernels loaded from the FMU, base state, Simulation)
+   and the first ``fmi2DoStep``, and of the whole process.
 
 Run from the repository root (the FMU is built first if missing or stale)::
 
@@ -47,8 +46,9 @@ import numpy as np
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
 RESULTS = HERE / "results"
-sys.path.insert(0, str(REPO / "fmu_build"))
-from build import DEFAULT_DEST, bundle_identity, ensure_fmu  # noqa: E402
+from rodfmu.fmu.build import ensure_fmu  # noqa: E402
+DEFAULT_DEST = REPO / "build" / "RodFMU.fmu"
+BUILD_CACHE = None                  # the runtime cache: $RODFMU_CACHE_DIR/fmu-runtime
 
 from rodfmu import Fluid, Loads, Numerics, Outputs, Perturbation, Simulation  # noqa: E402
 from rodfmu.base_state import base_state  # noqa: E402
@@ -126,15 +126,14 @@ def fmu_slave(fmu_path):
 
 
 def _timed(run):
-    c0, w0 = time.thread_time(), time.perf_counter()
+    w0 = time.perf_counter()
     run()
-    return time.thread_time() - c0, time.perf_counter() - w0
+    return time.perf_counter() - w0
 
 
 def doStep_costs(fmu_path, repeats):
     """{(block, variant): min CPU seconds per communication step}."""
-    cache_dir = fmu_cache_folder()
-    sim = python_api(cache_dir)
+    sim = python_api(Path(tempfile.gettempdir()) / "rodfmu-bench-bs")
     start_py = sim.get_state()
     fmu, reals = fmu_slave(fmu_path)
     start_fmu = fmu.getFMUstate()
@@ -163,49 +162,65 @@ def doStep_costs(fmu_path, repeats):
 
             for variant, run in (("python", lambda: py(False)), ("python+outputs", lambda: py(True)),
                                  ("fmu", lambda: fm(False)), ("fmu+getReal", lambda: fm(True))):
-                cpu, _ = _timed(run)
+                wall = _timed(run)
                 key = (block, variant)
-                best[key] = min(best.get(key, np.inf), cpu / n)
+                best[key] = min(best.get(key, np.inf), wall / n)
     fmu.freeFMUstate(start_fmu)
     fmu.terminate()
     fmu.freeInstance()
     return best
 
 
-def fmu_cache_folder() -> Path:
-    """The bundle folder of the FMU's cache in this process (RODFMU_CACHE_DIR or per user)."""
-    from rodfmu.fmu.loader import cache_root
-    return cache_root() / f"bundle-{bundle_identity()['tag']}"
-
-
 # --- 2. time to initialise -----------------------------------------------------------------------
+INIT_CASES = {"defaults (base state shipped)": {}, "slack 0.25 (base state computed)":
+              {"slack": 0.25}}
+
+
 def init_times(fmu_path, repeats):
-    """{state: [timings...]} for cold, warm numba, warm numba + cached base state."""
-    root = Path(tempfile.mkdtemp(prefix="rodfmu-bench-cache-"))
-    bundle = root / f"bundle-{bundle_identity()['tag']}"
-    out = {"cold": [], "warm numba": [], "warm numba + base state": []}
+    """{case: [timings...]}, each in a fresh process with an empty HOME and cache."""
+    return {case: [_probe(fmu_path, values) for _ in range(repeats)]
+            for case, values in INIT_CASES.items()}
+
+
+def _probe(fmu_path, values):
+    home = Path(tempfile.mkdtemp(prefix="rodfmu-bench-home-"))
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("RODFMU", "XDG", "NUMBA"))}
+    env.update(HOME=str(home), TMPDIR=str(home))
     try:
-        for _ in range(repeats):
-            shutil.rmtree(root, ignore_errors=True)
-            root.mkdir(mode=0o700)
-            out["cold"].append(_probe(fmu_path, root))
-            shutil.rmtree(bundle / "base_states", ignore_errors=True)
-            out["warm numba"].append(_probe(fmu_path, root))
-            out["warm numba + base state"].append(_probe(fmu_path, root))
+        w0 = time.perf_counter()
+        done = subprocess.run([sys.executable, "-c", INIT_PROBE, str(fmu_path),
+                               json.dumps(fmu_values(values | {"dt": SCENE["dt"]}))],
+                              env=env, capture_output=True, text=True, check=True)
+        result = json.loads(done.stdout.strip().splitlines()[-1])
+        result["process"] = time.perf_counter() - w0
     finally:
-        shutil.rmtree(root, ignore_errors=True)
-    return out
-
-
-def _probe(fmu_path, cache_root):
-    env = dict(os.environ, RODFMU_CACHE_DIR=str(cache_root))
-    w0 = time.perf_counter()
-    done = subprocess.run([sys.executable, "-c", INIT_PROBE, str(fmu_path),
-                           json.dumps(fmu_values(SCENE))],
-                          env=env, capture_output=True, text=True, check=True)
-    result = json.loads(done.stdout.strip().splitlines()[-1])
-    result["process"] = time.perf_counter() - w0
+        shutil.rmtree(home, ignore_errors=True)
     return result
+
+
+def clean_root_init(fmu_path, repeats):
+    """First initialization in a clean Debian root (no Python; tests/clean_root.py) by the C
+    host of the tests, as nobody with an empty environment, a fresh extraction each time:
+    the host's INIT_SECONDS (fmi2Instantiate to the end of fmi2ExitInitializationMode)."""
+    sys.path.insert(0, str(REPO / "tests"))
+    import clean_root
+    from fmpy import read_model_description
+    root = clean_root.make_root()
+    host = Path(tempfile.mkdtemp(prefix="rodfmu-bench-host-")) / "host"
+    subprocess.run(["gcc", "-O1", "-o", str(host), str(REPO / "tests" / "fmu_c_host.c"),
+                    "-ldl", "-lm", "-lpthread"], check=True)
+    md = read_model_description(fmu_path)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    times = []
+    with clean_root.Proc(root):
+        for k in range(repeats):
+            inside = clean_root.install(root, fmu_path, host, name=f"rodfmu-bench-{k}")
+            done = clean_root.run_host(root, inside, [md.guid, "run", "0.05", "0.05",
+                                                      str(vr["E_kin"])])
+            line = next(l for l in done.stdout.splitlines() if l.startswith("INIT_SECONDS"))
+            times.append(float(line.split()[1]))
+            shutil.rmtree(root / str(inside).lstrip("/"), ignore_errors=True)
+    return times
 
 
 # --- 3. the FMU's default numerics: accuracy and cost -------------------------------------------------
@@ -287,7 +302,7 @@ def report(costs, inits, args, defaults=None) -> str:
              f"`{' '.join(['.venv/bin/python', 'benchmarks/bench_fmu.py', *args])}`", "",
              f"Scene: FF, slack {SCENE['slack']}, N = {SCENE['N']}, dt = {SCENE['dt']} s, "
              f"F = {SCENE['F']} N/m, Morison drag, out-of-plane kick; {SPAN:g} s simulated.", "",
-             "## Cost per communication step (CPU ms, min over repeats)", "",
+             "## Cost per communication step (wall ms, min over repeats)", "",
              "| internal steps / doStep | Python API | + outputs() | FMU doStep | + getReal | "
              "FMU / API (bare) | FMU+getReal / API+outputs |",
              "|---:|---:|---:|---:|---:|---:|---:|"]
@@ -298,7 +313,7 @@ def report(costs, inits, args, defaults=None) -> str:
                      f"{c['fmu']:.3f} | {c['fmu+getReal']:.3f} | "
                      f"{c['fmu'] / c['python']:.2f} | {c['fmu+getReal'] / c['python+outputs']:.2f} |")
     lines += ["", "## Time to initialise, fresh process, fresh extraction (wall s, median)", "",
-              "| cache | instantiate | exitInitializationMode | first doStep | "
+              "| case | instantiate | exitInitializationMode | first doStep | "
               "instantiate → first step | whole process |", "|---|---:|---:|---:|---:|---:|"]
     for state, runs in inits.items():
         med = {k: float(np.median([r[k] for r in runs])) for k in runs[0]}
@@ -316,6 +331,8 @@ def main(argv=None) -> int:
     p.add_argument("--init-repeats", type=int, default=2, help="fresh-process repetitions")
     p.add_argument("--quick", action="store_true", help="1 repetition of each")
     p.add_argument("--fmu", type=Path, default=DEFAULT_DEST)
+    p.add_argument("--clean-root", type=int, default=0, metavar="N",
+                   help="also time N first initializations in a clean Debian root (root only)")
     p.add_argument("--defaults", action="store_true",
                    help="also measure the accuracy and cost of the FMU's default numerics "
                         "(about 2 min more)")
@@ -323,7 +340,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     if args.quick:
         args.repeats = args.init_repeats = 1
-    fmu_path = ensure_fmu(args.fmu)
+    fmu_path = ensure_fmu(args.fmu, cache_dir=BUILD_CACHE)
     print("time to initialise (fresh processes) ...", flush=True)
     inits = init_times(fmu_path, args.init_repeats)
     print("cost per doStep ...", flush=True)
@@ -333,6 +350,12 @@ def main(argv=None) -> int:
         print("default numerics ...", flush=True)
         defaults = default_numerics(fmu_path)
     text = report(costs, inits, argv, defaults)
+    if args.clean_root:
+        print("first initialization in a clean Debian root ...", flush=True)
+        clean = clean_root_init(fmu_path, args.clean_root)
+        text += ("\n## First initialization in a clean Debian 12 root (C host, nobody, env -i)"
+                 f"\n\nDefault parameters, fresh extraction each: {', '.join(f'{t:.2f}' for t in clean)}"
+                 " s (fmi2Instantiate to the end of fmi2ExitInitializationMode).\n")
     print(text)
     RESULTS.mkdir(exist_ok=True)
     (RESULTS / "bench_fmu.md").write_text(text)

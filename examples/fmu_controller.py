@@ -26,8 +26,8 @@ from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "fmu_build"))
-from build import DEFAULT_DEST, ensure_fmu  # noqa: E402
+from rodfmu.fmu.build import ensure_fmu  # noqa: E402
+DEFAULT_DEST = ROOT / "build" / "RodFMU.fmu"
 
 FMI_DISCARD = 2
 F_MIN, F_MAX = 13.0, 30.0      # [N/m]: keep the rod flapping, keep F sane

@@ -30,8 +30,8 @@ import numpy as np
 from fmpy import read_model_description, simulate_fmu
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "fmu_build"))
-from build import DEFAULT_DEST, ensure_fmu  # noqa: E402
+from rodfmu.fmu.build import ensure_fmu  # noqa: E402
+DEFAULT_DEST = ROOT / "build" / "RodFMU.fmu"
 
 from rodfmu.io import atomic_h5  # noqa: E402
 

@@ -46,7 +46,8 @@ DISCARD, ERROR = 2, 3
 
 
 from rodfmu.fmu import build as fmu_build  # noqa: E402
-BUILD_CACHE = ROOT / "build" / "fmu-runtime"   # shared with make fmu
+from rodfmu.io import cache_root  # noqa: E402
+BUILD_CACHE = cache_root() / "fmu-runtime"   # the frozen runtimes, shared with make fmu
 import rodfmu.fmu.slave as slave  # noqa: E402  (the variables' table)
 OUTPUT_NAMES = [o.name for o in slave.OUTPUTS]
 ENUMS = {p.name: [name for name, _ in p.choices] for p in slave.PARAMETERS if p.choices}
@@ -183,11 +184,8 @@ class Instance:
         self.t += h
 
     def outputs(self):
-        reals = [n for n in OUTPUT_NAMES if n not in ("newton_iterations", "step_rejections")]
-        values = dict(zip(reals, self.fmu.getReal([self.refs[n] for n in reals])))
-        ints = self.fmu.getInteger([self.refs["newton_iterations"], self.refs["step_rejections"]])
-        values.update(newton_iterations=ints[0], step_rejections=ints[1])
-        return np.array([values[n] for n in OUTPUT_NAMES], dtype=float)
+        # every output is Real (the counts too: hosts read all outputs with fmi2GetReal)
+        return np.array(self.fmu.getReal([self.refs[n] for n in OUTPUT_NAMES]), dtype=float)
 
     def run(self, n):
         rows = []
@@ -664,32 +662,36 @@ def test_a_step_over_the_step_budget_is_discarded_with_its_numbers(unzipped, ref
     _alive(unzipped, refs)
 
 
-def test_a_step_whose_internal_steps_shrink_past_the_budget_is_discarded(
-        fmu, unzipped, refs, monkeypatch):
+def test_a_step_whose_internal_steps_shrink_past_the_budget_is_discarded(monkeypatch):
     """The budget also stops a doStep at a step boundary once its steps have shrunk (here
-    the PI controller of step_control = tolerance, with the bundled rodfmu's budget of one
-    call lowered to 3 steps): fmi2Discard, where the rod stopped, and a rollback works."""
-    inst = Instance(unzipped, refs, logging=False).init(
-        **SCENES["FF"] | {"step_control": item("step_control", "tolerance"), "dt": 0.05})
-    with zipfile.ZipFile(fmu) as zf:
-        package = next(n.split("/")[1] for n in zf.namelist()
-                       if n.startswith("resources/rodfmu_v") and n.count("/") > 1)
-    monkeypatch.setattr(sys.modules[f"{package}.budget"], "MAX_STEPS_PER_CALL", 3)
-    with pytest.raises(FMICallException) as err:
-        for _ in range(40):
-            saved, t_saved = inst.fmu.getFMUstate(), inst.t
-            inst.step(0.05)
-    assert err.value.status == DISCARD
-    text = " ".join(m for status, m in inst.messages if status == DISCARD)
-    assert "took 3 internal steps" in text and "Newton failed" not in text, inst.messages
+    the PI controller of step_control = tolerance, with the budget of one call lowered to 3
+    steps): do_step refuses (fmi2Discard in the face), says where the rod stopped, and a
+    rollback works. The slave is driven directly, in this process: the budget is a constant
+    of the model process, which a test cannot lower from outside."""
+    import rodfmu.budget
+    rod = slave.RodFMU(instance_name="budget")
+    values = SCENES["FF"] | {"step_control": item("step_control", "tolerance"), "dt": 0.05}
+    for name, value in values.items():
+        rod._set_parameter(slave.PARAMETER[name], value)
+    rod.setup_experiment(0.0, None, None)
+    rod.exit_initialization_mode()
+    monkeypatch.setattr(rodfmu.budget, "MAX_STEPS_PER_CALL", 3)
+    t, done = 0.0, True
+    for _ in range(40):
+        saved, t_saved = rod._get_fmu_state(), t
+        done = rod.do_step(t, 0.05)
+        if not done:
+            break
+        t += 0.05
+    assert not done
+    text = " ".join(m.msg for m in rod._get_log_queue() if int(m.status) == DISCARD)
+    assert "took 3 internal steps" in text and "Newton failed" not in text, text
     reached = float(text.split("The rod stays at t = ")[1].split(" s")[0])
     assert t_saved < reached < t_saved + 0.05
-    assert inst.fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(reached, abs=1e-8)
+    assert rod.last_successful_time() == pytest.approx(reached, abs=1e-8)
     monkeypatch.undo()
-    inst.fmu.setFMUstate(saved)
-    inst.t = t_saved
-    inst.step(0.05)
-    inst.free()
+    rod._set_fmu_state(saved)
+    assert rod.do_step(t_saved, 0.05)
 
 
 # One Newton iteration per step suffices for a rod at rest; once F is switched on it cannot.

@@ -137,26 +137,44 @@ def warm_kernels(runtime: Path, kernels: Path, ident: str) -> str:
 
 
 def runtime_and_kernels(ident: str, rebuild: bool = False, cache_dir=None) -> tuple:
-    """(runtime folder, kernels folder, manifest SHA-256), from the cache or built now."""
-    home = Path(cache_dir or _cache_folder()) / ident
-    stamp = home / "complete.json"
-    if stamp.is_file() and not rebuild:
-        return home / RUNTIME_NAME, home / "kernels", json.loads(stamp.read_text())["manifest"]
-    if home.exists():
-        shutil.rmtree(home)
-    home.mkdir(parents=True)
-    with tempfile.TemporaryDirectory(prefix="rodfmu-freeze-") as work:
-        start = time.perf_counter()
-        say("freezing the model process with PyInstaller (about a minute, once per version "
-            "of the sources) ...")
-        runtime = freeze_runtime(home, Path(work))
-        say(f"  done in {time.perf_counter() - start:.0f} s; compiling the kernels for a "
-            "generic x86-64 CPU (about a minute) ...")
-        start = time.perf_counter()
-        manifest = warm_kernels(runtime, home / "kernels", ident)
-        say(f"  done in {time.perf_counter() - start:.0f} s")
-    stamp.write_text(json.dumps({"manifest": manifest}))
+    """(runtime folder, kernels folder, manifest SHA-256), from the cache or built now.
+
+    One build at a time per cache folder (a lock file): a second process waits for the
+    first and then uses its result."""
+    import fcntl
+    cache = Path(cache_dir or _cache_folder())
+    cache.mkdir(parents=True, exist_ok=True)
+    home = cache / ident
+    with open(cache / ".lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        stamp = home / "complete.json"
+        if stamp.is_file() and not rebuild:
+            manifest = json.loads(stamp.read_text())["manifest"]
+            return home / RUNTIME_NAME, home / "kernels", manifest
+        if home.exists():
+            shutil.rmtree(home)
+        home.mkdir(parents=True)
+        with tempfile.TemporaryDirectory(prefix="rodfmu-freeze-") as work:
+            start = time.perf_counter()
+            say("freezing the model process with PyInstaller (about a minute, once per "
+                "version of the sources) ...")
+            runtime = freeze_runtime(home, Path(work))
+            say(f"  done in {time.perf_counter() - start:.0f} s; compiling the kernels for a "
+                "generic x86-64 CPU (about a minute) ...")
+            start = time.perf_counter()
+            manifest = warm_kernels(runtime, home / "kernels", ident)
+            say(f"  done in {time.perf_counter() - start:.0f} s")
+        stamp.write_text(json.dumps({"manifest": manifest}))
+        _prune(cache, keep=2)
     return runtime, home / "kernels", manifest
+
+
+def _prune(cache: Path, keep: int) -> None:
+    """Remove all but the ``keep`` newest runtimes (about 290 MB each) from ``cache``."""
+    builds = sorted((p for p in cache.iterdir() if (p / "complete.json").is_file()),
+                    key=lambda p: (p / "complete.json").stat().st_mtime, reverse=True)
+    for old in builds[keep:]:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 # --- the C face --------------------------------------------------------------------------------------

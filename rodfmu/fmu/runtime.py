@@ -172,6 +172,7 @@ class Server:
 
     def __init__(self, notes: list):
         self.slave = None
+        self.outputs: list = []         # value references of the Real outputs
         self.states: dict = {}
         self.next_handle = 1
         self.notes = notes              # messages for the host, sent with the next reply
@@ -228,7 +229,11 @@ class Server:
             t, h = r.f64(), r.f64()
             done = bool(self.slave.do_step(t, h))
             reached = self.slave.last_successful_time()
-            return w.u8(done).f64(float("nan") if reached is None else reached).bytes()
+            w.u8(done).f64(float("nan") if reached is None else reached)
+            # the outputs after the step come with the reply: the face answers the
+            # master's fmi2GetReal of them without another round trip
+            return w.u32(len(self.outputs)).values(
+                P.REAL, self.slave.get_real(self.outputs)).bytes()
         if op == P.GET_STATE:
             handle = r.u64()
             if handle not in self.states:
@@ -262,7 +267,9 @@ class Server:
         w.u32(len(categories))
         for c in categories:
             w.str(c)
-        return w.bytes()
+        self.outputs = [vr for vr, v in self.slave.vars.items()
+                        if v.causality.name == "output" and type(v).__name__ == "Real"]
+        return w.u32(len(self.outputs)).values(P.INTEGER, self.outputs).bytes()
 
     def initialize(self, logs: list) -> None:
         """exit_initialization_mode; the first one loads the kernels: say how long it took."""

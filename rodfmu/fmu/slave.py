@@ -76,9 +76,12 @@ class Parameter:
     lo_open: bool = False
     choices: tuple = ()            # ((item, description), ...) for an Enumeration
     type_name: Optional[str] = None
+    allowed: Optional[str] = None  # the allowed values in words, where min/max say too little
 
     def range_text(self) -> str:
         """The allowed values, in FMU terms (for messages and documentation)."""
+        if self.allowed:
+            return self.allowed
         if self.choices:
             return ", ".join(f"{i} = {item}" for i, (item, _) in enumerate(self.choices, 1))
         unit = f" [{self.unit}]" if self.unit not in (None, "1") else ""
@@ -104,6 +107,7 @@ class Output:
     description: str
     quantity: Optional[str] = None
     initial: tuple = ()
+    discrete: bool = False         # changes only at communication points (a count)
 
 
 _num = _completion.shortest
@@ -141,7 +145,8 @@ PARAMETERS = (
     Parameter("slack", Real, 0.3, "1", "slack",
               "pre-stress 1 - L_ee/L of the base state: 1e-4 <= slack <= 0.7 for bc = FF, "
               "PF or HF, slack = 0 for bc = CF (the straight rod)", quantity="Strain", lo=0.0,
-              hi=0.7),
+              hi=0.7, allowed="slack = 0 with bc = 3 (CF), 1e-4 <= slack <= 0.7 with bc = 1, 2 "
+                              "or 4 (FF, PF, HF)"),
     Parameter("A", Real, 0.8, "1", "rod.A", "torsional-to-bending stiffness ratio GJ/EI (> 0)",
               quantity="StiffnessRatio", lo=0.0, lo_open=True),
     Parameter("C_n", Real, 0.1, "1", "fluid.C_n",
@@ -252,10 +257,14 @@ OUTPUTS = (
     *_vector("Mf", "N.m", "Mf", "moment of the follower force about the midpoint", "Torque",
              (*_SHAPE, "F")),
     *_vector("r_mid", "m", "r_mid", "centerline position at s = L/2", "Position", _SHAPE),
-    Output("newton_iterations", Integer, None, "newton_iterations", None,
-           "Newton iterations since the start (cumulative)"),
-    Output("step_rejections", Integer, None, "step_rejections", None,
-           "internal steps cut in half since the start (cumulative)"),
+    # counts, declared Real (whole numbers, variability discrete): hosts that read every
+    # output with fmi2GetReal (cofmupy) must be able to read these too
+    Output("newton_iterations", Real, "1", "newton_iterations", None,
+           "Newton iterations since the start (cumulative; a whole number)", "Count",
+           discrete=True),
+    Output("step_rejections", Real, "1", "step_rejections", None,
+           "internal steps cut in half since the start (cumulative; a whole number)", "Count",
+           discrete=True),
 )
 
 # FMI unit name -> SI base-unit exponents
@@ -429,8 +438,8 @@ class RodFMU(_completion.CompletedSlave):
         f"Defaults N = {DEFAULT_N}, dt = {DEFAULT_DT} s: flapping frequency, clamp moment and "
         "force within about 1 %, 30x faster than real time on one loaded core; N = 48, "
         "dt = 0.02 s: within 0.5 %, 17x. step_control = tolerance uses the tolerance of "
-        "fmi2SetupExperiment for error-controlled steps (<= dt): costlier. Needs Python with "
-        "numpy and numba (scipy, h5py for slack > 0).")
+        "fmi2SetupExperiment for error-controlled steps (<= dt): costlier. Carries its own "
+        "runtime: needs Linux x86-64 and nothing else.")
     default_experiment = DefaultExperiment(start_time=_START, stop_time=_STOP, step_size=_STEP)
 
     def __init__(self, **kwargs):
@@ -455,7 +464,7 @@ class RodFMU(_completion.CompletedSlave):
         for o in OUTPUTS:
             self.register_variable(o.kind(
                 o.name, causality=Fmi2Causality.output, initial=Fmi2Initial.calculated,
-                variability=(Fmi2Variability.discrete if o.kind is Integer
+                variability=(Fmi2Variability.discrete if o.kind is Integer or o.discrete
                              else Fmi2Variability.continuous),
                 description=o.description, getter=lambda name=o.name: self._values[name],
                 setter=lambda value, o=o: self._set_output(o, value)))

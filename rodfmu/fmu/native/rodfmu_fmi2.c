@@ -89,6 +89,10 @@ typedef struct component {
     char **strings;                     /* the last fmi2GetString's values */
     size_t n_strings;
     state_box *states;                  /* FMU states taken from this instance */
+    fmi2ValueReference *out_vr;         /* the Real outputs, and their values after the last */
+    double *out_value;                  /* fmi2DoStep (sent with its reply) */
+    size_t n_out;
+    int out_valid;                      /* the values are current */
     pid_t pid;                          /* the model process, 0 = none */
     int sock;                           /* our end of its socket, -1 = none */
     unsigned generation;                /* incremented with every model process */
@@ -517,6 +521,14 @@ static fmi2Status make_slave(component *c, const char *where) {
             char *name = get_str(&r);
             if (name) c->categories[c->n_categories++] = name;
         }
+        free(c->out_vr);
+        free(c->out_value);
+        c->n_out = get_u32(&r);
+        c->out_vr = calloc(c->n_out + 1, sizeof *c->out_vr);
+        c->out_value = calloc(c->n_out + 1, sizeof *c->out_value);
+        for (size_t i = 0; i < c->n_out && c->out_vr; i++) c->out_vr[i] = get_u32(&r);
+        if (r.bad || !c->out_vr || !c->out_value) c->n_out = 0;
+        c->out_valid = 0;
     }
     free(mem);
     return s;
@@ -547,6 +559,8 @@ static void forget_states(component *c) {
 
 static void free_component(component *c) {
     free_strings(c);
+    free(c->out_vr);
+    free(c->out_value);
     for (int i = 0; i < c->n_categories; i++) free(c->categories[i]);
     free(c->name);
     free(c->resources);
@@ -656,6 +670,7 @@ static fmi2Status settle(component *c, fmi2Status s, int changes_state) {
 }
 
 static fmi2Status call0(component *c, const char *method, const char *where, int changes) {
+    c->out_valid = 0;
     buf req = {0};
     put_u8(&req, OP_CALL);
     put_str(&req, method);
@@ -784,6 +799,18 @@ static const char *const GET_FN[] = {"fmi2GetReal", "fmi2GetInteger", "fmi2GetBo
 static const char *const SET_FN[] = {"fmi2SetReal", "fmi2SetInteger", "fmi2SetBoolean",
                                      "fmi2SetString"};
 
+/* fmi2GetReal of outputs only, answered from the values the last fmi2DoStep sent: 1 = done. */
+static int cached_outputs(const component *c, const fmi2ValueReference vr[], size_t n,
+                          fmi2Real *out) {
+    for (size_t i = 0; i < n; i++) {
+        size_t j = 0;
+        while (j < c->n_out && c->out_vr[j] != vr[i]) j++;
+        if (j == c->n_out) return 0;
+        out[i] = c->out_value[j];
+    }
+    return 1;
+}
+
 static fmi2Status get_values(fmi2Component p, value_type t, const fmi2ValueReference vr[],
                              size_t n, void *out) {
     BEGIN(GET_FN[t], GETTABLE);
@@ -792,6 +819,7 @@ static fmi2Status get_values(fmi2Component p, value_type t, const fmi2ValueRefer
         logf_(c, fmi2Error, "RodFMU: %s: %zu values but a NULL array", GET_FN[t], n);
         return fmi2Error;
     }
+    if (t == T_REAL && c->out_valid && cached_outputs(c, vr, n, out)) return fmi2OK;
     buf req = {0};
     put_u8(&req, OP_GET);
     put_u8(&req, t);
@@ -860,6 +888,7 @@ static fmi2Status set_values(fmi2Component p, value_type t, const fmi2ValueRefer
             break;
         }
     }
+    c->out_valid = 0;
     /* a refused value changes nothing: the instance goes on */
     return settle(c, rpc0(c, SET_FN[t], &req), 0);
 }
@@ -917,9 +946,13 @@ RODFMU_EXPORT fmi2Status fmi2DoStep(fmi2Component p, fmi2Real t, fmi2Real h,
     unsigned char *mem;
     fmi2Status s = rpc(c, "fmi2DoStep", &req, &r, &mem);
     if (c->fsm == S_ERROR) { free(mem); return s; }       /* the model process is gone */
+    c->out_valid = 0;
     if (s <= fmi2Warning) {
         int done = take(&r, 1) ? r.p[r.at - 1] : 0;
         double reached = get_f64(&r);
+        uint32_t n_out = get_u32(&r);
+        for (uint32_t i = 0; i < n_out && i < c->n_out; i++) c->out_value[i] = get_f64(&r);
+        c->out_valid = !r.bad && n_out == c->n_out;
         if (done) {
             c->last_time = t + h;
         } else {            /* the slave refused to go on: a discarded step */
@@ -1106,6 +1139,7 @@ RODFMU_EXPORT fmi2Status fmi2SetFMUstate(fmi2Component p, fmi2FMUstate state) {
     BEGIN("fmi2SetFMUstate", ANY_BUT_FATAL);
     state_box *b = usable_state(c, state, "fmi2SetFMUstate");
     if (b == NULL) return fmi2Error;
+    c->out_valid = 0;
     buf req = {0};
     put_u8(&req, OP_SET_STATE);
     put_u64(&req, b->handle);
@@ -1239,8 +1273,7 @@ RODFMU_EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component p, const fmi2Byte
         return fmi2Error;
     }
     if (size < HEADER_SIZE || memcmp(u, BLOB_HEADER, sizeof BLOB_HEADER) != 0) {
-        logf_(c, fmi2Error, "RodFMU: fmi2DeSerializeFMUstate: these %zu bytes are not a "
-              "serialized state of this RodFMU (no \"" BLOB_HEADER "\" header)", size);
+        logf_(c, fmi2Error, "RodFMU: fmi2DeSerializeFMUstate: these %zu bytes are not a serialized RodFMU state of this build (no \"" BLOB_HEADER "\" header)", size);
         return fmi2Error;
     }
     uint32_t stored = (uint32_t)get_le(u + FIELDS_SIZE, 4), computed = crc32_ieee(u, FIELDS_SIZE);
