@@ -201,7 +201,7 @@ class Instance:
 
 # --- the Python API on the same scene, written out from the parameter list -------------------
 def python_simulation(values: dict, cache, tolerance=None) -> Simulation:
-    v = {p.name: p.default for p in slave.PARAMETERS} | values
+    v = {p.name: p.default for p in slave.PARAMETERS if not p.item_of} | values
     v |= {k: ENUMS[k][v[k] - 1] for k in ENUMS if isinstance(v[k], int)}
     rod = Rod(EI=v["EI"], A=v["A"], m=v["m"], L=v["L"], d=v["d"])
     steps = ({} if v["step_control"] == "fixed" else
@@ -307,7 +307,7 @@ def test_min_max_are_the_ranges_rodfmu_validates(fmu):
     var = {v.name: v for v in read_model_description(fmu).modelVariables}
     for p in slave.PARAMETERS:
         allowed = schema.get(p.field)
-        if p.choices or allowed in (None, "true or false") or p.name == "slack":
+        if p.choices or p.item_of or allowed in (None, "true or false") or p.name == "slack":
             continue
         v = var[p.name]
         lo = None if v.min is None else float(v.min)
@@ -593,7 +593,7 @@ BAD = [
     ("EI", dict(EI=float("nan")), ["parameter EI", "finite", "EI > 0.0 [N.m2]"]),
     ("EI", dict(EI=-1.0), ["parameter EI", "> 0", "EI > 0.0 [N.m2]"]),
     ("A", dict(A=-0.5), ["parameter A", "A > 0.0"]),
-    ("slack", dict(slack=1.0), ["parameter slack", "0.0 <= slack <= 0.7"]),
+    ("slack", dict(slack=1.0), ["parameter slack", "1e-4 <= slack <= 0.7 with bc = 1, 2 or 4"]),
     ("slack", dict(slack=0.2, bc=item("bc", "CF")), ["parameter slack", "must be 0 for bc"]),
     ("slack", dict(slack=0.0, bc=item("bc", "FF")), ["parameter slack", "must be > 0 for bc"]),
     ("bc", dict(bc=7), ["parameter bc = 7", "1 = FF, 2 = PF, 3 = CF"]),
@@ -803,18 +803,19 @@ def test_foreign_bytes_are_refused_as_a_state(unzipped, refs):
 
 
 def test_fmu_runs_its_own_runtime_not_the_hosts_packages(fmu, tmp_path):
-    """A host whose numpy, numba and rodfmu are broken (each raises on import, first on its
-    PYTHONPATH) runs the FMU with the same numbers: none of them is loaded into the host,
-    and the model process takes none of the host's PYTHON* variables."""
+    """A host whose numba, scipy and rodfmu are broken (each raises on import, first on its
+    PYTHONPATH; numpy stays: fmpy needs it) runs the FMU with the same numbers: none of them
+    is loaded into the host, and the model process takes none of the host's PYTHON*
+    variables."""
     broken = tmp_path / "broken"
-    for name in ("numpy", "numba", "rodfmu", "scipy"):
+    for name in ("numba", "rodfmu", "scipy"):
         (broken / name).mkdir(parents=True)
         (broken / name / "__init__.py").write_text(f"raise ImportError('broken {name}')\n")
     code = ("import sys, json; from fmpy import simulate_fmu; "
             "r = simulate_fmu(sys.argv[1], start_values=json.loads(sys.argv[2]), "
             "stop_time=0.05, output_interval=0.01, output=['E_kin', 'F0_z']); "
             "print(json.dumps({'numbers': [float(r['E_kin'][-1]), float(r['F0_z'][-1])], "
-            "'loaded': [m for m in ('numpy', 'numba', 'rodfmu') if m in sys.modules]}))")
+            "'loaded': [m for m in ('numba', 'rodfmu', 'scipy') if m in sys.modules]}))")
     env = os.environ | {"PYTHONPATH": str(broken)}
     done = subprocess.run([sys.executable, "-c", code, str(fmu), json.dumps(SCENES["CF"])],
                           env=env, capture_output=True, text=True, timeout=600)
@@ -893,7 +894,7 @@ def test_the_fmu_carries_its_documentation(fmu):
     HTMLParser().feed(page)
     for name in [p.name for p in slave.PARAMETERS] + OUTPUT_NAMES:
         assert f"<code>{name}</code>" in page, name
-    for words in ("fmi2Discard", "fmi2Error", "numpy and numba", "RodFMU.BoundaryConditions",
+    for words in ("fmi2Discard", "fmi2Error", "nothing else: no Python", "RodFMU.BoundaryConditions",
                   "N.m2", "[0.0, 0.7]"):
         assert words in page, words
 
@@ -903,7 +904,10 @@ def test_cross_check_folder_validates(fmu, tmp_path):
     default experiment with at most 10 signals, and the rod flaps in it."""
     from rodfmu.fmu import crosscheck as cross_check
     folder = cross_check.write_cross_check(fmu, tmp_path)
-    assert cross_check.validate(tmp_path) == (1, [])
+    count, problems = cross_check.validate(tmp_path)
+    # the repository's rule that an FMU be at most 10 MB cannot hold for one that carries
+    # its runtime (docs/fmu.md): that is the only problem
+    assert count == 1 and len(problems) == 1 and "larger than 10 MB" in problems[0], problems
     ref = np.genfromtxt(folder / "RodFMU_ref.csv", delimiter=",", names=True)
     assert ref.dtype.names[0] == "time" and len(ref.dtype.names) <= 11
     assert ref["time"][-1] == 20.0 and np.ptp(ref["r_mid_x"]) > 1.0

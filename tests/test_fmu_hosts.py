@@ -568,7 +568,9 @@ def test_fmpy_on_another_cpython_runs_the_fmu_with_the_same_numbers(other_python
     assert version.split(".")[:2] != [str(v) for v in sys.version_info[:2]]
     assert "numba" not in loaded
     _, want = fmpy_outputs(fmu, SMALL)
-    assert values == list(want[-1])
+    # the same model process; fmpy versions differ in how they compute communication points
+    # (fmpy 0.3.21 on 3.9), which moves the last bits
+    np.testing.assert_allclose(values, want[-1], rtol=1e-12, atol=1e-12 * np.abs(want).max())
 
 
 LEFT_ALIVE = r"""
@@ -631,6 +633,41 @@ rod = execution.add_local_slave(CosimLocalSlave(fmu_path=sys.argv[1], instance_n
 execution.integer_initial_value(rod, refs["N"], 8)
 print("RAN", execution.simulate_until(50_000_000), flush=True)
 """
+
+
+LIBCOSIM_NAMED = r"""
+import json, sys
+from fmpy import read_model_description
+from libcosimpy.CosimEnums import CosimVariableType
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimObserver import CosimObserver
+from libcosimpy.CosimSlave import CosimLocalSlave
+log_output_level(CosimLogLevel.ERROR)
+refs = {v.name: v.valueReference for v in read_model_description(sys.argv[1]).modelVariables}
+execution = CosimExecution.from_step_size(10_000_000)
+observer = CosimObserver.create_last_value()
+execution.add_observer(observer)
+rod = execution.add_local_slave(CosimLocalSlave(fmu_path=sys.argv[1], instance_name="rod"))
+for name, value in json.loads(sys.argv[2]).items():
+    {str: execution.string_initial_value, int: execution.integer_initial_value,
+     float: execution.real_initial_value}[type(value)](rod, refs[name], value)
+execution.simulate_until(100_000_000)
+print(json.dumps(observer.last_real_values(rod, [refs["E_kin"], refs["F0_z"]])))
+"""
+
+
+def test_libcosimpy_chooses_enumerations_by_name(fmu, tmp_path):
+    """libcosim ignores Enumeration variables; bc_name = "CF" and drag_name = "none"
+    (Strings) choose them: the cantilever of fmpy with bc = 3, drag = 1."""
+    pytest.importorskip("libcosimpy")
+    values = {"bc_name": "CF", "drag_name": "none", "slack": 0.0, "F": 5.0, "P_tip": 3.0,
+              "perturbation": 0.05, "N": 8, "dt": 0.01}
+    done = _python(["-c", LIBCOSIM_NAMED, str(fmu), json.dumps(values)], {}, tmp_path)
+    assert done.returncode == 0, done.stderr[-3000:]
+    got = json.loads(done.stdout.strip().splitlines()[-1])
+    _, want = fmpy_outputs(fmu, SMALL, ["E_kin", "F0_z"])
+    assert got == list(want[-1])
 
 
 def test_libcosimpy_process_ends_without_errors(fmu, fmu_cache, tmp_path):

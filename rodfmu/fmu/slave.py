@@ -39,7 +39,7 @@ from xml.etree.ElementTree import Element
 
 import numpy as np
 
-from pythonfmu import Boolean, Fmi2Causality, Integer, Real
+from pythonfmu import Boolean, Fmi2Causality, Integer, Real, String
 from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status, Fmi2Variability
 
@@ -77,6 +77,8 @@ class Parameter:
     choices: tuple = ()            # ((item, description), ...) for an Enumeration
     type_name: Optional[str] = None
     allowed: Optional[str] = None  # the allowed values in words, where min/max say too little
+    item_of: Optional[str] = None  # a String naming an item of this Enumeration (hosts that
+                                   # cannot set Enumerations: libcosim, ecos)
 
     def range_text(self) -> str:
         """The allowed values, in FMU terms (for messages and documentation)."""
@@ -215,6 +217,14 @@ PARAMETERS = (
     Parameter("rotary_inertia", Boolean, True, None, "rotary_inertia",
               "include the rotary inertia of the cross-sections"),
 )
+# Each Enumeration also by its item's name, a String: libcosim (0.0.6) and ecos ignore or
+# cannot set Enumeration variables, but set Strings ("" = the Enumeration decides).
+PARAMETERS += tuple(
+    Parameter(f"{q.name}_name", String, "", None, q.field,
+              f"{q.name} by name, for hosts that cannot set Enumerations: one of "
+              f"{', '.join(i for i, _ in q.choices)}; empty: {q.name} decides",
+              allowed="'' or " + ", ".join(i for i, _ in q.choices), item_of=q.name)
+    for q in PARAMETERS if q.choices)
 PARAMETER = {p.name: p for p in PARAMETERS}
 
 # What each output is at t = start time, right after initialization: the base state at rest,
@@ -558,12 +568,16 @@ class RodFMU(_completion.CompletedSlave):
 
     # --- parameters --------------------------------------------------------------------------
     def _get_parameter(self, p: Parameter):
+        if p.item_of:
+            return self._params[p.name]
         value = self._params[p.name]
         if p.choices and isinstance(value, str):
             return [item for item, _ in p.choices].index(value) + 1
         return value
 
     def _set_parameter(self, p: Parameter, value) -> None:
+        if p.item_of:
+            return self._set_item_name(p, value)
         if p.choices:       # an Enumeration: store the item name (unknown values stay raw)
             items = [item for item, _ in p.choices]
             value = items[value - 1] if 1 <= value <= len(items) else value
@@ -581,6 +595,22 @@ class RodFMU(_completion.CompletedSlave):
             else:
                 self._check_tip_force(value)
                 self._tunable(p, self._sim.set_tip_force, value)
+        self._params[p.name] = value
+
+    def _set_item_name(self, p: Parameter, value) -> None:
+        """``bc_name = "PF"`` is ``bc = 2``; "" leaves the Enumeration as it is."""
+        enum = PARAMETER[p.item_of]
+        items = [item for item, _ in enum.choices]
+        if not isinstance(value, str) or (value and value not in items):
+            raise FmuError(f"RodFMU parameter {p.name} = {value!r} is not an item of "
+                           f"{enum.name} (allowed: {p.range_text()})")
+        if value == self._params[p.name]:
+            return
+        if value:
+            self._set_parameter(enum, items.index(value) + 1)   # the Enumeration's own rules
+        elif self._sim is not None:
+            raise FmuError(f"RodFMU parameter {p.name} is fixed after initialization (it is "
+                           f"{self._params[p.name]!r}); fmi2Reset to change it")
         self._params[p.name] = value
 
     def _set_output(self, o: Output, value) -> None:
@@ -756,6 +786,8 @@ class RodFMU(_completion.CompletedSlave):
 
     @staticmethod
     def _start_text(p: Parameter) -> str:
+        if p.kind is String:
+            return p.default
         if p.choices:
             return str([item for item, _ in p.choices].index(p.default) + 1)
         if p.kind is Boolean:
