@@ -408,8 +408,10 @@ def test_fixed_parameters_set_again_to_their_value_are_accepted(unzipped, refs):
     for _ in range(5):
         for v in fixed:
             kind = {"Enumeration": "Integer"}.get(v.type, v.type)
-            getattr(inst.fmu, f"set{kind}")([v.valueReference],
-                                            getattr(inst.fmu, f"get{kind}")([v.valueReference]))
+            value = getattr(inst.fmu, f"get{kind}")([v.valueReference])
+            if kind == "String":            # fmpy's getString gives bytes, setString wants str
+                value = [x.decode() for x in value]
+            getattr(inst.fmu, f"set{kind}")([v.valueReference], value)
         rows.append(inst.run(1)[0])
     inst.free()
     np.testing.assert_array_equal(np.array(rows), want)
