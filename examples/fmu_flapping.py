@@ -2,8 +2,9 @@
 
 The scene of examples/demo.py (FF base state at slack 0.3, follower force F = 25 N/m,
 Morison drag in water, a 0.5 s kick), driven through the FMI 2.0 co-simulation
-interface. With the default out-of-plane kick the flapping turns three-dimensional,
-so the mid-span twist rate ω3 moves; ``--plane in`` keeps it planar (ω3 = 0).
+interface. With the default in-plane kick the rod flaps in its plane (the mid-span swings
+to and fro, strain and kinetic energy trade every half period); ``--plane out`` turns the
+motion three-dimensional (a whirl: the mid-span circles, ω3 moves, the energies settle).
 Writes results/fmu_flapping.csv, .h5 and .png (ω3_mid, energies, end moments).
 
 ``--swirl``: the paper's Fig. 8 cantilever instead (bc = CF, tip follower force
@@ -41,7 +42,8 @@ def parse_args(argv=None):
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--F", type=float, default=25.0, help="follower force density [N/m]")
     p.add_argument("--slack", type=float, default=0.3, help="pre-stress 1 - L_ee/L")
-    p.add_argument("--plane", choices=("in", "out"), default="out", help="kick plane")
+    p.add_argument("--plane", choices=("in", "out"), default="in",
+                   help="kick plane (default: in, the planar flapping)")
     p.add_argument("--t-end", type=float, default=20.0, help="simulated time [s]")
     p.add_argument("--interval", type=float, default=0.05, help="communication step [s]")
     p.add_argument("--N", type=int, default=32)
@@ -137,7 +139,11 @@ def plot(result, params, path: Path) -> None:
 def main(argv=None) -> int:
     args = parse_args(argv)
     fmu = ensure_fmu(args.fmu)
-    print(f"FMU: {fmu}")
+    scene = ("Beck's column swirling after a turning kick" if args.swirl else
+             f"FF rod at slack {args.slack}, F = {args.F} N/m, {args.plane}-plane kick")
+    print(f"FMU: {fmu}\nsimulating {args.t_end:g} s of the {scene} through fmpy "
+          f"(N = {args.N}, dt = {args.dt} s) ...",
+          flush=True)
     start = time.perf_counter()
     result, params = simulate(args)
     wall = time.perf_counter() - start
