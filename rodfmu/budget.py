@@ -8,7 +8,10 @@ from :mod:`rodfmu.simulation` too.
 from __future__ import annotations
 
 import math
+import numbers
 from typing import Optional
+
+import numpy as np
 
 MAX_STEPS_PER_CALL = 1_000_000      # internal steps one advance_to/run may take (max_steps=)
 MAX_WORK_PER_CALL = 1e10            # steps × (N + 1) nodes one call may take
@@ -112,10 +115,13 @@ def work_estimate(scene, t0: float, t1: float, dt: Optional[float] = None,
 
 
 def finite_time(name: str, value) -> float:
-    """A time [s] argument as a finite float, or a ValueError naming it."""
+    """A time [s] argument as a finite float, or a ValueError naming it (a string or a bool
+    is not a time: ``float('1')`` would accept what the caller did not mean)."""
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (numbers.Real, np.number)):
+        raise ValueError(f"{name} must be a number [s], got {value!r}")
     try:
         value = float(value)
-    except (TypeError, ValueError):
+    except (TypeError, ValueError, OverflowError):
         raise ValueError(f"{name} must be a number [s], got {value!r}") from None
     if not math.isfinite(value):
         raise ValueError(f"{name} must be finite [s], got {value!r}")

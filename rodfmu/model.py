@@ -9,6 +9,7 @@ a saved file, a snapshot and the next step all see the same F and P_tip.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 
 import numpy as np
@@ -106,6 +107,16 @@ def checked_loads(scene: Scene, F: float, P_tip: float):
     return F, P_tip
 
 
+def scene_fingerprint(scene: Scene) -> str:
+    """JSON of everything of ``scene`` a trajectory depends on: all but the loads (they travel
+    with a state) and t_end (a driven end's motion by its qualified name)."""
+    def default(obj):
+        return f"{getattr(obj, '__module__', '?')}.{getattr(obj, '__qualname__', type(obj).__name__)}"
+    data = dataclasses.asdict(scene)
+    del data["loads"], data["t_end"]
+    return json.dumps(data, default=default, sort_keys=True)
+
+
 class Model:
     """The packed scene: parameters, flags, scales, end conditions and loads, held once.
 
@@ -176,8 +187,10 @@ class Model:
     # --- state ---------------------------------------------------------------------------------
     def state(self) -> dict:
         """What evolves: the loads (F [N/m], P_tip [N]); ``par`` is the packed scene they run
-        with (a fingerprint: a snapshot fits only a model of the same rod, fluid and N)."""
-        return {"F": self.scene.loads.F, "P_tip": self.scene.loads.P_tip, "par": self.par.copy()}
+        with and ``scene`` the scene's JSON without its loads and t_end (fingerprints: a
+        snapshot fits only a model of the same scene)."""
+        return {"F": self.scene.loads.F, "P_tip": self.scene.loads.P_tip, "par": self.par.copy(),
+                "scene": scene_fingerprint(self.scene)}
 
     def restore(self, st: dict) -> None:
         self.set_loads(F=st["F"], P_tip=st["P_tip"])

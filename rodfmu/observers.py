@@ -122,11 +122,16 @@ class Pose:
             self.fresh = True
 
     def state(self) -> dict:
-        return {"q0": self.q0.copy(), "r0": self.r0.copy()}
+        # the far support's pose is part of the state: a simulation built anew (another
+        # initial state, or none) continues where the state's support holds the rod
+        return {"q0": self.q0.copy(), "r0": self.r0.copy(), "q_far": self.q_far.copy(),
+                "r_far": self.r_far.copy()}
 
     def restore(self, st: dict) -> None:
         self.q0[:] = st["q0"]
         self.r0[:] = st["r0"]
+        self.q_far = np.array(st["q_far"], dtype=float)
+        self.r_far = np.array(st["r_far"], dtype=float)
         self.fresh = False
 
 

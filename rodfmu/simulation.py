@@ -19,6 +19,7 @@ from . import budget
 from .budget import (MAX_RECORD_BYTES, MAX_STEPS_PER_CALL, MAX_WORK_PER_CALL,  # noqa: F401
                      BudgetError, Interrupted, SolverError, finite_time,
                      sample_bytes, work_estimate)
+from .clock import Clock, check_time_resolution
 from .controllers import StepController
 from .core import layout as lay
 from .ends import END_COMPONENTS as _END_COMPONENTS, SUPPORT_CODES as _SUPPORT_CODES  # noqa: F401
@@ -28,6 +29,8 @@ from .observers import Pose, Recorder, WorkIntegrals, sample_outputs
 from .scene import Scene
 from .snapshot import PARTS, Snapshot
 from .stepper import SUPPORT_MAX_ITER, SUPPORT_TOL, Stepper, failure_text  # noqa: F401
+
+LANDING = 2.0 ** -10     # a remainder up to this fraction of a step joins advance_to's last step
 
 
 class Simulation:
@@ -42,7 +45,8 @@ class Simulation:
         Initial time derivatives. Default: zero for the straight rod (exact);
         for a given ``state`` without rates, the first step is backward Euler.
     t0 : float
-        Initial time [s].
+        Initial time [s]; refused where floats cannot resolve ``numerics.dt``
+        (:func:`rodfmu.clock.check_time_resolution`: below 8.4e6 s for dt = 1 ms).
     far_support : (position (3,) [m], quaternion (4,)), optional
         Pose of the s = L support relative to the s = 0 support (in its frame). Default:
         where ``state`` puts the far end. A clamped, pinned, hinged or sliding end at s = L is held
@@ -50,6 +54,8 @@ class Simulation:
 
     Counters: ``n_steps`` (accepted steps, halved ones included),
     ``n_newton`` (Newton iterations), ``n_rejected`` (steps cut in half).
+    The time ``t`` [s] is the exact sum of the accepted steps (:class:`rodfmu.clock.Clock`).
+    A step whose state, work or outputs are not finite is a :class:`SolverError`.
     """
 
     def __init__(self, scene: Scene, state: Optional[np.ndarray] = None,
@@ -65,7 +71,8 @@ class Simulation:
         shape = (scene.numerics.N + 1, lay.NVAR)
         self.y = checked_array("state", state, shape)
         self.yd = checked_array("rates", rates, shape)
-        self.t = float(t0)
+        t0 = check_time_resolution("t0", finite_time("t0", t0), scene.numerics.dt)
+        self.clock = Clock(t0)
         self.model = Model(scene)
         self.controller = StepController(scene.numerics, shape, self.model.varscale,
                                          9 if scene.rotary_inertia else 6)
@@ -82,6 +89,11 @@ class Simulation:
         self.record()
 
     # --- the scene as it runs, and its live loads ------------------------------------------
+    @property
+    def t(self) -> float:
+        """Time [s] of the current state: the exact sum of the accepted steps, rounded once."""
+        return self.clock.t
+
     @property
     def scene(self) -> Scene:
         """The scene that runs (live loads included)."""
@@ -133,15 +145,25 @@ class Simulation:
             dt = finite_time("dt", dt)
             if not dt > 0.0:
                 raise ValueError(f"dt must be > 0 [s], got {dt!r}")
-            if self.t + dt == self.t:
-                raise ValueError(f"dt = {dt!r} s is below the resolution of t = {self.t!r} s")
+            check_time_resolution("t", self.t, dt)
+        if self.controller.adaptive:
+            h_next = self.controller.dt_next
+            self._step(h_next if dt is None else min(dt, h_next))
+        else:
+            self._step(self.scene.numerics.dt if dt is None else dt)
+
+    def _step(self, h, land_at=None) -> None:
+        """One step of ``h`` [s] (halved or, for 'pi', shortened on failure); when it covers
+        ``h`` and ``land_at`` is given, the time is ``land_at`` [s] exactly."""
         num = self.scene.numerics
         floor = num.dt * num.min_dt_ratio
         if self.controller.adaptive:
-            h_next = self.controller.dt_next
-            self._advance_adaptive(h_next if dt is None else min(dt, h_next), floor)
+            taken = self._advance_adaptive(h, floor)
         else:
-            self._advance(num.dt if dt is None else dt, floor)
+            self._advance(h, floor)
+            taken = h
+        if land_at is not None and taken == h:
+            self.clock.land(land_at)
         if self.recorder.due():
             self.record()
 
@@ -160,8 +182,14 @@ class Simulation:
         After :meth:`request_stop` it stops at the next step boundary (:class:`Interrupted`).
         """
         t = finite_time("t", t)
-        if max_steps is not None and (isinstance(max_steps, bool) or not max_steps >= 1):
-            raise ValueError(f"max_steps must be >= 1, got {max_steps!r}")
+        if t < self.t:
+            raise ValueError(f"t = {t!r} s is before the current time t = {self.t!r} s: "
+                             "advance_to only goes forward (set_state goes back)")
+        check_time_resolution("t", t, self.scene.numerics.dt)
+        if max_steps is not None and (isinstance(max_steps, bool)
+                                      or not isinstance(max_steps, (int, np.integer))
+                                      or not max_steps >= 1):
+            raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
         dt = self._next_dt()
         work_estimate(self.scene, self.t, t, dt, max_steps, self.recorder.sample_bytes())
         limit = budget.MAX_STEPS_PER_CALL if max_steps is None else max_steps
@@ -171,7 +199,7 @@ class Simulation:
             from tqdm import tqdm
             bar = tqdm(total=max(0, math.ceil((t - self.t) / dt - 1e-9)), unit="step",
                        desc=f"t -> {t:g} s")
-        while self.t < t - 1e-12 * max(1.0, abs(t)):
+        while self.clock.remaining(t) > 0.0:
             if self._stop_requested:
                 self._stop_requested = False
                 raise Interrupted(f"stopped on request at t = {self.t:.9g} s "
@@ -181,7 +209,11 @@ class Simulation:
                                   f"and is only at t = {self.t:.9g} s: the steps shrank "
                                   "(halving or the 'pi' controller); pass a larger max_steps "
                                   "or change the scene", t=self.t)
-            self.step(min(self._next_dt(), t - self.t))
+            h, rest = self._next_dt(), self.clock.remaining(t)
+            # the last step lands on t; a remainder below LANDING of a step (round-off of
+            # fl(t0 + n dt) against t) joins it instead of becoming a step of its own
+            landing = rest <= h * (1.0 + LANDING)
+            self._step(rest if landing else h, land_at=t if landing else None)
             if bar is not None:
                 bar.update(1)
                 bar.set_postfix(t=f"{self.t:.4g}", newton=self.n_newton, cuts=self.n_rejected,
@@ -209,9 +241,9 @@ class Simulation:
         self._advance(0.5 * dt, floor)
         self._advance(0.5 * dt, floor)
 
-    def _advance_adaptive(self, h, floor):
+    def _advance_adaptive(self, h, floor) -> float:
         """One accepted step of the PI controller; ``h`` shorter than its proposal only to
-        land on a time."""
+        land on a time. Returns the step taken [s]."""
         clipped = h < self.controller.dt_next
         result = self._attempt(h)
         while not result.accepted:
@@ -221,6 +253,7 @@ class Simulation:
             h = result.dt_next
             result = self._attempt(h)
         self.controller.propose(result.dt_next, clipped)
+        return h
 
     def _attempt(self, dt):
         """Try one step of ``dt`` [s]; on acceptance book work and pose, hold the supports
@@ -231,21 +264,44 @@ class Simulation:
         if not result.accepted:
             self._failure = result
             return result
+        self._check_finite(result, dt, "the state", result.y, result.yd)
         # the work and the pose see the state Newton solved for (for the midpoint scheme, y_m)
         y_a, seen = (self.y, result) if result.y_mid is None else (
             result.y_mid, dataclasses.replace(result, y=result.y_mid))
+        work, pose = dict(self.work_integrals.work), self.pose.state()
         if self.work_integrals.active:
             self.work_integrals.accumulate(y_a, seen, st.fext_n, st.fext_new)
         self.pose.advance(y_a, seen.y, dt)
         if st.holds_support:
             self.work_integrals.book_supports(
                 st.hold_supports(result.y, self.pose, energy=self.work_integrals.active))
+        try:
+            self._check_finite(result, dt, "the work integrals",
+                               np.array(list(self.work_integrals.work.values())))
+            self._check_finite(result, dt, "the pose", self.pose.q0, self.pose.r0, result.y)
+        except SolverError:
+            self.work_integrals.work = work          # nothing of the step is kept
+            self.pose.restore(pose)
+            raise
         st.accepted(self.y, self.yd, dt)
         self.y, st.y_new = st.y_new, self.y
         self.yd, st.yd_new = st.yd_new, self.yd
-        self.t += dt
+        self.clock.advance(dt)
         self.n_steps += 1
         return result
+
+    def _check_finite(self, result, dt, what, *arrays) -> None:
+        """A :class:`SolverError` if any of ``arrays`` is not finite after the step from
+        ``result.t`` over ``dt`` [s] (nothing of that step is committed)."""
+        if all(np.isfinite(a).all() for a in arrays):
+            return
+        t1 = result.t + dt
+        raise SolverError(
+            f"the step from t = {result.t:.9g} s to {t1:.9g} s made {what} non-finite (inf or "
+            f"NaN) although Newton converged: the scene's numbers overflow (a load, a drag "
+            f"coefficient or a kick far beyond the rod's scales); the state is that of "
+            f"t = {result.t:.9g} s", t=t1, status="non-finite", test="non-finite",
+            iterations=result.iterations)
 
     def _failure_error(self, dt, floor) -> SolverError:
         r = self._failure
@@ -263,10 +319,19 @@ class Simulation:
 
     # --- outputs -----------------------------------------------------------------------------
     def outputs(self) -> dict:
-        """Current values of the outputs the scene asks for (a dict of floats and arrays)."""
-        return sample_outputs(self.model, self.pose, self.work_integrals, self.y,
-                              {"t": self.t, "newton_iterations": self.n_newton,
-                               "step_rejections": self.n_rejected})
+        """Current values of the outputs the scene asks for (a dict of floats and arrays);
+        a :class:`SolverError` naming the first output that is not finite."""
+        with np.errstate(over="ignore", invalid="ignore"):      # refused below, by name
+            out = sample_outputs(self.model, self.pose, self.work_integrals, self.y,
+                                 {"t": self.t, "newton_iterations": self.n_newton,
+                                  "step_rejections": self.n_rejected})
+        for key, value in out.items():
+            if not np.isfinite(value).all():
+                raise SolverError(f"output {key} is not finite (inf or NaN) at t = {self.t:.9g} "
+                                  "s: the scene's numbers overflow the rod's scales (a load, "
+                                  "a drag coefficient or a kick); the results hold the samples "
+                                  "before it", t=self.t, status="non-finite", test="non-finite")
+        return out
 
     def record(self) -> None:
         """Append the current outputs to :attr:`results` (at most :data:`MAX_RECORD_BYTES`)."""
@@ -290,7 +355,8 @@ class Simulation:
     # --- state -------------------------------------------------------------------------------
     def _parts(self) -> dict:
         return {"model": self.model, "stepper": self.stepper, "controller": self.controller,
-                "pose": self.pose, "work": self.work_integrals, "recorder": self.recorder}
+                "pose": self.pose, "work": self.work_integrals, "recorder": self.recorder,
+                "clock": self.clock}
 
     def get_state(self) -> Snapshot:
         """Everything that determines the future (a :class:`~rodfmu.snapshot.Snapshot`, a deep
@@ -305,13 +371,31 @@ class Simulation:
         """Restore a :meth:`get_state` snapshot (copied, so the snapshot stays reusable).
 
         Checked first (:func:`rodfmu.snapshot_io.check_snapshot`: known fields, shapes for
-        this N, finiteness, the packed parameters of this scene, loads this scene allows); a
-        snapshot that does not fit raises :class:`rodfmu.snapshot_io.StateError` and changes
-        nothing.
+        this N, finiteness, ranges, the packed parameters and the scene of this simulation,
+        loads this scene allows); a snapshot that does not fit raises
+        :class:`rodfmu.snapshot_io.StateError` naming the mismatch and changes nothing (if
+        applying it fails anyway, the state before is put back). The far support's pose
+        travels with the state: an accepted state continues bit for bit.
         """
-        from .snapshot_io import check_snapshot
-        snap = check_snapshot(self, snapshot).copy()
-        self.t = snap.t
+        from .snapshot_io import StateError, check_snapshot
+        before = self.get_state()
+        try:
+            snap = check_snapshot(self, snapshot, current=before).copy()
+        except StateError:
+            raise
+        except Exception as err:      # a value no check foresaw: refused, nothing changed
+            raise StateError(f"state refused: {type(err).__name__}: {err}") from err
+        try:
+            self._apply(snap)
+        except BaseException as err:
+            self._apply(before)
+            if not isinstance(err, Exception):
+                raise
+            raise StateError(f"state refused while restoring it ({type(err).__name__}: "
+                             f"{err}); the state before is kept") from err
+
+    def _apply(self, snap: Snapshot) -> None:
+        self.clock.t = snap.t
         self.y[:], self.yd[:] = snap.y, snap.yd
         self.n_steps, self.n_newton, self.n_rejected = (
             snap.counters[k] for k in ("n_steps", "n_newton", "n_rejected"))

@@ -21,7 +21,10 @@ class Snapshot:
     n_newton, n_rejected); then each part's state: model (the loads F [N/m], P_tip [N] and
     the packed parameters they run with), stepper (the start rule, the last projection's
     errors), controller (the estimator: yd_prev, dt_prev [s], rates_trusted, dt_next [s],
-    the PI law's err_prev), pose (q0, r0 [m]), work (W_* [J], E0 [J]), recorder (samples).
+    the PI law's err_prev), pose (q0, r0 [m] of the s = 0 section, q_far, r_far [m] of the far
+    support), work (W_* [J], E0 [J]), recorder (samples), clock (t_lo [s], the remainder of
+    the exact time t + t_lo). The model's ``scene`` is a fingerprint (JSON of the scene
+    but its loads and t_end): a state fits only a simulation of the same scene.
     """
     t: float
     y: np.ndarray
@@ -33,6 +36,7 @@ class Snapshot:
     pose: dict
     work: dict
     recorder: dict
+    clock: dict
 
     def copy(self) -> "Snapshot":
         return copy.deepcopy(self)

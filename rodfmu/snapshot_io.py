@@ -246,23 +246,28 @@ def loads_simulation(sim, data: bytes) -> None:
 
 # --- validation against the simulation it is loaded into ------------------------------------------
 _NULLABLE = {"controller.dt_prev", "work.E0"}
+MAX_COUNT = 2 ** 53          # counters beyond it cannot be counted exactly (nor reached)
 
 
-def check_snapshot(sim, snap):
+def check_snapshot(sim, snap, current=None):
     """Check a snapshot against ``sim`` (its N, its scene); return it (arrays as float/int).
 
-    Every field is compared with the one of ``sim``'s own current snapshot: the same
-    entries, arrays of the same shape and finite, counters integers >= 0, flags bools,
-    numbers finite; then the packed parameters must be those of ``sim``'s scene (F aside),
-    the loads allowed by its ends, q0 a unit quaternion. Raises :class:`StateError` naming
-    the first field that does not fit; ``sim`` is untouched.
+    Every field is compared with the one of ``sim``'s own current snapshot (``current``, if
+    the caller has it): the same entries, arrays of the same shape and finite, counters
+    integers in [0, 2⁵³], flags bools, numbers finite; then the packed parameters must be
+    those of ``sim``'s scene (F aside), the loads allowed by its ends, the scene the same
+    (every field but the loads and t_end, :func:`rodfmu.model.scene_fingerprint`), q0 and
+    q_far unit quaternions, the time one that resolves the step, and the step controller's
+    memory in its range. Raises :class:`StateError` naming the first field that does not
+    fit; ``sim`` is untouched. The FMU's slave and :meth:`rodfmu.Simulation.set_state`
+    both apply it.
     """
     from .core import layout as lay
     from .model import checked_loads
     from .snapshot import Snapshot
     if not isinstance(snap, Snapshot):
         raise StateError(f"a simulation state is a rodfmu Snapshot, got {type(snap).__name__}")
-    current = sim.get_state()
+    current = sim.get_state() if current is None else current
     checked = {f.name: _checked_value(f.name, getattr(snap, f.name), getattr(current, f.name))
                for f in fields(Snapshot)}
     out = Snapshot(**checked)
@@ -276,10 +281,72 @@ def check_snapshot(sim, snap):
         checked_loads(sim.scene, out.model["F"], out.model["P_tip"])
     except ValueError as err:
         raise StateError(f"state field model: {err}") from None
-    q0 = out.pose["q0"]
-    if abs(float(np.dot(q0, q0)) - 1.0) > 1e-8:
-        raise StateError("state field pose.q0: not a unit quaternion")
+    _check_scene(out.model["scene"], current.model["scene"])
+    for key in ("q0", "q_far"):
+        q = out.pose[key]
+        if abs(float(np.dot(q, q)) - 1.0) > 1e-8:
+            raise StateError(f"state field pose.{key}: not a unit quaternion")
+    _check_ranges(sim, out, current)
     return out
+
+
+def _check_scene(theirs: str, ours: str) -> None:
+    """A StateError naming the first scene field in which the state's scene differs."""
+    if theirs == ours:
+        return
+    try:
+        a = json.loads(theirs)
+    except ValueError:
+        raise StateError("state field model.scene: not the JSON of a scene") from None
+    first = _first_difference(a, json.loads(ours), "")
+    raise StateError(f"state field model.scene: the state was taken in a scene with {first}; "
+                     "it would continue on another trajectory here, so it is refused")
+
+
+def _first_difference(a, b, where) -> str:
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in sorted(set(a) | set(b)):
+            if a.get(k) != b.get(k):
+                return _first_difference(a.get(k), b.get(k), f"{where}{k}.")
+    return f"{where[:-1] or 'scene'} = {str(a)[:60]} (this simulation: {str(b)[:60]})"
+
+
+def _check_ranges(sim, out, current) -> None:
+    """Counters, the clock and the step controller's memory within the values a run makes."""
+    from .clock import check_time_resolution
+    for key, n in out.counters.items():
+        if n > MAX_COUNT:
+            raise StateError(f"state field counters.{key}: {n} is beyond {MAX_COUNT} (2^53)")
+    num = sim.scene.numerics
+    try:
+        check_time_resolution("t", out.t, num.dt)
+    except ValueError as err:
+        raise StateError(f"state field {err}") from None
+    if not abs(out.clock["t_lo"]) <= 0.5 * math.ulp(out.t):
+        raise StateError(f"state field clock.t_lo: {out.clock['t_lo']!r} s is not a remainder "
+                         f"of t = {out.t!r} s (at most half its ulp, {0.5 * math.ulp(out.t):.3g} s)")
+    ctl, ours = out.controller, current.controller
+    if sim.controller.adaptive:
+        dt_max = num.dt_max if num.dt_max > 0 else math.inf
+        if not 0.0 < ctl["dt_next"] <= dt_max:
+            raise StateError(f"state field controller.dt_next: {ctl['dt_next']!r} s, must be "
+                             f"in (0, {dt_max:g}] (numerics.dt_max)")
+    elif ctl["dt_next"] != ours["dt_next"]:
+        raise StateError(f"state field controller.dt_next: {ctl['dt_next']!r} s, the constant "
+                         f"step of this scene is {ours['dt_next']!r} s")
+    if ctl["dt_prev"] is not None and not ctl["dt_prev"] > 0.0:
+        raise StateError(f"state field controller.dt_prev: {ctl['dt_prev']!r} s, must be > 0 "
+                         "or null")
+    if not 1e-10 <= ctl["err_prev"] <= 1.0:
+        raise StateError(f"state field controller.err_prev: {ctl['err_prev']!r}, an accepted "
+                         "step's scaled error is in [1e-10, 1]")
+    if (out.work["E0"] is None) != (current.work["E0"] is None):
+        raise StateError("state field work.E0: null exactly when the scene records no energies")
+    every = sim.scene.outputs.every
+    if not out.recorder["steps_since_record"] < every:
+        raise StateError(f"state field recorder.steps_since_record: "
+                         f"{out.recorder['steps_since_record']}, must be < outputs.every = "
+                         f"{every}")
 
 
 def _checked_value(key, value, current):
@@ -308,6 +375,10 @@ def _checked_value(key, value, current):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 0:
             raise StateError(f"state field {key}: must be an integer >= 0, got {value!r}")
         return int(value)
+    if isinstance(current, str):
+        if not isinstance(value, str):
+            raise StateError(f"state field {key}: must be a string, got {str(value)[:60]!r}")
+        return value
     if isinstance(current, (float, np.floating)) or current is None:
         if value is None and key in _NULLABLE:
             return None
