@@ -547,6 +547,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except CliError as exc:
         print(f"rodfmu: error: {_one_line(exc)}", file=sys.stderr)
         return 2
+    except OSError as exc:          # a full disk, a read-only folder: what was whole stays so
+        name = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        print(f"rodfmu: error: {name}{_one_line(exc)}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:       # before a run started (base state, cluster start-up)
         print("rodfmu: interrupted (files already written are whole; a sweep resumes where "
               "it stopped)", file=sys.stderr)

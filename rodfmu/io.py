@@ -12,9 +12,11 @@ the FMU's loader can use :func:`cache_root` before it imports the rest of rodfmu
 """
 from __future__ import annotations
 
+import errno
 import json
 import os
 import socket
+import stat
 import tempfile
 import time
 import warnings
@@ -25,6 +27,84 @@ from pathlib import Path
 CACHE_ENV = "RODFMU_CACHE_DIR"          # the one variable: API, CLI and FMU
 OLD_CACHE_ENV = "RODFMU_CACHE"          # read with a DeprecationWarning
 STALE_AFTER = 86400.0                   # [s] age after which an unnamed temporary is stale
+MAX_TEXT_BYTES = 1 << 20                # a scene or sweep file (TOML) read at most
+MAX_NAME_BYTES = 255                    # one component of a path (NAME_MAX of Linux and macOS)
+
+
+# --- what may be read and what may be written -------------------------------------------------
+def read_regular(path, what: str = "input", limit: int = MAX_TEXT_BYTES) -> bytes:
+    """The bytes of the regular file ``path``, at most ``limit`` of them; an OSError or a
+    ValueError naming ``what`` otherwise. Opened without blocking (a FIFO would wait for a
+    writer forever) and checked on the open descriptor (no race with a swapped name), then
+    read up to ``limit`` + 1 bytes (a device such as /dev/zero never ends)."""
+    fd = os.open(path, os.O_RDONLY | getattr(os, "O_NONBLOCK", 0))
+    try:
+        _require_regular(os.fstat(fd), path, what)
+        with os.fdopen(fd, "rb", closefd=False) as fh:
+            data = fh.read(limit + 1)
+    finally:
+        os.close(fd)
+    if len(data) > limit:
+        raise ValueError(f"{path}: the {what} is larger than {limit} bytes (the limit of a "
+                         f"{what}); is it the right file?")
+    return data
+
+
+def check_regular_input(path, what: str = "input", limit: float = None):
+    """``path`` as a Path if it is a regular file (after links) of at most ``limit`` bytes,
+    else a ValueError naming ``what``: for readers that open by name (h5py)."""
+    path = Path(path)
+    _require_regular(os.stat(path), path, what)
+    if limit is not None and path.stat().st_size > limit:
+        raise ValueError(f"{path}: the {what} is {path.stat().st_size} bytes, more than the "
+                         f"limit of {limit:.0f}")
+    return path
+
+
+def _require_regular(st, path, what) -> None:
+    if not stat.S_ISREG(st.st_mode):
+        kind = ("a folder" if stat.S_ISDIR(st.st_mode) else "a FIFO" if stat.S_ISFIFO(st.st_mode)
+                else "a device" if stat.S_ISCHR(st.st_mode) or stat.S_ISBLK(st.st_mode)
+                else "a socket" if stat.S_ISSOCK(st.st_mode) else "not a regular file")
+        raise ValueError(f"{path}: the {what} is {kind}, not a regular file; give a file")
+
+
+def check_output_target(path) -> Path:
+    """``path`` as a Path if a file may be written there by a rename: a new name, or an
+    existing regular file that is not a symbolic link (no device, FIFO, socket or folder,
+    nothing written through a link); a name without NUL and with components of at most
+    MAX_NAME_BYTES bytes. A ValueError says why not."""
+    text = os.fspath(path)
+    if "\x00" in text:
+        raise ValueError(f"output {text!r}: a file name cannot contain a NUL character")
+    for part in Path(text).parts:
+        if len(os.fsencode(part)) > MAX_NAME_BYTES:
+            raise ValueError(f"output {text[:60]}...: the name {part[:40]}... is "
+                             f"{len(os.fsencode(part))} bytes, more than {MAX_NAME_BYTES}")
+    path = Path(text)
+    try:
+        st = os.lstat(path)
+    except (FileNotFoundError, NotADirectoryError):      # a new name (its folder is checked
+        return path                                      # by whoever makes it)
+    except OSError as exc:
+        raise ValueError(f"output {path}: {exc.strerror or exc}") from None
+    if stat.S_ISLNK(st.st_mode):
+        raise ValueError(f"output {path} is a symbolic link (to {os.readlink(path)}); rodfmu "
+                         "does not write through links: give the target's own name")
+    if stat.S_ISDIR(st.st_mode):
+        raise ValueError(f"output {path} is a folder; give a file name, e.g. {path / 'out.h5'}")
+    if not stat.S_ISREG(st.st_mode):
+        _require_regular(st, path, "output")
+    return path
+
+
+class NoSpaceError(OSError):
+    """The disk filled up while a file was written: the previous file is intact."""
+
+
+def _no_space(exc: BaseException) -> bool:
+    return (getattr(exc, "errno", None) in (errno.ENOSPC, errno.EDQUOT)
+            or "No space left" in str(exc) or "Disk quota" in str(exc))
 
 
 # --- the one cache folder -----------------------------------------------------------------------
@@ -94,9 +174,7 @@ def numba_cache_files() -> list:
 def check_output_path(path) -> Path:
     """Refuse, before any work, an output path that cannot be written: a folder, a file in
     a folder that cannot be made or written. Raises ValueError saying why."""
-    path = Path(path)
-    if path.is_dir():
-        raise ValueError(f"output {path} is a folder; give a file name, e.g. {path / 'out.h5'}")
+    path = check_output_target(path)
     folder = path.parent if str(path.parent) else Path(".")
     try:
         folder.mkdir(parents=True, exist_ok=True)
@@ -179,17 +257,25 @@ def _fsync_path(path, directory=False) -> None:
 
 
 @contextmanager
-def atomic_h5(path):
-    """Yield an open ``h5py.File`` that becomes ``path`` only if the block completes."""
+def atomic_h5(path, copy_of=None):
+    """Yield an open ``h5py.File`` that becomes ``path`` only if the block completes.
+
+    The target must be a new name or a regular file (:func:`check_output_target`); the file
+    is built whole in a temporary beside it (starting from a copy of ``copy_of``, to edit an
+    existing file) and renamed once. A full disk raises :class:`NoSpaceError` ("no space
+    left ...") with the previous file intact."""
     import h5py
-    path = os.fspath(path)
+    path = os.fspath(check_output_target(path))
     folder = os.path.dirname(os.path.abspath(path))
     os.makedirs(folder, exist_ok=True)
     clean_stale_temporaries(folder)
     fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(), suffix=".h5", dir=folder)
     os.close(fd)
     try:
-        with h5py.File(tmp, "w") as fh:
+        if copy_of is not None:
+            import shutil
+            shutil.copyfile(check_regular_input(copy_of, "results file"), tmp)
+        with h5py.File(tmp, "r+" if copy_of is not None else "w") as fh:
             yield fh
         umask = os.umask(0)
         os.umask(umask)
@@ -197,10 +283,146 @@ def atomic_h5(path):
         _fsync_path(tmp)                       # the data on disk before the name points at it
         os.replace(tmp, path)
         _fsync_path(folder, directory=True)    # and the rename itself
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.remove(tmp)
+        if isinstance(exc, Exception) and _no_space(exc):
+            raise NoSpaceError(errno.ENOSPC, f"no space left on the device writing {path} "
+                               f"({exc}); the previous file, if any, is intact") from exc
         raise
+
+
+@contextmanager
+def atomic_path(path):
+    """Yield the name of a new temporary file beside ``path`` for a writer that takes a file
+    name (matplotlib, ffmpeg); it becomes ``path`` by one rename if the block completes.
+    The same target rules and full-disk behaviour as :func:`atomic_h5`."""
+    path = check_output_target(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=path.suffix, dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        _fsync_path(tmp)
+        os.replace(tmp, path)
+    except BaseException as exc:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+        if isinstance(exc, Exception) and _no_space(exc):
+            raise NoSpaceError(errno.ENOSPC, f"no space left on the device writing {path} "
+                               f"({exc}); the previous file, if any, is intact") from exc
+        raise
+
+
+def write_text_atomic(path, text: str) -> Path:
+    """Write ``text`` (UTF-8) to ``path`` by one rename (:func:`atomic_path`)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+# --- what a results file may hold, and its checksum -----------------------------------------------
+MAX_READ_BYTES = 4 * 2 ** 30            # declared bytes of the datasets of one file read at most
+CHECKSUM_ATTR = "sha256"                # attribute of a results file: its data's SHA-256
+VIEWS_GROUP = "xdmf"                    # derived views (rodfmu.viz.xdmf): virtual rows of itself
+
+
+class FileCheckError(ValueError):
+    """A file refused by :func:`check_h5_structure` or :func:`verify_checksum`."""
+
+
+def check_h5_structure(fh, path, budget: float = None) -> int:
+    """Refuse an HDF5 file whose datasets are not all its own bytes: external links, soft
+    links, external raw storage, virtual datasets (but the ``xdmf`` views of this same
+    file), datasets that declare more bytes than they store (unallocated chunks read as
+    zeros), dtypes other than numbers and bools; and files that declare more than
+    ``budget`` bytes (default MAX_READ_BYTES) of data. Returns the declared bytes."""
+    import h5py
+    budget = MAX_READ_BYTES if budget is None else budget
+    total = 0
+    stack = [("", fh)]
+    while stack:
+        prefix, group = stack.pop()
+        for name in group:
+            where = f"{prefix}{name}"
+            link = group.get(name, getlink=True)
+            if not isinstance(link, h5py.HardLink):
+                raise FileCheckError(f"{path}: /{where} is a {type(link).__name__} (to "
+                                     f"{getattr(link, 'filename', '')}:{getattr(link, 'path', '')}"
+                                     "); rodfmu reads only what a file holds itself")
+            obj = group[name]
+            if isinstance(obj, h5py.Group):
+                stack.append((where + "/", obj))
+            elif isinstance(obj, h5py.Dataset):
+                total += _checked_dataset(obj, where, path)
+    if total > budget:
+        raise FileCheckError(f"{path}: its datasets declare {total / 2 ** 30:.4g} GiB, more "
+                             f"than the budget of {budget / 2 ** 30:.4g} GiB "
+                             "(rodfmu.io.MAX_READ_BYTES)")
+    return total
+
+
+def _checked_dataset(dset, where, path) -> int:
+    if dset.external:
+        raise FileCheckError(f"{path}: /{where} keeps its data in external files "
+                             f"({dset.external[0][0]}...); refused")
+    if dset.is_virtual:
+        sources = {m.file_name for m in dset.virtual_sources()}
+        if not where.startswith(VIEWS_GROUP + "/") or sources != {"."}:
+            raise FileCheckError(f"{path}: /{where} is a virtual dataset (sources "
+                                 f"{sorted(sources)[:2]}); refused")
+        return 0                                    # its bytes are counted where they are
+    if dset.dtype.kind not in "biuf":
+        raise FileCheckError(f"{path}: /{where} has dtype {dset.dtype}; a results file holds "
+                             "numbers")
+    declared = dset.size * dset.dtype.itemsize
+    if declared > MAX_READ_BYTES:
+        raise FileCheckError(f"{path}: /{where} declares shape {dset.shape}, "
+                             f"{declared / 2 ** 30:.4g} GiB, more than the budget of "
+                             f"{MAX_READ_BYTES / 2 ** 30:.4g} GiB (rodfmu.io.MAX_READ_BYTES)")
+    if dset.id.get_create_plist().get_nfilters() == 0 and dset.id.get_storage_size() < declared:
+        raise FileCheckError(f"{path}: /{where} declares {declared} bytes (shape "
+                             f"{dset.shape}) but stores {dset.id.get_storage_size()}: the rest "
+                             "would read as fill values; refused")
+    return declared
+
+
+def _checksummed(fh) -> list:
+    names = [f"results/{k}" for k in sorted(fh["results"])] if "results" in fh else []
+    return names + [k for k in ("state", "rates") if k in fh]
+
+
+def data_checksum(fh) -> str:
+    """SHA-256 (hex) of a results file's data: every ``results/*`` dataset, ``state`` and
+    ``rates`` (name, dtype, shape and little-endian bytes of each) and the ``scene``
+    attribute. The ``xdmf`` views are derived from these and not covered."""
+    import hashlib
+
+    import numpy as np
+    h = hashlib.sha256(b"rodfmu-results-1\0")
+    for name in _checksummed(fh):
+        arr = np.ascontiguousarray(fh[name][()])
+        arr = arr.astype(arr.dtype.newbyteorder("<"), copy=False)
+        h.update(f"{name}\0{arr.dtype.str}\0{arr.shape}\0".encode())
+        h.update(arr.tobytes())
+    scene = fh.attrs.get("scene", "")
+    h.update(b"scene\0" + (scene.encode() if isinstance(scene, str) else bytes(scene)))
+    return h.hexdigest()
+
+
+def verify_checksum(fh, path) -> None:
+    """A FileCheckError unless the file's ``sha256`` attribute is the checksum of its data."""
+    stored = fh.attrs.get(CHECKSUM_ATTR)
+    if stored is None:
+        raise FileCheckError(f"{path} has no checksum of its data (written before rodfmu "
+                             "checksummed its results, or not by rodfmu): pass --no-verify (verify=False) to read it anyway")
+    if data_checksum(fh) != (stored if isinstance(stored, str) else str(stored)):
+        raise FileCheckError(f"{path}: its data do not match their checksum (the file was "
+                             "damaged or changed after rodfmu wrote it); pass --no-verify "
+                             "(verify=False) to read it anyway")
 
 
 def scene_json(scene) -> str:
@@ -210,11 +432,14 @@ def scene_json(scene) -> str:
     return json.dumps(asdict(scene), default=default, sort_keys=True)
 
 
-def save_simulation(sim, path, interrupted: str = "") -> None:
-    """Results (one dataset per output), final state and rates, the scene as JSON.
+def save_simulation(sim, path, interrupted: str = "", also=None) -> None:
+    """Results (one dataset per output), final state and rates, the scene as JSON, and the
+    SHA-256 of these (:func:`data_checksum`, attribute ``sha256``, checked on read).
 
     ``interrupted`` (e.g. "SIGTERM at t = 1.2 s") is stored as the attribute
-    ``interrupted``: the file then holds the results up to that time only.
+    ``interrupted``: the file then holds the results up to that time only. ``also(fh, path)``
+    adds to the open temporary file before its rename (the ``xdmf`` views of
+    :func:`rodfmu.viz.xdmf.add_views`), so the file appears whole or not at all.
     """
     import numpy as np
     with atomic_h5(path) as fh:
@@ -230,3 +455,6 @@ def save_simulation(sim, path, interrupted: str = "") -> None:
         fh.attrs["n_rejected"] = sim.n_rejected
         if interrupted:
             fh.attrs["interrupted"] = interrupted
+        fh.attrs[CHECKSUM_ATTR] = data_checksum(fh)
+        if also is not None:
+            also(fh, path)

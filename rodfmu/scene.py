@@ -134,14 +134,15 @@ def check_base_state_code(code: Any, name: str = "ends") -> str:
 
 def load_toml(path) -> dict:
     """Parse a TOML file (``tomllib``, or ``tomli`` on Python 3.10): the one reader of scene,
-    sweep and CLI files. An unreadable file raises OSError; a file that is not UTF-8 or not
-    TOML raises ValueError naming the file (and the byte or line)."""
+    sweep and CLI files. An unreadable file raises OSError; a file that is not a regular file
+    (a FIFO, a device), larger than :data:`rodfmu.io.MAX_TEXT_BYTES`, not UTF-8, not TOML or
+    nested too deeply raises ValueError naming the file (and the byte or line)."""
     try:
         import tomllib
     except ModuleNotFoundError:  # Python 3.10
         import tomli as tomllib
-    with open(path, "rb") as fh:
-        raw = fh.read()
+    from .io import read_regular
+    raw = read_regular(path, "TOML file")
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -151,6 +152,8 @@ def load_toml(path) -> dict:
         return tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"{path}: invalid TOML: {exc}") from None
+    except RecursionError:
+        raise ValueError(f"{path}: invalid TOML: arrays or tables nested too deeply") from None
 
 
 HELD_ENDS = ("clamped", "pinned", "driven", "hinge")

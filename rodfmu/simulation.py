@@ -185,13 +185,13 @@ class Simulation:
         if t < self.t:
             raise ValueError(f"t = {t!r} s is before the current time t = {self.t!r} s: "
                              "advance_to only goes forward (set_state goes back)")
-        check_time_resolution("t", t, self.scene.numerics.dt)
         if max_steps is not None and (isinstance(max_steps, bool)
                                       or not isinstance(max_steps, (int, np.integer))
                                       or not max_steps >= 1):
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
         dt = self._next_dt()
         work_estimate(self.scene, self.t, t, dt, max_steps, self.recorder.sample_bytes())
+        check_time_resolution("t", t, self.scene.numerics.dt)
         limit = budget.MAX_STEPS_PER_CALL if max_steps is None else max_steps
         first = self.n_steps
         bar = None
@@ -404,16 +404,19 @@ class Simulation:
             parts[name].restore(getattr(snap, name))
 
     def save(self, path, xdmf: Optional[bool] = None) -> None:
-        """Write results, final state and scene to HDF5 atomically (temp file + rename).
+        """Write results, final state and scene to HDF5 atomically (temp file + rename), with
+        the SHA-256 of the data (checked when rodfmu reads the file).
 
         When the shape is recorded (``outputs.shape``; ``xdmf=None``) or ``xdmf=True``, an XDMF
         sidecar ``<path>.xmf`` for ParaView/VisIt is written too (:mod:`rodfmu.viz.xdmf`).
         """
         from .io import save_simulation
-        save_simulation(self, path)
-        if xdmf or (xdmf is None and self.scene.outputs.shape):
-            from .viz.xdmf import write_xdmf
-            write_xdmf(path)
+        if not (xdmf or (xdmf is None and self.scene.outputs.shape)):
+            save_simulation(self, path)
+            return
+        from .viz.xdmf import add_views, write_sidecar
+        save_simulation(self, path, also=add_views)      # the views inside the one rename
+        write_sidecar(path)
 
 
 __all__ = ["Simulation", "Snapshot", "SolverError", "BudgetError", "Interrupted",

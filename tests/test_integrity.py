@@ -203,7 +203,8 @@ def test_a_start_time_that_cannot_resolve_dt_is_refused_up_front(t0, dt):
 
 
 def test_a_target_that_cannot_resolve_dt_is_refused_before_any_step():
-    sim = Simulation(Scene.with_ends("CF", numerics=Numerics(N=8, dt=0.01)))
+    sim = Simulation(Scene.with_ends("CF", numerics=Numerics(N=8, dt=0.01),
+                                     outputs=Outputs(every=10 ** 9)))
     with pytest.raises(ValueError, match="cannot resolve"):
         sim.advance_to(1e12, max_steps=10 ** 15)
     assert sim.n_steps == 0 and sim.t == 0.0

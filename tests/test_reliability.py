@@ -240,8 +240,8 @@ def test_non_finite_times_are_refused_and_nothing_moves():
         with pytest.raises(ValueError, match="must be"):
             call(arg)
     assert sim.t == 0.0 and sim.n_steps == 0 and np.all(np.isfinite(sim.y))
-    with pytest.raises(ValueError, match="resolution"):
-        Simulation(_cantilever(), t0=1e10).step(1e-9)
+    with pytest.raises(ValueError, match="cannot resolve"):       # ulp(1e6) = 1.2e-10 s
+        Simulation(_cantilever(), t0=1e6).step(1e-12)
 
 
 def test_step_budget_refuses_before_the_first_step_with_the_numbers():

@@ -9,6 +9,8 @@ beyond the Python packages is needed and thousands of frames stay cheap.
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -60,6 +62,7 @@ class RodFigure:
         from mpl_toolkits.mplot3d.art3d import Line3DCollection
 
         res.require_shape("a movie")
+        check_frame_size(size, dpi)
         self.res, self.indices = res, np.asarray(indices, dtype=int)
         lo, hi = int(self.indices.min()), int(self.indices.max()) + 1
         self._offset = lo
@@ -247,7 +250,8 @@ def animate(results, output, *, field: Optional[str] = None, fps: float = 25.0,
             speed: float = 1.0, t_start: Optional[float] = None, t_end: Optional[float] = None,
             panel: Optional[Sequence[str]] = None, trace: bool = True, size=(6.4, 7.2),
             dpi: int = 100, title: Optional[str] = None, progress: bool = True,
-            bitrate: int = 2400, elev: float = 20.0, azim: float = -60.0) -> MovieInfo:
+            bitrate: int = 2400, elev: float = 20.0, azim: float = -60.0,
+            verify: bool = True) -> MovieInfo:
     """Write a movie (``.mp4`` or ``.gif``) of the results file ``results``.
 
     One frame every ``speed / fps`` simulated seconds of ``[t_start, t_end]`` (default: the
@@ -256,13 +260,21 @@ def animate(results, output, *, field: Optional[str] = None, fps: float = 25.0,
     ``tension``); ``panel`` lists scalar outputs drawn below (default: those of
     ``E_kin, E_strain, omega3_mid`` that were recorded; ``[]`` for none); a field name in
     ``panel`` draws that field along s against t (a space-time map). Names given in ``panel``
-    that the file lacks are an error.
+    that the file lacks are an error. Bounded before anything is drawn: at most
+    :data:`~rodfmu.viz.results.MAX_FRAMES` frames and :data:`MAX_FRAME_BYTES` per frame; the
+    file is checked first (:meth:`Results.open`, ``verify``: its checksum) and the movie
+    written to a temporary and renamed.
     """
+    from ..io import atomic_path, check_output_target
     output = Path(output)
     suffix = output.suffix.lower()
     if suffix not in (".mp4", ".gif"):
         raise ResultsError(f"{output}: a movie is .mp4 or .gif, got {suffix or 'no suffix'!r}")
-    with Results.open(results) as res:
+    try:
+        check_output_target(output)
+    except ValueError as exc:
+        raise ResultsError(str(exc)) from None
+    with Results.open(results, verify=verify) as res:
         if panel is None:
             panel = DEFAULT_PANEL
         else:
@@ -277,39 +289,66 @@ def animate(results, output, *, field: Optional[str] = None, fps: float = 25.0,
         output.parent.mkdir(parents=True, exist_ok=True)
         start = time.perf_counter()
         _ffmpeg_path()
-        import imageio_ffmpeg
         if suffix == ".mp4":
             opts = dict(codec="libx264", pix_fmt_out="yuv420p", bitrate=f"{bitrate}k",
                         macro_block_size=2)
-            tmp = output.with_name(f".tmp-{output.stem}.mp4")
         else:   # frames first to a lossless file, then a palette from all of them (see _to_gif)
             opts = dict(codec="ffv1", pix_fmt_out="bgr0", macro_block_size=1)
-            tmp = output.with_name(f".tmp-{output.stem}.mkv")
-        writer = imageio_ffmpeg.write_frames(str(tmp), (fig.width, fig.height), fps=fps,
-                                             pix_fmt_in="rgba", quality=None,
-                                             ffmpeg_log_level="error", **opts)
         bar = None
         if progress:
             from tqdm import tqdm
             bar = tqdm(total=len(indices), unit="frame", desc=output.name)
         try:
-            writer.send(None)
-            for i in indices:
-                writer.send(np.ascontiguousarray(fig.render(int(i))))
-                if bar is not None:
-                    bar.update(1)
-            writer.close()
-            if suffix == ".gif":
-                _to_gif(tmp, output)
-            else:
-                tmp.replace(output)
+            with atomic_path(output) as tmp:
+                if suffix == ".mp4":
+                    _write_frames(tmp, fig, indices, fps, opts, bar)
+                else:
+                    fd, frames = tempfile.mkstemp(prefix=".tmp-frames-", suffix=".mkv",
+                                                  dir=tmp.parent)
+                    os.close(fd)
+                    try:
+                        _write_frames(Path(frames), fig, indices, fps, opts, bar)
+                        _to_gif(Path(frames), tmp)
+                    finally:
+                        os.remove(frames)
         finally:
             if bar is not None:
                 bar.close()
-            if tmp.exists():
-                tmp.unlink()
         seconds = time.perf_counter() - start
     return MovieInfo(output, len(indices), fig.width, fig.height, fps, seconds)
+
+
+def _write_frames(path: Path, fig, indices, fps, opts, bar) -> None:
+    """Render the frames ``indices`` of ``fig`` into the video file ``path`` (ffmpeg)."""
+    import imageio_ffmpeg
+    writer = imageio_ffmpeg.write_frames(str(path), (fig.width, fig.height), fps=fps,
+                                         pix_fmt_in="rgba", quality=None,
+                                         ffmpeg_log_level="error", **opts)
+    writer.send(None)
+    for i in indices:
+        writer.send(np.ascontiguousarray(fig.render(int(i))))
+        if bar is not None:
+            bar.update(1)
+    writer.close()
+
+
+MAX_FRAME_BYTES = 256 * 2 ** 20      # RGBA bytes of one movie frame (8192 x 8192 px)
+MAX_DPI = 1200
+
+
+def check_frame_size(size, dpi) -> None:
+    """A ResultsError, with the numbers, for a frame of ``size`` [inch] at ``dpi`` that is not
+    positive and finite or would hold more than MAX_FRAME_BYTES of RGBA pixels."""
+    if not 1 <= dpi <= MAX_DPI:       # text and lines scale with dpi: 1e6 dpi needs GBs
+        raise ResultsError(f"--dpi must be in [1, {MAX_DPI}], got {dpi!r}")
+    w, h = (float(s) * float(dpi) for s in size)
+    if not (math.isfinite(w) and math.isfinite(h) and w >= 2 and h >= 2):
+        raise ResultsError(f"the frame size {w:g}x{h:g} px (size x dpi) must be at least 2x2 "
+                           "px and finite")
+    if 4.0 * w * h > MAX_FRAME_BYTES:
+        raise ResultsError(f"a frame of {w:.0f}x{h:.0f} px would hold {4 * w * h / 2 ** 20:.4g} "
+                           f"MiB of pixels, more than {MAX_FRAME_BYTES / 2 ** 20:.0f} MiB "
+                           "(rodfmu.viz.animate.MAX_FRAME_BYTES): lower --size or --dpi")
 
 
 def _to_gif(source: Path, output: Path) -> None:
@@ -317,21 +356,20 @@ def _to_gif(source: Path, output: Path) -> None:
     file (a one-pass palette would hold every raw frame in memory: 2 GB for 1000 frames)."""
     import subprocess
     exe = _ffmpeg_path()
-    palette = output.with_name(f".tmp-{output.stem}-palette.png")
-    tmp = output.with_name(f".tmp-{output.stem}.gif")
+    fd, palette = tempfile.mkstemp(prefix=".tmp-palette-", suffix=".png", dir=output.parent)
+    os.close(fd)
+    palette, tmp = Path(palette), output
     try:
         for cmd in ([exe, "-y", "-loglevel", "error", "-i", str(source), "-vf",
                      "palettegen=stats_mode=diff", str(palette)],
                     [exe, "-y", "-loglevel", "error", "-i", str(source), "-i", str(palette),
-                     "-lavfi", "paletteuse", str(tmp)]):
+                     "-lavfi", "paletteuse", "-f", "gif", str(tmp)]):
             done = subprocess.run(cmd, capture_output=True, text=True)
             if done.returncode != 0:
                 raise ResultsError(f"ffmpeg could not write {output}: {done.stderr.strip()}")
-        tmp.replace(output)
     finally:
-        for path in (palette, tmp):
-            if path.exists():
-                path.unlink()
+        if palette.exists():
+            palette.unlink()
 
 
 def stills(results, times: Sequence[float], pattern, **kwargs) -> list[Path]:

@@ -30,8 +30,8 @@ def cmd_animate(args: argparse.Namespace) -> int:
                        t_start=args.t_start, t_end=args.t_end, panel=panel,
                        trace=not args.no_trace, size=(size[0] / args.dpi, size[1] / args.dpi),
                        dpi=args.dpi, title=args.title, progress=not args.quiet,
-                       elev=args.elev, azim=args.azim)
-    except ResultsError as exc:
+                       elev=args.elev, azim=args.azim, verify=not args.no_verify)
+    except (ResultsError, OSError) as exc:
         raise _cli_error(exc) from None
     print(f"{info.path}: {info.frames} frames, {info.width}x{info.height} px, "
           f"{info.frames / info.fps:.1f} s at {info.fps:g} fps (rendered in {info.seconds:.1f} s)")
@@ -45,8 +45,8 @@ def cmd_plot(args: argparse.Namespace) -> int:
     try:
         path = plot_results(args.results, output, args.names or None,
                             sets=args.set or None, phase=args.phase, t_start=args.t_start,
-                            t_end=args.t_end)
-    except ResultsError as exc:
+                            t_end=args.t_end, verify=not args.no_verify)
+    except (ResultsError, OSError) as exc:
         raise _cli_error(exc) from None
     print(path)
     return 0
@@ -56,13 +56,19 @@ def cmd_export_xdmf(args: argparse.Namespace) -> int:
     """Write the XDMF sidecar (ParaView, VisIt) of a results file with a recorded shape."""
     from .xdmf import write_xdmf
     try:
-        path = write_xdmf(args.results, args.output)
+        path = write_xdmf(args.results, args.output, verify=not args.no_verify)
     except ResultsError as exc:
         raise _cli_error(exc) from None
     except OSError as exc:
         raise _cli_error(OSError(f"cannot write the XDMF views into {args.results}: {exc}"))
+    except ValueError as exc:             # an output name refused (rodfmu.io)
+        raise _cli_error(exc) from None
     print(path)
     return 0
+
+
+_NO_VERIFY = ("read the results file even if its data do not match their checksum (or it "
+              "has none); its structure is checked all the same")
 
 
 def add_subcommands(sub, subparser) -> None:
@@ -92,6 +98,7 @@ def add_subcommands(sub, subparser) -> None:
     p.add_argument("--azim", type=float, default=-60.0, help="view azimuth [deg] (default -60)")
     p.add_argument("--title", help="a title in the top right corner")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-verify", action="store_true", help=_NO_VERIFY)
 
     p = subparser(sub, "plot", cmd_plot, "plot recorded outputs of a results file (PNG or SVG)",
                   "  rodfmu plot run.h5                        energies + work, end loads, ω3_mid\n"
@@ -109,6 +116,7 @@ def add_subcommands(sub, subparser) -> None:
                    help="phase portrait: Y against X, or dX/dt against X")
     p.add_argument("--t-start", type=float, help="first time [s]")
     p.add_argument("--t-end", type=float, help="last time [s]")
+    p.add_argument("--no-verify", action="store_true", help=_NO_VERIFY)
 
     p = subparser(sub, "export-xdmf", cmd_export_xdmf,
                   "write the XDMF sidecar (ParaView, VisIt) of a results file",
@@ -116,3 +124,4 @@ def add_subcommands(sub, subparser) -> None:
     p.add_argument("results", help="HDF5 results file with outputs.shape = true (it gains an "
                    "'xdmf' group of views and derived fields)")
     p.add_argument("-o", "--output", help="sidecar file (default: <results>.xmf)")
+    p.add_argument("--no-verify", action="store_true", help=_NO_VERIFY)

@@ -54,19 +54,27 @@ def _draw_series(ax, res: Results, spec: str, keep, t):
 def plot_results(results, output, names: Optional[Sequence[str]] = None, *,
                  sets: Optional[Sequence[str]] = None, phase: Optional[Sequence[str]] = None,
                  t_start: Optional[float] = None, t_end: Optional[float] = None,
-                 size=None, dpi: int = 120) -> Path:
+                 size=None, dpi: int = 120, verify: bool = True) -> Path:
     """Write a figure of ``results`` to ``output`` (.png or .svg) and return its path.
 
     - ``names``: one panel with these outputs against t;
     - ``sets``: one panel per default set (``energies``, ``end-loads``, ``omega3``);
       with neither, every default set the file holds;
     - ``phase``: ``[X]`` plots dX/dt against X, ``[X, Y]`` Y against X (a phase portrait).
+
+    The file is checked first (:meth:`Results.open`; ``verify``: its checksum); the figure
+    is written to a temporary and renamed (never through a link, never onto a device).
     """
     output = Path(output)
     if output.suffix.lower() not in FORMATS:
         raise ResultsError(f"{output}: plots are {' or '.join(FORMATS)}, got "
                            f"{output.suffix or 'no suffix'!r}")
-    with Results.open(results) as res:
+    from ..io import check_output_target
+    try:
+        check_output_target(output)
+    except ValueError as exc:
+        raise ResultsError(str(exc)) from None
+    with Results.open(results, verify=verify) as res:
         t_all = res.t
         keep = _window(t_all, t_start, t_end)
         t = t_all[keep]
@@ -134,6 +142,7 @@ def plot_results(results, output, names: Optional[Sequence[str]] = None, *,
                     row += 1
             axes[-1].set_xlabel("t [s]")
             fig.suptitle(res.path.name, fontsize=9)
-    output.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(output, dpi=dpi)
+    from ..io import atomic_path
+    with atomic_path(output) as tmp:
+        fig.savefig(tmp, dpi=dpi, format=output.suffix.lower()[1:])
     return output

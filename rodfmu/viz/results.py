@@ -18,6 +18,9 @@ import h5py
 import numpy as np
 
 
+MAX_FRAMES = 90_000          # frames of one movie (an hour at 25 fps), checked before any is drawn
+
+
 class ResultsError(ValueError):
     """A results file lacks what was asked for; the message says what it holds."""
 
@@ -38,17 +41,34 @@ class Results:
     fh: h5py.File
 
     @classmethod
-    def open(cls, path) -> "Results":
+    def open(cls, path, verify: bool = True) -> "Results":
+        """Open a results file, checked before anything is read: a regular file, HDF5 whose
+        datasets are its own bytes and within :data:`rodfmu.io.MAX_READ_BYTES`
+        (:func:`rodfmu.io.check_h5_structure`), and with ``verify`` the SHA-256 of its data
+        (:func:`rodfmu.io.verify_checksum`; ``--no-verify`` skips it)."""
+        from ..io import FileCheckError, check_h5_structure, check_regular_input, verify_checksum
         path = Path(path)
         try:
+            check_regular_input(path, "results file")
             fh = h5py.File(path, "r")
         except FileNotFoundError:
             raise ResultsError(f"cannot read {path}: no such file") from None
+        except ValueError as exc:
+            raise ResultsError(str(exc)) from None
         except OSError as exc:
             raise ResultsError(f"cannot read {path} as HDF5: {exc}") from None
-        if "results" not in fh or "t" not in fh["results"]:
+        try:
+            if "results" not in fh or "t" not in fh["results"]:
+                raise ResultsError(f"{path} is not a rodfmu results file (no results/t)")
+            check_h5_structure(fh, path)
+            if verify:
+                verify_checksum(fh, path)
+        except FileCheckError as exc:
             fh.close()
-            raise ResultsError(f"{path} is not a rodfmu results file (no results/t)")
+            raise ResultsError(str(exc)) from None
+        except BaseException:
+            fh.close()
+            raise
         return cls(path, fh)
 
     def close(self):
@@ -254,7 +274,13 @@ def frame_indices(t: np.ndarray, fps: float, speed: float, t_start=None, t_end=N
         raise ResultsError(f"time window [{t0:g}, {t1:g}] s is not inside the record "
                            f"[{t[0]:g}, {t[-1]:g}] s")
     step = speed / fps
-    n = int(math.floor((t1 - t0) / step + 1e-9)) + 1
+    frames = (t1 - t0) / step
+    if not frames <= MAX_FRAMES:
+        raise ResultsError(f"[{t0:g}, {t1:g}] s at {speed:g} simulated s per s of movie and "
+                           f"{fps:g} fps is {frames:.4g} frames, more than {MAX_FRAMES} "
+                           "(rodfmu.viz.results.MAX_FRAMES, an hour at 25 fps): raise --speed, "
+                           "lower --fps or shorten the window")
+    n = int(math.floor(frames + 1e-9)) + 1
     times = t0 + step * np.arange(n)
     idx = np.clip(np.searchsorted(t, times), 1, len(t) - 1) if len(t) > 1 else np.zeros(n, int)
     if len(t) > 1:

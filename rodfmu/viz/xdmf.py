@@ -17,13 +17,13 @@ refers to those with plain ``file.h5:/path`` references.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 from xml.sax.saxutils import escape
 
 import h5py
 import numpy as np
 
+from ..io import atomic_h5, write_text_atomic
 from .results import Results, ResultsError, curvature_vector, nodal_field
 
 GROUP = "xdmf"
@@ -49,29 +49,29 @@ def _virtual_rows(fh: h5py.File, source: str, target: str) -> None:
         h5d.create(grp.id, f"{k:06d}".encode(), dtype, row_space, dcpl=dcpl).close()
 
 
-def _add_views(path: Path) -> tuple[int, int, list[str]]:
-    """Write the ``xdmf`` group into the results file; returns (samples, nodes, field names)."""
-    with Results.open(path) as res:
-        res.require_shape("an XDMF file")
-        n, nodes = res.shape_of("centerline")[:2]
-        fields = {"curvature": curvature_vector(res), "speed": nodal_field(res, "speed")}
-        if "state" in res and res.shape_of("state")[-1] == 12:
-            fields["tension"] = nodal_field(res, "tension")
-        s = np.arange(nodes) * res.ds
-    with h5py.File(path, "r+") as fh:
-        if GROUP in fh:
-            del fh[GROUP]
-        g = fh.create_group(GROUP)
-        g.attrs["about"] = ("views for the XDMF sidecar: virtual rows of results/*, fields "
-                            "derived from the recorded shape")
-        cells = np.arange(nodes - 1, dtype=np.int64)
-        g.create_dataset("topology", data=np.stack([cells, cells + 1], axis=1))
-        g.create_dataset("s", data=s)
-        for name, data in fields.items():
-            g.create_dataset(f"fields/{name}", data=data)
-        _virtual_rows(fh, "results/centerline", f"{GROUP}/centerline")
-        for name in fields:
-            _virtual_rows(fh, f"{GROUP}/fields/{name}", f"{GROUP}/{name}")
+def add_views(fh: h5py.File, path) -> tuple[int, int, list[str]]:
+    """Write the ``xdmf`` group into the open results file ``fh`` (named ``path``); returns
+    (samples, nodes, field names)."""
+    res = Results(Path(path), fh)
+    res.require_shape("an XDMF file")
+    n, nodes = res.shape_of("centerline")[:2]
+    fields = {"curvature": curvature_vector(res), "speed": nodal_field(res, "speed")}
+    if "state" in res and res.shape_of("state")[-1] == 12:
+        fields["tension"] = nodal_field(res, "tension")
+    s = np.arange(nodes) * res.ds
+    if GROUP in fh:
+        del fh[GROUP]
+    g = fh.create_group(GROUP)
+    g.attrs["about"] = ("views for the XDMF sidecar: virtual rows of results/*, fields "
+                        "derived from the recorded shape")
+    cells = np.arange(nodes - 1, dtype=np.int64)
+    g.create_dataset("topology", data=np.stack([cells, cells + 1], axis=1))
+    g.create_dataset("s", data=s)
+    for name, data in fields.items():
+        g.create_dataset(f"fields/{name}", data=data)
+    _virtual_rows(fh, "results/centerline", f"{GROUP}/centerline")
+    for name in fields:
+        _virtual_rows(fh, f"{GROUP}/fields/{name}", f"{GROUP}/{name}")
     return n, nodes, list(fields)
 
 
@@ -86,15 +86,27 @@ def _attribute(name: str, kind: str, item: str) -> str:
             f'        {item}\n      </Attribute>\n')
 
 
-def write_xdmf(results, xmf=None) -> Path:
+def write_xdmf(results, xmf=None, verify: bool = True) -> Path:
     """Write the sidecar of the results file ``results`` (default ``<results>.xmf`` beside it)
-    and the ``xdmf`` group it points at; returns the sidecar's path. Rewriting is safe: the
-    group is rebuilt and the sidecar replaced atomically."""
+    and the ``xdmf`` group it points at; returns the sidecar's path. The file is checked
+    first (:meth:`Results.open`, ``verify``: its checksum) and rewritten whole: a copy with
+    the group rebuilt replaces it by one rename, then the sidecar is replaced the same way."""
     path = Path(results)
+    with Results.open(path, verify=verify):
+        pass
+    with atomic_h5(path, copy_of=path) as fh:
+        add_views(fh, path)
+    return write_sidecar(path, xmf)
+
+
+def write_sidecar(path, xmf=None) -> Path:
+    """The XML sidecar of the results file ``path`` whose ``xdmf`` group is written."""
+    path = Path(path)
     xmf = path.with_suffix(".xmf") if xmf is None else Path(xmf)
-    n, nodes, fields = _add_views(path)
-    with Results.open(path) as res:
+    with Results.open(path, verify=False) as res:
         t = res.t
+        n, nodes = res.shape_of("centerline")[:2]
+        fields = [k for k in ("curvature", "speed", "tension") if f"{GROUP}/{k}" in res.fh]
     try:
         rel = os.path.relpath(path.resolve(), xmf.resolve().parent)
     except ValueError:            # another drive (Windows)
@@ -121,20 +133,7 @@ def write_xdmf(results, xmf=None) -> Path:
         out.append(_attribute("s", "Scalar", s_item))
         out.append("    </Grid>\n")
     out.append("  </Grid>\n  </Domain>\n</Xdmf>\n")
-    xmf.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=".xmf", dir=xmf.parent)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write("".join(out))
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, xmf)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        raise
-    return xmf
+    return write_text_atomic(xmf, "".join(out))
 
 
-__all__ = ["write_xdmf", "ResultsError"]
+__all__ = ["write_xdmf", "add_views", "write_sidecar", "ResultsError"]
