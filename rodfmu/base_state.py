@@ -564,6 +564,8 @@ def _write_cache(path, key, bs: BaseState):
                        "branch": bs.branch, "stability": bs.stability, "residual": bs.residual,
                        "energies": bs.energies})
     arrays = _served_arrays(bs)
+    if os.path.lexists(path) and not os.path.isfile(path) or os.path.islink(path):
+        os.remove(path)          # our own name in our folder: a FIFO or link there is replaced
     with atomic_h5(path) as fh:
         for name, value in arrays.items():
             fh.create_dataset(name, data=np.asarray(value, dtype="<f8"))
@@ -583,8 +585,11 @@ def _read_cache(path, key, ends, slack, rod, N):
     if not path.exists():
         return None
     import h5py
+
+    from .io import check_h5_structure, check_regular_input
     try:
-        with h5py.File(path, "r") as fh:
+        with h5py.File(check_regular_input(path, "base-state cache file"), "r") as fh:
+            check_h5_structure(fh, path)        # no links, external or virtual data
             if fh.attrs.get("format") != CACHE_FORMAT or fh.attrs.get("key") != key:
                 raise ValueError("another format or key")
             meta_text = fh.attrs["meta"]

@@ -54,6 +54,7 @@ import os
 import re
 import shutil
 import socket
+import struct
 import sys
 import time
 import traceback
@@ -415,6 +416,8 @@ def _complete_points(out: Path) -> dict:
     crash while it was being written) is moved aside and counts as empty."""
     if not out.exists():
         return {}
+    from .io import check_regular_input
+    check_regular_input(out, "sweep file")      # a FIFO would block, a device never end
     try:
         with h5py.File(out, "r") as fh:
             if "points" not in fh:
@@ -626,11 +629,43 @@ def _check_reachable(address: str, wait: float = 5.0) -> None:
     if m is None:
         raise SchedulerUnreachable(f"scheduler address {address!r} is not tcp://host:port")
     try:
-        socket.create_connection((m.group(1), int(m.group(2))), timeout=wait).close()
+        sock = socket.create_connection((m.group(1), int(m.group(2))), timeout=wait)
     except OSError as exc:
         raise SchedulerUnreachable(f"cannot reach the dask scheduler at {address}: "
                                    f"{exc.strerror or exc} (is `dask scheduler` running "
                                    "there? omit --scheduler for a local cluster)") from None
+    with sock:
+        if address.startswith("tcp://"):
+            _check_handshake(sock, address, wait)
+
+
+MAX_HANDSHAKE = 1 << 20       # bytes of a dask handshake (a few hundred in practice)
+
+
+def _check_handshake(sock, address: str, wait: float) -> None:
+    """A dask scheduler speaks first: on accepting a connection it sends its handshake, a
+    message framed by its length (8 bytes, distributed.comm.tcp). Refuse, within ``wait``
+    seconds, a peer that says nothing (dask would wait forever) or announces a length no
+    handshake has (dask would try to allocate it: exabytes for garbage)."""
+    header = b""
+    try:
+        while len(header) < 8:
+            chunk = sock.recv(8 - len(header))
+            if not chunk:
+                break
+            header += chunk
+    except OSError as exc:           # socket.timeout included
+        raise SchedulerUnreachable(f"{address} accepts connections but sent no dask handshake "
+                                   f"within {wait:g} s ({exc or 'timed out'}): is it a dask "
+                                   "scheduler?") from None
+    if len(header) < 8:
+        raise SchedulerUnreachable(f"{address} closed the connection before a dask handshake "
+                                   f"({len(header)} bytes): is it a dask scheduler?")
+    (size,) = struct.unpack("<Q", header)
+    if not 0 < size <= MAX_HANDSHAKE:
+        raise SchedulerUnreachable(f"{address} does not speak dask's protocol: its first "
+                                   f"message announces {size} bytes (a handshake has at most "
+                                   f"{MAX_HANDSHAKE}); is it a dask scheduler?")
 
 
 class _client:
@@ -682,8 +717,10 @@ def run_sweep_file(path, scheduler: Optional[str] = None, out=None, **kwargs) ->
 def read_sweep(path) -> list[dict]:
     """The complete points of a sweep file, sorted by index, as flat dicts: grid values by
     name, the point's attributes, ``final.<name>`` arrays, ``<analysis>.<quantity>.<field>``."""
+    from .io import check_h5_structure, check_regular_input
     rows = []
-    with h5py.File(path, "r") as fh:
+    with h5py.File(check_regular_input(path, "sweep file"), "r") as fh:
+        check_h5_structure(fh, path)             # its own bytes only, within the budget
         for grp in fh.get("points", {}).values():
             if not grp.attrs.get("complete", False):
                 continue

@@ -226,3 +226,59 @@ def test_a_frame_over_the_pixel_budget_is_refused(results, tmp_path, capsys, siz
     assert main(["animate", str(results), "-o", str(tmp_path / "m.mp4"), "--size", size,
                  "--dpi", str(dpi), "-q"]) == 2
     assert reason in _error_line(capsys)
+
+
+def test_a_fifo_in_the_base_state_cache_is_replaced_not_read(tmp_path):
+    import warnings
+
+    from rodfmu import Rod
+    from rodfmu.base_state import base_state
+    first = base_state("FF", 0.3, rod=Rod(), N=8, cache=tmp_path)
+    (path,) = (tmp_path / "base_states").glob("*.h5")
+    path.unlink()
+    os.mkfifo(path)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        again = base_state("FF", 0.3, rod=Rod(), N=8, cache=tmp_path)
+    assert any("FIFO" in str(w.message) for w in caught)
+    assert path.is_file() and np.allclose(again.state, first.state, rtol=1e-9, atol=1e-12)
+
+
+def _peer(reply):
+    """A TCP server on a free port that accepts one connection and then says nothing
+    (``reply`` None), closes at once (b""), or sends ``reply``."""
+    import socket
+    import threading
+    srv = socket.socket()
+    srv.bind(("127.0.0.1", 0))
+    srv.listen(1)
+
+    def serve():
+        conn, _ = srv.accept()
+        if reply:
+            conn.sendall(reply)
+        if reply is None:
+            conn.recv(1)                  # until the client gives up
+        conn.close()
+        srv.close()
+    threading.Thread(target=serve, daemon=True).start()
+    return f"tcp://127.0.0.1:{srv.getsockname()[1]}"
+
+
+@pytest.mark.parametrize("reply, reason", [
+    (None, "sent no dask handshake within 0.5 s"),
+    (b"", "closed the connection before a dask handshake"),
+    (b"\xff" * 7 + b"\x2f" + b"garbage", "announces 3458764513820540927 bytes"),
+])
+def test_a_peer_that_does_not_speak_dask_is_refused_within_the_wait(reply, reason):
+    from rodfmu.sweep import SchedulerUnreachable, _check_reachable
+    with pytest.raises(SchedulerUnreachable, match=reason):
+        _check_reachable(_peer(reply), wait=0.5)
+
+
+def test_sweep_at_a_garbage_scheduler_is_a_one_line_error(tmp_path, capsys):
+    spec = tmp_path / "s.toml"
+    spec.write_text('[scene]\nends = "CF"\n[grid]\n"loads.F" = [1.0]\n')
+    assert main(["sweep", str(spec), "--scheduler", _peer(b"HTTP/1.1 400 Bad\r\n\r\n"),
+                 "--out", str(tmp_path / "o.h5")]) == 2
+    assert "does not speak dask's protocol" in _error_line(capsys)
