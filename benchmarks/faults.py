@@ -30,7 +30,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
 
-from rodfmu import Loads, Numerics, Rod, Scene, Simulation  # noqa: E402
+from rodfmu import Loads, Numerics, Outputs, Rod, Scene, Simulation  # noqa: E402
 from rodfmu import snapshot_io as sio  # noqa: E402
 from rodfmu.cli import main as cli_main  # noqa: E402
 
@@ -170,7 +170,7 @@ def states_fmu(tmp: Path):
     bad_fields = [{"sim.y": np.zeros((5, 12))}, {"sim.y": np.full_like(fields["sim.y"], np.nan)},
                   {"params": params | {"N": 4}}, {"params": params | {"EI": -1.0}},
                   {"sim.__class__": 1.0}, {"params": {}}, {"t0": math.inf},
-                  {"bundle": "0" * 64}, {"sim.par": fields["sim.par"][:3]},
+                  {"bundle": "0" * 64}, {"sim.model.par": fields["sim.model.par"][:3]},
                   {"initialized": "yes"}]
     n_ref = sum(refused(face + sio.encode(fields | f, kind="fmu")) for f in bad_fields)
     row("FMU state: re-encoded with a valid checksum but values that do not fit (shapes, NaN, "
@@ -435,13 +435,396 @@ def sweep_scheduler_kill(tmp: Path):
         "complete and equal to an uninterrupted sweep", trials - good)
 
 
+# --- issue 21: restores, NaN, time, files, caches ------------------------------------------------
+def restores(tmp: Path):
+    """A state restored into a simulation built anew continues bit for bit; a state of
+    another scene or with values out of range is refused and changes nothing."""
+    from rodfmu import Perturbation
+    from rodfmu.base_state import base_state
+    bases = {s: base_state("FF", s, rod=Rod(), N=8, cache=tmp) for s in (0.3, 0.4)}
+    kick = Perturbation(amplitude=2.0, plane="out", duration=0.05)
+    scene = Scene.with_ends("FF", perturbation=kick, numerics=Numerics(N=8, dt=0.005))
+    same = tried = 0
+    for t_state in (0.0, 0.05, 0.1):
+        ref = Simulation(scene, state=bases[0.3].state)
+        ref.advance_to(t_state)
+        blob = sio.dumps_simulation(ref)
+        ref.advance_to(t_state + 0.2)
+        for start in (np.zeros_like(ref.y), bases[0.4].state, bases[0.3].state):
+            tried += 1
+            other = Simulation(scene, state=start, rates=np.zeros_like(ref.y))
+            sio.loads_simulation(other, blob)
+            other.advance_to(t_state + 0.2)
+            same += np.array_equal(other.y, ref.y) and np.array_equal(
+                other.outputs()["FL"], ref.outputs()["FL"])
+    row("Simulation state restored into one built anew (blank, slack 0.4, slack 0.3) at 3 "
+        "times", tried, f"{same} continued bit for bit", tried - same)
+    sc, sim = small_sim()
+    changes = {"numerics.dt": {"numerics": Numerics(N=8, dt=0.005)},
+               "numerics.rho_inf": {"numerics": Numerics(N=8, dt=0.01, rho_inf=0.1)},
+               "rotary_inertia": {"rotary_inertia": False},
+               "perturbation.amplitude": {"perturbation": kick}}
+    crafted = {"counters.n_steps": 2 ** 60, "controller.dt_next": -0.01,
+               "controller.dt_prev": -1.0, "controller.err_prev": 0.0, "clock.t_lo": 1e-3,
+               "recorder.steps_since_record": 5, "pose.q_far": np.ones(4),
+               "work.E0": None, "model.scene": "{"}
+    refused = 0
+    for field, change in changes.items():
+        other = Simulation(sc.replace(**change))
+        before = sio.simulation_fields(other.get_state())
+        try:
+            other.set_state(sim.get_state())
+        except sio.StateError as err:
+            refused += field in str(err) and _same(sio.simulation_fields(other.get_state()),
+                                                   before)
+    for key, value in crafted.items():
+        snap = sim.get_state()
+        part, _, entry = key.partition(".")
+        getattr(snap, part)[entry] = value
+        before = sio.simulation_fields(sim.get_state())
+        try:
+            sim.set_state(snap)
+        except sio.StateError:
+            refused += _same(sio.simulation_fields(sim.get_state()), before)
+    n = len(changes) + len(crafted)
+    row("Simulation.set_state: a state of another scene (dt, rho_inf, rotary inertia, kick) or "
+        "crafted (counters 2^60, dt_next < 0, dt_prev < 0, err_prev 0, t_lo, "
+        "steps_since_record, q_far, E0, scene)", n,
+        f"{refused} refused naming the field, state unchanged", n - refused)
+
+
+def _same(a: dict, b: dict) -> bool:
+    return a.keys() == b.keys() and all(
+        np.array_equal(a[k], b[k]) if isinstance(a[k], np.ndarray) else a[k] == b[k] for k in a)
+
+
+def non_finite(tmp: Path):
+    """NaN or inf after a step is a SolverError; the CLI exits 1 with the finite part saved."""
+    from rodfmu import Fluid, Perturbation
+    from rodfmu.stepper import Stepper
+    real = Stepper.attempt
+    cases = {"state NaN": ("y", math.nan), "rates inf": ("yd", math.inf)}
+    errors = 0
+    for what, (attr, value) in cases.items():
+        sc, sim = small_sim()
+
+        def poisoned(self, y, yd, t, dt, attr=attr, value=value):
+            result = real(self, y, yd, t, dt)
+            getattr(result, attr)[2, 4] = value
+            return result
+        Stepper.attempt = poisoned
+        try:
+            sim.advance_to(0.1)
+        except rodfmu_solver_error():
+            errors += sim.t == 0.05 and bool(np.isfinite(sim.y).all())
+        finally:
+            Stepper.attempt = real
+    y = np.zeros((9, 12))
+    y[:, 3] = 1e160
+    try:
+        Simulation(small_sim()[0], state=y)
+    except rodfmu_solver_error() as err:
+        errors += "E_kin" in str(err)
+    drag = Scene.with_ends("CF", fluid=Fluid(rho_f=1e300), numerics=Numerics(N=8, dt=0.01),
+                           perturbation=Perturbation(amplitude=1.0, duration=0.1), t_end=0.3)
+    sim = Simulation(drag)
+    try:
+        sim.run()
+    except rodfmu_solver_error():
+        errors += bool(np.isfinite(sim.y).all())
+    scene = tmp / "drag.toml"
+    scene.write_text('ends = "CF"\nt_end = 0.3\n[fluid]\nrho_f = 1e300\n[numerics]\nN = 8\n'
+                     'dt = 0.01\n[perturbation]\namplitude = 1.0\nduration = 0.1\n')
+    with contextlib.redirect_stderr(io.StringIO()) as err:
+        status = cli_main(["run", str(scene), "-q", "-o", str(tmp / "drag.h5")])
+    with h5py.File(tmp / "drag.h5", "r") as fh:
+        errors += status == 1 and bool(np.isfinite(fh["results/E_kin"][()]).all()) \
+            and len(err.getvalue().strip().splitlines()) == 1
+    n = len(cases) + 3
+    row("Non-finite step: NaN state or inf rates after a converged step (injected), an "
+        "output overflowing (E_kin of v = 1e160 m/s), rho_f = 1e300 with a kick (API, "
+        "`rodfmu run`)", n, f"{errors} SolverErrors at the last finite state (CLI: exit 1, "
+        "finite results saved)", n - errors)
+
+
+def rodfmu_solver_error():
+    from rodfmu.simulation import SolverError
+    return SolverError
+
+
+def times():
+    """Times that cannot resolve dt, into the past, or not numbers: refused up front."""
+    scene = Scene.with_ends("CF", numerics=Numerics(N=8, dt=0.01))
+    refused = 0
+    starts = (1e10, 1e12, 1e300, math.nan, math.inf, "0")
+    for t0 in starts:
+        try:
+            Simulation(scene, t0=t0)
+        except ValueError:
+            refused += 1
+    sim = Simulation(scene)
+    sim.advance_to(0.05)
+    calls = [(sim.step, "0.01"), (sim.step, True), (sim.advance_to, "1"),
+             (sim.advance_to, -1.0), (sim.advance_to, 0.04)]
+    for func, arg in calls:
+        try:
+            func(arg)
+        except ValueError:
+            refused += sim.t == 0.05
+    far = Simulation(scene, t0=1e6)
+    far.advance_to(1e6 + 1.0)
+    exact = far.t == 1e6 + 1.0 and far.n_steps == 100
+    n = len(starts) + len(calls) + 1
+    row("Time: t0 = 1e10, 1e12, 1e300 s at dt = 0.01 s (cannot resolve dt), NaN, inf, '0'; "
+        "step('0.01'), step(True), advance_to('1'), into the past; t0 = 1e6 s + 1 s",
+        n, f"{refused} refused up front; t0 = 1e6: {'lands exactly, 100 steps' if exact else 'off'}",
+        n - refused - exact)
+
+
+def _one_line_cli(args, timeout=10.0):
+    err = io.StringIO()
+    t0 = time.monotonic()
+    with contextlib.redirect_stderr(err), contextlib.redirect_stdout(io.StringIO()):
+        try:
+            status = cli_main(args)
+        except BaseException as exc:          # a traceback: a broken promise
+            return False, f"{type(exc).__name__}"
+    lines = err.getvalue().strip().splitlines()
+    return (status in (1, 2) and len(lines) == 1 and lines[0].startswith("rodfmu: error: ")
+            and time.monotonic() - t0 < timeout), lines[0] if lines else ""
+
+
+def outputs(tmp: Path):
+    """Outputs that are not a new name or a regular file; a full disk."""
+    import errno
+
+    import rodfmu.io as rio
+    scene = tmp / "s.toml"
+    scene.write_text('ends = "CF"\nt_end = 0.05\n[numerics]\nN = 8\ndt = 0.01\n'
+                     '[outputs]\nshape = true\n')
+    good_run = tmp / "good.h5"
+    cli_main(["run", str(scene), "-q", "-o", str(good_run)])
+    victim = tmp / "victim"
+    victim.write_bytes(b"precious")
+    for ext in ("h5", "png", "mp4", "xmf"):
+        (tmp / f"link.{ext}").symlink_to(victim)
+        os.mkfifo(tmp / f"fifo.{ext}")
+    targets = {"/dev/full": "/dev/full", "FIFO": "fifo.{}", "symlink": "link.{}",
+               "NUL": "a\x00.{}", "300-byte name": "x" * 300 + ".{}", "folder": str(tmp)}
+    good = tried = 0
+    for what, name in targets.items():
+        out = {ext: str(tmp / name.format(ext)) for ext in ("h5", "png", "mp4", "xmf")}
+        for args in (["run", str(scene), "-q", "-o", out["h5"]],
+                     ["plot", str(good_run), "-o", out["png"]],
+                     ["animate", str(good_run), "-q", "-o", out["mp4"]],
+                     ["export-xdmf", str(good_run), "-o", out["xmf"]]):
+            tried += 1
+            ok, _ = _one_line_cli(args)
+            good += ok and victim.read_bytes() == b"precious"
+    before = good_run.read_bytes()
+    real = rio._fsync_path
+
+    def full(path, directory=False):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(path))
+    rio._fsync_path = full
+    try:
+        tried += 1
+        ok, line = _one_line_cli(["run", str(scene), "-q", "-o", str(good_run)])
+        good += ok and "no space left" in line and good_run.read_bytes() == before
+        tried += 1
+        ok, line = _one_line_cli(["export-xdmf", str(good_run)])
+        good += ok and "no space left" in line and good_run.read_bytes() == before
+    finally:
+        rio._fsync_path = real
+    left = len(list(tmp.glob(".tmp-*")))
+    row("Outputs: /dev/full, a FIFO, a symlink, a NUL or a 300-byte name, a folder x run, "
+        "plot, animate, export-xdmf; a full disk (ENOSPC) during run and export-xdmf", tried,
+        f"{good} one-line errors, target unchanged (full disk: 'no space left', previous file "
+        f"intact); {left} temporaries left", tried - good + left)
+
+
+def results_files(tmp: Path):
+    """Damaged results files (checksum) and crafted ones (links, external or virtual data,
+    declared shapes, unwritten chunks, non-numbers)."""
+    from rodfmu.viz.results import Results, ResultsError
+    sim = Simulation(Scene.with_ends("CF", numerics=Numerics(N=8, dt=0.01), t_end=0.05,
+                                     outputs=Outputs(shape=True)))
+    sim.run()
+    path = tmp / "run.h5"
+    sim.save(path)
+    pristine = path.read_bytes()
+    with h5py.File(path, "r") as fh:
+        reference = {k: fh["results"][k][()] for k in fh["results"]}
+    outcome = {"refused": 0, "identical": 0, "different": 0}
+    trials = 200
+    for _ in range(trials):
+        data = bytearray(pristine)
+        bit = RNG.randrange(len(data) * 8)
+        data[bit // 8] ^= 1 << (bit % 8)
+        path.write_bytes(bytes(data))
+        try:
+            with Results.open(path) as res:
+                same = all(np.array_equal(res[k], v) for k, v in reference.items())
+            outcome["identical" if same else "different"] += 1
+        except ResultsError:
+            outcome["refused"] += 1
+        except Exception:
+            outcome["different"] += 1
+    row("Results file: random single-bit flips, read with the checksum", trials,
+        f"{outcome['refused']} refused, {outcome['identical']} read identical (flip in unused "
+        "bytes)", outcome["different"])
+    outside = tmp / "outside.bin"
+    outside.write_bytes(np.arange(6.0).tobytes())
+    with h5py.File(tmp / "other.h5", "w") as other:
+        other["t"] = np.arange(6.0)
+    builders = {
+        "external storage": lambda g: g.create_dataset("t", shape=(6,), dtype="<f8",
+                                                       external=[(str(outside), 0, 48)]),
+        "external link": lambda g: g.__setitem__("t", h5py.ExternalLink(str(tmp / "other.h5"),
+                                                                        "/t")),
+        "virtual, source missing": lambda g: g.create_virtual_dataset("t", _layout(tmp), 0.0),
+        "declared (1e8, 9, 3)": lambda g: (g.__setitem__("t", np.arange(6.0)), g.create_dataset(
+            "centerline", shape=(10 ** 8, 9, 3), dtype="<f8", chunks=(1, 9, 3))),
+        "unwritten chunks": lambda g: (g.__setitem__("t", np.arange(6.0)), g.create_dataset(
+            "E_kin", shape=(6,), dtype="<f8", chunks=(2,))),
+        "strings": lambda g: g.__setitem__("t", np.array([b"0", b"1"])),
+        "1 KiB garbage in the centerline": None,
+        "no checksum": "strip",
+    }
+    good = tried = 0
+    for what, build in builders.items():
+        crafted = tmp / f"crafted-{len(ROWS)}-{tried}.h5"
+        if build is None or build == "strip":
+            crafted.write_bytes(pristine)
+            with h5py.File(crafted, "r+") as fh:
+                if build is None:
+                    c = fh["results/centerline"]
+                    flat = c[()].reshape(-1)
+                    flat[:128] = np.frombuffer(os.urandom(1024), dtype=np.float64)
+                    c[...] = flat.reshape(c.shape)
+                else:
+                    del fh.attrs["sha256"]
+        else:
+            with h5py.File(crafted, "w") as fh:
+                build(fh.create_group("results"))
+        for args in (["plot", str(crafted), "-o", str(tmp / "p.png")],
+                     ["export-xdmf", str(crafted)],
+                     ["animate", str(crafted), "-q", "-o", str(tmp / "m.mp4")]):
+            tried += 1
+            ok, _ = _one_line_cli(args)
+            good += ok and not (tmp / "p.png").exists() and not (tmp / "m.mp4").exists()
+    row("Results file crafted: external raw storage (/etc/passwd-like), external link, virtual "
+        "dataset with its source missing, a declared (1e8, 9, 3) centerline, unwritten chunks, "
+        "strings, 1 KiB of garbage in the centerline, no checksum x plot, export-xdmf, animate",
+        tried, f"{good} one-line errors, nothing written", tried - good)
+
+
+def _layout(tmp):
+    layout = h5py.VirtualLayout(shape=(6,), dtype="<f8")
+    layout[:] = h5py.VirtualSource(str(tmp / "missing.h5"), "t", shape=(6,))
+    return layout
+
+
+def reads(tmp: Path):
+    """Inputs that never end or block; memory-hungry requests; peers that do not speak dask."""
+    import threading
+    os.mkfifo(tmp / "fifo.toml")
+    (tmp / "big.toml").write_bytes(b"# " + b"x" * (2 << 20) + b"\n")
+    (tmp / "deep.toml").write_text("a = " + "[" * 100_000 + "]" * 100_000 + "\n")
+    sim = Simulation(Scene.with_ends("CF", numerics=Numerics(N=8, dt=0.01), t_end=0.05,
+                                     outputs=Outputs(shape=True)))
+    sim.run()
+    sim.save(tmp / "run.h5")
+    (tmp / "sweep.toml").write_text('[scene]\nends = "CF"\n[grid]\n"loads.F" = [1.0]\n')
+
+    def peer(reply):
+        srv = socket.socket()
+        srv.bind(("127.0.0.1", 0))
+        srv.listen(1)
+
+        def serve():
+            conn, _ = srv.accept()
+            if reply:
+                conn.sendall(reply)
+            if reply is None:
+                time.sleep(12.0)
+            conn.close()
+            srv.close()
+        threading.Thread(target=serve, daemon=True).start()
+        return f"tcp://127.0.0.1:{srv.getsockname()[1]}"
+    cases = [[cmd, str(path)] + (["-q", "-o", str(tmp / "o.h5")] if cmd == "run" else [])
+             for cmd in ("validate", "run")
+             for path in (tmp / "fifo.toml", "/dev/zero", tmp / "big.toml", tmp / "deep.toml")]
+    cases += [["animate", str(tmp / "run.h5"), "-q", "-o", str(tmp / "m.mp4"), "--speed", "1e-9"],
+              ["animate", str(tmp / "run.h5"), "-q", "-o", str(tmp / "m.mp4"), "--size",
+               "100000x100000"],
+              ["animate", str(tmp / "run.h5"), "-q", "-o", str(tmp / "m.mp4"), "--dpi", "1000000"]]
+    cases += [["sweep", str(tmp / "sweep.toml"), "--scheduler", peer(reply), "--out",
+               str(tmp / "sw.h5")] for reply in (None, b"", b"\xff" * 16 + b"garbage",
+                                                  b"HTTP/1.1 400 Bad Request\r\n\r\n")]
+    good = sum(_one_line_cli(args)[0] for args in cases)
+    row("Reads: a FIFO, /dev/zero, a 2 MiB and a 100 000-deep TOML x validate and run; animate "
+        "--speed 1e-9, --size 100000x100000, --dpi 1e6; --scheduler a port that is silent, "
+        "closes, answers garbage or HTTP", len(cases), f"{good} one-line errors within 10 s",
+        len(cases) - good)
+
+
+def package_kernels(tmp: Path):
+    """Valid pickles put in place of the package's numba cache files, in a fresh process."""
+    import pickle
+    import textwrap
+    pkg = tmp / "pkg"
+    pkg.mkdir(mode=0o700)
+    (pkg / "tinykernel.py").write_text("from numba import njit\n\n\n@njit(cache=True)\n"
+                                       "def f(x):\n    return 2 * x + 1\n")
+    script = textwrap.dedent("""
+        import sys
+        from pathlib import Path
+        from rodfmu import kernel_cache as kc
+        kc.guard(Path(sys.argv[1]))
+        sys.path.insert(0, sys.argv[1])
+        import tinykernel
+        print(tinykernel.f(20))
+    """)
+    run = lambda: subprocess.run([sys.executable, "-c", script, str(pkg)], capture_output=True,
+                                 text=True, timeout=300)
+    run()
+    marker = tmp / "marker"
+    payload = pickle.dumps(_Opener(marker))
+    good = tried = 0
+    for which in ("*.nbc", "*.nbi", "*.nb?"):
+        for path in (pkg / "__pycache__").glob(which):
+            path.write_bytes(payload)
+        out = run()
+        tried += 1
+        good += out.returncode == 0 and out.stdout.split()[-1] == "41" and not marker.exists()
+    row("Package numba cache: live pickles in place of the data, the index, or both, fresh "
+        "process", tried, f"{good} compiled again, payload never loaded", tried - good)
+
+
+class _Opener:
+    def __init__(self, path):
+        self.path = path
+
+    def __reduce__(self):
+        return (open, (str(self.path), "w"))
+
+
 def main():
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        for sub in ("api", "fmu", "cli", "cache", "atomic", "sig", "sweep"):
+        for sub in ("api", "fmu", "cli", "cache", "atomic", "sig", "sweep", "restores",
+                    "nonfinite", "outputs", "results", "reads", "kernels"):
             (tmp / sub).mkdir()
         states_api()
+        restores(tmp / "restores")
+        non_finite(tmp / "nonfinite")
+        times()
+        outputs(tmp / "outputs")
+        results_files(tmp / "results")
+        reads(tmp / "reads")
+        package_kernels(tmp / "kernels")
         extreme_values()
         cli_files(tmp / "cli")
         base_state_cache(tmp / "cache")

@@ -282,3 +282,27 @@ def test_sweep_at_a_garbage_scheduler_is_a_one_line_error(tmp_path, capsys):
     assert main(["sweep", str(spec), "--scheduler", _peer(b"HTTP/1.1 400 Bad\r\n\r\n"),
                  "--out", str(tmp_path / "o.h5")]) == 2
     assert "does not speak dask's protocol" in _error_line(capsys)
+
+
+def test_a_flipped_bit_anywhere_is_refused_or_reads_the_same_data(results):
+    """40 random single-bit flips (seeded): each is refused with a ResultsError (damaged
+    metadata included: no KeyError or RuntimeError of h5py) or changes no byte of the data
+    read (a flip in unused bytes or in the derived xdmf views)."""
+    import random
+    rng = random.Random(5)
+    pristine = results.read_bytes()
+    with h5py.File(results, "r") as fh:
+        reference = {k: fh["results"][k][()] for k in fh["results"]}
+    outcomes = set()
+    for _ in range(40):
+        data = bytearray(pristine)
+        bit = rng.randrange(len(data) * 8)
+        data[bit // 8] ^= 1 << (bit % 8)
+        results.write_bytes(bytes(data))
+        try:
+            with Results.open(results) as res:
+                assert all(np.array_equal(res[k], v) for k, v in reference.items())
+            outcomes.add("same")
+        except ResultsError:
+            outcomes.add("refused")
+    assert "refused" in outcomes

@@ -66,9 +66,13 @@ class Results:
         except FileCheckError as exc:
             fh.close()
             raise ResultsError(str(exc)) from None
-        except BaseException:
+        except ResultsError:
             fh.close()
             raise
+        except Exception as exc:     # damaged HDF5 metadata: h5py's KeyError, RuntimeError...
+            fh.close()
+            raise ResultsError(f"{path} is damaged: HDF5 cannot read its structure "
+                               f"({type(exc).__name__}: {str(exc)[:120]})") from None
         return cls(path, fh)
 
     def close(self):
