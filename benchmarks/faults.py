@@ -301,11 +301,8 @@ def base_state_cache(tmp: Path):
     pristine = path.read_bytes()
     outcome = {"identical": 0, "rebuilt": 0, "different": 0, "exception": 0}
     trials = 200
-    for _ in range(trials):
-        data = bytearray(pristine)
-        bit = RNG.randrange(len(data) * 8)
-        data[bit // 8] ^= 1 << (bit % 8)
-        path.write_bytes(bytes(data))
+    for data in flipped(pristine, trials):
+        path.write_bytes(data)
         try:
             with warnings.catch_warnings(record=True) as caught:
                 warnings.simplefilter("always")
@@ -325,6 +322,15 @@ def base_state_cache(tmp: Path):
     row("Base-state cache file: random single-bit flips", trials,
         f"{outcome['rebuilt']} rebuilt, {outcome['identical']} served identical (flip in "
         "unused bytes)", outcome["different"] + outcome["exception"])
+
+
+def flipped(pristine: bytes, trials: int):
+    """``trials`` copies of ``pristine``, each with one random bit flipped (RNG)."""
+    for _ in range(trials):
+        data = bytearray(pristine)
+        bit = RNG.randrange(len(data) * 8)
+        data[bit // 8] ^= 1 << (bit % 8)
+        yield bytes(data)
 
 
 def atomic_kills(tmp: Path):
@@ -657,11 +663,8 @@ def results_files(tmp: Path):
         reference = {k: fh["results"][k][()] for k in fh["results"]}
     outcome = {"refused": 0, "identical": 0, "different": 0}
     trials = 200
-    for _ in range(trials):
-        data = bytearray(pristine)
-        bit = RNG.randrange(len(data) * 8)
-        data[bit // 8] ^= 1 << (bit % 8)
-        path.write_bytes(bytes(data))
+    for data in flipped(pristine, trials):
+        path.write_bytes(data)
         try:
             with Results.open(path) as res:
                 same = all(np.array_equal(res[k], v) for k, v in reference.items())
@@ -727,7 +730,7 @@ def _layout(tmp):
 
 def reads(tmp: Path):
     """Inputs that never end or block; memory-hungry requests; peers that do not speak dask."""
-    import threading
+    from test_files import _peer as peer
     os.mkfifo(tmp / "fifo.toml")
     (tmp / "big.toml").write_bytes(b"# " + b"x" * (2 << 20) + b"\n")
     (tmp / "deep.toml").write_text("a = " + "[" * 100_000 + "]" * 100_000 + "\n")
@@ -737,21 +740,6 @@ def reads(tmp: Path):
     sim.save(tmp / "run.h5")
     (tmp / "sweep.toml").write_text('[scene]\nends = "CF"\n[grid]\n"loads.F" = [1.0]\n')
 
-    def peer(reply):
-        srv = socket.socket()
-        srv.bind(("127.0.0.1", 0))
-        srv.listen(1)
-
-        def serve():
-            conn, _ = srv.accept()
-            if reply:
-                conn.sendall(reply)
-            if reply is None:
-                time.sleep(12.0)
-            conn.close()
-            srv.close()
-        threading.Thread(target=serve, daemon=True).start()
-        return f"tcp://127.0.0.1:{srv.getsockname()[1]}"
     cases = [[cmd, str(path)] + (["-q", "-o", str(tmp / "o.h5")] if cmd == "run" else [])
              for cmd in ("validate", "run")
              for path in (tmp / "fifo.toml", "/dev/zero", tmp / "big.toml", tmp / "deep.toml")]

@@ -262,52 +262,40 @@ def atomic_h5(path, copy_of=None):
 
     The target must be a new name or a regular file (:func:`check_output_target`); the file
     is built whole in a temporary beside it (starting from a copy of ``copy_of``, to edit an
-    existing file) and renamed once. A full disk raises :class:`NoSpaceError` ("no space
-    left ...") with the previous file intact."""
+    existing file) and renamed once (:func:`atomic_path`). A full disk raises
+    :class:`NoSpaceError` ("no space left ...") with the previous file intact."""
     import h5py
-    path = os.fspath(check_output_target(path))
-    folder = os.path.dirname(os.path.abspath(path))
+    folder = os.path.dirname(os.path.abspath(os.fspath(check_output_target(path))))
     os.makedirs(folder, exist_ok=True)
     clean_stale_temporaries(folder)
-    fd, tmp = tempfile.mkstemp(prefix=_temp_prefix(), suffix=".h5", dir=folder)
-    os.close(fd)
-    try:
+    with atomic_path(path, prefix=_temp_prefix(), suffix=".h5") as tmp:
         if copy_of is not None:
             import shutil
             shutil.copyfile(check_regular_input(copy_of, "results file"), tmp)
         with h5py.File(tmp, "r+" if copy_of is not None else "w") as fh:
             yield fh
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)          # mkstemp's 0600 would outlive the rename
-        _fsync_path(tmp)                       # the data on disk before the name points at it
-        os.replace(tmp, path)
-        _fsync_path(folder, directory=True)    # and the rename itself
-    except BaseException as exc:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-        if isinstance(exc, Exception) and _no_space(exc):
-            raise NoSpaceError(errno.ENOSPC, f"no space left on the device writing {path} "
-                               f"({exc}); the previous file, if any, is intact") from exc
-        raise
 
 
 @contextmanager
-def atomic_path(path):
-    """Yield the name of a new temporary file beside ``path`` for a writer that takes a file
-    name (matplotlib, ffmpeg); it becomes ``path`` by one rename if the block completes.
-    The same target rules and full-disk behaviour as :func:`atomic_h5`."""
+def atomic_path(path, prefix: str = ".tmp-", suffix: str = None):
+    """Yield the name of a new temporary file beside ``path`` (for a writer that takes a file
+    name: h5py, matplotlib, ffmpeg); it becomes ``path`` by one rename if the block completes:
+    flushed (``fsync``), renamed (``os.replace``), the folder flushed. The target must be a new
+    name or a regular file (:func:`check_output_target`); a full disk raises
+    :class:`NoSpaceError` ("no space left ...") with the previous file intact."""
     path = check_output_target(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=path.suffix, dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=path.suffix if suffix is None else suffix,
+                               dir=path.parent)
     os.close(fd)
     try:
         yield Path(tmp)
         umask = os.umask(0)
         os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        _fsync_path(tmp)
+        os.chmod(tmp, 0o666 & ~umask)          # mkstemp's 0600 would outlive the rename
+        _fsync_path(tmp)                       # the data on disk before the name points at it
         os.replace(tmp, path)
+        _fsync_path(path.parent, directory=True)    # and the rename itself
     except BaseException as exc:
         if os.path.exists(tmp):
             os.remove(tmp)

@@ -387,6 +387,7 @@ class Simulation:
             raise StateError(f"state refused: {type(err).__name__}: {err}") from err
         try:
             self._apply(snap)
+            self.outputs()        # frames rebuilt from κ, every output finite, or refused
         except BaseException as err:
             self._apply(before)
             if not isinstance(err, Exception):

@@ -139,6 +139,21 @@ def test_a_restore_that_fails_half_way_puts_the_state_before_back(monkeypatch):
     assert _same(_fields(sim), before)
 
 
+@pytest.mark.parametrize("column, value", [(0, 1e160), (3, 1e160)])
+def test_a_state_whose_frames_or_outputs_cannot_be_computed_is_refused(column, value):
+    """κ1 = 1e160 1/m: the frames' reconstruction divides by zero (numba raises
+    ZeroDivisionError); v1 = 1e160 m/s: E_kin overflows. Refused, nothing changed."""
+    sim = Simulation(_cantilever())
+    sim.advance_to(0.05)
+    snap = sim.get_state()
+    snap.y[:, column] = value
+    before = _fields(sim)
+    with pytest.raises(sio.StateError, match="ZeroDivisionError|not finite"):
+        sim.set_state(snap)
+    assert _same(_fields(sim), before)
+    assert np.isfinite(sim.outputs()["E_kin"])
+
+
 # --- item 2: a non-finite step is an error ----------------------------------------------------
 def test_a_step_that_makes_the_state_non_finite_is_a_solver_error(monkeypatch):
     """Newton "converged" to a NaN (injected): SolverError, the state and the time of the
