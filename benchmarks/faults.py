@@ -642,9 +642,24 @@ def outputs(tmp: Path):
         good += ok and "no space left" in line and good_run.read_bytes() == before
     finally:
         rio._fsync_path = real
+    real_mkstemp = tempfile.mkstemp
+
+    def read_only(*args, **kwargs):           # a read-only mount (root ignores modes)
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+    tempfile.mkstemp = read_only
+    try:
+        for args in (["run", str(scene), "-q", "-o", str(tmp / "ro.h5")],
+                     ["plot", str(good_run), "-o", str(tmp / "ro.png")],
+                     ["export-xdmf", str(good_run)]):
+            tried += 1
+            ok, line = _one_line_cli(args)
+            good += ok and "Read-only" in line and good_run.read_bytes() == before
+    finally:
+        tempfile.mkstemp = real_mkstemp
     left = len(list(tmp.glob(".tmp-*")))
     row("Outputs: /dev/full, a FIFO, a symlink, a NUL or a 300-byte name, a folder x run, "
-        "plot, animate, export-xdmf; a full disk (ENOSPC) during run and export-xdmf", tried,
+        "plot, animate, export-xdmf; a full disk (ENOSPC) during run and export-xdmf; a "
+        "read-only folder (EROFS) x run, plot, export-xdmf", tried,
         f"{good} one-line errors, target unchanged (full disk: 'no space left', previous file "
         f"intact); {left} temporaries left", tried - good + left)
 

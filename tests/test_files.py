@@ -306,3 +306,22 @@ def test_a_flipped_bit_anywhere_is_refused_or_reads_the_same_data(results):
         except ResultsError:
             outcomes.add("refused")
     assert "refused" in outcomes
+
+
+@pytest.mark.parametrize("command", ["run", "plot", "export-xdmf"])
+def test_a_read_only_folder_is_a_one_line_error(results, tmp_path, capsys, monkeypatch, command):
+    """EROFS from every new file (a read-only mount; root ignores modes, so it is injected)."""
+    import tempfile
+
+    def read_only(*args, **kwargs):
+        raise OSError(errno.EROFS, os.strerror(errno.EROFS))
+    scene = tmp_path / "s.toml"
+    scene.write_text(SCENE)
+    before = results.read_bytes()
+    monkeypatch.setattr(tempfile, "mkstemp", read_only)
+    args = {"run": ["run", str(scene), "-q", "-o", str(tmp_path / "o.h5")],
+            "plot": ["plot", str(results), "-o", str(tmp_path / "p.png")],
+            "export-xdmf": ["export-xdmf", str(results)]}[command]
+    assert main(args) in (1, 2)
+    assert "Read-only file system" in _error_line(capsys)
+    assert results.read_bytes() == before
