@@ -15,7 +15,8 @@ unpickled, and every declared shape, dtype and length is checked against the byt
 before an array is made. The checksum catches accidental damage (a flipped bit, a
 truncated file); it is not a signature: anybody can write a valid state file, so
 :func:`check_snapshot` then checks that the values fit the simulation they are
-loaded into (shapes for its N, finiteness, the packed parameters of its scene).
+loaded into (shapes for its N, finiteness, the packed parameters and the fingerprint of its
+scene, the ranges a run produces) and names the first that does not.
 
 Format 1 (``RodFMU-state-1``, a pickle) is refused, not read: loading it could run code.
 
