@@ -609,7 +609,8 @@ def outputs(tmp: Path):
     scene.write_text('ends = "CF"\nt_end = 0.05\n[numerics]\nN = 8\ndt = 0.01\n'
                      '[outputs]\nshape = true\n')
     good_run = tmp / "good.h5"
-    cli_main(["run", str(scene), "-q", "-o", str(good_run)])
+    with contextlib.redirect_stdout(io.StringIO()):
+        cli_main(["run", str(scene), "-q", "-o", str(good_run)])
     victim = tmp / "victim"
     victim.write_bytes(b"precious")
     for ext in ("h5", "png", "mp4", "xmf"):
