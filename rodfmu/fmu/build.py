@@ -109,7 +109,11 @@ def freeze_runtime(dest: Path, work: Path) -> Path:
         raise BuildError("building the FMU needs PyInstaller: pip install 'rodfmu[fmu]' "
                          "(or pip install pyinstaller)") from None
     entry = work / "rodfmu_runtime.py"
-    entry.write_text("import sys\nfrom rodfmu.fmu.runtime import main\nsys.exit(main())\n")
+    # numba reads NUMBA_CPU_NAME when it is imported: set it before anything can import it
+    from .runtime import CPU_NAME
+    entry.write_text(f"import os, sys\nos.environ['NUMBA_CPU_NAME'] = {CPU_NAME!r}\n"
+                     "os.environ.pop('NUMBA_CACHE_DIR', None)\n"
+                     "from rodfmu.fmu.runtime import main\nsys.exit(main())\n")
     cmd = [sys.executable, "-m", "PyInstaller", "--noconfirm", "--onedir", "--name",
            RUNTIME_NAME, "--log-level", "ERROR", "--distpath", str(dest), "--workpath",
            str(work / "pyi"), "--specpath", str(work), "--paths", str(PACKAGE.parent)]
