@@ -28,6 +28,8 @@ import h5py
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
+from rodfmu.io import cache_root  # noqa: E402
+RUNTIME_CACHE = cache_root() / "fmu-runtime"   # before states_fmu points RODFMU_CACHE_DIR away
 sys.path.insert(0, str(ROOT / "tests"))
 
 from rodfmu import Loads, Numerics, Outputs, Rod, Scene, Simulation  # noqa: E402
@@ -113,12 +115,8 @@ def states_fmu(tmp: Path):
     os.environ["RODFMU_CACHE_DIR"] = str(tmp / "cache")
     from fmpy import extract, read_model_description
     from fmpy.fmi1 import FMICallException
-    spec = importlib.util.spec_from_file_location("rodfmu_fmu_build", ROOT / "fmu_build" /
-                                                  "build.py")
-    build = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = build
-    spec.loader.exec_module(build)
-    fmu = build.build_fmu(tmp / "RodFMU.fmu")
+    from rodfmu.fmu import build
+    fmu = build.build_fmu(tmp / "RodFMU.fmu", cache_dir=RUNTIME_CACHE)
     unzipped = extract(fmu)
     refs = {v.name: v.valueReference for v in read_model_description(unzipped).modelVariables}
     import test_security as ts
@@ -129,8 +127,7 @@ def states_fmu(tmp: Path):
     before = inst.outputs()
     marker, victim = tmp / "marker", tmp / "victim.h5"
     victim.write_bytes(b"precious")
-    package = build.bundle_identity()["package"]
-    attacks = ts.attack_blobs(package, marker, victim, face)
+    attacks = ts.attack_blobs("rodfmu", marker, victim, face)
 
     def refused(data):
         try:
@@ -180,15 +177,13 @@ def states_fmu(tmp: Path):
 
 
 def numba_cache(fmu: Path, tmp: Path):
+    """The FMU's shipped kernels damaged in its extraction: refused by the manifest, compiled
+    again, and the run goes on."""
+    from fmpy import extract
     probe = ("import sys\nfrom fmpy import simulate_fmu\n"
              "r = simulate_fmu(sys.argv[1], start_values={'bc': 3, 'slack': 0.0, 'N': 8, "
              "'dt': 0.01}, stop_time=0.02, output_interval=0.01, output=['E_kin'])\n"
              "print(len(r))\n")
-    env = os.environ | {"RODFMU_CACHE_DIR": str(tmp / "cache")}
-    run = lambda: subprocess.run([sys.executable, "-c", probe, str(fmu)], env=env,
-                                 capture_output=True, text=True, timeout=900)
-    run()
-    folder = next((tmp / "cache").glob("bundle-*/rodfmu_*"))
     damages = {"index truncated": lambda p: p.write_bytes(p.read_bytes()[:20]),
                "index emptied": lambda p: p.write_bytes(b""),
                "index garbage": lambda p: p.write_bytes(os.urandom(200)),
@@ -196,12 +191,15 @@ def numba_cache(fmu: Path, tmp: Path):
                "data truncated": lambda p: p.write_bytes(p.read_bytes()[:50])}
     ok = 0
     for what, damage in damages.items():
-        files = sorted(folder.rglob("*.nbi" if what.startswith("index") else "*.nbc"))
+        folder = Path(extract(fmu, unzipdir=tmp / f"fmu-{what.replace(' ', '-')}"))
+        files = sorted((folder / "resources" / "kernels").glob(
+            "*.nbi" if what.startswith("index") else "*.nbc"))
         damage(RNG.choice(files))
-        out = run()
+        out = subprocess.run([sys.executable, "-c", probe, str(folder)], capture_output=True,
+                             text=True, timeout=900)
         ok += out.returncode == 0 and out.stdout.split()[-1] == "3"
-    row("FMU numba cache: a damaged index or data file (truncated, emptied, garbage), "
-        "new process", len(damages), f"{ok} initialised and ran", len(damages) - ok)
+    row("FMU kernels: a damaged index or data file in the extraction (truncated, emptied, "
+        "garbage)", len(damages), f"{ok} initialised and ran", len(damages) - ok)
 
 
 # --- CLI and scene values ------------------------------------------------------------------------

@@ -490,17 +490,26 @@ def test_a_resource_uri_with_a_space_and_an_accent_is_decoded(c_host, fmu, fmu_c
     assert_rows_equal_fmpy(done.stdout, fmu, SMALL)
 
 
-def test_tampered_kernels_are_not_loaded_and_the_fmu_still_runs(c_host, fmu, fmu_cache,
-                                                                 tmp_path):
-    """A shipped kernel file replaced by another pickle (code, if numba unpickled it): the
-    manifest check refuses it before numba sees it, the host is warned, the kernel is
-    compiled instead and the numbers are the same."""
+@pytest.mark.parametrize("damage", ["pickle", "truncated-index", "garbage-data"])
+def test_damaged_or_tampered_kernels_are_not_loaded_and_the_fmu_still_runs(
+        c_host, fmu, fmu_cache, tmp_path, damage):
+    """A shipped kernel file replaced by another pickle (code, if numba unpickled it),
+    truncated, or garbage: the manifest check refuses it before numba sees it, the host is
+    warned, the kernel is compiled instead and the numbers are the same."""
+    import pickle
     folder = tmp_path / "fmu"
     extract(fmu, unzipdir=folder)
-    victim = sorted((folder / "resources" / "kernels").glob("*.nbc"))[0]
+    kernels = folder / "resources" / "kernels"
     marker = tmp_path / "pwned"
-    import pickle
-    victim.write_bytes(pickle.dumps(_Evil(str(marker))))
+    if damage == "pickle":
+        victim = sorted(kernels.glob("*.nbc"))[0]
+        victim.write_bytes(pickle.dumps(_Evil(str(marker))))
+    elif damage == "truncated-index":
+        victim = sorted(kernels.glob("*.nbi"))[0]
+        victim.write_bytes(victim.read_bytes()[:20])
+    else:
+        victim = sorted(kernels.glob("*.nbc"))[-1]
+        victim.write_bytes(b"\x80\x04garbage, not a pickle")
     done = _run_c_host(c_host, fmu, fmu_cache, "run", SMALL, OUTPUTS, tmp_path, folder=folder)
     assert done.returncode == 0, done.stdout + done.stderr[-3000:]
     assert not marker.exists()

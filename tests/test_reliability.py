@@ -26,7 +26,7 @@ from rodfmu import budget as budget_module
 from rodfmu.cli import main
 from rodfmu.simulation import BudgetError, Interrupted
 from rodfmu.sweep import read_sweep, run_sweep
-from test_fmu import fmu, fmu_build, fmu_cache  # noqa: F401  (the FMU built once a session)
+from test_fmu import fmu, fmu_cache  # noqa: F401  (the FMU built once a session)
 
 BIN = Path(sys.executable).parent
 SCENE = {"ends": "CF", "t_end": 0.3, "numerics": {"N": 8, "dt": 1e-3},
@@ -422,36 +422,9 @@ def test_a_cache_file_of_the_wrong_structure_is_rebuilt(tiny_base, damage):
 
 
 # --- the FMU's numba cache ---------------------------------------------------------------------------
-NUMBA_PROBE = r"""
-import sys
-from fmpy import simulate_fmu
-r = simulate_fmu(sys.argv[1], start_values={"bc": 3, "slack": 0.0, "N": 8, "dt": 0.01},
-                 stop_time=0.02, output_interval=0.01, output=["E_kin"])
-print(len(r))
-"""
-
-
-def test_damaged_numba_cache_files_are_discarded_and_compiled_again(fmu, fmu_cache):
-    env = os.environ | {"RODFMU_CACHE_DIR": str(fmu_cache)}
-    run = lambda: subprocess.run([sys.executable, "-c", NUMBA_PROBE, str(fmu)], env=env,
-                                 capture_output=True, text=True, timeout=600)
-    first = run()
-    assert first.returncode == 0, first.stderr[-2000:]
-    # the bundle this FMU installed (the newest: the source tree may have changed since)
-    folder = max(fmu_cache.glob("bundle-*/rodfmu_*"), key=lambda d: d.stat().st_mtime)
-    index = sorted(folder.rglob("*.nbi"))
-    data = sorted(folder.rglob("*.nbc"))
-    assert index and data
-    index[0].write_bytes(index[0].read_bytes()[:20])              # truncated: EOFError
-    data[-1].write_bytes(b"\x80\x04garbage, not a pickle")          # UnpicklingError
-    damaged = {index[0], data[-1]}
-    again = run()
-    assert again.returncode == 0, again.stderr[-2000:]
-    assert int(again.stdout.split()[-1]) == 3
-    for path in damaged:                 # compiled again and written back, whole
-        if path.exists():
-            assert path.read_bytes()[:1] == b"\x80"
-            assert len(path.read_bytes()) > 40
+# Damaged kernel files of the FMU (a pickle that runs code, truncation, garbage): see
+# tests/test_fmu_hosts.py::test_damaged_or_tampered_kernels_are_not_loaded_and_the_fmu_still_runs
+# (the FMU's kernels are shipped in it and checked against its manifest).
 
 
 class _DeadFuture:

@@ -54,9 +54,8 @@ def rce_pickle(module: str, name: str, argv: list[str]) -> bytes:
 
 
 def bundled_package(unzipped) -> str:
-    """The stamped name of the rodfmu copy inside this FMU (rodfmu_v<version>_<hash>)."""
-    return next(p.name for p in (Path(unzipped) / "resources").iterdir()
-                if p.is_dir() and p.name.startswith("rodfmu_"))
+    """The name of rodfmu inside the FMU's model process (frozen under its own name)."""
+    return "rodfmu"
 
 
 def face_header(blob: bytes) -> bytes:
