@@ -173,7 +173,10 @@ class Simulation:
 
     def advance_to(self, t: float, progress: bool = False,
                    max_steps: Optional[int] = None) -> None:
-        """Step until time ``t`` [s]; the last step is shortened to land on ``t`` exactly.
+        """Step until time ``t`` [s]; the last step is shortened to land on ``t`` exactly (a
+        remainder up to :data:`LANDING` of a step joins it instead of becoming a step of its
+        own). ``t`` must be a number, not before the current time, and resolve the step
+        (:func:`rodfmu.clock.check_time_resolution`); else a ValueError before any step.
 
         Bounded: before the first step the number of steps is estimated and a call over
         budget (``max_steps``, default :data:`MAX_STEPS_PER_CALL`; node-steps
