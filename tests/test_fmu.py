@@ -172,8 +172,9 @@ class Instance:
             else:
                 self.fmu.setReal(vr, [value])
 
-    def init(self, **values):
-        self.fmu.setupExperiment(startTime=0.0)
+    def init(self, start=0.0, **values):
+        self.fmu.setupExperiment(startTime=start)
+        self.t = start
         self.set(**values)
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
@@ -694,6 +695,20 @@ def test_a_step_whose_internal_steps_shrink_past_the_budget_is_discarded(monkeyp
     monkeypatch.undo()
     rod._set_fmu_state(saved)
     assert rod.do_step(t_saved, 0.05)
+
+
+@pytest.mark.parametrize("start", [1e12, 1e300])
+def test_a_start_time_that_cannot_resolve_dt_is_refused(unzipped, refs, start):
+    """At startTime 1e12 s floats are 1.2e-4 s apart: steps of dt = 0.01 s would move the
+    clock by rounding and the rod not at all. fmi2Error at initialization, naming
+    startTime and the largest time that resolves dt (rodfmu.clock)."""
+    inst = Instance(unzipped, refs, logging=False)
+    with pytest.raises(FMICallException) as err:
+        inst.init(start=start, **SCENES["CF"])
+    assert err.value.status == ERROR and err.value.function == "fmi2ExitInitializationMode"
+    text = " ".join(m for _, m in inst.messages)
+    assert "startTime" in text and "cannot resolve steps of dt = 0.01 s" in text, text
+    inst.fmu.freeInstance()
 
 
 # One Newton iteration per step suffices for a rod at rest; once F is switched on it cannot.

@@ -329,9 +329,12 @@ def parameter_of(err: Exception) -> Optional[Parameter]:
 def step_failure(err) -> str:
     """Which test of the internal step failed (rodfmu.simulation.SolverError's ``test``),
     with its numbers: Newton's scaled residual only when Newton failed."""
-    if getattr(err, "test", "newton") == "error":
+    test = getattr(err, "test", "newton")
+    if test == "error":
         return (f"the local error test failed (scaled error {err.error:.3g} > 1, "
                 "step_control = tolerance)")
+    if test == "non-finite":         # inf or NaN in the state, a work integral or an output
+        return "a step went non-finite (inf or NaN; the scene's numbers overflow)"
     return f"Newton failed (scaled residual {err.residual:.3g})"
 
 
@@ -509,7 +512,11 @@ class RodFMU(_completion.CompletedSlave):
             self.log(f"RodFMU: the tolerance {p['_tolerance']!r} of fmi2SetupExperiment is not "
                      "used: step_control = 1 (fixed steps of dt); set step_control = 2 "
                      "(tolerance) for error-controlled steps", Fmi2Status.ok)
-        self._sim = self._pkg.Simulation(scene, state=state, rates=rates, t0=self._t0)
+        try:            # a start time that cannot resolve dt is refused (rodfmu.clock)
+            self._sim = self._pkg.Simulation(scene, state=state, rates=rates, t0=self._t0)
+        except ValueError as err:
+            raise FmuError(f"RodFMU: the startTime of fmi2SetupExperiment is refused: "
+                           f"{fmu_names(str(err))}") from None
         self._terminated = False
         self._refresh_outputs()
 
