@@ -192,7 +192,8 @@ def numba_cache(fmu: Path, tmp: Path):
     ok = 0
     for what, damage in damages.items():
         folder = Path(extract(fmu, unzipdir=tmp / f"fmu-{what.replace(' ', '-')}"))
-        files = sorted((folder / "resources" / "kernels").glob(
+        from rodfmu.fmu.runtime import kernel_cpu
+        files = sorted((folder / "resources" / "kernels" / kernel_cpu()).glob(
             "*.nbi" if what.startswith("index") else "*.nbc"))
         damage(RNG.choice(files))
         out = subprocess.run([sys.executable, "-c", probe, str(folder)], capture_output=True,

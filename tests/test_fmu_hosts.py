@@ -499,7 +499,8 @@ def test_damaged_or_tampered_kernels_are_not_loaded_and_the_fmu_still_runs(
     import pickle
     folder = tmp_path / "fmu"
     extract(fmu, unzipdir=folder)
-    kernels = folder / "resources" / "kernels"
+    from rodfmu.fmu.runtime import kernel_cpu
+    kernels = folder / "resources" / "kernels" / kernel_cpu()      # the set this CPU loads
     marker = tmp_path / "pwned"
     if damage == "pickle":
         victim = sorted(kernels.glob("*.nbc"))[0]

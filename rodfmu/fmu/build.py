@@ -110,10 +110,10 @@ def freeze_runtime(dest: Path, work: Path) -> Path:
                          "(or pip install pyinstaller)") from None
     entry = work / "rodfmu_runtime.py"
     # numba reads NUMBA_CPU_NAME when it is imported: set it before anything can import it
-    from .runtime import CPU_NAME
-    entry.write_text(f"import os, sys\nos.environ['NUMBA_CPU_NAME'] = {CPU_NAME!r}\n"
-                     "os.environ.pop('NUMBA_CACHE_DIR', None)\n"
-                     "from rodfmu.fmu.runtime import main\nsys.exit(main())\n")
+    entry.write_text("import os, sys\nfrom rodfmu.fmu.runtime import kernel_cpu, main\n"
+                     "os.environ['NUMBA_CPU_NAME'] = kernel_cpu(sys.argv[1:])\n"
+                     "os.environ['NUMBA_CPU_FEATURES'] = ''\n"
+                     "os.environ.pop('NUMBA_CACHE_DIR', None)\nsys.exit(main())\n")
     cmd = [sys.executable, "-m", "PyInstaller", "--noconfirm", "--onedir", "--name",
            RUNTIME_NAME, "--log-level", "ERROR", "--distpath", str(dest), "--workpath",
            str(work / "pyi"), "--specpath", str(work), "--paths", str(PACKAGE.parent)]
@@ -132,12 +132,15 @@ def freeze_runtime(dest: Path, work: Path) -> Path:
 
 
 def warm_kernels(runtime: Path, kernels: Path, ident: str) -> str:
-    """Run the frozen runtime over every code path: numba's kernels and the defaults' base
-    states into ``kernels``; returns the manifest's SHA-256."""
+    """Run the frozen runtime over every code path, once per target CPU: numba's kernels and
+    the defaults' base states into ``kernels``; returns the manifest's SHA-256."""
+    from .runtime import CPU_TARGETS, write_manifest
     env = {k: v for k, v in os.environ.items() if not k.startswith(("PYTHON", "NUMBA_"))}
-    done = _run([str(runtime / RUNTIME_NAME), "warm", "--kernels", str(kernels), "--build",
-                 ident], "compiling the kernels in the frozen runtime", env=env)
-    return done.stdout.strip().splitlines()[-1]
+    for cpu in reversed(CPU_TARGETS):           # generic first: it writes the base states
+        _run([str(runtime / RUNTIME_NAME), "warm", "--kernels", str(kernels), "--cpu", cpu,
+              "--build", ident], f"compiling the kernels for {cpu} in the frozen runtime",
+             env=env)
+    return write_manifest(str(kernels))
 
 
 def runtime_and_kernels(ident: str, rebuild: bool = False, cache_dir=None) -> tuple:
@@ -163,8 +166,8 @@ def runtime_and_kernels(ident: str, rebuild: bool = False, cache_dir=None) -> tu
             say("freezing the model process with PyInstaller (about a minute, once per "
                 "version of the sources) ...")
             runtime = freeze_runtime(home, Path(work))
-            say(f"  done in {time.perf_counter() - start:.0f} s; compiling the kernels for a "
-                "generic x86-64 CPU (about a minute) ...")
+            say(f"  done in {time.perf_counter() - start:.0f} s; compiling the kernels for "
+                "x86-64-v3 and generic x86-64 CPUs (about two minutes) ...")
             start = time.perf_counter()
             manifest = warm_kernels(runtime, home / "kernels", ident)
             say(f"  done in {time.perf_counter() - start:.0f} s")

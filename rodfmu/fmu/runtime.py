@@ -6,12 +6,14 @@ program, frozen with its own CPython, numpy and numba (``resources/runtime/``), 
 The host's own Python, if it has one, is never used.
 
     rodfmu-runtime serve --fd 3 --kernels DIR --manifest SHA256 --build ID
-    rodfmu-runtime warm --kernels DIR          (at build time: compile and save the kernels)
+    rodfmu-runtime warm --kernels DIR --cpu NAME --build ID   (at build time, per target)
 
 What it guarantees:
 
 - **Ready kernels.** numba's compiled kernels are shipped in the FMU (``DIR``), made at build
-  time for a generic x86-64 CPU. Before numba sees one of them, every file is checked against
+  time for two targets: ``x86-64-v3`` (AVX2 and FMA: Intel since 2013, AMD since 2015;
+  1.5x faster here) and ``generic`` (any x86-64); the process takes the best one its CPU
+  runs (:func:`kernel_cpu`). Before numba sees one of them, every file is checked against
   the manifest, whose SHA-256 the C face carries; the verified bytes are copied into a
   private folder (mode 0700) and only that copy is used. A file that does not match is never
   read by numba (its cache files are pickles): the kernel is compiled instead, and the host
@@ -41,8 +43,10 @@ OK, WARNING, DISCARD, ERROR, FATAL = range(5)
 STATUS_OF = {"ok": OK, "warning": WARNING, "discard": DISCARD, "error": ERROR, "fatal": FATAL}
 CATEGORY_OF = {OK: "logAll", WARNING: "logStatusWarning", DISCARD: "logStatusDiscard",
                ERROR: "logStatusError", FATAL: "logStatusFatal"}
-MANIFEST = "MANIFEST.json"       # {file name: sha256} of the shipped kernels
-CPU_NAME = "generic"             # the shipped kernels' target: any x86-64
+MANIFEST = "MANIFEST.json"       # {relative path: sha256} of the shipped kernels
+CPU_TARGETS = ("x86-64-v3", "generic")   # the shipped kernel sets, best first
+# what x86-64-v3 needs of a CPU, as Linux names the flags in /proc/cpuinfo (LZCNT is "abm")
+V3_FLAGS = frozenset({"avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe", "xsave"})
 SHIPPED = (".nbi", ".nbc", ".npz")   # numba's index and data files; base states (numbers only)
 
 
@@ -51,8 +55,24 @@ def manifest_digest(text: bytes) -> str:
     return hashlib.sha256(text).hexdigest()
 
 
-def verified_kernels(shipped: str, expected_manifest: str) -> tuple:
-    """Copy the shipped kernels that match the manifest into a private folder.
+def kernel_cpu(argv=()) -> str:
+    """The kernel set to use: ``--cpu NAME`` if given (the build), else x86-64-v3 where the
+    CPU has its features, else generic. numba reads it (NUMBA_CPU_NAME) when it is imported."""
+    argv = list(argv)
+    if "--cpu" in argv[:-1]:
+        return argv[argv.index("--cpu") + 1]
+    try:
+        with open("/proc/cpuinfo") as f:
+            flags = next((set(line.split(":", 1)[1].split()) for line in f
+                          if line.startswith("flags")), set())
+    except OSError:
+        flags = set()
+    return CPU_TARGETS[0] if V3_FLAGS <= flags else CPU_TARGETS[-1]
+
+
+def verified_kernels(shipped: str, expected_manifest: str, cpu: str) -> tuple:
+    """Copy the shipped kernels of target ``cpu`` (and the base states) that match the
+    manifest into a private folder.
 
     Returns (folder, number of kernels copied, list of problems). The manifest itself must
     have the SHA-256 the C face carries; a file is copied only from the bytes that were
@@ -69,9 +89,13 @@ def verified_kernels(shipped: str, expected_manifest: str) -> tuple:
         return private, 0, ["the kernel manifest does not match this FMU's binary"]
     copied = 0
     for name, digest in sorted(json.loads(text).items()):
-        if os.path.basename(name) != name or not name.endswith(SHIPPED):
+        folder, _, base = name.rpartition("/")
+        if folder not in ("", *CPU_TARGETS) or not base.endswith(SHIPPED) \
+                or base.startswith("."):
             problems.append(f"{name!r}: not a kernel file name")
             continue
+        if folder not in ("", cpu):
+            continue                        # the other target's kernels
         try:
             with open(os.path.join(shipped, name), "rb") as f:
                 data = f.read()
@@ -81,7 +105,7 @@ def verified_kernels(shipped: str, expected_manifest: str) -> tuple:
         if hashlib.sha256(data).hexdigest() != digest:
             problems.append(f"{name}: checksum mismatch")
             continue
-        with open(os.path.join(private, name), "wb") as f:
+        with open(os.path.join(private, base), "wb") as f:
             f.write(data)
         copied += 1
     return private, copied, problems
@@ -117,12 +141,15 @@ def install_locator(folder: str, stamp: str) -> None:
 
 
 def write_manifest(folder: str) -> str:
-    """Write the manifest of the kernels in ``folder``; returns its SHA-256."""
+    """Write the manifest of the kernels in ``folder`` (and its target sub-folders); returns
+    its SHA-256."""
     entries = {}
-    for name in sorted(os.listdir(folder)):
-        if name.endswith(SHIPPED):
-            with open(os.path.join(folder, name), "rb") as f:
-                entries[name] = hashlib.sha256(f.read()).hexdigest()
+    for sub in ("", *CPU_TARGETS):
+        where = os.path.join(folder, sub)
+        for name in sorted(os.listdir(where)) if os.path.isdir(where) else ():
+            if name.endswith(SHIPPED):
+                with open(os.path.join(where, name), "rb") as f:
+                    entries[f"{sub}/{name}".lstrip("/")] = hashlib.sha256(f.read()).hexdigest()
     text = (json.dumps(entries, indent=0, sort_keys=True) + "\n").encode()
     with open(os.path.join(folder, MANIFEST), "wb") as f:
         f.write(text)
@@ -309,7 +336,8 @@ def serve(fd: int, kernels: str, manifest: str, build: str) -> int:
     notes: list = []
     threading.Thread(target=_watch_parent, args=(sock, os.getppid()), daemon=True).start()
     if kernels:
-        folder, count, problems = verified_kernels(kernels, manifest)
+        folder, count, problems = verified_kernels(kernels, manifest,
+                                                   os.environ.get("NUMBA_CPU_NAME", "generic"))
         install_locator(folder, build)
         if problems:
             notes.append((WARNING, "logStatusWarning",
@@ -334,13 +362,13 @@ def serve(fd: int, kernels: str, manifest: str, build: str) -> int:
         return 0
 
 
-def warm(kernels: str, build: str) -> int:
-    """Compile every kernel the FMU's scenes use into ``kernels`` and write the manifest."""
-    os.makedirs(kernels, exist_ok=True)
-    install_locator(kernels, build)
+def warm(kernels: str, build: str, cpu: str) -> int:
+    """Compile every kernel the FMU's scenes use for target ``cpu`` into ``kernels/<cpu>``
+    (the base states into ``kernels``, once); the build writes the manifest."""
+    os.makedirs(os.path.join(kernels, cpu), exist_ok=True)
+    install_locator(os.path.join(kernels, cpu), build)
     from .warmup import run_scenes
-    run_scenes(kernels)
-    print(write_manifest(kernels))
+    run_scenes(kernels, seeds=cpu == CPU_TARGETS[-1])
     return 0
 
 
@@ -355,13 +383,15 @@ def main(argv=None) -> int:
     w = sub.add_parser("warm")
     w.add_argument("--kernels", required=True)
     w.add_argument("--build", required=True)
+    w.add_argument("--cpu", choices=CPU_TARGETS, required=True)
     args = parser.parse_args(argv)
-    # before numba is imported: the shipped kernels are for any x86-64, and numba must
-    # look for exactly those (its cache key holds the CPU name)
-    os.environ["NUMBA_CPU_NAME"] = CPU_NAME
+    # the frozen entry sets these before anything imports numba (its cache key holds the
+    # CPU name and features); a run from the sources sets them here
+    os.environ.setdefault("NUMBA_CPU_NAME", kernel_cpu(argv or sys.argv[1:]))
+    os.environ.setdefault("NUMBA_CPU_FEATURES", "")
     os.environ.pop("NUMBA_CACHE_DIR", None)
     if args.command == "warm":
-        return warm(args.kernels, args.build)
+        return warm(args.kernels, args.build, args.cpu)
     return serve(args.fd, args.kernels, args.manifest, args.build)
 
 

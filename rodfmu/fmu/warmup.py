@@ -68,9 +68,11 @@ def save_seeds(folder: str) -> list:
     return names
 
 
-def run_scenes(folder: str) -> None:
-    """Compile every kernel (saved by numba's locator) and write the seeds into ``folder``."""
-    save_seeds(folder)
+def run_scenes(folder: str, seeds: bool = True) -> None:
+    """Compile every kernel (saved by numba's locator); with ``seeds``, write the defaults'
+    base states into ``folder`` first (they then serve the scenes below)."""
+    if seeds:
+        save_seeds(folder)
     S.BUILD["seeds"] = folder
     for overrides in SCENES:
         run_scene(overrides, folder)
