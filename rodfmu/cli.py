@@ -33,7 +33,7 @@ from typing import Any, Callable, Optional, Sequence
 import numpy as np
 
 from . import Rod, Scene, Simulation, SolverError, __version__
-from .errors import ParameterError
+from .errors import CliError, ParameterError
 from .simulation import Interrupted
 from .scene import (BASE_STATE_ENDS, SECTIONS, SLACK_RANGE, check_base_state_ends, check_slack,
                     load_toml, taut_without_state)
@@ -109,10 +109,6 @@ examples:
 
 'rodfmu <command> --help' shows the options of one command.
 """
-
-
-class CliError(Exception):
-    """Bad input: shown as one line ``rodfmu: error: <message>``, exit status 2."""
 
 
 # --- scene files -------------------------------------------------------------------------------

@@ -1,4 +1,5 @@
-"""The error for bad input, shared by every layer that checks input.
+"""The errors for bad input: :class:`ParameterError` (every layer that checks input) and
+:class:`CliError` (the command line's one-line error, raised by every subcommand module).
 
 (How a run stops — SolverError, BudgetError, Interrupted — is in :mod:`rodfmu.budget`;
 a refused state file is :class:`rodfmu.snapshot_io.StateError`.)
@@ -49,3 +50,10 @@ class ParameterError(ValueError):
             unit_text = f" [{unit}]" if unit else ""
             message = f"{field} must be {allowed}{unit_text}, got {value!r}"
         super().__init__(message)
+
+
+class CliError(Exception):
+    """Bad command-line input: ``rodfmu`` shows it as one line ``rodfmu: error: <message>``
+    and exits with status 2. Raised by :mod:`rodfmu.cli` and the subcommand modules
+    (:mod:`rodfmu.orbits.commands`, :mod:`rodfmu.viz.commands`), which import it from here so
+    that none of them imports the CLI."""

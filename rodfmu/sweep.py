@@ -17,7 +17,7 @@ A sweep file (TOML) has four tables::
     "base_state.slack" = [0.1]   # or the slack of the base state
 
     [output]
-    path = "sweep.h5"            # relative to the sweep file
+    path = "sweep.h5"            # relative to the current folder (or `rodfmu sweep --out`)
     final = ["E_kin", "r_mid"]   # outputs at t_end
     frequency = ["omega3_mid", "r_mid[0]"]  # analysis.dominant_frequency of these outputs
     growth = ["r_mid[0]"]        # analysis.growth_rate
@@ -54,7 +54,6 @@ import os
 import re
 import shutil
 import socket
-import sys
 import time
 import traceback
 import uuid
@@ -106,13 +105,13 @@ class SchedulerUnreachable(ValueError):
 
 # --- the spec -----------------------------------------------------------------------------
 def load_sweep_file(path) -> dict:
-    """Read a sweep TOML file; ``[output].path`` is resolved relative to the file (default:
-    the file's name with suffix .h5)."""
+    """Read a sweep TOML file. ``[output].path`` (default: the file's name with suffix .h5)
+    is relative to the current folder, where the user runs the command, not to the sweep
+    file: a sweep of ``examples/sweeps/`` does not write into the source tree."""
     path = Path(path)
     spec = load_toml(path)
     spec.setdefault("output", {})
-    out = Path(spec["output"].get("path", path.with_suffix(".h5").name))
-    spec["output"]["path"] = str(out if out.is_absolute() else path.parent / out)
+    spec["output"]["path"] = str(Path(spec["output"].get("path", path.with_suffix(".h5").name)))
     return spec
 
 
@@ -700,13 +699,3 @@ def read_sweep(path) -> list[dict]:
             grp.visititems(visit)
             rows.append(row)
     return sorted(rows, key=lambda r: r["index"])
-
-
-def main(argv: Optional[list] = None) -> int:
-    """``python -m rodfmu.sweep ARGS`` is ``rodfmu sweep ARGS``: one sweep command line."""
-    from .cli import main as cli_main
-    return cli_main(["sweep", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

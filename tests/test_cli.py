@@ -276,12 +276,14 @@ def test_sweep_options_reach_run_sweep_file(tmp_path, fake_sweep):
                                                      "timeout": 60.0, "progress": False})]
 
 
-def test_python_m_rodfmu_sweep_is_rodfmu_sweep(tmp_path, fake_sweep):
-    from rodfmu.sweep import main as sweep_main
-    path = tmp_path / "sweep.toml"
-    path.write_text("")
-    assert sweep_main([str(path), "--workers", "1"]) == 0
-    assert fake_sweep[0][3]["n_workers"] == 1
+def test_python_m_rodfmu_is_the_cli():
+    """``python -m rodfmu ARGS`` is ``rodfmu ARGS`` (rodfmu/__main__.py); the sweep module
+    has no command line of its own (it does not import the CLI)."""
+    import rodfmu.sweep
+    proc = subprocess.run([sys.executable, "-m", "rodfmu", "--version"], capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 0 and proc.stdout.strip() == f"rodfmu {rodfmu.__version__}"
+    assert not hasattr(rodfmu.sweep, "main")
 
 
 # --- validate, schema, docs and examples -------------------------------------------------------
@@ -384,3 +386,15 @@ def test_exit_status_of_a_real_process(tmp_path):
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [
         f"rodfmu: error: {path}: rod.EI must be > 0 [N m^2], got -1.0"]
+
+
+@pytest.mark.parametrize("module", ["rodfmu.orbits.commands", "rodfmu.viz.commands",
+                                    "rodfmu.sweep"])
+def test_subcommand_modules_do_not_import_the_cli(module):
+    """The CLI imports its subcommand modules, never the other way round (CliError lives in
+    rodfmu.errors): a fresh interpreter importing one of them has no rodfmu.cli."""
+    code = f"import sys, {module}; print('rodfmu.cli' in sys.modules)"
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "False"

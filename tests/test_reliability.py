@@ -121,7 +121,9 @@ def test_old_infrastructure_failure_records_are_computed_again(tmp_path, capsys)
     assert all(r["status"] == "ok" for r in read_sweep(out))
 
 
-def test_cli_summary_and_exit_status_count_the_failed_points_in_the_file(tmp_path, capsys):
+def test_cli_summary_and_exit_status_count_the_failed_points_in_the_file(tmp_path, capsys,
+                                                                         monkeypatch):
+    monkeypatch.chdir(tmp_path)             # [output].path is relative to the current folder
     sweep = tmp_path / "s.toml"
     sweep.write_text('[scene]\nends = "CF"\nt_end = 0.05\n[scene.numerics]\nN = 8\ndt = 1e-3\n'
                      '[grid]\n"rod.EI" = [29.231, -1.0]\n[output]\npath = "s.h5"\n'

@@ -131,8 +131,8 @@ def test_killed_sweep_process_resumes(tmp_path):
     out, parts = tmp_path / "kill.h5", tmp_path / "kill.h5.parts"
     log = tmp_path / "stderr.txt"
     with open(log, "wb") as err:
-        proc = subprocess.Popen([sys.executable, "-m", "rodfmu.sweep", str(sweep),
-                                 "--no-progress"], start_new_session=True,
+        proc = subprocess.Popen([sys.executable, "-m", "rodfmu", "sweep", str(sweep),
+                                 "--no-progress"], start_new_session=True, cwd=tmp_path,
                                 stdout=subprocess.DEVNULL, stderr=err)
     try:
         deadline = time.monotonic() + 60
@@ -185,7 +185,7 @@ def test_grid_is_the_cartesian_product_and_keys_are_stable():
 @pytest.mark.parametrize("path", sorted(EXAMPLES.glob("*.toml")), ids=lambda p: p.name)
 def test_example_sweep_files_are_valid(path):
     spec = load_sweep_file(path)
-    assert Path(spec["output"]["path"]).parent == path.parent
+    assert spec["output"]["path"] == path.with_suffix(".h5").name   # in the current folder
     points = expand_grid(spec)
     assert points
     for p in points:

@@ -13,6 +13,7 @@ import numpy as np
 from .. import Fluid, Loads, Numerics, Rod, Scene
 from ..base_state import base_state
 from ..core import layout as lay
+from ..errors import CliError
 from ..scene import check_slack
 from .branches import orbit_branch, wave_branch
 from .flow import StepMap
@@ -49,7 +50,6 @@ def add_subcommands(sub, subparser):
 
 
 def _map(args):
-    from ..cli import CliError
     rod = Rod(A=args.A)
     fluid = Fluid(drag="morison")
     numerics = Numerics(N=args.N, dt=args.dt)
@@ -65,7 +65,6 @@ def _map(args):
 
 
 def cmd_orbit(args: argparse.Namespace) -> int:
-    from ..cli import CliError
     try:
         m, y = _map(args)
     except ValueError as exc:            # ParameterError: the field and its range are named

@@ -1,16 +1,16 @@
 """The CLI's ``animate``, ``plot`` and ``export-xdmf`` subcommands (hooked into
-:func:`rodfmu.cli.build_parser`). Errors become :class:`rodfmu.cli.CliError`: one line
+:func:`rodfmu.cli.build_parser`). Errors become :class:`rodfmu.errors.CliError`: one line
 ``rodfmu: error: …`` and exit status 2."""
 from __future__ import annotations
 
 import argparse
 from pathlib import Path
 
+from ..errors import CliError
 from .results import FIELDS, ResultsError
 
 
-def _cli_error(exc: Exception):
-    from ..cli import CliError
+def _cli_error(exc: Exception) -> CliError:
     return CliError(str(exc))
 
 
