@@ -37,7 +37,9 @@ import time
 import numpy as np
 from numba import njit
 
-import elastica as ea
+from rodfmu.extras import require
+
+ea = require("elastica", "the PyElastica peer (benchmarks/pyelastica_peer.py; --no-peer skips it)")
 
 ALPHA_SHEAR = 27.0 / 28.0     # PyElastica's Timoshenko shear factor (factory_function.allocate)
 

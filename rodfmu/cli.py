@@ -34,9 +34,10 @@ import numpy as np
 
 from . import Rod, Scene, Simulation, SolverError, __version__
 from .errors import CliError, ParameterError
+from .extras import MissingExtra
 from .simulation import Interrupted
 from .scene import (BASE_STATE_ENDS, SECTIONS, SLACK_RANGE, check_base_state_ends, check_slack,
-                    load_toml, taut_without_state)
+                    load_toml, set_key, taut_without_state)
 
 # Fields of the dataclasses that TOML cannot express (callables).
 PYTHON_ONLY = ("start.motion", "end.motion")
@@ -97,9 +98,10 @@ FIELD_HELP = {
 
 EPILOG = """\
 examples:
-  rodfmu validate examples/scenes/cf_beck.toml        check a scene, print it complete
-  rodfmu run examples/scenes/cf_beck.toml             run it, write cf_beck.h5 in this folder
-  rodfmu run examples/scenes/ff_flapping.toml -o ff.h5 --t-end 5
+  rodfmu example cf_beck                              write cf_beck.toml here (--list: all)
+  rodfmu validate cf_beck.toml                        check a scene, print it complete
+  rodfmu run cf_beck.toml                             run it, write cf_beck.h5 in this folder
+  rodfmu run ff_flapping.toml -o ff.h5 --t-end 5 --set numerics.N=48 --set loads.F=20
   rodfmu base-state --ends FF --slack 0.3             end loads of a buckled clamped-clamped rod
   rodfmu sweep sweep.toml --scheduler tcp://host:8786
   rodfmu schema > table.md                            every scene key, unit, default, range
@@ -126,9 +128,35 @@ def read_toml(path) -> dict:
     return data
 
 
-def load_scene_file(path) -> tuple[Scene, Optional[float]]:
-    """(scene, base-state slack or None) from a scene file; errors name the file and the key."""
+def parse_assignment(text: str) -> tuple[str, Any]:
+    """``KEY=VALUE`` of ``--set`` as (dotted key, value): the value is read as a TOML value
+    (``48``, ``2.5e-3``, ``true``, ``"FF"``, ``[0.0, 1.0]``), a bare word as a string
+    (``fluid.drag=linear``)."""
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise CliError(f"--set {text!r}: give KEY=VALUE, e.g. --set numerics.N=48 "
+                       "(keys: `rodfmu schema`)")
+    try:
+        import tomllib
+    except ModuleNotFoundError:  # Python 3.10
+        import tomli as tomllib
+    try:
+        return key, tomllib.loads(f"v = {value.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        return key, value.strip()
+
+
+def load_scene_file(path, overrides: Sequence[str] = ()) -> tuple[Scene, Optional[float]]:
+    """(scene, base-state slack or None) from a scene file with the ``--set KEY=VALUE``
+    ``overrides`` applied (any key of ``rodfmu schema``); errors name the file and the key."""
     data = read_toml(path)
+    for text in overrides:
+        key, value = parse_assignment(text)
+        try:
+            set_key(data, key, value, where="--set ")
+        except ParameterError as exc:
+            raise CliError(str(exc)) from None
     base = data.pop("base_state", None)
     slack = None if base is None else _base_state_slack(base, path)
     try:
@@ -273,7 +301,7 @@ def _toml_line(name: str, value: Any, row: SchemaRow) -> str:
 # --- subcommands -------------------------------------------------------------------------------
 def cmd_run(args: argparse.Namespace) -> int:
     """Run a scene file to t_end with a progress bar; save HDF5; print a summary."""
-    scene, slack = load_scene_file(args.scene)
+    scene, slack = load_scene_file(args.scene, args.set)
     if args.t_end is not None:
         try:
             scene = scene.replace(t_end=args.t_end)
@@ -377,7 +405,7 @@ def summary_table(sim: Simulation, wall: float, output) -> str:
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """Parse a scene file; print it complete (defaults filled in), or the error."""
-    scene, slack = load_scene_file(args.scene)
+    scene, slack = load_scene_file(args.scene, args.set)
     _checked_budget(scene, args.scene)
     print(f"# {args.scene}: valid scene")
     print(scene_toml(scene, slack), end="")
@@ -431,7 +459,7 @@ def cmd_sweep(args: argparse.Namespace) -> int:
     """Hand a sweep file to rodfmu.sweep.run_sweep_file (local or on a dask scheduler)."""
     if not Path(args.sweep).is_file():
         raise CliError(f"cannot read {args.sweep}: no such file")
-    from .sweep import run_sweep_file     # imported here: it brings dask and h5py
+    from .sweep import run_sweep_file     # imported here: it brings h5py (and dask to compute)
     try:
         result = run_sweep_file(args.sweep, scheduler=args.scheduler, out=args.out,
                                 n_workers=args.workers, retry_failed=args.retry_failed,
@@ -461,7 +489,31 @@ def cmd_schema(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_example(args: argparse.Namespace) -> int:
+    """Write one of the example scenes shipped in the package (rodfmu/scenes/*.toml)."""
+    from .scenes import example_names, example_text, write_example
+    if args.list:
+        for name in example_names():
+            print(f"{name:<14} {example_text(name).splitlines()[0].lstrip('# ')}")
+        return 0
+    if args.name is None:
+        raise CliError("give an example name: one of " + ", ".join(example_names()))
+    try:
+        path = write_example(args.name, args.output, overwrite=args.force)
+    except (ValueError, OSError) as exc:
+        raise CliError(str(exc)) from None
+    print(f"wrote {path}: `rodfmu run {path}` runs it, `rodfmu validate {path}` prints it "
+          "complete")
+    return 0
+
+
 # --- argument parsing --------------------------------------------------------------------------
+def _add_set_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override one key of the scene file (any key of `rodfmu schema`, "
+                   "e.g. numerics.N=48, loads.F=20, ends=PF, base_state.slack=0.4); repeatable")
+
+
 def _subparser(sub, name: str, func, help: str, examples: str):
     p = sub.add_parser(name, help=help, description=help,
                        epilog="examples:\n" + examples,
@@ -478,18 +530,30 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, metavar="command")
 
     p = _subparser(sub, "run", cmd_run, "run a scene file and write the results to HDF5",
-                   "  rodfmu run examples/scenes/cf_beck.toml            writes cf_beck.h5\n"
-                   "  rodfmu run examples/scenes/ff_flapping.toml -o ff.h5 --t-end 5\n"
+                   "  rodfmu run cf_beck.toml                            writes cf_beck.h5\n"
+                   "  rodfmu run ff_flapping.toml -o ff.h5 --t-end 5\n"
+                   "  rodfmu run ff_flapping.toml --set numerics.N=48 --set loads.F=20\n"
                    "  rodfmu run scene.toml --quiet                      no progress bar\n")
     p.add_argument("scene", help="scene file (TOML, schema: docs/scenes.md)")
     p.add_argument("-o", "--output", help="HDF5 file to write (default: <scene name>.h5 here)")
     p.add_argument("--t-end", type=float, help="end time [s], overrides t_end of the file")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress bar")
+    _add_set_option(p)
 
     p = _subparser(sub, "validate", cmd_validate, "check a scene file and print it complete",
-                   "  rodfmu validate examples/scenes/ff_twisted.toml\n"
+                   "  rodfmu validate ff_twisted.toml\n"
                    "  rodfmu validate my.toml > full.toml                every key, defaults in\n")
     p.add_argument("scene", help="scene file (TOML)")
+    _add_set_option(p)
+
+    p = _subparser(sub, "example", cmd_example, "write a shipped example scene file",
+                   "  rodfmu example --list                              the names\n"
+                   "  rodfmu example ff_flapping                         writes ff_flapping.toml\n"
+                   "  rodfmu example cf_beck -o beck.toml\n")
+    p.add_argument("name", nargs="?", help="example name (see --list)")
+    p.add_argument("-o", "--output", help="file to write (default: <name>.toml here)")
+    p.add_argument("--force", action="store_true", help="replace an existing file")
+    p.add_argument("--list", action="store_true", help="list the examples and what each shows")
 
     p = _subparser(sub, "base-state", cmd_base_state,
                    "compute a stable buckled base state and print its end loads",
@@ -540,7 +604,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except CliError as exc:
+    except (CliError, MissingExtra) as exc:   # MissingExtra: the message names the extra
         print(f"rodfmu: error: {_one_line(exc)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:       # before a run started (base state, cluster start-up)

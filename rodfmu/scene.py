@@ -522,6 +522,45 @@ class Scene:
         return cls.from_dict(load_toml(path))
 
 
+def split_key(name: str, where: str = "") -> tuple[Optional[str], str]:
+    """(table, field) of a dotted key of a scene file: ``"numerics.N"`` -> ``("numerics",
+    "N")``, ``"t_end"`` -> ``(None, "t_end")``, ``"base_state.slack"`` -> ``("base_state",
+    "slack")``. A key that names no field is a ParameterError naming ``where + name`` and
+    listing what is allowed. The one rule of ``rodfmu run --set`` and a sweep's grid keys."""
+    if name in TOP_LEVEL_KEYS:
+        return None, name
+    if name == "base_state.slack":
+        return "base_state", "slack"
+    head, _, tail = name.partition(".")
+    if head in SECTIONS and tail:
+        names = [f.name for f in fields(SECTIONS[head]) if f.name != "motion"]
+        if tail in names:
+            return head, tail
+        raise ParameterError(f"{where}{name}", name, "a field of [" + head + "]", choices=names,
+                             message=f"{where}{name}: [{head}] has no field {tail!r}; "
+                                     "allowed: " + ", ".join(names))
+    raise ParameterError(f"{where}{name}", name, "'section.field', 'base_state.slack' or a "
+                         "top-level scene key",
+                         message=f"{where}{name}: a key must be 'section.field' (sections: "
+                                 f"{', '.join(SECTIONS)}), 'base_state.slack' or one of "
+                                 f"{', '.join(TOP_LEVEL_KEYS)}")
+
+
+def set_key(data: dict, name: str, value: Any, where: str = "") -> None:
+    """Set the dotted key ``name`` (see :func:`split_key`) of the scene-file dict ``data``
+    (nested tables, as read from TOML; ``base_state`` is one of them) to ``value``, in place.
+    The value is checked when the Scene is built from ``data``, which names the key."""
+    table, key = split_key(name, where)
+    if table is None:
+        data[key] = value
+        return
+    section = data.setdefault(table, {})
+    if not isinstance(section, dict):
+        raise ParameterError(f"{where}{table}", section, "a table",
+                             message=f"[{table}] must be a table to set {name!r}")
+    section[key] = value
+
+
 def _section(key: str, value: Any):
     """The section ``key`` of a scene (a SECTIONS class) from its TOML table ``value``."""
     if not isinstance(value, Mapping):

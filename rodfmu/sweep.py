@@ -65,7 +65,8 @@ import h5py
 import numpy as np
 
 from .errors import ParameterError
-from .scene import SECTIONS, TOP_LEVEL_KEYS, check_base_state_ends, check_slack, load_toml
+from .extras import require
+from .scene import check_base_state_ends, check_slack, load_toml, set_key, split_key
 
 FORMAT = "rodfmu-sweep/1"
 N_WORKERS = 2
@@ -201,36 +202,15 @@ def _checked_output(out: Mapping) -> dict:
 
 
 def _check_grid_key(name: str) -> None:
-    if name in TOP_LEVEL_KEYS or name == "base_state.slack":
-        return
-    head, _, tail = name.partition(".")
-    if head in SECTIONS and tail:
-        names = [f.name for f in fields(SECTIONS[head]) if f.name != "motion"]
-        if tail in names:
-            return
-        raise ParameterError(f"grid.{name}", name, "a field of [" + head + "]", choices=names,
-                             message=f"grid key {name!r}: [{head}] has no field {tail!r}; "
-                                     "allowed: " + ", ".join(names))
-    raise ParameterError(f"grid.{name}", name, "'section.field', 'base_state.slack' or a "
-                         "top-level scene key",
-                         message=f"grid key {name!r} must be 'section.field' (sections: "
-                                 f"{', '.join(SECTIONS)}), 'base_state.slack' or one of "
-                                 f"{', '.join(TOP_LEVEL_KEYS)}")
+    split_key(name, where="grid.")
 
 
 def _assign(scene: dict, base: dict, name: str, value) -> None:
-    if name in TOP_LEVEL_KEYS:
-        scene[name] = value
-        return
-    head, _, tail = name.partition(".")
-    if head == "base_state":
-        base[tail] = value
+    # a grid key of the scene table, or base_state.slack of the [base_state] table
+    if name == "base_state.slack":
+        base["slack"] = value
     else:
-        section = scene.setdefault(head, {})
-        if not isinstance(section, dict):
-            raise ParameterError(f"scene.{head}", section, "a table", message=f"[scene.{head}] "
-                                 f"must be a table to set grid key {name!r}")
-        section[tail] = value
+        set_key(scene, name, value, where="scene.")
 
 
 # --- one point, on a worker ---------------------------------------------------------------
@@ -539,7 +519,7 @@ def run_sweep(spec: Mapping[str, Any], out_path, scheduler: Optional[str] = None
 
 def _compute(todo, out, root, report, scheduler, n_workers, processes, progress, on_point,
              timeout=None):
-    from distributed import as_completed
+    as_completed = require("distributed", "a sweep (dask.distributed)").as_completed
     from tqdm import tqdm
     with _quiet_reconnects(), _client(scheduler, n_workers, processes) as client:
         futures = {client.submit(run_point, p, timeout, pure=False,
@@ -646,7 +626,8 @@ class _client:
         self.cluster = None
 
     def __enter__(self):
-        from distributed import Client, LocalCluster
+        distributed = require("distributed", "a sweep (dask.distributed)")
+        Client, LocalCluster = distributed.Client, distributed.LocalCluster
         if self.scheduler is not None:
             _check_reachable(self.scheduler)
             try:

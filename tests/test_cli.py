@@ -24,7 +24,7 @@ except ModuleNotFoundError:  # Python 3.10
     import tomli as tomllib
 
 ROOT = Path(__file__).resolve().parents[1]
-EXAMPLES = sorted((ROOT / "examples" / "scenes").glob("*.toml"))
+EXAMPLES = sorted((ROOT / "rodfmu" / "scenes").glob("*.toml"))
 
 DT, STEPS = 1e-2, 5
 TINY = f"""\
@@ -398,3 +398,73 @@ def test_subcommand_modules_do_not_import_the_cli(module):
                           timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip() == "False"
+
+
+# --- --set, example, the names in --help ----------------------------------------------------------
+@pytest.mark.parametrize("assignment, section, name, value", [
+    ("numerics.N=48", "numerics", "N", 48),
+    ("loads.F=20", "loads", "F", 20.0),
+    ("fluid.drag=linear", "fluid", "drag", "linear"),             # a bare word is a string
+    ('fluid.drag="none"', "fluid", "drag", "none"),
+    ("outputs.shape=true", "outputs", "shape", True),
+    ("t_end=0.02", None, "t_end", 0.02),
+])
+def test_set_overrides_one_key_of_the_file(tiny, capsys, assignment, section, name, value):
+    assert main(["validate", str(tiny), "--set", assignment]) == 0
+    scene = Scene.from_dict(tomllib.loads(capsys.readouterr().out))
+    assert getattr(getattr(scene, section) if section else scene, name) == value
+
+
+def test_set_is_repeatable_and_reaches_the_run(tiny, tmp_path, capsys):
+    out = tmp_path / "o.h5"
+    assert main(["run", str(tiny), "-q", "-o", str(out), "--set", "numerics.N=6",
+                 "--set", "t_end=0.03"]) == 0
+    with h5py.File(out) as fh:
+        assert fh["state"].shape[0] == 7                      # N + 1 nodes
+        assert fh.attrs["t"] == pytest.approx(0.03)
+
+
+@pytest.mark.parametrize("assignment, named", [
+    ("numerics.Q=1", "--set numerics.Q: [numerics] has no field 'Q'"),
+    ("bogus.x=1", "--set bogus.x: a key must be 'section.field'"),
+    ("numerics.N=abc", "numerics.N must be an integer"),
+    ("numerics.N=2", "numerics.N must be an integer in [4, 100000]"),
+    ("loads.F", "give KEY=VALUE"),
+])
+def test_set_errors_name_the_key(tiny, capsys, assignment, named):
+    assert main(["validate", str(tiny), "--set", assignment]) == 2
+    assert named in _error_line(capsys)
+
+
+def test_example_writes_every_shipped_scene(tmp_path, monkeypatch, capsys):
+    from rodfmu.scenes import example_names
+    monkeypatch.chdir(tmp_path)
+    for name in example_names():
+        assert main(["example", name]) == 0
+        assert (tmp_path / f"{name}.toml").read_bytes() == (ROOT / "rodfmu" / "scenes" /
+                                                            f"{name}.toml").read_bytes()
+    capsys.readouterr()
+    assert main(["example", "cf_beck"]) == 2                  # an existing file is kept
+    assert "--force" in _error_line(capsys)
+    assert main(["example", "nope"]) == 2
+    assert "one of cf_beck, ff_flapping" in _error_line(capsys)
+
+
+def _help_texts():
+    import argparse
+    from rodfmu.cli import build_parser
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    return [parser.format_help()] + [p.format_help() for p in sub.choices.values()]
+
+
+def test_every_scene_named_in_help_is_shipped():
+    """`rodfmu --help` and each command's help name example scenes: each must exist, either as
+    `rodfmu example NAME` or as NAME.toml of a shipped example (placeholders aside)."""
+    from rodfmu.scenes import example_names
+    names = set(example_names())
+    text = "\n".join(_help_texts())
+    cited = set(re.findall(r"rodfmu example (\w+)", text)) - {"--list"}
+    cited |= set(re.findall(r"rodfmu (?:run|validate) (\w+)\.toml", text))
+    placeholders = {"scene", "my"}
+    assert cited - placeholders <= names and cited & names

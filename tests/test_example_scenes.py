@@ -1,4 +1,4 @@
-"""Every scene in examples/scenes does what its name says.
+"""Every example scene shipped in the package (``rodfmu example NAME``) does what its name says.
 
 Each file is run briefly as written (its rod, ends, base state, loads and kick), on a coarse
 grid (N = 16; the files use N = 64) so that the whole module stays short, and its signature is
@@ -20,7 +20,7 @@ import pytest
 from rodfmu import Loads, Numerics, Simulation
 from rodfmu.cli import _base_state_ends, compute_base_state, load_scene_file
 
-SCENES = sorted((Path(__file__).resolve().parents[1] / "examples" / "scenes").glob("*.toml"))
+SCENES = sorted((Path(__file__).resolve().parents[1] / "rodfmu" / "scenes").glob("*.toml"))
 
 
 def run(path, t_end, dt, F=None):

@@ -16,6 +16,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from ..extras import require
 from .results import FIELDS, Results, ResultsError, frame_indices, mid_span, nodal_field
 
 DEFAULT_PANEL = ("E_kin", "E_strain", "omega3_mid")
@@ -39,12 +40,8 @@ class MovieInfo:
 
 
 def _ffmpeg_path() -> str:
-    try:
-        import imageio_ffmpeg
-    except ModuleNotFoundError:
-        raise ResultsError("movies need the imageio-ffmpeg package (pip install "
-                           "imageio-ffmpeg); it ships its own ffmpeg") from None
-    return imageio_ffmpeg.get_ffmpeg_exe()
+    # imageio-ffmpeg ships its own ffmpeg; MissingExtra names the extra that brings it
+    return require("imageio_ffmpeg", "a movie").get_ffmpeg_exe()
 
 
 class RodFigure:
@@ -212,6 +209,7 @@ class RodFigure:
 
     def save_png(self, index: int, path) -> Path:
         """One still (PNG) of sample ``index``."""
+        require("imageio", "a still (PNG)")        # names the extra when it is missing
         import imageio.v3 as iio
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
