@@ -56,6 +56,7 @@ from .core.generalized_alpha import MASS_ONLY, STATIC
 from .ends import END_COMPONENTS, SUPPORT_CODES
 from .errors import ParameterError
 from .model import characteristic_scales, pack_parameters
+from .notices import announce_compile, notify
 from .scene import (END_CODES, End, Fluid, Loads, Numerics, Outputs, Rod, Scene,
                     check_base_state_code, check_slack)
 from .simulation import Simulation
@@ -138,6 +139,9 @@ def base_state(ends: str, slack: float, rod: Rod = Rod(), N: int = 64,
         hit = _read_cache(folder / f"{key}.h5", key, ends, slack, rod, N)
         if hit is not None:
             return hit
+    announce_compile()
+    notify(f"computing the base state {ends}, slack {slack:g}, A {rod.A:g}, N {N} (not cached "
+           f"yet; usually 2-10 s{'' if folder is None else ', then cached in ' + str(folder)})")
     result = _construct(ends, slack, rod, N)
     if folder is not None:
         try:

@@ -22,6 +22,7 @@ from .budget import (MAX_RECORD_BYTES, MAX_STEPS_PER_CALL, MAX_WORK_PER_CALL,  #
 from .controllers import StepController
 from .core import layout as lay
 from .ends import END_COMPONENTS as _END_COMPONENTS, SUPPORT_CODES as _SUPPORT_CODES  # noqa: F401
+from .notices import announce_compile
 from .model import (Model, characteristic_scales, checked_array,  # noqa: F401
                     compatibility_rows, pack_parameters)
 from .observers import Pose, Recorder, WorkIntegrals, sample_outputs
@@ -63,6 +64,7 @@ class Simulation:
                 "end is taut (its tension is indeterminate and the Jacobian singular): start from a "
                 "base state (rodfmu.base_state.base_state(...).state) or use a 'sliding' end")
         shape = (scene.numerics.N + 1, lay.NVAR)
+        announce_compile()          # the first kernel call below may compile for a minute
         self.y = checked_array("state", state, shape)
         self.yd = checked_array("rates", rates, shape)
         self.t = float(t0)
