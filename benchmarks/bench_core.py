@@ -26,7 +26,7 @@ Run (from the repository root)::
     .venv/bin/python benchmarks/bench_core.py --baseline a6519ca --ns 16 64 --no-compile
                                                # the whole package of a revision vs this tree
 
-Writes ``benchmarks/results/bench_core.md`` (the tables), ``bench_core.png``
+Writes ``results/benchmarks/bench_core.md`` (the tables), ``bench_core.png``
 (log–log time per step versus N with a slope-1 guide) and ``bench_core.json``;
 ``bench_core_ff.*`` for ``--scene FF``.
 """
@@ -51,7 +51,7 @@ import rodfmu
 from rodfmu import Fluid, Loads, Numerics, Outputs, Perturbation, Rod, Scene, Simulation
 
 HERE = Path(__file__).resolve().parent
-RESULTS = HERE / "results"
+RESULTS = Path("results") / "benchmarks"   # in the current folder (-o/--out: elsewhere)
 REPO = HERE.parent
 NS = (16, 32, 64, 128, 256)
 DT = 1e-3                       # step [s]
@@ -67,7 +67,7 @@ FF_LOAD = 5.0                   # FF follower load F L³/(4π² EI)
 # processes hold the core; the step is single-threaded, so CPU time is its cost on one core.
 CLOCK = time.thread_time
 
-RESULT_STEM = {"CF": "bench_core", "FF": "bench_core_ff"}     # files in benchmarks/results/
+RESULT_STEM = {"CF": "bench_core", "FF": "bench_core_ff"}     # files in results/benchmarks/ (-o/--out)
 SCENE_TEXT = {
     "CF": (f"cantilever, follower force F = {CF_LOAD:g} × {LEIPHOLZ} EI/L³ (twice Leipholz's "
            f"critical load), Morison drag, released from a bend κ2 = {CF_BEND:g}/L·(1 − s/L) "

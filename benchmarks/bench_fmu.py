@@ -27,7 +27,7 @@ Run from the repository root (the FMU is built first if missing or stale)::
     .venv/bin/python benchmarks/bench_fmu.py               # ≈ 2 min
     .venv/bin/python benchmarks/bench_fmu.py --quick       # smoke run
 
-Writes ``benchmarks/results/bench_fmu.md`` and ``bench_fmu.json``.
+Writes ``results/benchmarks/bench_fmu.md`` and ``bench_fmu.json``.
 """
 from __future__ import annotations
 
@@ -46,7 +46,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
-RESULTS = HERE / "results"
+RESULTS = Path("results") / "benchmarks"   # in the current folder (-o/--out: elsewhere)
 sys.path.insert(0, str(REPO / "fmu_build"))
 from build import DEFAULT_DEST, bundle_identity, ensure_fmu  # noqa: E402
 
@@ -334,7 +334,7 @@ def main(argv=None) -> int:
         defaults = default_numerics(fmu_path)
     text = report(costs, inits, argv, defaults)
     print(text)
-    RESULTS.mkdir(exist_ok=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "bench_fmu.md").write_text(text)
     (RESULTS / "bench_fmu.json").write_text(json.dumps(
         {"costs_ms": {f"{b}/{v}": c * 1e3 for (b, v), c in costs.items()}, "init_s": inits,

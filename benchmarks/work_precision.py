@@ -41,7 +41,8 @@ Run (from the repository root)::
     nice .venv/bin/python benchmarks/work_precision.py --scene flapping --quick   # smoke run
     nice .venv/bin/python benchmarks/work_precision.py --scene flapping --midpoint  # 2–5 min
 
-Writes docs/img/wp_<scene>.png and benchmarks/results/work_precision_<scene>.{md,json}.
+Writes work_precision_<scene>.{md,json} into -o/--out (default results/benchmarks in the current
+folder) and wp_<scene>.png into --img (default the same; --img docs/img: the committed figures).
 ``--midpoint`` runs only the implicit midpoint scheme's dt curve at N = 32 beside
 generalized-α ρ∞ = 0.5 and 1 (:func:`midpoint_scene`; ..._<scene>_midpoint.md, no figure).
 """
@@ -62,9 +63,8 @@ from rodfmu.analysis import NoOscillationError, dominant_frequency
 from rodfmu.base_state import base_state
 
 HERE = Path(__file__).resolve().parent
-REPO = HERE.parent
-RESULTS = HERE / "results"
-IMG = REPO / "docs" / "img"
+RESULTS = Path("results") / "benchmarks"   # in the current folder (-o/--out: elsewhere)
+IMG = RESULTS                         # the figures' folder (--img docs/img: the committed ones)
 TARGETS = (1e-2, 1e-3, 1e-4)          # relative frequency errors of the user table
 RHOS = (0.0, 0.5, 1.0)
 N_TIME = 32                           # N of the time-error curves
@@ -631,7 +631,7 @@ def static_scene(args):
     fig.tight_layout()
     fig.savefig(IMG / "wp_static.png", dpi=110)
     plt.close(fig)
-    return lines + ["", "Figure: `docs/img/wp_static.png`"]
+    return lines + ["", f"Figure: `{IMG / 'wp_static.png'}`"]
 
 
 # --- main -----------------------------------------------------------------------------------
@@ -651,15 +651,21 @@ def to_jsonable(x):
 
 
 def main(argv=None):
+    global RESULTS, IMG
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--scene", choices=("flapping", "swirling", "static"), required=True)
     ap.add_argument("--quick", action="store_true", help="a few coarse points (smoke run)")
     ap.add_argument("--no-peer", dest="peer", action="store_false", help="skip PyElastica")
     ap.add_argument("--midpoint", action="store_true",
                     help="only the implicit midpoint scheme's dt curve beside generalized-α")
+    ap.add_argument("-o", "--out", type=Path, default=RESULTS,
+                    help="folder of the tables (default %(default)s)")
+    ap.add_argument("--img", type=Path, help="folder of the figures (default: --out; "
+                    "docs/img: the committed ones)")
     args = ap.parse_args(argv)
+    RESULTS, IMG = args.out, args.img or args.out
     sys.path.insert(0, str(HERE))
-    RESULTS.mkdir(exist_ok=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
     IMG.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     if args.scene == "static":

@@ -15,7 +15,7 @@ Run (from the repository root, ≈ 4 min of which ≈ 1 min compiles REV's kerne
 
     nice .venv/bin/python benchmarks/work_precision_newton.py --baseline REV
 
-Writes ``benchmarks/results/work_precision_newton.{md,json}``.
+Writes ``results/benchmarks/work_precision_newton.{md,json}``.
 """
 from __future__ import annotations
 
@@ -146,7 +146,7 @@ def main(argv=None):
     lines += ["", f"Total wall time of this invocation: {time.perf_counter() - t0:.0f} s."]
     text = "\n".join(lines)
     print("\n" + text)
-    RESULTS.mkdir(exist_ok=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "work_precision_newton.md").write_text(text + "\n")
     (RESULTS / "work_precision_newton.json").write_text(
         json.dumps({"baseline": args.baseline, "reference": ref, "rows": rows}, indent=1,

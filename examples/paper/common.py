@@ -1,14 +1,15 @@
 """Shared pieces of the paper scripts (examples/paper/fig*.py): paths, scenes, figures, timing.
 
-Every script prints the numbers it measured and saves its figures as docs/img/paper_<fig>.png.
-Intermediate results (sweep HDF5 files, time series) go to ``WORK`` (``$RODFMU_PAPER_WORK`` or
-``~/.cache/rodfmu/paper``); an interrupted sweep resumes from there without recomputing.
+Every script prints the numbers it measured and saves its figures as paper_<fig>.png in
+``-o/--out`` (default ``results/paper`` in the current folder; ``-o docs/img`` regenerates the
+committed ones). Intermediate results (sweep HDF5 files, time series) are a cache: they go to
+``WORK`` = ``rodfmu.io.cache_root()/paper`` (``$RODFMU_CACHE_DIR/paper`` when that is set),
+and an interrupted sweep resumes from there without recomputing.
 """
 from __future__ import annotations
 
 import argparse
 import math
-import os
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -16,10 +17,12 @@ from pathlib import Path
 import numpy as np
 
 from rodfmu import Fluid, Loads, Numerics, Outputs, Perturbation, Rod, Scene, Simulation
+from rodfmu.io import cache_root
 
 ROOT = Path(__file__).resolve().parents[2]
-IMG = ROOT / "docs" / "img"
-WORK = Path(os.environ.get("RODFMU_PAPER_WORK", Path.home() / ".cache" / "rodfmu" / "paper"))
+IMG = ROOT / "docs" / "img"       # the committed figures: written only when -o names it
+OUT_DEFAULT = Path("results") / "paper"
+WORK = cache_root() / "paper"
 ROD = Rod()                       # paper Table 1
 N_DEFAULT = 24                    # cells: the production runs (N = 32 checks the convergence)
 DT_DEFAULT = 0.01                 # [s]
@@ -42,6 +45,8 @@ def parser(doc: str) -> argparse.ArgumentParser:
     p.add_argument("--dt", type=float, default=DT_DEFAULT, help="time step [s] (default %(default)s)")
     p.add_argument("--workers", type=int, default=2, help="dask workers (default %(default)s)")
     p.add_argument("--quick", action="store_true", help="a coarse, short version (smoke test)")
+    p.add_argument("-o", "--out", type=Path, default=OUT_DEFAULT,
+                   help="folder of the figures (default %(default)s; docs/img: the committed ones)")
     return p
 
 
@@ -63,25 +68,25 @@ def figure(nrows: int = 1, ncols: int = 1, size=(6.0, 4.0), **kw):
     return fig, axes
 
 
-QUICK = False                     # set by parse(): quick figures go to WORK, not docs/img
+OUT = OUT_DEFAULT                 # set by parse(): the folder of the figures
 
 
 def parse(doc: str, argv=None, extra=(), **defaults) -> argparse.Namespace:
     """Parse the shared options (see :func:`parser`) and ``extra`` ones, (flag, kwargs) pairs;
-    ``--quick`` sends the figures to WORK/quick instead of docs/img."""
-    global QUICK
+    the figures go to ``--out``."""
+    global OUT
     p = parser(doc)
     for flag, kwargs in extra:
         p.add_argument(flag, **kwargs)
     p.set_defaults(**defaults)
     args = p.parse_args(argv)
-    QUICK = args.quick
+    OUT = args.out
     return args
 
 
 def save(fig, name: str) -> Path:
-    """Save ``fig`` as docs/img/paper_<name>.png (WORK/quick/ in quick mode) and say so."""
-    folder = WORK / "quick" if QUICK else IMG
+    """Save ``fig`` as paper_<name>.png in the ``--out`` folder and say so."""
+    folder = OUT
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"paper_{name}.png"
     fig.savefig(path, dpi=110)
@@ -123,7 +128,7 @@ def moving_mean(t, x, width: float) -> np.ndarray:
     return np.convolve(pad, kernel, mode="valid")
 
 
-__all__ = ["ROOT", "IMG", "WORK", "ROD", "N_DEFAULT", "DT_DEFAULT", "scaled_force",
+__all__ = ["ROOT", "IMG", "OUT_DEFAULT", "WORK", "ROD", "N_DEFAULT", "DT_DEFAULT", "scaled_force",
            "force_from_scaled", "parser", "timed", "figure", "save", "base_scene", "run",
            "azimuth", "moving_mean", "Fluid", "Loads", "Numerics", "Outputs", "Perturbation",
            "Rod", "Scene", "Simulation"]

@@ -12,7 +12,7 @@ rod at rest (docs/paper.md, rows 25-26):
 Coloured by the speed |v|; below: the kinetic energy and the mid-span position (x, y).
 
     .venv/bin/python examples/paper/movie_cantilever.py            # N = 24, 2 x 40 s, real time
-    .venv/bin/python examples/paper/movie_cantilever.py --stills
+    .venv/bin/python examples/paper/movie_cantilever.py --stills docs/img
 """
 from __future__ import annotations
 

@@ -2,21 +2,17 @@
 
 Each script runs one of the paper's supplementary scenes with the shape recorded, saves the
 results (HDF5 + XDMF sidecar for ParaView) and renders an MP4 with ``rodfmu.viz.animate``.
-Results and movies go to ``--out`` (default ``$RODFMU_PAPER_WORK/movies``, i.e.
-``~/.cache/rodfmu/paper/movies``); ``--stills`` also writes the PNG frames shown in the README
-to docs/img/movie_<name>_<k>.png.
+Results and movies go to ``-o/--out`` (default ``results/movies`` in the current folder);
+``--stills DIR`` also writes the PNG frames shown in the README as DIR/movie_<name>_<k>.png
+(``--stills docs/img`` regenerates the committed ones).
 """
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import IMG, WORK  # noqa: E402
-
-from rodfmu.viz.animate import animate, stills  # noqa: E402
+from rodfmu.viz.animate import animate, stills
 
 
 def parse(doc: str, argv=None, extra=(), **defaults) -> argparse.Namespace:
@@ -27,12 +23,13 @@ def parse(doc: str, argv=None, extra=(), **defaults) -> argparse.Namespace:
     p.add_argument("--N", type=int, default=24, help="cells (default %(default)s)")
     p.add_argument("--dt", type=float, default=defaults.pop("dt", 0.01),
                    help="time step [s] (default %(default)s)")
-    p.add_argument("--out", type=Path, default=WORK / "movies",
+    p.add_argument("-o", "--out", type=Path, default=Path("results") / "movies",
                    help="folder for the results and the movie (default %(default)s)")
     p.add_argument("--fps", type=float, default=25.0, help="frames per second (default 25)")
     p.add_argument("--format", choices=("mp4", "gif"), default="mp4")
-    p.add_argument("--stills", action="store_true",
-                   help="also write the README's PNG frames to docs/img")
+    p.add_argument("--stills", type=Path, metavar="DIR",
+                   help="also write the README's PNG frames into DIR (docs/img: the committed "
+                   "ones)")
     p.add_argument("--quick", action="store_true", help="a short version (smoke test)")
     p.set_defaults(**defaults)
     return p.parse_args(argv)
@@ -66,8 +63,7 @@ def movie(results: Path, name: str, args, clock: Clock, still_times=(), **kwargs
     if args.stills and still_times:
         keep = {k: v for k, v in kwargs.items() if k in ("field", "panel", "trace", "title",
                                                           "elev", "azim")}
-        folder = IMG if not args.quick else args.out
-        paths = stills(results, still_times, str(folder / f"movie_{name}_{{t:05.1f}}s.png"),
+        paths = stills(results, still_times, str(args.stills / f"movie_{name}_{{t:05.1f}}s.png"),
                        size=(4.8, 5.4), dpi=100, **keep)
         for p in paths:
             print(f"[still] {p}")

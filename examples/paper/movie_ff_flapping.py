@@ -7,7 +7,7 @@ Coloured by the curvature |κ|; below: the kinetic energy, the clamp's moment M0
 curvature along the rod against time (the spatiotemporal view of the paper's ESM Movie 3).
 
     .venv/bin/python examples/paper/movie_ff_flapping.py            # N = 24, 40 s, real time
-    .venv/bin/python examples/paper/movie_ff_flapping.py --stills   # + README frames
+    .venv/bin/python examples/paper/movie_ff_flapping.py --stills docs/img   # + README frames
 """
 from __future__ import annotations
 

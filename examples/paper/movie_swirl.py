@@ -9,7 +9,7 @@ moment, which turn with the shape a quarter period apart (paper Fig. 4), and the
 energy E_T.
 
     .venv/bin/python examples/paper/movie_swirl.py            # N = 24, 150 s shown in 15 s
-    .venv/bin/python examples/paper/movie_swirl.py --stills   # + README frames
+    .venv/bin/python examples/paper/movie_swirl.py --stills docs/img   # + README frames
 """
 from __future__ import annotations
 

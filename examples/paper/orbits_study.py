@@ -7,7 +7,8 @@
     python examples/paper/orbits_study.py diagram    # FF cycles A and B in one figure (after flapping)
     python examples/paper/orbits_study.py exponent --N 16 24 32   # ω(40)/ω(20) on cycle B vs N
 
-Prints markdown tables; figures go to docs/img/orbits_*.png.
+Prints markdown tables; figures go to orbits_*.png in -o/--out (default results/; -o docs/img
+regenerates the committed ones), branch data to results/.
 """
 from __future__ import annotations
 
@@ -25,7 +26,7 @@ from rodfmu.orbits.branches import orbit_branch, wave_branch
 from rodfmu.orbits.periodic import find_periodic_orbit, guess_by_recurrence, guess_from_run
 from rodfmu.orbits.rotating import find_rotating_wave, omega_guess
 
-IMG = Path(__file__).resolve().parents[2] / "docs" / "img"
+IMG = Path("results")          # the figures' folder: -o/--out of main()
 DT = 0.02
 PRESTRESS = {0.8: 0.65, 1.0: 0.675}      # A → slack of the twisted base state (docs/paper.md)
 
@@ -278,6 +279,7 @@ def exponent(Ns=(16, 24, 32), loads=(20.0, 40.0), slack=0.3, dt=DT):
 
 
 def main():
+    global IMG
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("what", choices=("swirl", "cantilever", "flapping", "pinned", "diagram",
                                      "exponent"))
@@ -288,7 +290,10 @@ def main():
     ap.add_argument("--max-points", type=int, help="points per direction (flapping)")
     ap.add_argument("--tag", default="", help="suffix of the figure and data files (flapping)")
     ap.add_argument("--dt", type=float, default=DT, help="time step [s] (exponent)")
+    ap.add_argument("-o", "--out", type=Path, default=IMG,
+                    help="folder of the figures (default %(default)s; docs/img: the committed ones)")
     args = ap.parse_args()
+    IMG = args.out
     if args.what == "flapping":
         opts = {k: v for k, v in (("Ns", args.N), ("F0", args.F0), ("F_low", args.F_low),
                                   ("F_high", args.F_high), ("max_points", args.max_points))

@@ -7,7 +7,7 @@ linearisation, in plane and out of plane (shift-invert, rodfmu.onset.spectrum). 
 every located event (fold, Hopf with its ω, in-plane divergence, out-of-plane divergence or
 Hopf) with the stability of the branch just before it, and the first loss of stability
 in plane and in 3D. Figure: F against the mid-span in-plane displacement, stable solid,
-unstable dashed, events marked (docs/img/static_branch.png).
+unstable dashed, events marked (-o, default results/paper/static_branch.png).
 
     .venv/bin/python examples/paper/static_branch.py                   # N = 24, 32, 48
     .venv/bin/python examples/paper/static_branch.py --Ns 16 --points 24
@@ -30,7 +30,7 @@ from pathlib import Path  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from common import IMG, ROD, WORK, figure, timed  # noqa: E402
+from common import OUT_DEFAULT, ROD, WORK, figure, timed  # noqa: E402
 
 MARKS = {"fold": ("o", "fold"), "hopf": ("*", "Hopf (in plane)"),
          "divergence": ("s", "divergence (in plane)"),
@@ -123,7 +123,7 @@ def plot(branches, path: Path) -> None:
         ax.set_ylabel("mid-span in-plane displacement x_mid [m]")
         ax.set_title(f"{ends}, slack {slack:g}: planar static branch", fontsize=9)
         ax.legend(fontsize=6.5)
-    IMG.mkdir(parents=True, exist_ok=True)
+    path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=130)
     print(f"wrote {path}")
 
@@ -135,7 +135,8 @@ def main(argv=None):
     p.add_argument("--slack", type=float, default=0.3)
     p.add_argument("--points", type=int, default=90, help="continuation points per branch")
     p.add_argument("--p-ref", type=float, default=1.0, help="largest F step [N/m]")
-    p.add_argument("--out", type=Path, default=IMG / "static_branch.png")
+    p.add_argument("-o", "--out", type=Path, default=OUT_DEFAULT / "static_branch.png",
+                   help="figure (default %(default)s; docs/img/static_branch.png: the committed one)")
     args = p.parse_args(argv)
     branches = [cached(e, args.slack, N, args.points, args.p_ref) for e in args.ends for N in args.Ns]
     for b in branches:
