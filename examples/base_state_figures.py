@@ -1,9 +1,15 @@
 """Paper Fig. 1(iv) (end load vs L_ee/L, FF and PF), Fig. 2 (secondary bifurcation slack vs A)
-and 3D shapes of a planar and a twisted base state. Writes PNGs into results/.
+and 3D shapes of a planar and a twisted base state.
 
-    .venv/bin/python examples/base_state_figures.py [--N 32]
+    .venv/bin/python examples/base_state_figures.py [--N 32] [-o DIR] [--only fig1iv]
+
+Writes the PNGs into -o (default results/ in the current folder; ``-o docs/img`` regenerates
+the committed ones). Each PNG carries the numbers it plots as JSON in its text chunk
+``rodfmu:data`` (:func:`figure_data` reads it back), so a test can compare a committed figure
+with what this script computes.
 """
 import argparse
+import json
 from pathlib import Path
 
 import matplotlib
@@ -15,17 +21,42 @@ from rodfmu import Rod
 from rodfmu.base_state import base_state, secondary_bifurcation_slack
 
 
+DATA_KEY = "rodfmu:data"           # the PNG text chunk holding the plotted numbers
+SLACKS_1IV = np.linspace(0.02, 0.7, 18)
+
+
+def save(fig, path: Path, data: dict) -> None:
+    """Save ``fig`` as PNG with ``data`` (what it plots) in its text chunk DATA_KEY."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=130, metadata={DATA_KEY: json.dumps(data)})
+    print(f"wrote {path}")
+
+
+def figure_data(path) -> dict:
+    """The numbers a figure of this script plots, read back from its PNG."""
+    from PIL import Image
+    with Image.open(path) as im:
+        return json.loads(im.text[DATA_KEY])
+
+
+def end_loads(ends, slacks, N, rod=Rod()):
+    """(compressive end loads -f3(0) [N], branch names) of the base states at ``slacks``."""
+    loads, branch = [], []
+    for s in slacks:
+        bs = base_state(ends, float(s), rod=rod, N=N)
+        loads.append(float(-bs.end_loads["F0"][2]))
+        branch.append(bs.branch)
+    return np.array(loads), branch
+
+
 def figure_1iv(N, out):
     rod = Rod()
-    slacks = np.linspace(0.02, 0.7, 18)
+    slacks = SLACKS_1IV
     fig, ax = plt.subplots(figsize=(5, 4))
+    data = {"N": N, "A": rod.A, "slack": slacks.tolist()}
     for ends, style in (("FF", "o-"), ("PF", "s-")):
-        loads, branch = [], []
-        for s in slacks:
-            bs = base_state(ends, float(s), rod=rod, N=N)
-            loads.append(-bs.end_loads["F0"][2])
-            branch.append(bs.branch)
-        loads = np.array(loads)
+        loads, branch = end_loads(ends, slacks, N, rod)
+        data[f"{ends}_load_N"], data[f"{ends}_branch"] = loads.tolist(), branch
         tw = np.array([b == "twisted" for b in branch])
         ax.plot(1 - slacks, loads, style, ms=3, label=f"{ends}")
         if tw.any():
@@ -38,7 +69,7 @@ def figure_1iv(N, out):
     ax.set_title(f"Base states, A = {rod.A}, N = {N}")
     ax.legend()
     fig.tight_layout()
-    fig.savefig(out / "fig1iv_end_load.png", dpi=130)
+    save(fig, out / "fig1iv_end_load.png", data)
 
 
 def figure_2(N, out):
@@ -54,14 +85,17 @@ def figure_2(N, out):
     ax.set_ylabel("slack $1 - L_{ee}/L$ at secondary bifurcation")
     ax.set_title(f"FF rods, N = {N}")
     fig.tight_layout()
-    fig.savefig(out / "fig2_bifurcation.png", dpi=130)
+    save(fig, out / "fig2_bifurcation.png", {"N": N, "A": As, "slack": slacks})
 
 
 def shapes(N, out):
     fig = plt.figure(figsize=(8, 4))
+    data = {"N": N}
     for i, slack in enumerate((0.5, 0.65)):
         bs = base_state("FF", slack, N=N)
         r = bs.centerline
+        data[f"slack {slack}"] = {"branch": bs.branch, "E_twist": float(bs.energies["E_twist"]),
+                                  "centerline": np.round(r, 6).tolist()}
         ax = fig.add_subplot(1, 2, i + 1, projection="3d")
         ax.plot(r[:, 0], r[:, 1], r[:, 2], lw=2)
         ax.set_title(f"FF, slack {slack}: {bs.branch}\nE_T = {bs.energies['E_twist']:.2f} J")
@@ -69,15 +103,17 @@ def shapes(N, out):
         ax.set_ylabel("e2")
         ax.set_zlabel("e3")
     fig.tight_layout()
-    fig.savefig(out / "base_state_shapes.png", dpi=130)
+    save(fig, out / "base_state_shapes.png", data)
 
 
 if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--N", type=int, default=32)
+    p.add_argument("-o", "--out", type=Path, default=Path("results"),
+                   help="folder of the PNGs (default %(default)s; docs/img: the committed ones)")
+    p.add_argument("--only", choices=("shapes", "fig1iv", "fig2"), nargs="+",
+                   default=("shapes", "fig1iv", "fig2"), help="make only these figures")
     args = p.parse_args()
-    out = Path("results")
-    out.mkdir(exist_ok=True)
-    shapes(args.N, out)
-    figure_1iv(args.N, out)
-    figure_2(args.N, out)
+    make = {"shapes": shapes, "fig1iv": figure_1iv, "fig2": figure_2}
+    for name in args.only:
+        make[name](args.N, args.out)

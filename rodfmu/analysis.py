@@ -17,10 +17,15 @@ in which case they are linearly interpolated onto an even grid.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
-from typing import Callable, Optional, Sequence
+from typing import TYPE_CHECKING, Callable, Optional, Sequence
 
 import numpy as np
+
+if TYPE_CHECKING:                        # matplotlib is imported when a plot is made
+    from matplotlib.axes import Axes
+    from matplotlib.figure import Figure
 
 HYSTERESIS = 0.1       # default band of the zero-crossing trigger, fraction of the half range
 NOISE_BAND = 4.0       # the band is at least this many noise standard deviations wide
@@ -581,8 +586,10 @@ def phase_portrait(t: Sequence[float], x: Sequence[float], *,
 
 
 def plot_limit_cycle(t: Sequence[float], x: Sequence[float], y: Optional[Sequence[float]] = None,
-                     *, t_start: Optional[float] = None, path=None, ax=None,
-                     labels: tuple[str, str] = ("x", "dx/dt"), title: Optional[str] = None):
+                     *, t_start: Optional[float] = None, path: Optional[str | os.PathLike] = None,
+                     ax: Optional[Axes] = None,
+                     labels: tuple[str, str] = ("x", "dx/dt"),
+                     title: Optional[str] = None) -> Figure:
     """Plot a limit cycle: y against x (e.g. tip velocity against tip height, paper Fig. 8a),
     or dx/dt against x when y is None. Draws into ``ax`` if given, else into a new Agg figure
     (no pyplot, no global backend change); saves a PNG to ``path`` if given.

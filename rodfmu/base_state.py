@@ -173,7 +173,8 @@ def planar_equilibrium(ends: str, slack: float, rod: Rod = Rod(), N: int = 64):
     return polish(ends, rod, N, _compress(ends, slack, rod, N), slack=slack)
 
 
-def secondary_bifurcation_slack(rod: Rod = Rod(), N: int = 32, bracket=(0.3, 0.7),
+def secondary_bifurcation_slack(rod: Rod = Rod(), N: int = 32,
+                                bracket: tuple[float, float] = (0.3, 0.7),
                                 xtol: float = 1e-3) -> float:
     """Slack at which the planar FF equilibrium loses out-of-plane stability (paper Fig. 2).
 

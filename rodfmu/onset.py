@@ -409,7 +409,8 @@ def _start(ends, slack, rod, N):
 def static_branch(ends: str, slack: float, rod: Rod = Rod(), N: int = 32, p_end: float = 40.0,
                   p_ref: Optional[float] = None, load: str = "F", max_points: int = 200,
                   rotary_inertia: bool = True, progress: bool = False,
-                  p_start: float = 0.0, out_of_plane: bool = True, stop_at=()) -> Branch:
+                  p_start: float = 0.0, out_of_plane: bool = True,
+                  stop_at: Sequence[str] = ()) -> Branch:
     """The planar static branch of ``ends`` at ``slack`` from load 0 toward ``p_end`` (F [N/m]
     or, with load='P_tip', the cantilever's tip follower force [N]), through its folds, with
     :func:`spectrum` on every point and the events fold, hopf, divergence, hopf_out_of_plane,
@@ -519,7 +520,8 @@ def _far_pose(rod, y):
     return cl[-1].copy(), quats[-1].copy()
 
 
-def flutter_load(load: str = "P_tip", rod: Rod = Rod(), N: int = 32, p_range=None,
+def flutter_load(load: str = "P_tip", rod: Rod = Rod(), N: int = 32,
+                 p_range: Optional[tuple[float, float]] = None,
                  n_scan: int = 10, rotary_inertia: bool = False) -> Onset:
     """Beck's (load='P_tip': tip follower force [N]) or Leipholz's (load='F': distributed
     follower force [N/m]) flutter load of the straight cantilever, as the Hopf point of its

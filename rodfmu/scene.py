@@ -11,6 +11,7 @@ the dataclasses below; unknown keys are errors, not warnings.
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field, fields, replace
 from typing import Any, Callable, Mapping, Optional, Sequence
 
@@ -517,7 +518,7 @@ class Scene:
         return cls(**kwargs)
 
     @classmethod
-    def from_toml(cls, path) -> "Scene":
+    def from_toml(cls, path: str | os.PathLike) -> "Scene":
         """Read a scene file (schema: docs/scenes.md, or ``rodfmu schema``)."""
         return cls.from_dict(load_toml(path))
 

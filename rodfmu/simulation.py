@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from typing import Optional
 
 import numpy as np
@@ -321,7 +322,7 @@ class Simulation:
         for name in PARTS:
             parts[name].restore(getattr(snap, name))
 
-    def save(self, path, xdmf: Optional[bool] = None) -> None:
+    def save(self, path: str | os.PathLike, xdmf: Optional[bool] = None) -> None:
         """Write results, final state and scene to HDF5 atomically (temp file + rename).
 
         When the shape is recorded (``outputs.shape``; ``xdmf=None``) or ``xdmf=True``, an XDMF

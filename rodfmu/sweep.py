@@ -460,7 +460,7 @@ def _run_counter(out: Path) -> int:
 
 
 # --- the client ---------------------------------------------------------------------------
-def run_sweep(spec: Mapping[str, Any], out_path, scheduler: Optional[str] = None, *,
+def run_sweep(spec: Mapping[str, Any], out_path: str | os.PathLike, scheduler: Optional[str] = None, *,
               n_workers: int = N_WORKERS, processes: bool = True, progress: bool = True,
               retry_failed: bool = False, timeout: Optional[float] = None,
               on_point: Optional[Callable[[dict], None]] = None) -> SweepReport:
@@ -652,14 +652,15 @@ class _client:
         return False
 
 
-def run_sweep_file(path, scheduler: Optional[str] = None, out=None, **kwargs) -> SweepReport:
+def run_sweep_file(path: str | os.PathLike, scheduler: Optional[str] = None,
+                   out: Optional[str | os.PathLike] = None, **kwargs: Any) -> SweepReport:
     """Run the sweep file ``path`` (TOML) into ``out`` (default: its ``[output].path``);
     see :func:`run_sweep`."""
     spec = load_sweep_file(path)
     return run_sweep(spec, out or spec["output"]["path"], scheduler=scheduler, **kwargs)
 
 
-def read_sweep(path) -> list[dict]:
+def read_sweep(path: str | os.PathLike) -> list[dict]:
     """The complete points of a sweep file, sorted by index, as flat dicts: grid values by
     name, the point's attributes, ``final.<name>`` arrays, ``<analysis>.<quantity>.<field>``."""
     rows = []

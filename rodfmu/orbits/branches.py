@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..continuation import continue_branch
+from ..continuation import Branch, continue_branch
 from .flow import StepFailed, StepMap
 from .periodic import PeriodicOrbit, floquet, monodromy
 from .rotating import RotatingWave, spectrum, tangent_matrix
@@ -46,7 +46,7 @@ class _Cache:
 
 def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: float, *,
                  ds: float = 0.05, ds_min: float = 1e-4, ds_max: float = 0.3,
-                 max_points: int = 40, tol: float = 1e-9, progress: bool = False):
+                 max_points: int = 40, tol: float = 1e-9, progress: bool = False) -> Branch:
     """Follow ``orbit`` (found at the stepmap's current ``parameter``) to ``p_end``.
 
     Returns the :class:`rodfmu.continuation.Branch`; each point's data: T [s], amplitude
@@ -137,7 +137,7 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
 
 def wave_branch(stepmap: StepMap, wave: RotatingWave, parameter: str, p_end: float, *,
                 ds: float = 0.05, ds_min: float = 1e-4, ds_max: float = 0.3,
-                max_points: int = 40, tol: float = 1e-10, progress: bool = False):
+                max_points: int = 40, tol: float = 1e-10, progress: bool = False) -> Branch:
     """Follow the rotating wave ``wave`` in ``parameter`` to ``p_end``; each point's data:
     Omega [rad/s], amplitude [1/m], the leading exponent [1/s] and its real part."""
     s = stepmap.scales()

@@ -131,11 +131,11 @@ class StepMap:
         self.model.set_end_values(0.0)
 
     # --- states ------------------------------------------------------------------------------
-    def pack(self, y, yd) -> np.ndarray:
+    def pack(self, y: np.ndarray, yd: np.ndarray) -> np.ndarray:
         """x = (y, ẏ) flattened, (2 · 12(N+1),)."""
         return np.concatenate([np.ravel(y), np.ravel(yd)])
 
-    def unpack(self, x):
+    def unpack(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(y, ẏ) views (N+1, 12) of a state vector."""
         return x[:self.ny].reshape(self.shape), x[self.ny:].reshape(self.shape)
 
@@ -147,10 +147,11 @@ class StepMap:
         return np.concatenate([row, row / T])
 
     # --- the map -----------------------------------------------------------------------------
-    def coefficients(self, dt):
+    def coefficients(self, dt: float) -> np.ndarray:
         return self.stepper.scheme.coefficients(dt)
 
-    def step(self, x0, dt, keep=False):
+    def step(self, x0: np.ndarray, dt: float,
+             keep: bool = False) -> np.ndarray | tuple[np.ndarray, StepRecord]:
         """x₁ = Φ(x₀; dt): the stepper's step (rodfmu.stepper); with ``keep`` also the
         :class:`StepRecord` its tangent needs."""
         y0, yd0 = self.unpack(np.asarray(x0, float))
@@ -172,7 +173,7 @@ class StepMap:
             return x1
         return x1, self._record(y0, yd0, y_raw, x1, coef)
 
-    def flow(self, x0, dt, steps):
+    def flow(self, x0: np.ndarray, dt: float, steps: int) -> np.ndarray:
         """x after ``steps`` steps of ``dt`` [s]."""
         x = np.asarray(x0, float)
         for _ in range(steps):

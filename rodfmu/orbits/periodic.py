@@ -21,7 +21,7 @@ sit near 0.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 
@@ -100,8 +100,9 @@ def monodromy(stepmap: StepMap, x0, T, steps, parameter=None):
     return out + (W[:, n + 1],) if parameter else out
 
 
-def find_periodic_orbit(stepmap: StepMap, x_guess, T_guess, steps, tol=1e-10, max_iter=15,
-                        progress=False) -> PeriodicOrbit:
+def find_periodic_orbit(stepmap: StepMap, x_guess: np.ndarray, T_guess: float, steps: int,
+                        tol: float = 1e-10, max_iter: int = 15,
+                        progress: bool = False) -> PeriodicOrbit:
     """Newton on Φ^M(x₀; T/M) = x₀ from a guess (e.g. :func:`guess_from_run`).
 
     ``tol`` bounds the scaled residual ‖Φ^M(x₀) − x₀‖∞/‖x₀‖∞ and the scaled update.
@@ -207,7 +208,9 @@ def _special_by_eigenvector(stepmap, M, x0, dt, sym):
     return trivial, neutral, np.delete(mu, taken)
 
 
-def guess_from_run(stepmap: StepMap, x0, dt, t_settle, signal, periods=3):
+def guess_from_run(stepmap: StepMap, x0: np.ndarray, dt: float, t_settle: float,
+                   signal: Callable[[np.ndarray], float],
+                   periods: int = 3) -> tuple[np.ndarray, float]:
     """(x on the orbit, period T [s]) from time stepping: settle for ``t_settle`` [s], then
     time ``periods`` upward zero crossings of ``signal(x)`` (interpolated linearly)."""
     x = stepmap.flow(x0, dt, int(round(t_settle / dt)))

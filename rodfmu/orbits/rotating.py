@@ -18,6 +18,7 @@ force (no far support).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Optional
 
 import numpy as np
 
@@ -55,7 +56,8 @@ class RotatingWave:
         return complex(self.exponents[0])
 
 
-def omega_guess(stepmap: StepMap, x_start, dt, t_settle, t_measure=None):
+def omega_guess(stepmap: StepMap, x_start: np.ndarray, dt: float, t_settle: float,
+                t_measure: Optional[float] = None) -> tuple[np.ndarray, float]:
     """(x, Ω [rad/s]) from time stepping: settle for ``t_settle`` [s], then fit the turning
     rate of the mid-span curvature (κ1, κ2) over ``t_measure`` [s] (default 10 % of
     ``t_settle``)."""
@@ -80,8 +82,9 @@ def tangent_matrix(stepmap: StepMap, x, dt):
     return x1, stepmap.tangent(rec, np.diag(s)) / s[:, None], rec
 
 
-def find_rotating_wave(stepmap: StepMap, x_guess, Omega_guess, dt, tol=1e-11, max_iter=20,
-                       progress=False) -> RotatingWave:
+def find_rotating_wave(stepmap: StepMap, x_guess: np.ndarray, Omega_guess: float, dt: float,
+                       tol: float = 1e-11, max_iter: int = 20,
+                       progress: bool = False) -> RotatingWave:
     """Newton on rotate(Φ(x; dt), −Ω dt) = x, phase x − x_ref ⟂ G x_ref.
 
     ``tol`` bounds the scaled residual (relative to ‖x‖∞) and the scaled update.

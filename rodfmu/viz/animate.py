@@ -9,10 +9,11 @@ beyond the Python packages is needed and thousands of frames stay cheap.
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Any, Optional, Sequence
 
 import numpy as np
 
@@ -241,9 +242,10 @@ def _has_series(res: Results, spec: str) -> bool:
     return True
 
 
-def animate(results, output, *, field: Optional[str] = None, fps: float = 25.0,
+def animate(results: str | os.PathLike, output: str | os.PathLike, *, field: Optional[str] = None, fps: float = 25.0,
             speed: float = 1.0, t_start: Optional[float] = None, t_end: Optional[float] = None,
-            panel: Optional[Sequence[str]] = None, trace: bool = True, size=(6.4, 7.2),
+            panel: Optional[Sequence[str]] = None, trace: bool = True,
+            size: tuple[float, float] = (6.4, 7.2),
             dpi: int = 100, title: Optional[str] = None, progress: bool = True,
             bitrate: int = 2400, elev: float = 20.0, azim: float = -60.0) -> MovieInfo:
     """Write a movie (``.mp4`` or ``.gif``) of the results file ``results``.
@@ -332,7 +334,8 @@ def _to_gif(source: Path, output: Path) -> None:
                 path.unlink()
 
 
-def stills(results, times: Sequence[float], pattern, **kwargs) -> list[Path]:
+def stills(results: str | os.PathLike, times: Sequence[float], pattern: str,
+           **kwargs: Any) -> list[Path]:
     """PNG stills of ``results`` at the recorded samples nearest to ``times`` [s]; ``pattern``
     is formatted with ``t`` (e.g. ``"frames/ff_{t:05.1f}.png"``). ``kwargs`` as for
     :class:`RodFigure` (field, panel, trace, size, dpi, title)."""
