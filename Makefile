@@ -39,10 +39,12 @@ cross-check: $(STAMP)
 bench: $(STAMP)
 	$(PYBIN) benchmarks/bench_core.py
 
-# also numba's compiled kernels (rodfmu.io.numba_cache_files: next to the sources and next to
-# the FMU's unpacked copies in the cache folder); base states in the cache folder are kept
+# only what the build made: build/ (the FMU, the demo's outputs), pytest's cache, the
+# editable install's metadata and numba's compiled kernels (rodfmu.io.numba_cache_files: next
+# to the sources and next to the FMU's unpacked copies in the cache folder); a user's results/
+# and the base states in the cache folder are kept
 clean:
-	rm -rf build results .pytest_cache
+	rm -rf build .pytest_cache rodfmu.egg-info
 	find rodfmu -path '*/__pycache__/*' \( -name '*.nbi' -o -name '*.nbc' \) -delete
 	if [ -x $(PYBIN) ]; then $(PYBIN) -c "from rodfmu.io import numba_cache_files; \
 		[p.unlink(missing_ok=True) for p in numba_cache_files()]"; fi
