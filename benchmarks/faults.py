@@ -9,6 +9,7 @@ and must be 0. The FMU rows build the FMU into a temporary folder first.
 """
 from __future__ import annotations
 
+import argparse
 import contextlib
 import importlib.util
 import io
@@ -435,7 +436,8 @@ def sweep_scheduler_kill(tmp: Path):
         "complete and equal to an uninterrupted sweep", trials - good)
 
 
-def main():
+def main(argv=None):
+    argparse.ArgumentParser(description=__doc__.strip().splitlines()[0]).parse_args(argv)
     t0 = time.monotonic()
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
