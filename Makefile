@@ -10,10 +10,12 @@ STAMP   := $(VENV)/.installed-$(shell cat pyproject.toml | cksum | cut -d' ' -f1
 .PHONY: demo test fmu cross-check bench clean
 
 $(PYBIN):
+	@echo "creating $(VENV) (a few seconds)"
 	$(PY) -m venv $(VENV)
 	$(PYBIN) -m pip install -q --upgrade pip
 
 $(STAMP): pyproject.toml | $(PYBIN)
+	@echo "installing rodfmu and its test extras into $(VENV) (about a minute the first time)"
 	$(PYBIN) -m pip install -q -e '.[test]'
 	rm -f $(VENV)/.installed-* && touch $@
 
