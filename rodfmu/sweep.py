@@ -637,8 +637,9 @@ class _client:
                 raise SchedulerUnreachable(f"cannot connect to the dask scheduler at "
                                            f"{self.scheduler}: {exc}") from None
         else:
-            notify(f"starting a local dask cluster of {self.n_workers} worker"
-                   f"{'s' if self.n_workers > 1 else ''} (a few seconds; up to 20 s on a busy machine)", once="cluster")
+            plural = "s" if self.n_workers > 1 else ""
+            notify(f"starting a local dask cluster of {self.n_workers} worker{plural} (a few "
+                   "seconds; up to 20 s on a busy machine)", once="cluster")
             self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1,
                                         processes=self.processes, dashboard_address=None,
                                         silence_logs=logging.ERROR)
