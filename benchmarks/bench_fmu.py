@@ -26,7 +26,7 @@ Run from the repository root (the FMU is built first if missing or stale)::
     .venv/bin/python benchmarks/bench_fmu.py               # ≈ 2 min
     .venv/bin/python benchmarks/bench_fmu.py --quick       # smoke run
 
-Writes ``benchmarks/results/bench_fmu.md`` and ``bench_fmu.json``.
+Writes ``results/benchmarks/bench_fmu.md`` and ``bench_fmu.json``.
 """
 from __future__ import annotations
 
@@ -45,7 +45,7 @@ import numpy as np
 
 HERE = Path(__file__).resolve().parent
 REPO = HERE.parent
-RESULTS = HERE / "results"
+RESULTS = Path("results") / "benchmarks"   # in the current folder (-o/--out: elsewhere)
 from rodfmu.fmu.build import ensure_fmu  # noqa: E402
 DEFAULT_DEST = REPO / "build" / "RodFMU.fmu"
 BUILD_CACHE = None                  # the runtime cache: $RODFMU_CACHE_DIR/fmu-runtime
@@ -357,7 +357,7 @@ def main(argv=None) -> int:
                  f"\n\nDefault parameters, fresh extraction each: {', '.join(f'{t:.2f}' for t in clean)}"
                  " s (fmi2Instantiate to the end of fmi2ExitInitializationMode).\n")
     print(text)
-    RESULTS.mkdir(exist_ok=True)
+    RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "bench_fmu.md").write_text(text)
     (RESULTS / "bench_fmu.json").write_text(json.dumps(
         {"costs_ms": {f"{b}/{v}": c * 1e3 for (b, v), c in costs.items()}, "init_s": inits,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from typing import Optional
 
 import numpy as np
@@ -23,6 +24,7 @@ from .clock import Clock, check_time_resolution
 from .controllers import StepController
 from .core import layout as lay
 from .ends import END_COMPONENTS as _END_COMPONENTS, SUPPORT_CODES as _SUPPORT_CODES  # noqa: F401
+from .notices import announce_compile
 from .model import (Model, characteristic_scales, checked_array,  # noqa: F401
                     compatibility_rows, pack_parameters)
 from .observers import Pose, Recorder, WorkIntegrals, sample_outputs
@@ -69,6 +71,7 @@ class Simulation:
                 "end is taut (its tension is indeterminate and the Jacobian singular): start from a "
                 "base state (rodfmu.base_state.base_state(...).state) or use a 'sliding' end")
         shape = (scene.numerics.N + 1, lay.NVAR)
+        announce_compile()          # the first kernel call below may compile for a minute
         self.y = checked_array("state", state, shape)
         self.yd = checked_array("rates", rates, shape)
         t0 = check_time_resolution("t0", finite_time("t0", t0), scene.numerics.dt)
@@ -434,7 +437,7 @@ class Simulation:
         for name in PARTS:
             parts[name].restore(getattr(snap, name))
 
-    def save(self, path, xdmf: Optional[bool] = None) -> None:
+    def save(self, path: str | os.PathLike, xdmf: Optional[bool] = None) -> None:
         """Write results, final state and scene to HDF5 atomically (temp file + rename), with
         the SHA-256 of the data (checked when rodfmu reads the file).
 

@@ -17,7 +17,7 @@ A sweep file (TOML) has four tables::
     "base_state.slack" = [0.1]   # or the slack of the base state
 
     [output]
-    path = "sweep.h5"            # relative to the sweep file
+    path = "sweep.h5"            # relative to the current folder (or `rodfmu sweep --out`)
     final = ["E_kin", "r_mid"]   # outputs at t_end
     frequency = ["omega3_mid", "r_mid[0]"]  # analysis.dominant_frequency of these outputs
     growth = ["r_mid[0]"]        # analysis.growth_rate
@@ -55,7 +55,6 @@ import re
 import shutil
 import socket
 import struct
-import sys
 import time
 import traceback
 import uuid
@@ -67,7 +66,9 @@ import h5py
 import numpy as np
 
 from .errors import ParameterError
-from .scene import SECTIONS, TOP_LEVEL_KEYS, check_base_state_ends, check_slack, load_toml
+from .extras import require
+from .notices import notify
+from .scene import check_base_state_ends, check_slack, load_toml, set_key, split_key
 
 FORMAT = "rodfmu-sweep/1"
 N_WORKERS = 2
@@ -107,13 +108,13 @@ class SchedulerUnreachable(ValueError):
 
 # --- the spec -----------------------------------------------------------------------------
 def load_sweep_file(path) -> dict:
-    """Read a sweep TOML file; ``[output].path`` is resolved relative to the file (default:
-    the file's name with suffix .h5)."""
+    """Read a sweep TOML file. ``[output].path`` (default: the file's name with suffix .h5)
+    is relative to the current folder, where the user runs the command, not to the sweep
+    file: a sweep of ``examples/sweeps/`` does not write into the source tree."""
     path = Path(path)
     spec = load_toml(path)
     spec.setdefault("output", {})
-    out = Path(spec["output"].get("path", path.with_suffix(".h5").name))
-    spec["output"]["path"] = str(out if out.is_absolute() else path.parent / out)
+    spec["output"]["path"] = str(Path(spec["output"].get("path", path.with_suffix(".h5").name)))
     return spec
 
 
@@ -203,36 +204,15 @@ def _checked_output(out: Mapping) -> dict:
 
 
 def _check_grid_key(name: str) -> None:
-    if name in TOP_LEVEL_KEYS or name == "base_state.slack":
-        return
-    head, _, tail = name.partition(".")
-    if head in SECTIONS and tail:
-        names = [f.name for f in fields(SECTIONS[head]) if f.name != "motion"]
-        if tail in names:
-            return
-        raise ParameterError(f"grid.{name}", name, "a field of [" + head + "]", choices=names,
-                             message=f"grid key {name!r}: [{head}] has no field {tail!r}; "
-                                     "allowed: " + ", ".join(names))
-    raise ParameterError(f"grid.{name}", name, "'section.field', 'base_state.slack' or a "
-                         "top-level scene key",
-                         message=f"grid key {name!r} must be 'section.field' (sections: "
-                                 f"{', '.join(SECTIONS)}), 'base_state.slack' or one of "
-                                 f"{', '.join(TOP_LEVEL_KEYS)}")
+    split_key(name, where="grid.")
 
 
 def _assign(scene: dict, base: dict, name: str, value) -> None:
-    if name in TOP_LEVEL_KEYS:
-        scene[name] = value
-        return
-    head, _, tail = name.partition(".")
-    if head == "base_state":
-        base[tail] = value
+    # a grid key of the scene table, or base_state.slack of the [base_state] table
+    if name == "base_state.slack":
+        base["slack"] = value
     else:
-        section = scene.setdefault(head, {})
-        if not isinstance(section, dict):
-            raise ParameterError(f"scene.{head}", section, "a table", message=f"[scene.{head}] "
-                                 f"must be a table to set grid key {name!r}")
-        section[tail] = value
+        set_key(scene, name, value, where="scene.")
 
 
 # --- one point, on a worker ---------------------------------------------------------------
@@ -484,7 +464,7 @@ def _run_counter(out: Path) -> int:
 
 
 # --- the client ---------------------------------------------------------------------------
-def run_sweep(spec: Mapping[str, Any], out_path, scheduler: Optional[str] = None, *,
+def run_sweep(spec: Mapping[str, Any], out_path: str | os.PathLike, scheduler: Optional[str] = None, *,
               n_workers: int = N_WORKERS, processes: bool = True, progress: bool = True,
               retry_failed: bool = False, timeout: Optional[float] = None,
               on_point: Optional[Callable[[dict], None]] = None) -> SweepReport:
@@ -543,7 +523,7 @@ def run_sweep(spec: Mapping[str, Any], out_path, scheduler: Optional[str] = None
 
 def _compute(todo, out, root, report, scheduler, n_workers, processes, progress, on_point,
              timeout=None):
-    from distributed import as_completed
+    as_completed = require("distributed", "a sweep (dask.distributed)").as_completed
     from tqdm import tqdm
     with _quiet_reconnects(), _client(scheduler, n_workers, processes) as client:
         futures = {client.submit(run_point, p, timeout, pure=False,
@@ -682,7 +662,8 @@ class _client:
         self.cluster = None
 
     def __enter__(self):
-        from distributed import Client, LocalCluster
+        distributed = require("distributed", "a sweep (dask.distributed)")
+        Client, LocalCluster = distributed.Client, distributed.LocalCluster
         if self.scheduler is not None:
             _check_reachable(self.scheduler)
             try:
@@ -691,6 +672,9 @@ class _client:
                 raise SchedulerUnreachable(f"cannot connect to the dask scheduler at "
                                            f"{self.scheduler}: {exc}") from None
         else:
+            plural = "s" if self.n_workers > 1 else ""
+            notify(f"starting a local dask cluster of {self.n_workers} worker{plural} (a few "
+                   "seconds; up to 20 s on a busy machine)", once="cluster")
             self.cluster = LocalCluster(n_workers=self.n_workers, threads_per_worker=1,
                                         processes=self.processes, dashboard_address=None,
                                         silence_logs=logging.ERROR)
@@ -707,14 +691,15 @@ class _client:
         return False
 
 
-def run_sweep_file(path, scheduler: Optional[str] = None, out=None, **kwargs) -> SweepReport:
+def run_sweep_file(path: str | os.PathLike, scheduler: Optional[str] = None,
+                   out: Optional[str | os.PathLike] = None, **kwargs: Any) -> SweepReport:
     """Run the sweep file ``path`` (TOML) into ``out`` (default: its ``[output].path``);
     see :func:`run_sweep`."""
     spec = load_sweep_file(path)
     return run_sweep(spec, out or spec["output"]["path"], scheduler=scheduler, **kwargs)
 
 
-def read_sweep(path) -> list[dict]:
+def read_sweep(path: str | os.PathLike) -> list[dict]:
     """The complete points of a sweep file, sorted by index, as flat dicts: grid values by
     name, the point's attributes, ``final.<name>`` arrays, ``<analysis>.<quantity>.<field>``."""
     from .io import check_h5_structure, check_regular_input
@@ -737,13 +722,3 @@ def read_sweep(path) -> list[dict]:
             grp.visititems(visit)
             rows.append(row)
     return sorted(rows, key=lambda r: r["index"])
-
-
-def main(argv: Optional[list] = None) -> int:
-    """``python -m rodfmu.sweep ARGS`` is ``rodfmu sweep ARGS``: one sweep command line."""
-    from .cli import main as cli_main
-    return cli_main(["sweep", *(sys.argv[1:] if argv is None else argv)])
-
-
-if __name__ == "__main__":
-    raise SystemExit(main())

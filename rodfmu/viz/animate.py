@@ -14,10 +14,11 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Any, Optional, Sequence
 
 import numpy as np
 
+from ..extras import require
 from .results import FIELDS, Results, ResultsError, frame_indices, mid_span, nodal_field
 
 DEFAULT_PANEL = ("E_kin", "E_strain", "omega3_mid")
@@ -41,12 +42,8 @@ class MovieInfo:
 
 
 def _ffmpeg_path() -> str:
-    try:
-        import imageio_ffmpeg
-    except ModuleNotFoundError:
-        raise ResultsError("movies need the imageio-ffmpeg package (pip install "
-                           "imageio-ffmpeg); it ships its own ffmpeg") from None
-    return imageio_ffmpeg.get_ffmpeg_exe()
+    # imageio-ffmpeg ships its own ffmpeg; MissingExtra names the extra that brings it
+    return require("imageio_ffmpeg", "a movie").get_ffmpeg_exe()
 
 
 class RodFigure:
@@ -215,6 +212,7 @@ class RodFigure:
 
     def save_png(self, index: int, path) -> Path:
         """One still (PNG) of sample ``index``."""
+        require("imageio", "a still (PNG)")        # names the extra when it is missing
         import imageio.v3 as iio
         path = Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -246,9 +244,10 @@ def _has_series(res: Results, spec: str) -> bool:
     return True
 
 
-def animate(results, output, *, field: Optional[str] = None, fps: float = 25.0,
+def animate(results: str | os.PathLike, output: str | os.PathLike, *, field: Optional[str] = None, fps: float = 25.0,
             speed: float = 1.0, t_start: Optional[float] = None, t_end: Optional[float] = None,
-            panel: Optional[Sequence[str]] = None, trace: bool = True, size=(6.4, 7.2),
+            panel: Optional[Sequence[str]] = None, trace: bool = True,
+            size: tuple[float, float] = (6.4, 7.2),
             dpi: int = 100, title: Optional[str] = None, progress: bool = True,
             bitrate: int = 2400, elev: float = 20.0, azim: float = -60.0,
             verify: bool = True) -> MovieInfo:
@@ -372,7 +371,8 @@ def _to_gif(source: Path, output: Path) -> None:
             palette.unlink()
 
 
-def stills(results, times: Sequence[float], pattern, **kwargs) -> list[Path]:
+def stills(results: str | os.PathLike, times: Sequence[float], pattern: str,
+           **kwargs: Any) -> list[Path]:
     """PNG stills of ``results`` at the recorded samples nearest to ``times`` [s]; ``pattern``
     is formatted with ``t`` (e.g. ``"frames/ff_{t:05.1f}.png"``). ``kwargs`` as for
     :class:`RodFigure` (field, panel, trace, size, dpi, title)."""
