@@ -507,6 +507,18 @@ def cmd_example(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_fmu_build(args: argparse.Namespace) -> int:
+    """Build RodFMU.fmu from the installed package (rodfmu.fmu.build; needs rodfmu[fmu])."""
+    from .extras import require
+    require("PyInstaller", "rodfmu fmu build")
+    require("pythonfmu", "rodfmu fmu build")
+    from .fmu import build
+    argv = ["-o", args.output] + (["--if-stale"] if args.if_stale else []) \
+        + (["--cache", args.cache] if args.cache else []) \
+        + (["--rebuild-runtime"] if args.rebuild_runtime else [])
+    return build.main(argv)
+
+
 # --- argument parsing --------------------------------------------------------------------------
 def _add_set_option(p: argparse.ArgumentParser) -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -592,6 +604,23 @@ def build_parser() -> argparse.ArgumentParser:
 
     _subparser(sub, "schema", cmd_schema, "print every scene key: default, unit, allowed range",
                "  rodfmu schema > table.md\n")
+
+    fmu = sub.add_parser("fmu", help="the FMI 2.0 co-simulation unit (RodFMU.fmu)",
+                         description="the FMI 2.0 co-simulation unit (RodFMU.fmu)")
+    fmu_sub = fmu.add_subparsers(dest="fmu_command", required=True, metavar="command")
+    p = _subparser(fmu_sub, "build", cmd_fmu_build,
+                   "build RodFMU.fmu, which carries its own runtime (about 3 min the first time, "
+                   "seconds after)",
+                   "  rodfmu fmu build -o RodFMU.fmu\n"
+                   "  rodfmu fmu build -o RodFMU.fmu --if-stale          only if sources changed\n")
+    p.add_argument("-o", "--output", default="RodFMU.fmu", help="the FMU to write "
+                   "(default: RodFMU.fmu here)")
+    p.add_argument("--if-stale", action="store_true",
+                   help="do nothing if the FMU is already built from the installed sources")
+    p.add_argument("--cache", help="folder of the frozen runtimes kept between builds "
+                   "(default: $RODFMU_CACHE_DIR/fmu-runtime)")
+    p.add_argument("--rebuild-runtime", action="store_true",
+                   help="freeze the runtime and compile the kernels again")
     return parser
 
 

@@ -212,8 +212,7 @@ def workdirs(tmp_path_factory):
 
 
 # files whose blocks wait for markers, and why (the lead's FMU rewrite owns docs/fmu.md)
-PENDING = {"docs/fmu.md": "docs/fmu.md is rewritten with the FMU of issue 18: its blocks get "
-                          "their markers there"}
+PENDING: dict = {}          # file -> why its blocks cannot run yet
 
 
 @pytest.mark.parametrize("block", BLOCKS, ids=[b.id for b in BLOCKS])
