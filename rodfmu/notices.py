@@ -42,9 +42,20 @@ def notify(text: str, once: Optional[str] = None) -> None:
         print(line, file=sys.stderr, flush=True)
 
 
+_folders: Optional[list] = None     # set by a host that keeps the kernels elsewhere (the FMU)
+
+
+def set_kernel_folders(folders: Optional[list]) -> None:
+    """Look for the compiled kernels in ``folders`` (None: numba's usual places)."""
+    global _folders
+    _folders = folders
+
+
 def _kernel_folders() -> list:
     """Where numba keeps rodfmu's compiled core: ``rodfmu/core/__pycache__``, or under
-    ``$NUMBA_CACHE_DIR`` when that is set."""
+    ``$NUMBA_CACHE_DIR`` when that is set (or where :func:`set_kernel_folders` says)."""
+    if _folders is not None:
+        return list(_folders)
     if os.environ.get("NUMBA_CACHE_DIR"):
         return [Path(os.environ["NUMBA_CACHE_DIR"])]
     return [Path(__file__).resolve().parent / "core" / "__pycache__"]

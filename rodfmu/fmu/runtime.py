@@ -214,6 +214,8 @@ class Server:
         except Exception as exc:        # noqa: BLE001 (every failure is a status)
             status, text = describe(exc, where)
             payload, failure = b"", (status, CATEGORY_OF[status], text)
+        logs += self.notes                  # notices that came during the call
+        self.notes[:] = []
         if self.slave is not None:          # what the slave logged comes before its failure
             logs += drain(self.slave._get_log_queue())
         if failure is not None:
@@ -344,6 +346,10 @@ def serve(fd: int, kernels: str, manifest: str, build: str) -> int:
                           f"RodFMU: {len(problems)} shipped kernel file(s) not used "
                           f"({'; '.join(problems[:3])}); numba compiles what they held "
                           "(about a minute) in " + folder))
+    from .. import notices          # "compiling ...", "computing the base state ...": to the
+    notices.set_sink(lambda line: notes.append((OK, "logAll", f"RodFMU: {line}")))   # logger
+    if kernels:
+        notices.set_kernel_folders([folder])
     from . import slave
     slave.BUILD.update(id=build, version=build.partition("+")[0],
                        seeds=folder if kernels else None)
