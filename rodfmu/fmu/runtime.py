@@ -261,8 +261,7 @@ class Server:
             w.u8(done).f64(float("nan") if reached is None else reached)
             # the outputs after the step come with the reply: the face answers the
             # master's fmi2GetReal of them without another round trip
-            return w.u32(len(self.outputs)).values(
-                P.REAL, self.slave.get_real(self.outputs)).bytes()
+            return w.u32(len(self.outputs)).values(P.REAL, self.slave.output_values()).bytes()
         if op == P.GET_STATE:
             handle = r.u64()
             if handle not in self.states:
@@ -296,8 +295,8 @@ class Server:
         w.u32(len(categories))
         for c in categories:
             w.str(c)
-        self.outputs = [vr for vr, v in self.slave.vars.items()
-                        if v.causality.name == "output" and type(v).__name__ == "Real"]
+        # the outputs' value references in the slave's table order: output_values()'s order
+        self.outputs = [vr for vr, v in self.slave.vars.items() if v.causality.name == "output"]
         return w.u32(len(self.outputs)).values(P.INTEGER, self.outputs).bytes()
 
     def initialize(self, logs: list) -> None:

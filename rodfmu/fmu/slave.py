@@ -691,6 +691,11 @@ class RodFMU(_completion.CompletedSlave):
             raise FmuError(f"RodFMU: {what} before fmi2ExitInitializationMode")
         return self._sim
 
+    def output_values(self) -> list:
+        """Every output's value [its unit], in the order of :data:`OUTPUTS` (all are Real):
+        what the face keeps after a doStep to answer fmi2GetReal without a round trip."""
+        return [self._values[o.name] for o in OUTPUTS]
+
     def _refresh_outputs(self) -> None:
         out = self._sim.outputs()
         for o in OUTPUTS:
