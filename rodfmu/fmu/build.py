@@ -123,12 +123,30 @@ def freeze_runtime(dest: Path, work: Path) -> Path:
         cmd += ["--exclude-module", name]
     _run(cmd + [str(entry)], "PyInstaller")
     folder = dest / RUNTIME_NAME
-    # LLVM is most of the runtime; its symbol tables are not needed to run (other libraries
-    # are left as they are: stripping OpenBLAS breaks its loading)
-    for lib in folder.rglob("libllvmlite.so"):
-        if shutil.which("strip"):
-            subprocess.run(["strip", "--strip-unneeded", str(lib)], check=False)
+    slim_runtime(folder)
     return folder
+
+
+def slim_runtime(folder: Path) -> None:
+    """What a zip would double or never needs, out of the frozen folder.
+
+    - PyInstaller links the wheels' bundled libraries (OpenBLAS, gfortran: ``numpy.libs/``,
+      ``scipy.libs/``) into the top folder too; zip stores a link as a second copy (50 MB)
+      and the extension modules find the libraries through their own RPATH, so the links go;
+    - the symbol tables of LLVM, libpython and the standard library's extension modules are
+      not needed to run (the wheels' libraries are left as they are: ``strip`` breaks
+      OpenBLAS's loading, "ELF load command address/offset not page-aligned").
+    """
+    for path in list(folder.rglob("*")):
+        if path.is_symlink() and path.resolve().is_relative_to(folder.resolve()):
+            path.unlink()
+    if shutil.which("strip") is None:
+        return
+    internal = folder / "_internal"
+    libs = [*folder.rglob("libllvmlite.so"), *internal.glob("libpython3*.so*"),
+            *internal.glob("python3*/lib-dynload/*.so")]
+    for lib in libs:
+        subprocess.run(["strip", "--strip-unneeded", str(lib)], check=False)
 
 
 def warm_kernels(runtime: Path, kernels: Path, ident: str) -> str:
