@@ -359,23 +359,8 @@ def test_one_cache_folder_and_one_variable(tmp_path, monkeypatch):
         assert _cache_folder("default") == tmp_path / "old" / "base_states"
 
 
-def _slave_cache_root(env: dict) -> str:
-    code = ("import importlib.util, sys\n"
-            "spec = importlib.util.spec_from_file_location('slave_probe', sys.argv[1])\n"
-            "m = importlib.util.module_from_spec(spec); sys.modules['slave_probe'] = m\n"
-            "spec.loader.exec_module(m)\n"
-            "print(m.cache_root())\n")
-    loader = Path(__file__).resolve().parents[1] / "rodfmu" / "fmu" / "loader.py"
-    return subprocess.run([sys.executable, "-c", code, str(loader)], env=env, text=True,
-                          capture_output=True, check=True, timeout=120).stdout.split()[-1]
-
-
-def test_the_fmu_uses_the_same_cache_rule(tmp_path):
-    base = {k: v for k, v in os.environ.items() if not k.startswith(("RODFMU_CACHE", "XDG_"))}
-    assert _slave_cache_root(base | {"RODFMU_CACHE_DIR": str(tmp_path / "a")}) == str(
-        tmp_path / "a")
-    assert _slave_cache_root(base | {"XDG_CACHE_HOME": str(tmp_path / "x")}) == str(
-        tmp_path / "x" / "rodfmu")
+# The FMU keeps no cache folder any more: its kernels are shipped in it and copied to a
+# private temporary folder, its base states kept in memory (docs/fmu.md).
 
 
 @pytest.fixture

@@ -198,7 +198,7 @@ def test_every_flipped_bit_of_the_face_header_is_refused_and_a_good_state_replay
     saved = inst.outputs()
     last = inst.fmu.getRealStatus(fmi2LastSuccessfulTime)
     head = face_header(blob)
-    assert head.startswith(b"RodFMU-face-state-2\0") and len(head) == 34
+    assert head.startswith(b"RodFMU-face-state-3\0") and len(head) == 34
     inst.step()
     before = inst.outputs()
     n = len(inst.messages)
@@ -212,8 +212,7 @@ def test_every_flipped_bit_of_the_face_header_is_refused_and_a_good_state_replay
     assert len(texts) >= len(head) * 8
     assert all("header" in m and "refused" in m or "not a serialized RodFMU state" in m
                for m in texts), set(texts)
-    format_1 = b"RodFMU-face-state-1\0" + head[20:30] + blob[34:]
-    for good in (blob, format_1):
+    for good in (blob,):
         inst.fmu.setFMUstate(inst.fmu.deSerializeFMUstate(good))
         np.testing.assert_array_equal(inst.outputs(), saved)
         assert inst.fmu.getRealStatus(fmi2LastSuccessfulTime) == last
