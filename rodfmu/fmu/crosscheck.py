@@ -237,7 +237,7 @@ def main(argv=None) -> int:
     fmu = ensure_fmu(args.fmu)
     folder = write_cross_check(fmu, args.dest)
     count, problems = validate(args.dest)
-    # the repository limits an FMU to 10 MB; one that carries its runtime is about 120 MiB
+    # the repository limits an FMU to 10 MB; one that carries its runtime is about 100 MiB
     size = [p for p in problems if "larger than 10 MB" in p]
     problems = [p for p in problems if p not in size]
     print(f"{folder}: {count} FMU, {len(problems)} problems"
