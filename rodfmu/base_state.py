@@ -48,8 +48,8 @@ from .core import layout as lay
 from .core.banded import band_width
 from .core.discretization import KL, KU, assemble
 from .core.kinematics import reconstruct
-from .core.supports import (SUPPORT_CLAMP, SUPPORT_HINGE, SUPPORT_NONE, SUPPORT_PIN,
-                            SUPPORT_SLIDE, position_rows, support_error, support_jacobian,
+from .core.held import SUPPORT_SLOTS
+from .core.supports import (SUPPORT_NONE, position_rows, support_error, support_jacobian,
                             support_rows)
 from .io import atomic_h5
 from .core.generalized_alpha import MASS_ONLY, STATIC
@@ -302,14 +302,10 @@ def polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None, tol=PO
 
 
 # Which end-condition slot at s = L each position-level support row takes over in the static
-# problem: at rest the far velocity rows are implied by the others (the compatibility rows
-# carry v = ω = 0 from s = 0 to s = L), so the support's pose rows replace them and the
-# static system stays square, with only the physical null space left.
-# the far end rows that a support's pose rows replace in the static problem (one table: the
-# base states and rodfmu.onset)
-SUPPORT_SLOTS = {SUPPORT_CLAMP: (0, 1, 2, 3, 4, 5), SUPPORT_PIN: (0, 1, 2),
-                 SUPPORT_SLIDE: (0, 1, 3, 4, 5),
-                 SUPPORT_HINGE: (0, 1, 2, 3, 4)}    # v, then ω1, ω3 (κ2 = 0 stays)
+# problem (core.held.SUPPORT_SLOTS, the same slots as in every step): at rest the far velocity
+# rows are implied by the others (the compatibility rows carry v = ω = 0 from s = 0 to s = L),
+# so the support's pose rows replace them and the static system stays square, with only the
+# physical null space left.
 
 
 def _support_rows(ends, rod, y, support, want_jacobian):

@@ -22,16 +22,27 @@ _DRAG_CODES = {"none": lay.DRAG_NONE, "morison": lay.DRAG_MORISON, "linear": lay
 TIP_LOADED_ENDS = ("free", "sliding")      # end kinds at s = L that P_tip may load
 
 
+def support_method(scene: Scene) -> str:
+    """'none', 'step' or 'projection': how ``scene``'s far end is held (Numerics.supports)."""
+    if scene.end.kind not in SUPPORT_CODES:
+        return "none"
+    method = scene.numerics.supports
+    if method == "auto":
+        method = "step" if scene.start.kind == "clamped" else "projection"
+    return method
+
+
 def compatibility_rows(scene: Scene) -> str:
     """'box' or 'geometric': the compatibility rows ``scene`` runs with (Numerics.compatibility)."""
     rows = scene.numerics.compatibility
     if rows == "auto":
-        held = scene.end.kind in SUPPORT_CODES
-        # the 'pi' estimate would read the box rows' projected drift as an error; the midpoint
-        # rule has no damping for the energy that projecting that drift feeds into torsional
-        # waves (docs/hard_cases.md): both take the rows whose far pose is an invariant
+        # with the projection, the 'pi' estimate would read the box rows' projected drift as
+        # an error, and the midpoint rule has no damping for the energy that projecting that
+        # drift feeds into torsional waves (docs/hard_cases.md): both take the rows whose far
+        # pose is an invariant. Held in the step, nothing is projected: the box rows.
+        projected = support_method(scene) == "projection"
         needs_invariant = scene.numerics.controller == "pi" or scene.numerics.scheme == "midpoint"
-        rows = "geometric" if held and needs_invariant else "box"
+        rows = "geometric" if projected and needs_invariant else "box"
     return rows
 
 

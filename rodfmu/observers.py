@@ -3,7 +3,8 @@
 Each observer reads the state the stepper produced and never changes it:
 
 * :class:`WorkIntegrals` — the work of the loads (W_follower, W_drag, W_applied,
-  W_ends) by the trapezoidal rule in time, W_supports booked from the projection,
+  W_ends) by the trapezoidal rule in time, W_supports booked by the stepper (the work
+  of the in-step support multipliers, or the strain energy the projection changed),
   and the initial energy E0 for E_balance.
 * :class:`Pose` — the pose (q0, r0) of the s = 0 section, advanced with its
   velocities, the far support's pose, and the frames and centerline rebuilt from κ.
@@ -69,7 +70,7 @@ class WorkIntegrals:
             self.work[key] += p
 
     def book_supports(self, delta: float) -> None:
-        """Strain energy [J] the support projection changed."""
+        """Work [J] of holding the far support over a step (``Stepper.support_work``)."""
         self.work["W_supports"] += delta
 
     def state(self) -> dict:

@@ -344,6 +344,7 @@ CONTROLLERS = ("constant", "pi")
 COMPATIBILITY = ("auto", "box", "geometric")     # see docs/supports.md
 SCHEMES = ("generalized-alpha", "midpoint")       # time integrators, see Numerics
 NEWTON_SOLVERS = ("auto", "simplified", "full")   # the step's Newton, see Numerics
+SUPPORTS = ("auto", "step", "projection")        # how a held far end is held, see Numerics
 
 
 @dataclass(frozen=True)
@@ -371,7 +372,13 @@ class Numerics:
     Newton's, 2–2.5× faster per step) or 'full' (a new Jacobian every iteration: converged
     to round-off, for a conservation law that must hold to the tolerance over very many
     steps); 'auto' (the default) is 'full' for the midpoint scheme (its exact energy
-    balance), 'simplified' otherwise; docs/performance.md."""
+    balance), 'simplified' otherwise; docs/performance.md.
+    supports: how a clamped, pinned, hinged or sliding end at s = L is held at position
+    level, 'step' (its pose rows replace its velocity rows in every step's Newton system:
+    the pose holds to the Newton tolerance after every step, nothing is changed after the
+    step; needs a clamped start) or 'projection' (κ projected onto the support after every
+    step); 'auto' (the default) is 'step' with a clamped start, 'projection' otherwise;
+    docs/supports.md."""
     N: int = 64
     dt: float = 1e-3
     rho_inf: float = 0.5
@@ -385,6 +392,7 @@ class Numerics:
     compatibility: str = "auto"
     scheme: str = "generalized-alpha"
     newton: str = "auto"
+    supports: str = "auto"
 
     def __post_init__(self):
         object.__setattr__(self, "N", _integer("numerics.N", self.N, 4, 100_000))
@@ -402,6 +410,7 @@ class Numerics:
         _choice("numerics.compatibility", self.compatibility, COMPATIBILITY)
         _choice("numerics.scheme", self.scheme, SCHEMES)
         _choice("numerics.newton", self.newton, NEWTON_SOLVERS)
+        _choice("numerics.supports", self.supports, SUPPORTS)
         if self.scheme == "midpoint" and self.controller == "pi":
             raise ParameterError("numerics.scheme", self.scheme, "'generalized-alpha' when "
                                  "numerics.controller is 'pi'", choices=("generalized-alpha",),
@@ -474,6 +483,14 @@ class Scene:
             raise ParameterError("end.kind", self.end.kind, "not 'free' when start.kind is 'free'",
                                  message="both ends free: the rod has no support; clamp or pin "
                                          "one end")
+        if self.numerics.supports == "step" and self.start.kind != "clamped":
+            raise ParameterError("numerics.supports", self.numerics.supports,
+                                 "'auto' or 'projection' unless start.kind is 'clamped'",
+                                 choices=("auto", "projection"),
+                                 message="numerics.supports = 'step' needs a clamped start (the "
+                                         "far pose is rebuilt from the s = 0 section, which "
+                                         f"must not move during the step); got start.kind "
+                                         f"{self.start.kind!r}")
 
     # --- convenience constructors ----------------------------------------------------------
     @classmethod

@@ -72,8 +72,9 @@ class Simulation:
         self.stepper = Stepper(self.model, self.controller,
                                start_with_euler=state is not None and rates is None)
         self.pose = Pose(self.model, self.y, far_support)
-        if self.stepper.holds_support:
+        if self.stepper.holds_support:     # a consistent start: the state on its support
             self.stepper.hold_supports(self.y, self.pose)
+            self.stepper.hold_in_step(self.pose)
         self.pose.fresh = False
         self.n_steps = self.n_newton = self.n_rejected = 0
         self.work_integrals = WorkIntegrals(self.model, self.y)
@@ -237,9 +238,11 @@ class Simulation:
         if self.work_integrals.active:
             self.work_integrals.accumulate(y_a, seen, st.fext_n, st.fext_new)
         self.pose.advance(y_a, seen.y, dt)
-        if st.holds_support:
+        if st.projects:
             self.work_integrals.book_supports(
                 st.hold_supports(result.y, self.pose, energy=self.work_integrals.active))
+        elif st.in_step and self.work_integrals.active:
+            self.work_integrals.book_supports(st.support_work(self.y, result.y, dt))
         st.accepted(self.y, self.yd, dt)
         self.y, st.y_new = st.y_new, self.y
         self.yd, st.yd_new = st.yd_new, self.yd

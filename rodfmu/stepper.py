@@ -9,8 +9,10 @@ Two layers, so that the time discretisation can be tested on its own:
   and the kick at both ends of the step, the level-n history, the predictor, one
   Newton solve (:meth:`Stepper.solve`, the one place that calls the core's Newton),
   the new rates and the local error estimate with the controller's verdict. It owns
-  its work arrays. :meth:`Stepper.hold_supports` projects an accepted state onto the
-  far support (:mod:`rodfmu.core.supports`).
+  its work arrays. A held far support is enforced inside that Newton solve
+  (:mod:`rodfmu.core.held`, ``Numerics.supports = 'step'``, set up by
+  :meth:`Stepper.hold_in_step`), or :meth:`Stepper.hold_supports` projects an accepted
+  state onto it (:mod:`rodfmu.core.supports`, 'projection').
 
 A :class:`StepResult` says what happened; nothing is committed by :meth:`attempt`:
 the caller (``Simulation``) books work and pose, projects, and swaps the state in.
@@ -39,8 +41,12 @@ from .core.discretization import KL, KU, cell_history
 from .core.generalized_alpha import BACKWARD_EULER, generalized_alpha, new_rates, predict
 from .core.newton import (CONVERGED, STATUS_TEXT, forget_factor, newton_solve, newton_state,
                           restored_factor, simplified_newton_solve)
+from .core.held import (B_FLOATS, B_MU, F_DS, F_EI, F_ERROR, F_EXTRAP, F_L, F_Q0, F_QS, F_R0,
+                        F_RS, F_T, F_W, multiplier_work, no_support, support_block,
+                        support_residual)
 from .core.supports import SUPPORT_NONE, project_onto_support, strain_energy
 from .ends import SUPPORT_CODES
+from .model import support_method
 
 SUPPORT_TOL = 1e-13          # scaled pose error (position/L, angle) the projection leaves
 SUPPORT_MAX_ITER = 8         # Gauss–Newton iterations of one projection
@@ -207,6 +213,8 @@ class Stepper:
         self.ext = np.zeros((lay.NVAR * (n + 1), 2), dtype=np.int64)
         self.y_mid = np.empty(shape) if self.midpoint else None
         self.support = SUPPORT_CODES.get(model.scene.end.kind, SUPPORT_NONE)
+        self.in_step = support_method(model.scene) == "step"
+        self.sup = support_block(self.support, n + 1) if self.in_step else no_support(n + 1)
         self.support_J = np.empty((6, 3 * (n + 1)) if self.support != SUPPORT_NONE else (0, 0))
         self.support_info = np.zeros(2)
         self.support_error = 0.0                 # scaled pose error left by the last projection
@@ -255,11 +263,12 @@ class Stepper:
             return newton_solve(self.y_new, y, yd, self.hist, m.par, m.flags, self.fext_new,
                                 coef, m.bc_idx, m.bc_val, m.rowscale, m.varscale,
                                 self.newton_tol, self.max_newton, self.ab, self.ipiv, self.res,
-                                self.newton_out)
+                                self.newton_out, self.sup)
         return simplified_newton_solve(
             self.y_new, y, yd, self.hist, m.par, m.flags, self.fext_new, coef, m.bc_idx,
             m.bc_val, m.rowscale, m.varscale, self.newton_tol, self.max_newton, self.ab,
-            self.ipiv, self.ext, self.res, self.newton_out, self.newton_state, self.y_jac)
+            self.ipiv, self.ext, self.res, self.newton_out, self.newton_state, self.y_jac,
+            self.sup)
 
     def attempt(self, y, yd, t, dt) -> StepResult:
         """Try one step of ``dt`` [s] from (``y``, ``yd``) at ``t`` [s]; nothing is committed."""
@@ -270,6 +279,8 @@ class Stepper:
             _, dt_next = self.controller.adapt_step_size(dt, None)
             return StepResult(False, STATUS_TEXT[status], t, dt, self.y_new, self.yd_new,
                               int(its), upd, res, None, dt_next, external)
+        if self.in_step:        # the pose error Newton left (the rows saw the last iterate)
+            self.support_error = self._pose_error(y, coef)
         if self.midpoint:       # Newton solved for y_m; the constant controller accepts
             self.y_mid[:] = self.y_new
             self.scheme.finish(self.y_mid, y, yd, dt, self.y_new, self.yd_new)
@@ -294,6 +305,34 @@ class Stepper:
     def holds_support(self) -> bool:
         return self.support != SUPPORT_NONE
 
+    @property
+    def projects(self) -> bool:
+        """Whether the far support is held by the projection after each step."""
+        return self.holds_support and not self.in_step
+
+    def hold_in_step(self, pose) -> None:
+        """Give the in-step support rows their poses: the s = 0 section (fixed: a clamped
+        start) and the far support, from ``pose`` (:class:`~rodfmu.observers.Pose`)."""
+        if not self.in_step:
+            return
+        fl, m = self.sup[B_FLOATS], self.model
+        fl[F_Q0:F_Q0 + 4], fl[F_R0:F_R0 + 3] = pose.q0, pose.r0
+        fl[F_QS:F_QS + 4], fl[F_RS:F_RS + 3] = pose.q_far, pose.r_far
+        fl[F_DS], fl[F_L], fl[F_T] = m.ds, m.scene.rod.L, m.scene.rod.time_scale
+        fl[F_EI] = m.stiffness[0]
+        fl[F_W:F_W + 3] = m.stiffness[0] / m.stiffness     # the energy metric, EI B⁻¹
+        fl[F_EXTRAP] = 1.0 if self.midpoint else 0.0     # rows at y_{n+1} = 2 y_m − y_n
+
+    def support_work(self, y_n, y_new, dt) -> float:
+        """Work [J] the in-step support multipliers did over the accepted step from ``y_n``
+        to ``y_new`` of ``dt`` [s] (0 unless held in the step)."""
+        return float(multiplier_work(y_n, y_new, dt, self.sup)) if self.in_step else 0.0
+
+    def _pose_error(self, y_n, coef) -> float:
+        """Scaled far pose error of the solution in ``y_new`` (rebuilt once more)."""
+        support_residual(self.y_new, y_n, coef, self.sup, self.res, False)
+        return float(self.sup[B_FLOATS][F_ERROR])
+
     def hold_supports(self, y, pose, energy: bool = False) -> float:
         """Project ``y``'s κ (in place) onto the far support's pose constraints; rebuilds
         ``pose``'s frames and centerline. Returns the strain energy [J] the projection
@@ -316,12 +355,14 @@ class Stepper:
         return {"start_with_euler": self.scheme.start_with_euler,
                 "support_error": self.support_error,
                 "support_correction": self.support_correction,
+                "support_mu": self.sup[B_MU].copy(),
                 "newton": self.newton_state, "y_jac": self.y_jac}
 
     def restore(self, st: dict) -> None:
         self.scheme.start_with_euler = st["start_with_euler"]
         self.support_error = st["support_error"]
         self.support_correction = st["support_correction"]
+        self.sup[B_MU][:] = st["support_mu"]
         self.newton_state[:], self.y_jac[:] = st["newton"], st["y_jac"]
         self.factor_restored = True               # rebuilt from y_jac: replays bit for bit
 

@@ -55,6 +55,8 @@ from numba import njit
 
 from .banded import band_lu, band_solve
 from .discretization import KL, KU, assemble
+from .held import (border_factor, border_solve, keep_multipliers, restart_multipliers,
+                   support_residual)
 from .layout import NVAR
 
 RESIDUAL_FLOOR = 1e-3
@@ -113,17 +115,19 @@ def restored_factor(state) -> None:
 
 @njit(cache=True)
 def newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
-                 rowscale, varscale, tol, max_iter, ab, ipiv, res, out):
+                 rowscale, varscale, tol, max_iter, ab, ipiv, res, out, sup):
     """Solve the step's residual for ``y`` (N+1, 12) in place, starting from its content.
 
-    ``out`` (3,) receives (iterations, last scaled update, last scaled residual).
-    Returns a status code (CONVERGED, ...).
+    ``sup``: the far support held in the step (:func:`rodfmu.core.held.support_block`; an
+    empty block holds nothing). ``out`` (3,) receives (iterations, last scaled update, last
+    scaled residual). Returns a status code (CONVERGED, ...).
     """
     nnode = y.shape[0]
     prev = np.inf
     for it in range(1, max_iter + 1):
-        rnorm = assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
-                         rowscale, varscale, res, ab, True)
+        assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
+                 rowscale, varscale, res, ab, True)
+        rnorm = support_residual(y, y_n, coef, sup, res, True)
         out[0] = it
         out[2] = rnorm
         if not math.isfinite(rnorm):
@@ -131,9 +135,10 @@ def newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
         if rnorm <= RESIDUAL_FLOOR * tol:
             out[1] = 0.0
             return CONVERGED
-        if band_lu(ab, KL, KU, ipiv) != 0:
+        if band_lu(ab, KL, KU, ipiv) != 0 or not border_factor(ab, ipiv, None, sup):
             return SINGULAR
         band_solve(ab, KL, KU, ipiv, res)
+        border_solve(res, sup)
         dnorm = 0.0
         for k in range(nnode):
             for c in range(NVAR):
@@ -177,7 +182,7 @@ def _factor_fits(coef, state):
 
 @njit(cache=True)
 def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowscale,
-           varscale, tol, max_iter, ab, ipiv, ext, res, out, state, y_jac):
+           varscale, tol, max_iter, ab, ipiv, ext, res, out, state, y_jac, sup):
     """The simplified iteration from ``y`` = ``y0``. Returns True when converged; False
     when it failed with a factor taken at ``y0`` (then full Newton is the judge)."""
     need = not _factor_fits(coef, state)
@@ -194,14 +199,16 @@ def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowsc
     converged = False
     while it < max_iter:
         it += 1
-        rnorm = assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
-                         rowscale, varscale, res, ab, need)
+        assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
+                 rowscale, varscale, res, ab, need)
+        rnorm = support_residual(y, y_n, coef, sup, res, need)
         out[0] = it
         out[2] = rnorm
         if not math.isfinite(rnorm):
             if at_start:
                 return False
             y[:, :] = y0                     # a kept factor led astray: start again, fresh
+            restart_multipliers(sup)
             at_start = True
             need = True
             continue
@@ -213,7 +220,7 @@ def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowsc
             y_jac[:, :] = y
             state[NS_COEF:NS_COEF + 4] = coef
             state[NS_FACTORIZATIONS] += 1.0
-            if band_lu(ab, KL, KU, ipiv, ext) != 0:
+            if band_lu(ab, KL, KU, ipiv, ext) != 0 or not border_factor(ab, ipiv, ext, sup):
                 state[NS_FACTOR] = 0.0
                 return False
             state[NS_FACTOR] = 1.0
@@ -224,6 +231,7 @@ def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowsc
             prev = np.inf
             theta_max = 0.0
         band_solve(ab, KL, KU, ipiv, res, ext)
+        border_solve(res, sup)
         dnorm = _apply_update(y, res, varscale)
         at_start = False
         out[1] = dnorm
@@ -232,6 +240,7 @@ def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowsc
             if fresh and from_start:
                 return False
             y[:, :] = y0
+            restart_multipliers(sup)
             at_start = True
             need = True
             continue
@@ -257,6 +266,7 @@ def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowsc
                 if fresh and from_start:
                     return False
                 y[:, :] = y0                 # a kept factor that does not fit: start again
+                restart_multipliers(sup)
                 at_start = True
                 need = True
                 continue
@@ -283,14 +293,15 @@ def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowsc
 @njit(cache=True)
 def simplified_newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
                             rowscale, varscale, tol, max_iter, ab, ipiv, ext, res, out,
-                            state, y_jac):
+                            state, y_jac, sup):
     """Solve the step's residual for ``y`` (N+1, 12) in place from its content (the
     predictor), reusing the factor that ``state`` describes (module docstring).
 
     Arguments as :func:`newton_solve`, plus ``ext`` (12(N+1), 2) int64, the factors' loop
     extents (banded.py); ``state`` (NEWTON_STATE_SIZE,), see ``NS_*``; ``y_jac`` (N+1, 12)
-    where the kept Jacobian was assembled. ``ab``, ``ipiv``, ``ext``, ``state`` and
-    ``y_jac`` belong together and must not be written by anybody else between calls.
+    where the kept Jacobian was assembled; ``sup`` as :func:`newton_solve` (its G, Z and
+    capacitance belong to the kept factor). ``ab``, ``ipiv``, ``ext``, ``state``, the
+    block's border and ``y_jac`` belong together and must not be written by anybody else between calls.
     ``out`` (3,): (iterations of both phases, last scaled update, last scaled residual).
     Returns a status code (CONVERGED, ...); on failure the factor is dropped.
     """
@@ -298,17 +309,21 @@ def simplified_newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, 
         cj = state[NS_COEF:NS_COEF + 4].copy()
         assemble(y_jac, y_n, yd_n, hist, par, flags, fext, cj, bc_idx, bc_val,
                  rowscale, varscale, res, ab, True)
-        state[NS_FACTOR] = 1.0 if band_lu(ab, KL, KU, ipiv, ext) == 0 else 0.0
+        support_residual(y_jac, y_n, cj, sup, res, True)
+        ok = band_lu(ab, KL, KU, ipiv, ext) == 0 and border_factor(ab, ipiv, ext, sup)
+        state[NS_FACTOR] = 1.0 if ok else 0.0
     y0 = y.copy()
+    keep_multipliers(sup)
     if _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowscale,
-              varscale, tol, max_iter, ab, ipiv, ext, res, out, state, y_jac):
+              varscale, tol, max_iter, ab, ipiv, ext, res, out, state, y_jac, sup):
         return CONVERGED
     spent = out[0]
     y[:, :] = y0
+    restart_multipliers(sup)
     state[NS_FACTOR] = 0.0
     state[NS_FALLBACKS] += 1.0
     status = newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
-                          rowscale, varscale, tol, max_iter, ab, ipiv, res, out)
+                          rowscale, varscale, tol, max_iter, ab, ipiv, res, out, sup)
     state[NS_FACTORIZATIONS] += out[0]
     out[0] += spent
     return status

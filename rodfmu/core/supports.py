@@ -122,7 +122,24 @@ def support_error(y, ds, q0, r0, q_s, r_s, kind, quats, centerline, g):
 
 @njit(cache=True)
 def support_jacobian(y, ds, q_s, kind, quats, centerline, J):
-    """J[:m] = ∂g/∂κ (m, 3(N+1)) at the frames/centerline left by :func:`support_error`.
+    """J[:m] = ∂g/∂κ (m, 3(N+1)) at the frames/centerline left by :func:`support_error`:
+    each cell's ∂g/∂κ̄_j (:func:`cell_jacobians`) shared half and half by its two nodes."""
+    n = y.shape[0] - 1
+    D = np.empty((n, 6, 3))
+    m = cell_jacobians(y, ds, q_s, kind, quats, centerline, D)
+    J[:, :] = 0.0
+    for j in range(n):
+        for node in (j, j + 1):
+            for a in range(m):
+                for b in range(3):
+                    J[a, 3 * node + b] += 0.5 * D[j, a, b]
+    return m
+
+
+@njit(cache=True)
+def cell_jacobians(y, ds, q_s, kind, quats, centerline, D):
+    """D[j, :m] = ∂g/∂κ̄_j (m, 3) of every cell j (D (N, 6, 3)), at the frames/centerline
+    left by :func:`support_error`.
 
     A change δx_j of cell j's Cayley parameter turns every frame past the cell by
     the global angle Φ_j δx_j, Φ_j = R_{j+1} · 2(I − x̂_j)/(1 + |x_j|²), and moves
@@ -132,7 +149,7 @@ def support_jacobian(y, ds, q_s, kind, quats, centerline, J):
     every κ, not only on the support).
     """
     n = y.shape[0] - 1
-    J[:, :] = 0.0
+    D[:, :, :] = 0.0
     rs = np.empty((3, 3))
     _matrix(q_s, rs)
     h = np.zeros((2, 3))          # hinge: δg[3 + a] = h[a] · δθ_global
@@ -197,30 +214,28 @@ def support_jacobian(y, ds, q_s, kind, quats, centerline, J):
                 for k in range(3):
                     acc += ra[a, k] * cj[k, b]
                 jr[a, b] += ds * acc
-        w = 0.25 * ds
-        for node in (j, j + 1):
-            col = 3 * node
-            m = 0
-            if kind == SUPPORT_CLAMP or kind == SUPPORT_PIN or kind == SUPPORT_HINGE:
-                for a in range(3):
-                    for b in range(3):
-                        J[a, col + b] += w * jr[a, b]
-                m = 3
-            elif kind == SUPPORT_SLIDE:
-                for a in range(2):
-                    for b in range(3):
-                        J[a, col + b] += w * (rs[0, a] * jr[0, b] + rs[1, a] * jr[1, b]
-                                              + rs[2, a] * jr[2, b])
-                m = 2
-            if kind == SUPPORT_CLAMP or kind == SUPPORT_SLIDE:
-                for a in range(3):
-                    for b in range(3):
-                        J[m + a, col + b] += w * phi[a, b]
-            elif kind == SUPPORT_HINGE:
-                for a in range(2):
-                    for b in range(3):
-                        J[m + a, col + b] += w * (h[a, 0] * phi[0, b] + h[a, 1] * phi[1, b]
-                                                  + h[a, 2] * phi[2, b])
+        w = 0.5 * ds             # ∂x_j/∂κ̄_j
+        m = 0
+        if kind == SUPPORT_CLAMP or kind == SUPPORT_PIN or kind == SUPPORT_HINGE:
+            for a in range(3):
+                for b in range(3):
+                    D[j, a, b] = w * jr[a, b]
+            m = 3
+        elif kind == SUPPORT_SLIDE:
+            for a in range(2):
+                for b in range(3):
+                    D[j, a, b] = w * (rs[0, a] * jr[0, b] + rs[1, a] * jr[1, b]
+                                      + rs[2, a] * jr[2, b])
+            m = 2
+        if kind == SUPPORT_CLAMP or kind == SUPPORT_SLIDE:
+            for a in range(3):
+                for b in range(3):
+                    D[j, m + a, b] = w * phi[a, b]
+        elif kind == SUPPORT_HINGE:
+            for a in range(2):
+                for b in range(3):
+                    D[j, m + a, b] = w * (h[a, 0] * phi[0, b] + h[a, 1] * phi[1, b]
+                                          + h[a, 2] * phi[2, b])
     return support_rows(kind)
 
 

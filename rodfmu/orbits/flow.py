@@ -92,10 +92,12 @@ class StepMap:
                                  "'generalized-alpha' (the tangent is that scheme's)")
         # the stepper's own step, with a Newton tolerance far below the orbit tolerances and
         # full Newton: a kept factorization would make the step depend (within the tolerance)
-        # on the steps before, and the map must be a function of its argument alone
+        # on the steps before, and the map must be a function of its argument alone. The far
+        # support is projected after the step: the tangent below is that map's (the in-step
+        # rows of core/held.py would need their border in the tangent solves too)
         num = dataclasses.replace(scene.numerics, newton_tol=NEWTON_TOL,
                                   max_newton=max(scene.numerics.max_newton, 20),
-                                  controller="constant", newton="full")
+                                  controller="constant", newton="full", supports="projection")
         self.scene = scene = dataclasses.replace(scene, numerics=num)
         self.N = num.N
         self.shape = (self.N + 1, lay.NVAR)
