@@ -78,12 +78,15 @@ FIELD_HELP = {
     "numerics.dt_max": "largest step of the 'pi' controller (0: no limit)",
     "numerics.compatibility": "rows of eqs. (3)-(4): 'box', 'geometric' (exact derivatives of the "
                               "rebuilt geometry) or 'auto' (geometric for 'pi' or 'midpoint' "
-                              "with a held far end); docs/supports.md",
+                              "with a far end held by the projection); docs/supports.md",
     "numerics.scheme": "time integrator: 'generalized-alpha' (damping by rho_inf) or 'midpoint' "
                        "(energy-conserving, ignores rho_inf, constant steps); docs/hard_cases.md",
     "numerics.newton": "solver of a step: 'simplified' (keeps the factorization while it "
                        "contracts), 'full' (new Jacobian every iteration) or 'auto' (full for "
                        "'midpoint'); docs/performance.md",
+    "numerics.supports": "how a held far end is held: 'step' (its pose rows inside every "
+                         "step's Newton system), 'projection' (κ projected after each step) or "
+                         "'auto' (step with a clamped start); docs/supports.md",
     "outputs.energies": "record E_bend, E_twist, E_strain, E_kin, work integrals, E_balance",
     "outputs.end_loads": "record the end loads F0, M0, FL, ML (global frame)",
     "outputs.omega3_mid": "record ω·a3 at mid-span",

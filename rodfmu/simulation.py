@@ -242,7 +242,7 @@ class Simulation:
             self.work_integrals.book_supports(
                 st.hold_supports(result.y, self.pose, energy=self.work_integrals.active))
         elif st.in_step and self.work_integrals.active:
-            self.work_integrals.book_supports(st.support_work(self.y, result.y, dt))
+            self.work_integrals.book_supports(st.support_work(y_a, seen.y, dt))
         st.accepted(self.y, self.yd, dt)
         self.y, st.y_new = st.y_new, self.y
         self.yd, st.yd_new = st.yd_new, self.yd

@@ -42,8 +42,8 @@ from .core.generalized_alpha import BACKWARD_EULER, generalized_alpha, new_rates
 from .core.newton import (CONVERGED, STATUS_TEXT, forget_factor, newton_solve, newton_state,
                           restored_factor, simplified_newton_solve)
 from .core.held import (B_FLOATS, B_MU, F_DS, F_EI, F_ERROR, F_EXTRAP, F_L, F_Q0, F_QS, F_R0,
-                        F_RS, F_T, F_W, multiplier_work, no_support, support_block,
-                        support_residual)
+                        F_RS, F_T, F_W, B_TN, commit_multipliers, multiplier_history,
+                        multiplier_work, no_support, support_block, support_residual)
 from .core.supports import SUPPORT_NONE, project_onto_support, strain_energy
 from .ends import SUPPORT_CODES
 from .model import support_method
@@ -246,6 +246,7 @@ class Stepper:
             self.hist[:] = 0.0
         else:
             cell_history(y, yd, m.par, m.flags, self.fext_n, coef[2], coef[3], self.hist)
+            multiplier_history(self.hist, coef[3], self.sup)
         self.scheme.predict(y, yd, dt, self.y_new)
         return coef, external
 
@@ -299,6 +300,8 @@ class Stepper:
         """Book an accepted step (from ``y_n``, ``yd_n``) with the controller and the scheme."""
         self.controller.accepted(yd_n, dt, self.scheme.start_with_euler)
         self.scheme.started()
+        if self.in_step:
+            commit_multipliers(self.sup)
 
     # --- supports -----------------------------------------------------------------------------
     @property
@@ -355,7 +358,7 @@ class Stepper:
         return {"start_with_euler": self.scheme.start_with_euler,
                 "support_error": self.support_error,
                 "support_correction": self.support_correction,
-                "support_mu": self.sup[B_MU].copy(),
+                "support_mu": self.sup[B_MU].copy(), "support_t": self.sup[B_TN].copy(),
                 "newton": self.newton_state, "y_jac": self.y_jac}
 
     def restore(self, st: dict) -> None:
@@ -363,6 +366,7 @@ class Stepper:
         self.support_error = st["support_error"]
         self.support_correction = st["support_correction"]
         self.sup[B_MU][:] = st["support_mu"]
+        self.sup[B_TN][:] = st["support_t"]
         self.newton_state[:], self.y_jac[:] = st["newton"], st["y_jac"]
         self.factor_restored = True               # rebuilt from y_jac: replays bit for bit
 

@@ -175,21 +175,22 @@ def test_scheme_is_a_checked_choice():
 def test_held_far_end_keeps_the_swirl_a_rotating_wave():
     """The twisted FF state under a follower force swirls as a rigidly rotating shape (a
     rotating wave, docs/paper.md row 17): its kinetic energy is constant once the start-up
-    is over. With a held far end 'auto' gives the midpoint scheme the geometric rows; with the
-    box rows, projecting their O(ds²) drift back after each step (κ moved, rates kept) feeds
-    energy into torsional waves that the midpoint rule does not damp (docs/supports.md)."""
+    is over. Held in the step (the default), the box rows keep it so; held by projecting
+    their O(ds²) drift back after each step (κ moved, rates kept), they feed energy into
+    torsional waves that the midpoint rule does not damp (docs/supports.md)."""
     from rodfmu.base_state import base_state
     bs = base_state("FF", 0.62, N=32)          # the state of hard case ff-swirl-flips
 
-    def kinetic(rows):
+    def kinetic(supports):
         scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=1.0),
-                         numerics=Numerics(N=32, dt=0.0125, scheme="midpoint", compatibility=rows),
+                         numerics=Numerics(N=32, dt=0.0125, scheme="midpoint", compatibility="box",
+                                           supports=supports),
                          outputs=Outputs(end_loads=False, every=8), t_end=40.0)
         res = Simulation(scene, state=bs.state, rates=None).run()
         late = res["t"] >= 10.0
         return res["E_kin"][late], res["E_kin_rot"][late]
 
-    e, e_rot = kinetic("auto")
+    e, e_rot = kinetic("step")
     assert np.ptp(e) / e.mean() < 1e-3, np.ptp(e) / e.mean()     # measured 6e-6
-    _, e_rot_box = kinetic("box")
-    assert e_rot_box.max() > 1e3 * e_rot.max()                   # measured: 5.3 J vs 1.3e-6 J
+    _, e_rot_projected = kinetic("projection")
+    assert e_rot_projected.max() > 1e3 * e_rot.max()             # measured: 5.3 J vs 1.3e-6 J

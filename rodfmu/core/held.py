@@ -8,7 +8,7 @@ the motion, so g drifts (docs/supports.md). Here every step's Newton system gets
 as in the stabilised index-2 formulation of Gear, Gupta & Leimkuhler (1985), m more
 unknowns μ and m more rows:
 
-    OC rows of cell j:   κ̄̇_j − ω'_j − κ̄_j × ω̄_j + t_j(μ) = 0,
+    OC rows of cell j:   κ̄̇_j − ω'_j − κ̄_j × ω̄_j + t_j(μ, κ) = 0,
                          t_j = W (∂g_s/∂κ̄_j)ᵀ μ / (ds L T),   W = EI B⁻¹,
     support rows:        gscale · g_s(κ_{n+1}) = 0,            g_s = g / (L for positions, 1 for angles),
 
@@ -17,9 +17,12 @@ reactions f(L), Bκ(L). So g = 0 holds after every step to the Newton tolerance
 and nothing is changed after the step. t_j is the correction of least elastic
 energy norm (the one the projection makes, now a rate inside the step); μ is not
 zero because the box rows' drift is not: its work −Σ ds Bκ̄·t per unit time is
-booked (:func:`multiplier_work`). t enters at level n+1 with weight one, not
-α-weighted (Arnold, Cardona & Brüls: constraint forces at t_{n+1}). ``gscale =
-T c_rate`` (T the rod's time scale) makes the support rows the size of the rates.
+booked (:func:`multiplier_work`, the trapezoidal rule, as the loads' work). μ is an
+algebraic unknown like f: t is α-weighted with the rest of the cell rows,
+α_f t_{n+1} + (1 − α_f) t_n (the level-n part in the history,
+:func:`multiplier_history`, from the accepted step, :func:`commit_multipliers`), so
+that its work is booked to second order in dt. ``gscale = T c_rate`` (T the rod's
+time scale) makes the support rows the size of the rates.
 
 The rows are dense in κ and the columns of μ in the OC rows of every cell, so the
 Newton matrix is the banded one of the box scheme, A (factored by banded.py as
@@ -60,10 +63,11 @@ F_Q0, F_R0, F_QS, F_RS, F_DS, F_L, F_EXTRAP, F_T, F_W, F_EI, F_ERROR = (
     0, 4, 7, 11, 14, 15, 16, 17, 18, 21, 22)
 NF = 23
 # arrays: ints, floats, κ where g is evaluated, frames, centerline, ∂g_s/∂κ̄ per cell at the
-# current iterate and at the Jacobian's point, C (the rows' Jacobian, κ columns), Z, (C Z)⁻¹,
-# the support rows' residual, μ and μ at the start of the solve
+# current iterate and (times α_f) at the Jacobian's point, C (the rows' Jacobian, κ columns),
+# Z, (C Z)⁻¹, the support rows' residual, μ, μ at the start of the solve, and Σ_a ∂g_s/∂κ̄ μ
+# (N, 3) of the last accepted step (its t, up to the weights)
 (B_INTS, B_FLOATS, B_YE, B_QUATS, B_CL, B_D, B_DJ, B_C, B_Z, B_CAPINV, B_RG, B_MU,
- B_MU0) = range(13)
+ B_MU0, B_TN) = range(14)
 
 
 def support_block(kind: int, n_nodes: int):
@@ -74,7 +78,8 @@ def support_block(kind: int, n_nodes: int):
     nk = n_nodes if m else 2
     return (ints, np.zeros(NF), np.zeros((nk, NVAR)), np.zeros((nk, 4)), np.zeros((nk, 3)),
             np.zeros((nk - 1, 6, 3)), np.zeros((nk - 1, 6, 3)), np.zeros((6, 3 * nk)),
-            np.zeros((6, NVAR * nk)), np.zeros((6, 6)), np.zeros(6), np.zeros(6), np.zeros(6))
+            np.zeros((6, NVAR * nk)), np.zeros((6, 6)), np.zeros(6), np.zeros(6), np.zeros(6),
+            np.zeros((nk - 1, 3)))
 
 
 def no_support(n_nodes: int):
@@ -122,17 +127,21 @@ def support_residual(y, y_n, coef, sup, res, want_jacobian):
             for i in range(3):
                 D[j, a, i] *= s                     # ∂g_s/∂κ̄_j
     fl[F_ERROR] = err
+    alpha_f = 1.0 - coef[3]
     for j in range(n):
         for i in range(3):
             acc = 0.0
             for a in range(m):
                 acc += D[j, a, i] * mu[a]
             r = _oc_row(j, i)
-            res[r] += fl[F_W + i] * acc / ds
+            res[r] += alpha_f * fl[F_W + i] * acc / ds
             rmax = max(rmax, abs(res[r]))
     if want_jacobian:
         Dj, C = sup[B_DJ], sup[B_C]
-        Dj[:, :, :] = D
+        for j in range(n):
+            for a in range(m):
+                for i in range(3):
+                    Dj[j, a, i] = alpha_f * D[j, a, i]
         C[:, :] = 0.0
         w = 0.5 * gscale * (1.0 + e)                # ∂κ̄_j/∂κ_k = 1/2 for its two nodes
         for j in range(n):
@@ -215,22 +224,59 @@ def restart_multipliers(sup):
 
 
 @njit(cache=True)
+def commit_multipliers(sup):
+    """An accepted step: keep Σ_a ∂g_s/∂κ̄ μ (from the evaluation at its solution) for the
+    next step's history and work."""
+    m = sup[B_INTS][I_M]
+    D, mu, tn = sup[B_D], sup[B_MU], sup[B_TN]
+    for j in range(tn.shape[0]):
+        for i in range(3):
+            acc = 0.0
+            for a in range(m):
+                acc += D[j, a, i] * mu[a]
+            tn[j, i] = acc
+
+
+@njit(cache=True)
+def multiplier_history(hist, one_minus_alpha_f, sup):
+    """hist (N, 12) += (1 − α_f) t_n in the OC rows (physical units, as cell_history)."""
+    fl, tn = sup[B_FLOATS], sup[B_TN]
+    if sup[B_INTS][I_M] == 0:
+        return
+    c = one_minus_alpha_f / (fl[F_DS] * fl[F_L] * fl[F_T])
+    for j in range(tn.shape[0]):
+        for i in range(3):
+            hist[j, ROW_OC + i] += c * fl[F_W + i] * tn[j, i]
+
+
+@njit(cache=True)
+def _power(y, t):
+    """Σ_j κ̄_j·t_j."""
+    acc = 0.0
+    for j in range(t.shape[0]):
+        for i in range(3):
+            acc += 0.5 * (y[j, KAP + i] + y[j + 1, KAP + i]) * t[j, i]
+    return acc
+
+
+@njit(cache=True)
 def multiplier_work(y_n, y_new, dt, sup):
-    """Work [J] of the multipliers' terms over a step of ``dt`` [s]: −dt Σ_j ds Bκ̄_j·t_j with
-    κ̄ the mean of both levels (t acts over the whole step), t from the last evaluation."""
-    ints, fl = sup[B_INTS], sup[B_FLOATS]
-    m = ints[I_M]
+    """Work [J] of the multipliers' terms over a step of ``dt`` [s] from ``y_n`` to
+    ``y_new``, by the trapezoidal rule: the power −Σ_j ds Bκ̄_j·t_j at level n (the last
+    :func:`commit_multipliers`) and at the new level (the evaluation at ``y_new``); for the
+    midpoint scheme (``y_new`` = y_m) dt times the power at y_m."""
+    fl = sup[B_FLOATS]
+    m = sup[B_INTS][I_M]
     if m == 0:
         return 0.0
-    D, mu = sup[B_D], sup[B_MU]
-    acc = 0.0
-    for j in range(D.shape[0]):
+    D, mu, tn = sup[B_D], sup[B_MU], sup[B_TN]
+    t_new = np.zeros_like(tn)
+    for j in range(tn.shape[0]):
         for i in range(3):
-            kb = 0.25 * (y_n[j, KAP + i] + y_n[j + 1, KAP + i] + y_new[j, KAP + i]
-                         + y_new[j + 1, KAP + i])
-            t = 0.0
             for a in range(m):
-                t += D[j, a, i] * mu[a]
-            acc += kb * t
+                t_new[j, i] += D[j, a, i] * mu[a]
     # ds B_i κ̄_i t_i with t_i = W_i (Σ_a D μ)/(ds L T) and B_i W_i = EI
-    return -dt * acc * fl[F_EI] / (fl[F_L] * fl[F_T])
+    c = fl[F_EI] / (fl[F_L] * fl[F_T])
+    if fl[F_EXTRAP] != 0.0:         # the midpoint scheme: t acts at y_m = y_new alone
+        return -dt * c * _power(y_new, t_new)
+    return -0.5 * dt * c * (_power(y_n, tn) + _power(y_new, t_new))
