@@ -67,11 +67,13 @@ def test_step_tangent_equals_central_differences(flapping):
 
 def test_orbit_is_what_the_time_stepper_repeats(flapping):
     """The public Simulation, started on the orbit with dt = T/M, comes back to the start
-    after every M steps and crosses mid-span at intervals T (to 1e-6 relative)."""
+    after every M steps and crosses mid-span at intervals T (to 1e-6 relative). The orbit is
+    one of the stepper with the far support projected after each step (rodfmu.orbits.flow):
+    the Simulation runs with that too."""
     bs, m, orbit = flapping
     y0, yd0 = m.unpack(orbit.x0)
     scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F_FLAP),
-                     numerics=Numerics(N=N_FLAP, dt=orbit.T / orbit.steps),
+                     numerics=Numerics(N=N_FLAP, dt=orbit.T / orbit.steps, supports="projection"),
                      outputs=Outputs(state=True, energies=False, end_loads=False),
                      t_end=20 * orbit.T)
     r = Simulation(scene, state=y0.copy(), rates=yd0.copy()).run()

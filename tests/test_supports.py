@@ -47,8 +47,11 @@ def test_support_reactions_balance_at_rest_and_the_slack_is_the_one_asked(ends, 
 
 def test_a_flapped_rod_returns_to_its_base_state():
     """25 s of flapping far past onset, then rest (F = 0, a damping fluid): the clamp load is
-    the base state's again, closer with N (measured 1.4e-5 at N = 16, 7.1e-6 at N = 32; the
-    velocity-level supports of before gave 3.3e-2 at N = 32)."""
+    the base state's again, at every N: the equilibrium on the support is unique, and the
+    support held in the step leaves nothing of the flapping behind (measured 1.3e-10 at
+    N = 16 and 32 after 120 s of rest, where E_kin is 1e-20 J: the decay, not the scheme; the
+    projection after each step left 1.4e-5 and 7.1e-6, the velocity-level supports of before
+    3.3e-2 at N = 32)."""
     errors = []
     for N in (16, 32):
         bs = base_state("FF", 0.3, N=N)
@@ -61,12 +64,12 @@ def test_a_flapped_rod_returns_to_its_base_state():
         assert sim.results["E_kin"].max() > 1.0                      # it really flapped
         c = 2.0 * bs.rod.m / bs.rod.time_scale
         rest = bs.scene(fluid=Fluid(drag="linear", c_n=c, c_t=c), numerics=Numerics(N=N, dt=0.05),
-                        t_end=60.0, outputs=Outputs(every=100))
+                        t_end=120.0, outputs=Outputs(every=100))
         calm = Simulation(rest, state=sim.y, rates=sim.yd)
         calm.run()
         out = calm.outputs()
         errors.append(abs(out["FL"][2] / bs.end_loads["FL"][2] - 1.0))
-    assert errors[0] < 1e-4 and errors[1] < errors[0]
+    assert max(errors) < 1e-8
 
 
 def _far_drift(rows, dt, N=16, t_end=10.0):
