@@ -4,12 +4,18 @@ the far pose after each step, the energy balance, the support's work, and a long
 
     .venv/bin/python benchmarks/supports.py            # table + 10⁵-step hold run (≈ 3 min)
     .venv/bin/python benchmarks/supports.py --quick    # table only, fewer cases
+    .venv/bin/python benchmarks/supports.py --controller   # the 'pi' controller (≈ 3 min)
 
 Table: FF flapping (slack 0.3, F = 25 N/m, Morison, 10 s) at N = 16, 32 and dt = 0.01,
 0.005 s: the largest scaled pose error left after a step (position/L, angle), the mean scaled
 pose correction per step (the projection's; 0 in the step), the largest |E_balance|, W_supports
 and the Newton iterations. Hold run: the same scene for 10⁵ steps of dt = 0.01 s at N = 24
 (1000 s of flapping), default numerics: the largest support error left after any step.
+Controller (docs/accuracy.md): the 'pi' controller with the support held in the step, 3 s of
+the same scene at rtol = atol = 1e-2 … 1e-6 (N = 24 from a backward-Euler start, N = 32 from
+zero rates): steps or where it was refused; and at N = 16, 2 s, zero rates, its global error
+(RMS over nodes and the κ, v, ω columns of |y − y_ref| / (scale + |y_ref|) at 2 s) against a
+fixed-step reference of dt = 1e-4 s.
 """
 from __future__ import annotations
 
@@ -61,10 +67,61 @@ def hold(N=24, dt=0.01, steps=100_000):
           f"CPU {cpu:.0f} s")
 
 
+def pi_run(bs, N, t_end, tol, rates):
+    scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=25.0),
+                     numerics=Numerics(N=N, dt=1e-3, controller="pi", rtol=tol, atol=tol),
+                     t_end=t_end, perturbation=Perturbation(amplitude=0.05, plane="in"),
+                     outputs=Outputs(every=10 ** 6))
+    return Simulation(scene, state=bs.state, rates=rates)
+
+
+def fixed_run(bs, N, t_end, dt):
+    scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=25.0),
+                     numerics=Numerics(N=N, dt=dt), t_end=t_end,
+                     perturbation=Perturbation(amplitude=0.05, plane="in"),
+                     outputs=Outputs(every=10 ** 6))
+    sim = Simulation(scene, state=bs.state, rates=np.zeros_like(bs.state))
+    sim.advance_to(t_end, max_steps=10 ** 7)
+    return sim
+
+
+def controller(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6)):
+    for N, start in ((24, "None"), (32, "zeros")):
+        bs = base_state("FF", 0.3, N=N)
+        for tol in tols:
+            sim = pi_run(bs, N, 3.0, tol, None if start == "None" else np.zeros_like(bs.state))
+            try:
+                sim.advance_to(3.0, max_steps=10 ** 6)
+                verdict = f"{sim.n_steps} steps, {sim.n_rejected} rejected"
+            except Exception as err:            # noqa: BLE001 - the refusal is the result
+                verdict = f"refused at t = {sim.t:.3g} s: {str(err)[:60]}"
+            print(f"pi N = {N} rates {start:<5s} rtol {tol:g}: {verdict}", flush=True)
+    N, t_end = 16, 2.0
+    bs = base_state("FF", 0.3, N=N)
+    ref, coarse = fixed_run(bs, N, t_end, 1e-4), fixed_run(bs, N, t_end, 2e-4)
+    scale = ref.model.varscale[:9]
+
+    def error(sim):
+        d = (sim.y - ref.y)[:, :9] / (scale + np.abs(ref.y[:, :9]))
+        return float(np.sqrt(np.mean(d ** 2)))
+    print(f"\nreference dt = 1e-4 s (N = {N}, {t_end} s): its error from dt = 2e-4 s "
+          f"{error(coarse):.3g}")
+    for tol in tols[:4]:
+        sim = pi_run(bs, N, t_end, tol, np.zeros_like(bs.state))
+        sim.advance_to(t_end, max_steps=10 ** 7)
+        e = error(sim)
+        print(f"pi rtol {tol:g}: global error {e:.3g} (error/rtol {e / tol:.3g}), "
+              f"{sim.n_steps} steps", flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--controller", action="store_true", help="the 'pi' controller only")
     args = ap.parse_args(argv)
+    if args.controller:
+        controller()
+        return
     runs = ((16, 0.01), (16, 0.005), (32, 0.01))
     cases = [(sup, rows, N, dt) for sup, rows in (("step", "box"), ("projection", "box"),
                                                   ("projection", "geometric"))

@@ -39,11 +39,11 @@ from .core import layout as lay
 from .core.banded import band_width
 from .core.discretization import KL, KU, cell_history
 from .core.generalized_alpha import BACKWARD_EULER, generalized_alpha, new_rates, predict
+from .core.held import (B_FLOATS, B_MU, B_TN, F_DS, F_EI, F_ERROR, F_EXTRAP, F_L, F_Q0, F_QS,
+                        F_R0, F_RS, F_T, F_W, commit_multipliers, multiplier_history,
+                        multiplier_work, no_support, support_block, support_residual)
 from .core.newton import (CONVERGED, STATUS_TEXT, forget_factor, newton_solve, newton_state,
                           restored_factor, simplified_newton_solve)
-from .core.held import (B_FLOATS, B_MU, F_DS, F_EI, F_ERROR, F_EXTRAP, F_L, F_Q0, F_QS, F_R0,
-                        F_RS, F_T, F_W, B_TN, commit_multipliers, multiplier_history,
-                        multiplier_work, no_support, support_block, support_residual)
 from .core.supports import SUPPORT_NONE, project_onto_support, strain_energy
 from .ends import SUPPORT_CODES
 from .model import support_method

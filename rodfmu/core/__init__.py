@@ -10,6 +10,7 @@ newton           Newton iteration of one implicit step
 generalized_alpha  the time integrator's coefficients, predictor, rate update
 kinematics       frames and centerline from κ (Cayley map per cell)
 supports         the far support's pose constraints and the projection onto them
+held             the far support's pose rows and multipliers inside the step's Newton system
 diagnostics      energies, powers, end loads, follower moment
 
 numba's on-disk cache (``cache=True``) checks only the timestamp of the file that
