@@ -93,3 +93,20 @@ def test_energy_balance_falls_as_dt_squared_at_every_cell_size(N):
         r = sim.run()
         worst.append(np.abs(r["E_balance"]).max() / np.abs(r["W_follower"]).max())
     assert np.log2(worst[0] / worst[1]) > 1.7, worst
+
+
+def test_supports_settings_are_checked():
+    """'step' needs a clamped start (the far pose is rebuilt from the s = 0 section, which must
+    not move in the step); an unknown name is refused; both errors name the field."""
+    from rodfmu import End, Scene
+    from rodfmu.errors import ParameterError
+    with pytest.raises(ParameterError) as err:
+        Scene(start=End("pinned"), end=End("clamped"), numerics=Numerics(supports="step"))
+    assert err.value.field == "numerics.supports" and "clamped" in str(err.value)
+    with pytest.raises(ValueError, match="numerics.supports"):
+        Numerics(supports="lagrange")
+    # 'auto' projects where 'step' cannot hold
+    from rodfmu.model import support_method
+    assert support_method(Scene(start=End("pinned"), end=End("clamped"))) == "projection"
+    assert support_method(Scene(start=End("clamped"), end=End("hinge"))) == "step"
+    assert support_method(Scene(start=End("clamped"), end=End("free"))) == "none"
