@@ -71,6 +71,9 @@ RELAX_MAX_PERIODS = 3000.0    # ... or after this many bending time scales
 POLISH_TOL = 1e-12           # scaled static residual a polished equilibrium must reach
 POLISH_MAX_STEPS = 200       # ... within this many long implicit steps
 POLISH_STALL = 4             # stop when the residual has not halved over this many steps
+DENSE_EIG_MAX_N = 64          # above this N the stability analysis is sparse (shift-invert)
+SPARSE_MODES = 60             # ... and finds the eigenvalues λ nearest SPARSE_SHIFT
+SPARSE_SHIFT = 0.01           # ... [1/T]: next to the neutral λ = 0, not on it
 FAMILIES = ("all", "planar", "out_of_plane")   # of linearized_eigenvalues
 PLANAR = np.array([lay.KAP + 1, lay.VEL, lay.VEL + 2, lay.OMG + 1, lay.FRC, lay.FRC + 2])
 OUT_OF_PLANE = np.array([lay.KAP, lay.KAP + 2, lay.VEL + 1, lay.OMG, lay.OMG + 2, lay.FRC + 1])
@@ -151,7 +154,9 @@ MAX_DENSE_BYTES = 2 ** 31      # memory budget of the dense stability analysis
 
 
 def _check_dense_budget(N: int) -> None:
-    """Refuse up front an N whose dense eigenproblem (12(N+1))² would not fit the budget."""
+    """Refuse up front an N whose dense eigenproblem (12(N+1))² would not fit the budget.
+    (Above DENSE_EIG_MAX_N the analysis is sparse and needs far less; the budget is kept as
+    the FMU and the CLI state it, docs/reliability.md.)"""
     rows = lay.NVAR * (N + 1)
     need = 4 * 8 * rows ** 2        # A, B, ggev's copies and eigenvectors, 8 bytes each
     if need > MAX_DENSE_BYTES:
@@ -342,12 +347,29 @@ def _support_rows(ends, rod, y, support, want_jacobian):
     return kind, SUPPORT_SLOTS[kind], g[:m] * scale, J
 
 
+def _band_matrix(ab, n, sparse=False):
+    """The n × n matrix of the band storage ``ab`` (banded.py): dense, or scipy LIL (rows
+    to be replaced next) when ``sparse``."""
+    cols = np.repeat(np.arange(n), KL + KU + 1)
+    rows = cols + np.tile(np.arange(-KU, KL + 1), n)
+    keep = (rows >= 0) & (rows < n)
+    rows, cols = rows[keep], cols[keep]
+    vals = ab[cols, KL + KU + rows - cols]
+    if sparse:
+        from scipy.sparse import coo_matrix
+        nz = vals != 0.0
+        return coo_matrix((vals[nz], (rows[nz], cols[nz])), shape=(n, n)).tolil()
+    J = np.zeros((n, n))
+    J[rows, cols] = vals
+    return J
+
+
 def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none"), support=None,
-                    want_jacobian=True):
+                    want_jacobian=True, sparse=False):
     """Static residual r, dense static Jacobian A and mass part B (end rows zero) at state y,
     under follower force F [N/m] and drag ``fluid``. The far support's position-level rows
     (against ``support``, see :func:`_support_rows`) take the place of its velocity rows.
-    Returns (A or None, max |r|, B or None).
+    Returns (A or None, max |r|, B or None), dense arrays, or scipy CSC matrices if ``sparse``.
 
     With ``want_mass`` (the linearised dynamics) the compatibility rows are the geometric ones
     (core/compatibility.py): only with them are the pose rows exactly equivalent to the far
@@ -377,11 +399,7 @@ def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none"), su
         r[far_rows] = g
         if not jac:
             return None, r
-        J = np.zeros((n, n))
-        for j in range(n):
-            lo, hi = max(0, j - KU), min(n, j + KL + 1)
-            J[lo:hi, j] = ab[j, KL + KU + np.arange(lo, hi) - j]
-        return J, r
+        return _band_matrix(ab, n, sparse), r
 
     # y_n = y and zero history: the residual is the static one and A its Jacobian
     A, r = system(STATIC.newton_coefficients(1.0), want_jacobian)
@@ -393,6 +411,8 @@ def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none"), su
     B, _ = system(MASS_ONLY.newton_coefficients(1.0), True)      # ∂(M ẏ̄)/∂y, ∂ẏ/∂y = 1
     B[:6] = 0.0
     B[-6:] = 0.0
+    if sparse:
+        return A.tocsc(), rmax, B.tocsc()
     return A, rmax, B
 
 
@@ -415,18 +435,25 @@ def static_residual(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0, slack=No
 
 
 def linearized_eigenvalues(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0,
-                           fluid: Fluid = Fluid(drag="none"), family: str = "all"):
+                           fluid: Fluid = Fluid(drag="none"), family: str = "all",
+                           modes: Optional[int] = None):
     """Finite eigenvalues λ [1/s] and eigenvectors (N+1, 12, k) of the dynamics linearised at
     the static state ``y``: ``(A + λ B) x = 0``. Growth where Re λ > 0. Morison drag has a zero
     Jacobian at rest, so it does not damp the linearisation; linear drag does.
 
     family: 'all', or for a planar state (in the e1–e3 plane) 'planar' / 'out_of_plane', the
     two exactly decoupled halves of the problem (the neutral rotation mode is out of plane).
+    modes: None for all of them (dense QZ) up to N = DENSE_EIG_MAX_N and the SPARSE_MODES
+    nearest λ = SPARSE_SHIFT/T above; a number for that many nearest it (sparse shift-invert
+    Arnoldi: O(N) per iteration where QZ costs O(N³)).
     """
     import scipy.linalg
 
-    A, _, B = _jacobian_parts(ends, rod, y, want_mass=True, F=F, fluid=fluid)
     N = y.shape[0] - 1
+    if modes is None and N > DENSE_EIG_MAX_N:
+        modes = SPARSE_MODES
+    A, _, B = _jacobian_parts(ends, rod, y, want_mass=True, F=F, fluid=fluid,
+                              sparse=modes is not None)
     if family != "all":
         if family not in FAMILIES:
             raise ParameterError("family", family, "one of " + ", ".join(map(repr, FAMILIES)),
@@ -439,8 +466,12 @@ def linearized_eigenvalues(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0,
         rows += [6 + lay.NVAR * j + r for j in range(N) for r in rows_c]
         rows += [6 + lay.NVAR * N + k for k in range(6) if bc[1][k] in cols_c]
         cols = [lay.NVAR * k + c for k in range(N + 1) for c in cols_c]
-        A, B = A[np.ix_(rows, cols)], B[np.ix_(rows, cols)]
-    lam, vec = scipy.linalg.eig(A, -B)
+        A, B = (A[rows][:, cols], B[rows][:, cols]) if modes else (A[np.ix_(rows, cols)],
+                                                                  B[np.ix_(rows, cols)])
+    if modes:
+        lam, vec = _nearest_eigenvalues(A, B, modes, SPARSE_SHIFT / rod.time_scale)
+    else:
+        lam, vec = scipy.linalg.eig(A, -B)
     finite = np.isfinite(lam) & (np.abs(lam) < 1e6 / rod.time_scale)
     lam, vec = lam[finite], vec[:, finite]
     if family != "all":
@@ -450,8 +481,22 @@ def linearized_eigenvalues(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0,
     return lam, vec.reshape(N + 1, lay.NVAR, -1)
 
 
+def _nearest_eigenvalues(A, B, k, sigma):
+    """The k eigenvalues λ of (A + λ B) x = 0 nearest ``sigma`` [1/s] and their eigenvectors,
+    by Arnoldi on (A + σ B)⁻¹ B, whose eigenvalues are −1/(λ − σ): B is singular (the
+    algebraic unknowns have no mass), and its null space goes to the eigenvalue 0 of the
+    operator, far from the ones wanted. One sparse LU of A + σ B."""
+    from scipy.sparse.linalg import LinearOperator, eigs, splu
+    lu = splu((A + sigma * B).tocsc())
+    n = A.shape[0]
+    op = LinearOperator((n, n), matvec=lambda v: lu.solve(B @ v), dtype=float)
+    nu, vec = eigs(op, k=min(k, n - 2), which="LM", v0=np.ones(n) / np.sqrt(n), tol=1e-12)
+    return sigma - 1.0 / nu, vec
+
+
 # --- stage 3: stability ---------------------------------------------------------------------------
-def stability(ends: str, rod: Rod, y: np.ndarray, count: int = 6) -> dict:
+def stability(ends: str, rod: Rod, y: np.ndarray, count: int = 6,
+              modes: Optional[int] = None) -> dict:
     """Slowest squared frequencies ω² [rad²/s²] of the linearised, undamped dynamics at ``y``.
 
     Returns a dict: ``planar`` and ``out_of_plane`` (sorted lists of ω², each
@@ -464,9 +509,10 @@ def stability(ends: str, rod: Rod, y: np.ndarray, count: int = 6) -> dict:
     to 0.13), and its computed eigenvectors need not look like the mode; so every
     |ω²| T² < NEUTRAL_OMEGA2 is counted as neutral. A physical mode that soft
     (growth rate < 0.13/s at Table 1 values) is missed: this only happens within
-    ~1e-4 in slack of a bifurcation.
+    ~1e-4 in slack of a bifurcation. ``modes``: as :func:`linearized_eigenvalues` (above
+    N = DENSE_EIG_MAX_N only the slowest SPARSE_MODES eigenvalues are computed).
     """
-    lam, vec = linearized_eigenvalues(ends, rod, y)
+    lam, vec = linearized_eigenvalues(ends, rod, y, modes=modes)
     omega2 = -(lam ** 2).real
     var = characteristic_scales(Scene(rod=rod, numerics=Numerics(N=y.shape[0] - 1)))[0]
     modes = vec / var[None, :, None]

@@ -216,3 +216,21 @@ def test_make_clean_lists_the_numba_files_and_keeps_the_base_states(tmp_path, mo
     files = numba_cache_files()
     assert kernel in files and state not in files
     assert all(p.suffix in (".nbi", ".nbc") and p.parent.name == "__pycache__" for p in files)
+
+
+@pytest.mark.parametrize("ends, slack", [("FF", 0.65), ("FF", 0.3), ("PF", 0.4)])
+def test_sparse_stability_finds_the_slowest_modes_of_the_dense_one(ends, slack):
+    """Above N = DENSE_EIG_MAX_N the stability analysis takes the SPARSE_MODES eigenvalues
+    nearest 0 by shift-invert Arnoldi (ARPACK) instead of all of them by QZ (LAPACK): two
+    independent eigensolvers of one problem, which must agree on the slowest ω² of both
+    families, the neutral count and the verdict (here at N = 24, where QZ is cheap). They
+    agree to 1e-6 relative: measured 7e-8 at most, at the sixth out-of-plane mode (the QZ's
+    accuracy on this pencil with its many infinite eigenvalues), 1e-10 for the slowest."""
+    from rodfmu import Rod
+    from rodfmu.base_state import SPARSE_MODES, stability
+    bs = base_state(ends, slack, rod=Rod(A=0.8), N=24)
+    dense = stability(ends, bs.rod, bs.state)
+    sparse = stability(ends, bs.rod, bs.state, modes=SPARSE_MODES)
+    for family in ("planar", "out_of_plane"):
+        assert np.allclose(sparse[family], dense[family], rtol=1e-6, atol=0.0), family
+    assert (sparse["neutral"], sparse["stable"]) == (dense["neutral"], dense["stable"])
