@@ -103,13 +103,13 @@ FLAPPING = SceneSpec(
     snapshot_at=15.0, order_ns=(64, 128, 256))
 SWIRLING = SceneSpec(
     "swirling", 0.62, 1.0, 0.0, 120.0, (20.0, 120.0),
-    n_fine_dt=(16, 24, 32, 48, 64, 96, 128, 192), dt_fine=0.02,
+    n_fine_dt=(16, 24, 32, 48, 64, 96, 128, 192, 256, 384), dt_fine=0.02,
     n_coarse_dt=(16, 24, 32, 48, 64, 96), dt_coarse=0.1,
     dts=(0.2, 0.1, 0.05, 0.025, 0.0125), dt_ref=(0.00625, 0.003125),
     rtols=(1e-2, 3e-3, 1e-3, 3e-4, 1e-4, 3e-5, 1e-5, 3e-6),
     quantities=(("omega", "swirl frequency (of M0_x)"), ("w3", "mean |ω3| at mid-span"),
                 ("E_twist", "mean twist energy"), ("M0z", "mean clamp torque |M0_z|")),
-    order_ns=(64, 128, 192))
+    order_ns=(96, 192, 384))
 SCENES = {"flapping": FLAPPING, "swirling": SWIRLING}
 
 
