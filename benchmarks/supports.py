@@ -5,6 +5,7 @@ the far pose after each step, the energy balance, the support's work, and a long
     .venv/bin/python benchmarks/supports.py            # table + 10⁵-step hold run (≈ 3 min)
     .venv/bin/python benchmarks/supports.py --quick    # table only, fewer cases
     .venv/bin/python benchmarks/supports.py --controller   # the 'pi' controller (≈ 3 min)
+    .venv/bin/python benchmarks/supports.py --cost         # CPU per step, step vs projection
 
 Table: FF flapping (slack 0.3, F = 25 N/m, Morison, 10 s) at N = 16, 32 and dt = 0.01,
 0.005 s: the largest scaled pose error left after a step (position/L, angle), the mean scaled
@@ -114,13 +115,37 @@ def controller(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6)):
               f"{sim.n_steps} steps", flush=True)
 
 
+def cost(ns=(16, 64), repeats=3, t_end=5.0):
+    """CPU µs per step and Newton iterations per step of the flapping scene (dt = 0.01 s),
+    the support held in the step against projected, interleaved, best of ``repeats``."""
+    for N in ns:
+        best = {}
+        for _ in range(repeats):
+            for supports in ("step", "projection"):
+                sim = flapping(N, 0.01, "box", supports, t_end)
+                sim.step()                               # compiled, first factorization
+                cpu = time.process_time()
+                sim.advance_to(t_end)
+                per_step = 1e6 * (time.process_time() - cpu) / (sim.n_steps - 1)
+                old = best.get(supports, (float("inf"), 0.0))
+                best[supports] = min(old, (per_step, sim.n_newton / sim.n_steps))
+        ratio = best["step"][0] / best["projection"][0]
+        print(f"N = {N}: step {best['step'][0]:.0f} µs/step ({best['step'][1]:.2f} Newton), "
+              f"projection {best['projection'][0]:.0f} µs/step ({best['projection'][1]:.2f}); "
+              f"ratio {ratio:.2f}", flush=True)
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--controller", action="store_true", help="the 'pi' controller only")
+    ap.add_argument("--cost", action="store_true", help="CPU per step, step vs projection")
     args = ap.parse_args(argv)
     if args.controller:
         controller()
+        return
+    if args.cost:
+        cost()
         return
     runs = ((16, 0.01), (16, 0.005), (32, 0.01))
     cases = [(sup, rows, N, dt) for sup, rows in (("step", "box"), ("projection", "box"),

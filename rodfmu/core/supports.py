@@ -58,15 +58,19 @@ def position_rows(kind):
 
 @njit(cache=True)
 def _matrix(q, out):
-    """out (3, 3) = R(q)."""
-    e = np.zeros(3)
-    col = np.empty(3)
+    """out (3, 3) = R(q): kinematics.rotate of the unit vectors, operation for operation,
+    without its arrays (this runs per cell in every Newton iteration of a held support)."""
+    w, x, y, z = q[0], q[1], q[2], q[3]
     for c in range(3):
-        e[:] = 0.0
-        e[c] = 1.0
-        rotate(q, e, col)
-        for r in range(3):
-            out[r, c] = col[r]
+        v0 = 1.0 if c == 0 else 0.0
+        v1 = 1.0 if c == 1 else 0.0
+        v2 = 1.0 if c == 2 else 0.0
+        tx = 2.0 * (y * v2 - z * v1)
+        ty = 2.0 * (z * v0 - x * v2)
+        tz = 2.0 * (x * v1 - y * v0)
+        out[0, c] = v0 + w * tx + y * tz - z * ty
+        out[1, c] = v1 + w * ty + z * tx - x * tz
+        out[2, c] = v2 + w * tz + x * ty - y * tx
 
 
 @njit(cache=True)
@@ -173,8 +177,9 @@ def cell_jacobians(y, ds, q_s, kind, quats, centerline, D):
     phi = np.empty((3, 3))
     jr = np.empty((3, 3))
     d = np.empty(3)
+    _matrix(quats[0], rb)
     for j in range(n):
-        _matrix(quats[j], ra)
+        ra[:, :] = rb                # R_j: the previous cell's R_{j+1}
         _matrix(quats[j + 1], rb)
         cell_parameter(y, j, ds, x)
         cell_chord(x, c)
