@@ -46,7 +46,8 @@ class Simulation:
     far_support : (position (3,) [m], quaternion (4,)), optional
         Pose of the s = L support relative to the s = 0 support (in its frame). Default:
         where ``state`` puts the far end. A clamped, pinned, hinged or sliding end at s = L is held
-        there at position level (see :mod:`rodfmu.core.supports`).
+        there at position level (``numerics.supports``: inside every step,
+        :mod:`rodfmu.core.held`, or by a projection after it, :mod:`rodfmu.core.supports`).
 
     Counters: ``n_steps`` (accepted steps, halved ones included),
     ``n_newton`` (Newton iterations), ``n_rejected`` (steps cut in half).
@@ -108,12 +109,14 @@ class Simulation:
 
     @property
     def support_error(self) -> float:
-        """Scaled pose error of the far support left by the last projection."""
+        """Scaled pose error (position/L, angle) of the far support after the last step: what
+        its Newton solve left (held in the step) or the projection left (projected)."""
         return self.stepper.support_error
 
     @property
     def support_correction(self) -> float:
-        """Scaled pose error the last projection removed."""
+        """Scaled pose error the last projection removed (held in the step: only the one
+        projection at the start, which puts a given state on its support)."""
         return self.stepper.support_correction
 
     # --- stepping ----------------------------------------------------------------------------

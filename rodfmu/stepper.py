@@ -217,7 +217,7 @@ class Stepper:
         self.sup = support_block(self.support, n + 1) if self.in_step else no_support(n + 1)
         self.support_J = np.empty((6, 3 * (n + 1)) if self.support != SUPPORT_NONE else (0, 0))
         self.support_info = np.zeros(2)
-        self.support_error = 0.0                 # scaled pose error left by the last projection
+        self.support_error = 0.0                 # scaled pose error left after the last step
         self.support_correction = 0.0            # ... and the one it removed
 
     # --- one step ---------------------------------------------------------------------------
