@@ -68,12 +68,17 @@ def hold(N=24, dt=0.01, steps=100_000):
           f"CPU {cpu:.0f} s")
 
 
-def pi_run(bs, N, t_end, tol, rates):
+def pi_run(bs, N, t_end, tol, rates, columns=None):
+    """A 'pi' run; ``columns``: how many of (κ, v, ω) the error estimate reads (default: the
+    controller's own, 9 with rotary inertia)."""
     scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=25.0),
                      numerics=Numerics(N=N, dt=1e-3, controller="pi", rtol=tol, atol=tol),
                      t_end=t_end, perturbation=Perturbation(amplitude=0.05, plane="in"),
                      outputs=Outputs(every=10 ** 6))
-    return Simulation(scene, state=bs.state, rates=rates)
+    sim = Simulation(scene, state=bs.state, rates=rates)
+    if columns is not None:
+        sim.controller.error_columns = columns
+    return sim
 
 
 def fixed_run(bs, N, t_end, dt):
@@ -86,11 +91,12 @@ def fixed_run(bs, N, t_end, dt):
     return sim
 
 
-def controller(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6)):
+def controller(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6), columns=None):
     for N, start in ((24, "None"), (32, "zeros")):
         bs = base_state("FF", 0.3, N=N)
         for tol in tols:
-            sim = pi_run(bs, N, 3.0, tol, None if start == "None" else np.zeros_like(bs.state))
+            sim = pi_run(bs, N, 3.0, tol, None if start == "None" else np.zeros_like(bs.state),
+                         columns)
             try:
                 sim.advance_to(3.0, max_steps=10 ** 6)
                 verdict = f"{sim.n_steps} steps, {sim.n_rejected} rejected"
@@ -108,7 +114,7 @@ def controller(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6)):
     print(f"\nreference dt = 1e-4 s (N = {N}, {t_end} s): its error from dt = 2e-4 s "
           f"{error(coarse):.3g}")
     for tol in tols[:4]:
-        sim = pi_run(bs, N, t_end, tol, np.zeros_like(bs.state))
+        sim = pi_run(bs, N, t_end, tol, np.zeros_like(bs.state), columns)
         sim.advance_to(t_end, max_steps=10 ** 7)
         e = error(sim)
         print(f"pi rtol {tol:g}: global error {e:.3g} (error/rtol {e / tol:.3g}), "
@@ -140,9 +146,11 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--controller", action="store_true", help="the 'pi' controller only")
     ap.add_argument("--cost", action="store_true", help="CPU per step, step vs projection")
+    ap.add_argument("--columns", type=int, choices=(6, 9), default=None,
+                    help="with --controller: the estimate reads κ, v (6) or κ, v, ω (9)")
     args = ap.parse_args(argv)
     if args.controller:
-        controller()
+        controller(columns=args.columns)
         return
     if args.cost:
         cost()
