@@ -1,6 +1,8 @@
-"""Supports held at position level (docs/supports.md): held in the step (the default) or by the
-projection after each step, with the box or the geometric compatibility rows; what is left of
-the far pose after each step, the energy balance, the support's work, and a long violent run.
+"""Supports held at position level, in the step or projected (docs/supports.md).
+
+Held in the step (the default) or by the projection after each step, with the box or the
+geometric compatibility rows: what is left of the far pose after each step, the energy balance,
+the support's work, and a long violent run.
 
     .venv/bin/python benchmarks/supports.py            # table + 10⁵-step hold run (≈ 3 min)
     .venv/bin/python benchmarks/supports.py --quick    # table only, fewer cases
