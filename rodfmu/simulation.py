@@ -52,7 +52,8 @@ class Simulation:
     far_support : (position (3,) [m], quaternion (4,)), optional
         Pose of the s = L support relative to the s = 0 support (in its frame). Default:
         where ``state`` puts the far end. A clamped, pinned, hinged or sliding end at s = L is held
-        there at position level (see :mod:`rodfmu.core.supports`).
+        there at position level (``numerics.supports``: inside every step,
+        :mod:`rodfmu.core.held`, or by a projection after it, :mod:`rodfmu.core.supports`).
 
     Counters: ``n_steps`` (accepted steps, halved ones included),
     ``n_newton`` (Newton iterations), ``n_rejected`` (steps cut in half).
@@ -82,8 +83,9 @@ class Simulation:
         self.stepper = Stepper(self.model, self.controller,
                                start_with_euler=state is not None and rates is None)
         self.pose = Pose(self.model, self.y, far_support)
-        if self.stepper.holds_support:
+        if self.stepper.holds_support:     # a consistent start: the state on its support
             self.stepper.hold_supports(self.y, self.pose)
+            self.stepper.hold_in_step(self.pose)
         self.pose.fresh = False
         self.n_steps = self.n_newton = self.n_rejected = 0
         self.work_integrals = WorkIntegrals(self.model, self.y)
@@ -123,12 +125,14 @@ class Simulation:
 
     @property
     def support_error(self) -> float:
-        """Scaled pose error of the far support left by the last projection."""
+        """Scaled pose error (position/L, angle) of the far support after the last step: what
+        its Newton solve left (held in the step) or the projection left (projected)."""
         return self.stepper.support_error
 
     @property
     def support_correction(self) -> float:
-        """Scaled pose error the last projection removed."""
+        """Scaled pose error the last projection removed (held in the step: only the one
+        projection at the start, which puts a given state on its support)."""
         return self.stepper.support_correction
 
     # --- stepping ----------------------------------------------------------------------------
@@ -280,9 +284,11 @@ class Simulation:
         if self.work_integrals.active:
             self.work_integrals.accumulate(y_a, seen, st.fext_n, st.fext_new)
         self.pose.advance(y_a, seen.y, dt)
-        if st.holds_support:
+        if st.projects:
             self.work_integrals.book_supports(
                 st.hold_supports(result.y, self.pose, energy=self.work_integrals.active))
+        elif st.in_step and self.work_integrals.active:
+            self.work_integrals.book_supports(st.support_work(y_a, seen.y, dt))
         # a sum is finite when every term is (an overflow of the sum is an overflow too); the
         # pose (q0, r0) moves with the velocities checked above, over a finite dt
         bad = ("the work integrals" if self.work_integrals.active
