@@ -50,7 +50,7 @@ EXCLUDED = ("h5py", "matplotlib", "dask", "distributed", "tkinter", "IPython", "
             "pkg_resources", "rodfmu.viz", "rodfmu.cli", "rodfmu.sweep", "rodfmu.orbits",
             "rodfmu.onset", "scipy.optimize", "scipy.stats", "scipy.integrate",
             "scipy.interpolate", "scipy.signal", "scipy.spatial", "scipy.io", "scipy.ndimage",
-            "scipy.special", "scipy.sparse", "scipy.fft", "scipy.fftpack", "scipy.cluster",
+            "scipy.special", "scipy.fft", "scipy.fftpack", "scipy.cluster",
             "scipy.odr", "scipy.datasets", "scipy.differentiate", "numba.np.ufunc.tbbpool",
             "numba.np.ufunc.omppool")
 _GUID_NAMESPACE = uuid.UUID("5a0f3c1e-52f4-4e55-9a43-726f64666d75")

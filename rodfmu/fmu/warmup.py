@@ -23,6 +23,7 @@ SCENES = (
     {"drag": 1}, {"drag": 3},                               # none, linear
     {"step_control": 2},                                    # the PI controller
     {"perturbation_plane": 1, "rotary_inertia": False},
+    {"N": 72},                  # a base state above N = 64: its sparse stability analysis
 )
 _STEPS = 4
 
