@@ -442,6 +442,7 @@ class Simulation:
         parts = self._parts()
         for name in PARTS:
             parts[name].restore(getattr(snap, name))
+        self.stepper.hold_in_step(self.pose)    # the in-step rows hold the restored pose
 
     def save(self, path: str | os.PathLike, xdmf: Optional[bool] = None) -> None:
         """Write results, final state and scene to HDF5 atomically (temp file + rename), with
