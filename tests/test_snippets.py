@@ -168,10 +168,10 @@ def snippet_fmu(tmp_path_factory):
     cache = base / "tmp" / f"rodfmu-cache-{os.getuid()}"
     cache.mkdir(mode=0o700, parents=True, exist_ok=True)
     path = base / "fmu" / "RodFMU.fmu"
-    if not path.exists():
-        sys.path.insert(0, str(ROOT))
-        from fmu_build.build import build_fmu
-        build_fmu(path)
+    if not path.exists():               # the same build as tests/test_fmu.py's fixture
+        from test_fmu import BUILD_CACHE
+        from rodfmu.fmu.build import build_fmu
+        build_fmu(path, cache_dir=BUILD_CACHE)
     return path, cache
 
 
