@@ -157,9 +157,9 @@ def main(argv=None) -> int:
         print(f"{row['time']:7.2f} {row['omega3_mid']:11.4f} {row['r_mid_x']:9.4f} "
               f"{row['r_mid_y']:9.4f} {row['E_strain']:9.4f} {row['E_kin']:8.4f} "
               f"{row['M0_y']:8.3f}")
-    steps = result["newton_iterations"][-1]
+    steps = int(result["newton_iterations"][-1])
     print(f"{len(result) - 1} communication steps in {wall:.1f} s (init included); "
-          f"Newton iterations {steps}, step cuts {result['step_rejections'][-1]}")
+          f"Newton iterations {steps}, step cuts {int(result["step_rejections"][-1])}")
     if args.swirl:
         late = result["time"] > 0.5 * args.t_end
         azimuth = np.unwrap(np.arctan2(result["r_mid_y"][late], result["r_mid_x"][late]))
