@@ -159,7 +159,7 @@ def main(argv=None) -> int:
               f"{row['M0_y']:8.3f}")
     steps = int(result["newton_iterations"][-1])
     print(f"{len(result) - 1} communication steps in {wall:.1f} s (init included); "
-          f"Newton iterations {steps}, step cuts {int(result["step_rejections"][-1])}")
+          f"Newton iterations {steps}, step cuts {int(result['step_rejections'][-1])}")
     if args.swirl:
         late = result["time"] > 0.5 * args.t_end
         azimuth = np.unwrap(np.arctan2(result["r_mid_y"][late], result["r_mid_x"][late]))
