@@ -247,6 +247,9 @@ def test_states_that_do_not_fit_are_refused_with_the_reason(unzipped, refs):
         "N of another rod": (_refields(blob, params=params | {"N": 8}), "shape"),
         "unknown field": (_refields(blob, **{"sim.__class__": 1.0}), "not part of"),
         "bad parameter": (_refields(blob, params=params | {"EI": -1.0}), "EI"),
+        "P_tip not the applied load": (_refields(blob, params=params | {"P_tip": 7.0}),
+                                       "P_tip = 7.0 N"),
+        "F not the applied load": (_refields(blob, params=params | {"F": 1.0}), "F = 1.0 N/m"),
     }
     before = inst.outputs()
     for what, (bad, reason) in cases.items():

@@ -743,6 +743,7 @@ class RodFMU(_completion.CompletedSlave):
             saved = sim.get_state() if sim is self._sim else None
             try:
                 sim.set_state(state["sim"])     # checked first; it carries the loads
+                self._check_loads(sim, params)
             except BaseException:
                 if saved is not None:
                     sim.set_state(saved)
@@ -755,6 +756,16 @@ class RodFMU(_completion.CompletedSlave):
             raise
         self._sim, self._t0 = sim, float(t0)
         self._refresh_outputs()
+
+    @staticmethod
+    def _check_loads(sim, params: dict) -> None:
+        """The inputs a state names must be the loads its simulation applies (a crafted state
+        could say one thing and carry another)."""
+        loads = sim.scene.loads
+        for name, applied, unit in (("F", loads.F, "N/m"), ("P_tip", loads.P_tip, "N")):
+            if params.get(name) != applied:
+                raise ValueError(f"the state says {name} = {params.get(name)!r} {unit} but its "
+                                 f"simulation applies {name} = {applied!r} {unit}")
 
     @staticmethod
     def _fmu_state_to_bytes(state) -> bytes:
