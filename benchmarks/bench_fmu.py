@@ -1,8 +1,10 @@
 """FMU benchmark (issue 4): the cost of the FMI face, and the time to initialise RodFMU.
 
 1. **Cost per doStep.** The same internal steps (FF base state at slack 0.3,
-   N = 32, dt = 1 ms, F = 25 N/m, Morison drag, a kick) advanced over 1 s, in
-   communication steps of 1, 10 and 100 internal steps, through
+   N = 32, F = 25 N/m, Morison drag, a kick) advanced over 1 s: at the FMU's default
+   numerics (dt = 25 ms, communication steps of 50 ms: 2 internal steps each, the row the
+   ≤ 5 % target is about), and at dt = 1 ms in communication steps of 1, 10 and 100
+   internal steps, through
 
    - the Python API: ``Simulation.advance_to`` (bare), and with ``outputs()``
      read after each communication step (what the FMU computes in every doStep);
@@ -53,11 +55,11 @@ BUILD_CACHE = None                  # the runtime cache: $RODFMU_CACHE_DIR/fmu-r
 from rodfmu import Fluid, Loads, Numerics, Outputs, Perturbation, Simulation  # noqa: E402
 from rodfmu.base_state import base_state  # noqa: E402
 
-SCENE = {"bc": "FF", "slack": 0.3, "F": 25.0, "drag": "morison", "perturbation": 0.05,
-         "perturbation_plane": "out", "N": 32, "dt": 1e-3}
+SCENE = {"ends": "FF", "base_state.slack": 0.3, "loads.F": 25.0, "fluid.drag": "morison",
+         "perturbation.amplitude": 0.05, "perturbation.plane": "out", "numerics.N": 32}
 # Enumeration items of the FMU (bc = 1 is FF, ...), as its model description numbers them
-ITEMS = {"bc": ("FF", "PF", "CF"), "drag": ("none", "morison", "linear"),
-         "perturbation_plane": ("in", "out"), "step_control": ("fixed", "tolerance")}
+ITEMS = {"ends": ("FF", "PF", "CF", "HF"), "fluid.drag": ("none", "morison", "linear"),
+         "perturbation.plane": ("in", "out"), "numerics.controller": ("constant", "pi")}
 
 
 def fmu_values(values: dict) -> dict:
@@ -65,7 +67,9 @@ def fmu_values(values: dict) -> dict:
     return {k: ITEMS[k].index(v) + 1 if k in ITEMS and isinstance(v, str) else v
             for k, v in values.items()}
 SPAN = 1.0                        # simulated time per timing [s]
-BLOCKS = (1, 10, 100)             # internal steps per communication step
+# (internal step dt [s], internal steps per communication step): first the FMU's default
+# numerics (dt = 25 ms, DefaultExperiment stepSize 50 ms), then fine steps in blocks
+ROWS = ((0.025, 2), (1e-3, 1), (1e-3, 10), (1e-3, 100))
 
 INIT_PROBE = r"""
 import json, sys, time
@@ -96,18 +100,20 @@ print(json.dumps({"imports": t0 - t_start, "instantiate": t1 - t0, "initialize":
 
 
 # --- 1. cost per doStep --------------------------------------------------------------------------
-def python_api(cache_dir):
-    """A Simulation of SCENE (its base state read from the FMU's cache: the same numbers)."""
-    bs = base_state("FF", SCENE["slack"], N=SCENE["N"], cache=cache_dir)
-    scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=SCENE["F"]),
-                     perturbation=Perturbation(amplitude=SCENE["perturbation"],
-                                               plane=SCENE["perturbation_plane"]),
-                     numerics=Numerics(N=SCENE["N"], dt=SCENE["dt"]),
+def python_api(cache_dir, dt):
+    """A Simulation of SCENE at internal step dt (its base state read from the FMU's cache:
+    the same numbers)."""
+    N = SCENE["numerics.N"]
+    bs = base_state(SCENE["ends"], SCENE["base_state.slack"], N=N, cache=cache_dir)
+    scene = bs.scene(fluid=Fluid(drag=SCENE["fluid.drag"]), loads=Loads(F=SCENE["loads.F"]),
+                     perturbation=Perturbation(amplitude=SCENE["perturbation.amplitude"],
+                                               plane=SCENE["perturbation.plane"]),
+                     numerics=Numerics(N=N, dt=dt),
                      outputs=Outputs(follower_moment=True, every=10 ** 9))
     return Simulation(scene, state=bs.state, rates=np.zeros_like(bs.state))
 
 
-def fmu_slave(fmu_path):
+def fmu_slave(fmu_path, dt):
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
     md = read_model_description(fmu_path)
@@ -116,7 +122,7 @@ def fmu_slave(fmu_path):
                     instanceName="bench")
     fmu.instantiate()
     fmu.setupExperiment(startTime=0.0)
-    for k, v in fmu_values(SCENE).items():
+    for k, v in fmu_values({**SCENE, "numerics.dt": dt}).items():
         {str: fmu.setString, int: fmu.setInteger}.get(type(v), fmu.setReal)([vr[k]], [v])
     fmu.enterInitializationMode()
     fmu.exitInitializationMode()
@@ -132,17 +138,17 @@ def _timed(run):
 
 
 def doStep_costs(fmu_path, repeats):
-    """{(block, variant): min CPU seconds per communication step}."""
-    sim = python_api(Path(tempfile.gettempdir()) / "rodfmu-bench-bs")
-    start_py = sim.get_state()
-    fmu, reals = fmu_slave(fmu_path)
-    start_fmu = fmu.getFMUstate()
-    dt = SCENE["dt"]
+    """{(dt, block, variant): min wall seconds per communication step}."""
+    cache = Path(tempfile.gettempdir()) / "rodfmu-bench-bs"
+    pairs = {dt: (python_api(cache, dt), fmu_slave(fmu_path, dt)) for dt, _ in ROWS}
+    starts = {dt: (sim.get_state(), fmu.getFMUstate()) for dt, (sim, (fmu, _)) in pairs.items()}
     best = {}
     for _ in range(repeats):
-        for block in BLOCKS:
+        for dt, block in ROWS:
+            sim, (fmu, reals) = pairs[dt]
+            start_py, start_fmu = starts[dt]
             h = block * dt
-            n = round(SPAN / h)
+            n = max(1, round(SPAN / h))
 
             def py(read):
                 sim.set_state(start_py)
@@ -160,20 +166,21 @@ def doStep_costs(fmu_path, repeats):
                     if read:
                         fmu.getReal(reals)
 
+            # interleaved, so that a change of the machine's load hits every variant alike
             for variant, run in (("python", lambda: py(False)), ("python+outputs", lambda: py(True)),
                                  ("fmu", lambda: fm(False)), ("fmu+getReal", lambda: fm(True))):
-                wall = _timed(run)
-                key = (block, variant)
-                best[key] = min(best.get(key, np.inf), wall / n)
-    fmu.freeFMUstate(start_fmu)
-    fmu.terminate()
-    fmu.freeInstance()
+                key = (dt, block, variant)
+                best[key] = min(best.get(key, np.inf), _timed(run) / n)
+    for dt, (_, (fmu, _)) in pairs.items():
+        fmu.freeFMUstate(starts[dt][1])
+        fmu.terminate()
+        fmu.freeInstance()
     return best
 
 
 # --- 2. time to initialise -----------------------------------------------------------------------
 INIT_CASES = {"defaults (base state shipped)": {}, "slack 0.25 (base state computed)":
-              {"slack": 0.25}}
+              {"base_state.slack": 0.25}}
 
 
 def init_times(fmu_path, repeats):
@@ -189,7 +196,7 @@ def _probe(fmu_path, values):
     try:
         w0 = time.perf_counter()
         done = subprocess.run([sys.executable, "-c", INIT_PROBE, str(fmu_path),
-                               json.dumps(fmu_values(values | {"dt": SCENE["dt"]}))],
+                               json.dumps(fmu_values(values))],
                               env=env, capture_output=True, text=True, check=True)
         result = json.loads(done.stdout.strip().splitlines()[-1])
         result["process"] = time.perf_counter() - w0
@@ -253,7 +260,7 @@ def _flapping(N, dt, t_end=25.0):
 
 def default_numerics(fmu_path):
     """Errors and cost of the candidate (N, dt); the FMU's default experiment through fmpy
-    with step_control fixed and tolerance (CPU s of this process per simulated second)."""
+    with numerics.controller constant and pi (CPU s of this process per simulated second)."""
     from fmpy import simulate_fmu
     ref = _flapping(*REFERENCE)
     rows = []
@@ -263,9 +270,9 @@ def default_numerics(fmu_path):
                      **{k: abs(got[k] / ref[k] - 1) for k in ref if k != "cpu_per_s"}})
     runs = []
     simulate_fmu(fmu_path, stop_time=0.1)                  # compile / load the cache first
-    for label, values, tol in (("fixed", {}, None),
-                               ("tolerance 1e-2", {"step_control": 2}, 1e-2),
-                               ("tolerance 1e-3", {"step_control": 2}, 1e-3)):
+    for label, values, tol in (("constant", {}, None),
+                               ("pi, tolerance 1e-2", {"numerics.controller": 2}, 1e-2),
+                               ("pi, tolerance 1e-3", {"numerics.controller": 2}, 1e-3)):
         c0, w0 = time.process_time(), time.perf_counter()
         r = simulate_fmu(fmu_path, start_values=values, relative_tolerance=tol)
         runs.append({"mode": label, "cpu": time.process_time() - c0,
@@ -288,7 +295,7 @@ def report_defaults(d) -> list:
                      f"{r['E_bend mean']:.2%} | {r['F0_z mean']:.2%} | {r['cpu_per_s']:.4f} | "
                      f"{1 / r['cpu_per_s']:.0f} |")
     lines += ["", "Default experiment through fmpy (20 s; process CPU s, wall s):", "",
-              "| step_control | reached t [s] | CPU s | wall s | Newton iterations | step cuts |",
+              "| numerics.controller | reached t [s] | CPU s | wall s | Newton iterations | step cuts |",
               "|---|---:|---:|---:|---:|---:|"]
     for r in d["fmu_runs"]:
         lines.append(f"| {r['mode']} | {r['t_end']:g} | {r['cpu']:.2f} | {r['wall']:.2f} | "
@@ -300,18 +307,21 @@ def report(costs, inits, args, defaults=None) -> str:
     lines = [f"# bench_fmu ({platform.processor() or platform.machine()}, "
              f"{os.cpu_count()} cores, python {platform.python_version()})", "",
              f"`{' '.join(['.venv/bin/python', 'benchmarks/bench_fmu.py', *args])}`", "",
-             f"Scene: FF, slack {SCENE['slack']}, N = {SCENE['N']}, dt = {SCENE['dt']} s, "
-             f"F = {SCENE['F']} N/m, Morison drag, out-of-plane kick; {SPAN:g} s simulated.", "",
+             f"Scene: FF, slack {SCENE['base_state.slack']}, N = {SCENE['numerics.N']}, "
+             f"F = {SCENE['loads.F']} N/m, Morison drag, out-of-plane kick; {SPAN:g} s "
+             "simulated.", "",
              "## Cost per communication step (wall ms, min over repeats)", "",
-             "| internal steps / doStep | Python API | + outputs() | FMU doStep | + getReal | "
-             "FMU / API (bare) | FMU+getReal / API+outputs |",
-             "|---:|---:|---:|---:|---:|---:|---:|"]
-    for block in BLOCKS:
-        c = {v: costs[(block, v)] * 1e3 for v in
+             "| dt [s] | internal steps / doStep | Python API | + outputs() | FMU doStep | "
+             "+ getReal | FMU / API (bare) | FMU+getReal / API+outputs |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for dt, block in ROWS:
+        c = {v: costs[(dt, block, v)] * 1e3 for v in
              ("python", "python+outputs", "fmu", "fmu+getReal")}
-        lines.append(f"| {block} | {c['python']:.3f} | {c['python+outputs']:.3f} | "
+        label = f"{dt:g} (the FMU's default)" if (dt, block) == ROWS[0] else f"{dt:g}"
+        lines.append(f"| {label} | {block} | {c['python']:.3f} | {c['python+outputs']:.3f} | "
                      f"{c['fmu']:.3f} | {c['fmu+getReal']:.3f} | "
-                     f"{c['fmu'] / c['python']:.2f} | {c['fmu+getReal'] / c['python+outputs']:.2f} |")
+                     f"{c['fmu'] / c['python']:.3f} | "
+                     f"{c['fmu+getReal'] / c['python+outputs']:.3f} |")
     lines += ["", "## Time to initialise, fresh process, fresh extraction (wall s, median)", "",
               "| case | instantiate | exitInitializationMode | first doStep | "
               "instantiate → first step | whole process |", "|---|---:|---:|---:|---:|---:|"]
@@ -360,7 +370,8 @@ def main(argv=None) -> int:
     RESULTS.mkdir(parents=True, exist_ok=True)
     (RESULTS / "bench_fmu.md").write_text(text)
     (RESULTS / "bench_fmu.json").write_text(json.dumps(
-        {"costs_ms": {f"{b}/{v}": c * 1e3 for (b, v), c in costs.items()}, "init_s": inits,
+        {"costs_ms": {f"{dt:g}/{b}/{v}": c * 1e3 for (dt, b, v), c in costs.items()},
+         "init_s": inits,
          "defaults": defaults},
         indent=1))
     return 0

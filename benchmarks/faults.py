@@ -121,7 +121,7 @@ def states_fmu(tmp: Path):
     unzipped = extract(fmu)
     refs = {v.name: v.valueReference for v in read_model_description(unzipped).modelVariables}
     import test_security as ts
-    inst = ts.Instance(unzipped, refs).init(**ts.SMALL)
+    inst = ts.Instance(unzipped, refs).init(ts.SMALL)
     inst.step()
     blob = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())
     face = ts.face_header(blob)
@@ -166,7 +166,7 @@ def states_fmu(tmp: Path):
     fields = sio.decode(blob[len(face):])
     params = fields["params"]
     bad_fields = [{"sim.y": np.zeros((5, 12))}, {"sim.y": np.full_like(fields["sim.y"], np.nan)},
-                  {"params": params | {"N": 4}}, {"params": params | {"EI": -1.0}},
+                  {"params": params | {"numerics.N": 4}}, {"params": params | {"rod.EI": -1.0}},
                   {"sim.__class__": 1.0}, {"params": {}}, {"t0": math.inf},
                   {"bundle": "0" * 64}, {"sim.model.par": fields["sim.model.par"][:3]},
                   {"initialized": "yes"}]

@@ -63,7 +63,7 @@ class Rod:
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="rod")
         self.fmu.instantiate()
         self.fmu.setupExperiment(startTime=0.0)
-        # Enumerations (bc, drag, perturbation_plane) are set by item number, read here
+        # Enumerations (ends, fluid.drag, perturbation.plane) are set by item number, read here
         items = {v.name: {i.name: int(i.value) for i in v.declaredType.items}
                  for v in md.modelVariables if v.type == "Enumeration"}
         for name, value in params.items():
@@ -77,7 +77,7 @@ class Rod:
         self.t = 0.0
 
     def set_force(self, F: float) -> None:
-        self.fmu.setReal([self.vr["F"]], [F])
+        self.fmu.setReal([self.vr["loads.F"]], [F])
 
     def get(self, *names) -> list[float]:
         return self.fmu.getReal([self.vr[n] for n in names])
@@ -115,8 +115,9 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     fmu = ensure_fmu(args.fmu)
-    rod = Rod(fmu, {"bc": "FF", "slack": 0.3, "F": args.F0, "drag": "morison",
-                    "perturbation": 0.05, "perturbation_plane": "in", "N": 32, "dt": 0.01})
+    rod = Rod(fmu, {"ends": "FF", "base_state.slack": 0.3, "loads.F": args.F0,
+                    "fluid.drag": "morison", "perturbation.amplitude": 0.05,
+                    "perturbation.plane": "in", "numerics.N": 32, "numerics.dt": 0.01})
     controller = PIController(args.target, args.F0)
     rows = []
     F = args.F0

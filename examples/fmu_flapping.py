@@ -65,12 +65,14 @@ def enumerated(md, values: dict) -> dict:
 
 def simulate(args) -> tuple[np.ndarray, dict]:
     """fmpy run of the scene; returns the result table and the parameters used."""
-    params = {"bc": "FF", "slack": args.slack, "F": args.F, "drag": "morison",
-              "perturbation": 0.05, "perturbation_plane": args.plane,
-              "perturbation_duration": 0.5, "N": args.N, "dt": args.dt}
+    params = {"ends": "FF", "base_state.slack": args.slack, "loads.F": args.F,
+              "fluid.drag": "morison", "perturbation.amplitude": 0.05,
+              "perturbation.plane": args.plane, "perturbation.duration": 0.5,
+              "numerics.N": args.N, "numerics.dt": args.dt}
     if args.swirl:
-        params |= {"bc": "CF", "slack": 0.0, "F": 0.0, "P_tip": 22.8, "perturbation_plane": "in",
-                   "perturbation_angle": math.pi / 4, "perturbation_lag": 0.5}
+        params |= {"ends": "CF", "base_state.slack": 0.0, "loads.F": 0.0, "loads.P_tip": 22.8,
+                   "perturbation.plane": "in", "perturbation.angle": math.pi / 4,
+                   "perturbation.lag": 0.5}
     md = read_model_description(args.fmu)
     outputs = [v.name for v in md.modelVariables if v.causality == "output"]
     result = simulate_fmu(args.fmu, start_values=enumerated(md, params), stop_time=args.t_end,
@@ -98,7 +100,7 @@ def save(result, params, folder: Path, name: str = "fmu_flapping") -> None:
 
 def plot(result, params, path: Path) -> None:
     t = result["time"]
-    if params["bc"] == "CF":        # the swirl: the mid-span seen along the axis, and ω3
+    if params["ends"] == "CF":        # the swirl: the mid-span seen along the axis, and ω3
         fig, axes = plt.subplots(1, 2, figsize=(10, 4.5))
         axes[0].plot(result["r_mid_x"], result["r_mid_y"], lw=0.8)
         axes[0].set_aspect("equal")
@@ -107,7 +109,8 @@ def plot(result, params, path: Path) -> None:
         axes[1].plot(t, result["omega3_mid"])
         axes[1].set_xlabel("t [s]")
         axes[1].set_ylabel(r"$\omega_3(L/2)$ [rad/s]")
-        fig.suptitle(f"RodFMU via fmpy: cantilever, P_tip = {params['P_tip']} N, turning kick")
+        fig.suptitle(f"RodFMU via fmpy: cantilever, P_tip = {params['loads.P_tip']} N, "
+                     "turning kick")
         fig.tight_layout()
         fig.savefig(path, dpi=120)
         plt.close(fig)
@@ -129,8 +132,9 @@ def plot(result, params, path: Path) -> None:
     axes[2].set_ylabel("end moments [N m]")
     axes[2].set_xlabel("t [s]")
     axes[2].legend(fontsize=8, ncol=4)
-    fig.suptitle(f"RodFMU via fmpy: FF, slack {params['slack']}, F = {params['F']} N/m, "
-                 f"{params['perturbation_plane']}-of-plane kick".replace("in-of-plane", "in-plane"))
+    kick = "in-plane" if params["perturbation.plane"] == "in" else "out-of-plane"
+    fig.suptitle(f"RodFMU via fmpy: FF, slack {params['base_state.slack']}, "
+                 f"F = {params['loads.F']} N/m, {kick} kick")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)

@@ -9,8 +9,8 @@ The FMU is built once per session into a temporary folder; its frozen runtime an
 come from the build cache (``build/fmu-runtime``, made once per version of the sources). The
 FMU runs in a model process of its own: nothing of it is imported into this process.
 
-Enumerations (``bc``, ``drag``, ``perturbation_plane``, ``step_control``) take their item
-numbers (``bc = 1`` is FF); :func:`item` gives them by name.
+Enumerations (``ends``, ``fluid.drag``, ``perturbation.plane``, ``numerics.controller``) take their item
+numbers (``ends = 1`` is FF); :func:`item` gives them by name.
 """
 from __future__ import annotations
 
@@ -60,15 +60,18 @@ def item(variable: str, name: str) -> int:
 
 # Small scenes (N = 16, 100 steps): every drag law, both planes, P_tip, all three end codes.
 SCENES = {
-    "FF": dict(bc=item("bc", "FF"), slack=0.3, F=10.0, drag=item("drag", "morison"),
-               perturbation=0.05, perturbation_plane=item("perturbation_plane", "in"), N=16,
-               dt=0.01),
-    "PF": dict(bc=item("bc", "PF"), slack=0.3, F=10.0, drag=item("drag", "linear"),
-               perturbation=0.05, perturbation_plane=item("perturbation_plane", "out"), N=16,
-               dt=0.01),
-    "CF": dict(bc=item("bc", "CF"), slack=0.0, F=5.0, P_tip=3.0, drag=item("drag", "none"),
-               perturbation=0.05, perturbation_plane=item("perturbation_plane", "in"), N=16,
-               dt=0.01),
+    "FF": {"ends": item("ends", "FF"), "base_state.slack": 0.3, "loads.F": 10.0,
+           "fluid.drag": item("fluid.drag", "morison"), "perturbation.amplitude": 0.05,
+           "perturbation.plane": item("perturbation.plane", "in"), "numerics.N": 16,
+           "numerics.dt": 0.01},
+    "PF": {"ends": item("ends", "PF"), "base_state.slack": 0.3, "loads.F": 10.0,
+           "fluid.drag": item("fluid.drag", "linear"), "perturbation.amplitude": 0.05,
+           "perturbation.plane": item("perturbation.plane", "out"), "numerics.N": 16,
+           "numerics.dt": 0.01},
+    "CF": {"ends": item("ends", "CF"), "base_state.slack": 0.0, "loads.F": 5.0, "loads.P_tip": 3.0,
+           "fluid.drag": item("fluid.drag", "none"), "perturbation.amplitude": 0.05,
+           "perturbation.plane": item("perturbation.plane", "in"), "numerics.N": 16,
+           "numerics.dt": 0.01},
 }
 H = 0.01          # communication step [s]
 T_END = 1.0
@@ -160,7 +163,8 @@ class Instance:
         self.fmu.instantiate(callbacks=self._callbacks, loggingOn=logging)
         self.t = 0.0
 
-    def set(self, **values):
+    def set(self, values: dict):
+        """Set FMU variables by name: ``{"loads.F": 20.0, "ends": 2}``."""
         for name, value in values.items():
             vr = [self.refs[name]]
             if isinstance(value, str):
@@ -172,10 +176,10 @@ class Instance:
             else:
                 self.fmu.setReal(vr, [value])
 
-    def init(self, start=0.0, **values):
+    def init(self, values: dict = None, start=0.0):
         self.fmu.setupExperiment(startTime=start)
         self.t = start
-        self.set(**values)
+        self.set(values or {})
         self.fmu.enterInitializationMode()
         self.fmu.exitInitializationMode()
         return self
@@ -204,24 +208,26 @@ class Instance:
 def python_simulation(values: dict, cache, tolerance=None) -> Simulation:
     v = {p.name: p.default for p in slave.PARAMETERS if not p.item_of} | values
     v |= {k: ENUMS[k][v[k] - 1] for k in ENUMS if isinstance(v[k], int)}
-    rod = Rod(EI=v["EI"], A=v["A"], m=v["m"], L=v["L"], d=v["d"])
-    steps = ({} if v["step_control"] == "fixed" else
-             dict(controller="pi", rtol=tolerance, atol=tolerance, dt_max=v["dt"]))
-    kwargs = dict(rod=rod, fluid=Fluid(drag=v["drag"], rho_f=v["rho_f"], C_n=v["C_n"],
-                                       C_t=v["C_t"], c_n=v["c_n"], c_t=v["c_t"]),
-                  loads=Loads(F=v["F"], P_tip=v["P_tip"]),
-                  perturbation=Perturbation(amplitude=v["perturbation"],
-                                            plane=v["perturbation_plane"],
-                                            duration=v["perturbation_duration"],
-                                            angle=v["perturbation_angle"],
-                                            lag=v["perturbation_lag"]),
-                  numerics=Numerics(N=v["N"], dt=v["dt"], rho_inf=v["rho_inf"],
-                                    max_newton=v["max_newton"], **steps),
+    rod = Rod(EI=v["rod.EI"], A=v["rod.A"], m=v["rod.m"], L=v["rod.L"], d=v["rod.d"])
+    steps = ({} if v["numerics.controller"] == "constant" else
+             dict(controller="pi", rtol=tolerance, atol=tolerance, dt_max=v["numerics.dt"]))
+    kwargs = dict(rod=rod,
+                  fluid=Fluid(drag=v["fluid.drag"], rho_f=v["fluid.rho_f"], C_n=v["fluid.C_n"],
+                                       C_t=v["fluid.C_t"], c_n=v["fluid.c_n"], c_t=v["fluid.c_t"]),
+                  loads=Loads(F=v["loads.F"], P_tip=v["loads.P_tip"]),
+                  perturbation=Perturbation(amplitude=v["perturbation.amplitude"],
+                                            plane=v["perturbation.plane"],
+                                            duration=v["perturbation.duration"],
+                                            angle=v["perturbation.angle"],
+                                            lag=v["perturbation.lag"]),
+                  numerics=Numerics(N=v["numerics.N"], dt=v["numerics.dt"],
+                                    rho_inf=v["numerics.rho_inf"],
+                                    max_newton=v["numerics.max_newton"], **steps),
                   outputs=Outputs(follower_moment=True), rotary_inertia=v["rotary_inertia"])
-    if v["slack"] == 0.0:
-        return Simulation(Scene.with_ends(v["bc"], **kwargs))
-    bs = base_state(v["bc"], v["slack"], rod=rod, N=v["N"], cache=cache)
-    return Simulation(Scene.with_ends(v["bc"], **kwargs), state=bs.state,
+    if v["base_state.slack"] == 0.0:
+        return Simulation(Scene.with_ends(v["ends"], **kwargs))
+    bs = base_state(v["ends"], v["base_state.slack"], rod=rod, N=v["numerics.N"], cache=cache)
+    return Simulation(Scene.with_ends(v["ends"], **kwargs), state=bs.state,
                       rates=None if steps else np.zeros_like(bs.state))
 
 
@@ -284,13 +290,13 @@ def test_causality_variability_units_and_calculated_outputs(fmu):
     md = read_model_description(fmu)
     var = {v.name: v for v in md.modelVariables}
     assert {p.name for p in slave.PARAMETERS} | set(OUTPUT_NAMES) == set(var)
-    assert {n for n, v in var.items() if v.causality == "input"} == {"F", "P_tip"}
+    assert {n for n, v in var.items() if v.causality == "input"} == {"loads.F", "loads.P_tip"}
     assert all(var[n].variability == "continuous" and var[n].start is not None
-               for n in ("F", "P_tip"))
+               for n in ("loads.F", "loads.P_tip"))
     assert {v.variability for v in var.values() if v.causality == "parameter"} == {"fixed"}
     assert all(var[n].causality == "output" and var[n].initial == "calculated"
                and var[n].start is None for n in OUTPUT_NAMES)
-    assert (var["EI"].unit, var["F"].unit, var["M0_y"].unit, var["E_kin"].unit) == (
+    assert (var["rod.EI"].unit, var["loads.F"].unit, var["M0_y"].unit, var["E_kin"].unit) == (
         "N.m2", "N/m", "N.m", "J")
     assert all(v.quantity for v in var.values() if v.type == "Real")
     # ModelStructure: every output, no direct feedthrough of the inputs; at t0 the outputs
@@ -308,7 +314,8 @@ def test_min_max_are_the_ranges_rodfmu_validates(fmu):
     var = {v.name: v for v in read_model_description(fmu).modelVariables}
     for p in slave.PARAMETERS:
         allowed = schema.get(p.field)
-        if p.choices or p.item_of or allowed in (None, "true or false") or p.name == "slack":
+        if p.choices or p.item_of or allowed in (None,
+                                                 "true or false") or p.name == "base_state.slack":
             continue
         v = var[p.name]
         lo = None if v.min is None else float(v.min)
@@ -322,23 +329,24 @@ def test_min_max_are_the_ranges_rodfmu_validates(fmu):
         else:
             assert (allowed, lo, hi) == ("any finite number", None, None), p.name
     # slack: (0, 0.7] for held ends (rodfmu.base_state), exactly 0 for CF
-    assert (float(var["slack"].min), float(var["slack"].max)) == (0.0, 0.7)
+    assert (float(var["base_state.slack"].min), float(var["base_state.slack"].max)) == (0.0, 0.7)
 
 
 def test_enumerations_are_rodfmus_choices_and_numbers_read_back(fmu):
-    from rodfmu.scene import DRAG_LAWS, END_CODES, PLANES
+    from rodfmu.scene import CONTROLLERS, DRAG_LAWS, END_CODES, PLANES
     md = read_model_description(fmu)
     var = {v.name: v for v in md.modelVariables}
     items = {name: [i.name for i in var[name].declaredType.items]
-             for name in ("bc", "drag", "perturbation_plane", "step_control")}
+             for name in ("ends", "fluid.drag", "perturbation.plane", "numerics.controller")}
     assert all(var[n].type == "Enumeration" for n in items)
-    assert items["bc"] == list(END_CODES) and set(items["drag"]) == set(DRAG_LAWS)
-    assert items["perturbation_plane"] == list(PLANES)
-    assert items["step_control"] == ["fixed", "tolerance"]
-    assert [int(i.value) for i in var["drag"].declaredType.items] == [1, 2, 3]
+    assert items["ends"] == list(END_CODES) and set(items["fluid.drag"]) == set(DRAG_LAWS)
+    assert items["perturbation.plane"] == list(PLANES)
+    assert items["numerics.controller"] == list(CONTROLLERS)
+    assert [int(i.value) for i in var["fluid.drag"].declaredType.items] == [1, 2, 3]
     # shortest round-trip numbers in the XML text: d is 0.0096, not 0.009599999999999999
     starts = {sv.get("name"): next(iter(sv)).get("start") for sv in _xml(fmu).iter("ScalarVariable")}
-    assert (starts["d"], starts["EI"], starts["dt"]) == ("0.0096", "29.231", "0.025")
+    assert (starts["rod.d"], starts["rod.EI"], starts["numerics.dt"]) == ("0.0096", "29.231",
+            "0.025")
     assert all(float(repr(float(x))) == float(x) and repr(float(x)) == x
                for n, x in starts.items() if x and var[n].type == "Real")
 
@@ -349,15 +357,17 @@ def test_defaults_are_rodfmus_and_the_default_experiment_flaps(fmu):
     md = read_model_description(fmu)
     start = {v.name: v.start for v in md.modelVariables}
     rod, fluid, num, pert = Rod(), Fluid(), Numerics(), Perturbation()
-    expected = dict(EI=rod.EI, A=rod.A, m=rod.m, L=rod.L, d=rod.d, rho_f=fluid.rho_f,
-                    C_n=fluid.C_n, C_t=fluid.C_t, c_n=fluid.c_n, c_t=fluid.c_t,
-                    drag=item("drag", fluid.drag), rho_inf=num.rho_inf,
-                    max_newton=num.max_newton, perturbation_duration=pert.duration,
-                    perturbation_angle=0.0, perturbation_lag=0.0,
-                    # the FMU's scene and numerics (docs/fmu.md)
-                    bc=item("bc", "FF"), slack=0.3, F=25.0, P_tip=0.0, perturbation=0.05,
-                    perturbation_plane=item("perturbation_plane", "out"), N=32, dt=0.025,
-                    step_control=item("step_control", "fixed"))
+    expected = {"rod.EI": rod.EI, "rod.A": rod.A, "rod.m": rod.m, "rod.L": rod.L, "rod.d": rod.d,
+                "fluid.rho_f": fluid.rho_f, "fluid.C_n": fluid.C_n, "fluid.C_t": fluid.C_t,
+                "fluid.c_n": fluid.c_n, "fluid.c_t": fluid.c_t,
+                "fluid.drag": item("fluid.drag", fluid.drag), "numerics.rho_inf": num.rho_inf,
+                "numerics.max_newton": num.max_newton, "perturbation.duration": pert.duration,
+                "perturbation.angle": 0.0, "perturbation.lag": 0.0, "ends": item("ends", "FF"),
+                "base_state.slack": 0.3, "loads.F": 25.0, "loads.P_tip": 0.0,
+                "perturbation.amplitude": 0.05,
+                "perturbation.plane": item("perturbation.plane", "out"), "numerics.N": 32,
+                "numerics.dt": 0.025,
+                "numerics.controller": item("numerics.controller", "constant")}
     for name, value in expected.items():
         assert type(value)(start[name]) == value, name
     ex = md.defaultExperiment
@@ -367,9 +377,11 @@ def test_defaults_are_rodfmus_and_the_default_experiment_flaps(fmu):
     assert np.abs(r["omega3_mid"]).max() > 0.01
 
 
-T0_PROBES = dict(m=0.3, d=0.02, rho_f=500.0, C_n=0.3, C_t=0.05, dt=0.02, rho_inf=0.8,
-                 max_newton=20, perturbation=0.3, perturbation_duration=0.7,
-                 perturbation_angle=0.4, rotary_inertia=False, F=7.0, EI=40.0, L=6.0)
+T0_PROBES = {"rod.m": 0.3, "rod.d": 0.02, "fluid.rho_f": 500.0, "fluid.C_n": 0.3,
+             "fluid.C_t": 0.05, "numerics.dt": 0.02, "numerics.rho_inf": 0.8,
+             "numerics.max_newton": 20, "perturbation.amplitude": 0.3,
+             "perturbation.duration": 0.7, "perturbation.angle": 0.4, "rotary_inertia": False,
+             "loads.F": 7.0, "rod.EI": 40.0, "rod.L": 6.0}
 
 
 def test_initial_unknowns_list_what_the_outputs_at_t0_depend_on(fmu, unzipped, refs):
@@ -378,10 +390,10 @@ def test_initial_unknowns_list_what_the_outputs_at_t0_depend_on(fmu, unzipped, r
     change some)."""
     md = read_model_description(fmu)
     deps = {u.variable.name: {d.name for d in u.dependencies} for u in md.initialUnknowns}
-    base = SCENES["FF"] | {"N": 8}
+    base = SCENES["FF"] | {"numerics.N": 8}
 
     def at_t0(**changes):
-        inst = Instance(unzipped, refs).init(**base | changes)
+        inst = Instance(unzipped, refs).init(base | changes)
         out = inst.outputs()
         inst.free()
         return out
@@ -391,7 +403,7 @@ def test_initial_unknowns_list_what_the_outputs_at_t0_depend_on(fmu, unzipped, r
         changed = {OUTPUT_NAMES[i] for i in np.flatnonzero(at_t0(**{name: value}) != ref)}
         listed = {o for o in OUTPUT_NAMES if name in deps[o]}
         assert changed <= listed, (name, changed - listed)
-        if name in ("EI", "L", "F"):        # the test can see a dependency
+        if name in ("rod.EI", "rod.L", "loads.F"):        # the test can see a dependency
             assert changed, (name, "listed but changes nothing")
 
 
@@ -401,10 +413,10 @@ def test_fixed_parameters_set_again_to_their_value_are_accepted(unzipped, refs):
     current value changes nothing; a changed value is refused with fmi2Error."""
     md = read_model_description(unzipped)
     fixed = [v for v in md.modelVariables if v.variability == "fixed"]
-    alone = Instance(unzipped, refs, name="alone").init(**SCENES["CF"])
+    alone = Instance(unzipped, refs, name="alone").init(SCENES["CF"])
     want = alone.run(5)
     alone.free()
-    inst = Instance(unzipped, refs).init(**SCENES["CF"])
+    inst = Instance(unzipped, refs).init(SCENES["CF"])
     rows = []
     for _ in range(5):
         for v in fixed:
@@ -420,18 +432,19 @@ def test_fixed_parameters_set_again_to_their_value_are_accepted(unzipped, refs):
 
 
 @pytest.mark.parametrize("values, words", [
-    (dict(L=4.0), ["parameter L is fixed", "keeps 8.0 m", "refused 4.0 m", "fmi2Reset"]),
-    (dict(bc=item("bc", "PF")), ["parameter bc is fixed", "keeps 3 (CF)", "refused 2 (PF)"]),
-    (dict(N=17), ["parameter N is fixed", "keeps 16", "refused 17"]),
-    (dict(F=float("nan")), ["RodFMU input F: F must be finite", "allowed: any finite value"]),
+    ({"rod.L": 4.0}, ["parameter rod.L is fixed", "keeps 8.0 m", "refused 4.0 m", "fmi2Reset"]),
+    ({"ends": item("ends", "PF")}, ["parameter ends is fixed", "keeps 3 (CF)", "refused 2 (PF)"]),
+    ({"numerics.N": 17}, ["parameter numerics.N is fixed", "keeps 16", "refused 17"]),
+    ({"loads.F": float("nan")}, ["RodFMU input loads.F: F must be finite", "allowed: any finite value"]),
     (dict(E_kin=1.0), ["E_kin is an output", "cannot be set"]),
-    (dict(N=16.0), ["fmi2SetReal on N, which is of type Integer: use fmi2SetInteger"]),
-], ids=["L", "bc", "N", "F-nan", "output", "wrong-type"])
+    ({"numerics.N": 16.0},
+     ["fmi2SetReal on numerics.N, which is of type Integer: use fmi2SetInteger"]),
+], ids=["rod.L", "ends", "numerics.N", "F-nan", "output", "wrong-type"])
 def test_refused_changes_after_initialization(unzipped, refs, values, words):
-    inst = Instance(unzipped, refs).init(**SCENES["CF"])
+    inst = Instance(unzipped, refs).init(SCENES["CF"])
     inst.step()
     with pytest.raises(FMICallException) as err:
-        inst.set(**values)
+        inst.set(values)
     assert err.value.status == ERROR
     text = " ".join(m for _, m in inst.messages)
     assert all(w in text for w in words), inst.messages
@@ -444,7 +457,7 @@ def test_refused_changes_after_initialization(unzipped, refs, values, words):
     (0.01, float("inf"), "finite"),
 ], ids=["wrong-time", "infinite-step"])
 def test_step_from_a_wrong_time_or_of_infinite_size_is_refused(unzipped, refs, t, h, words):
-    inst = Instance(unzipped, refs).init(**SCENES["CF"])
+    inst = Instance(unzipped, refs).init(SCENES["CF"])
     inst.step()
     with pytest.raises(FMICallException) as err:
         inst.fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
@@ -505,8 +518,9 @@ def test_end_loads_at_rest_match_the_elastica(unzipped, refs, bc, elastica):
     (the box scheme is second order), is the elastica's to 0.2 %."""
     loads = {}
     for N in (16, 32):
-        inst = Instance(unzipped, refs).init(bc=item("bc", bc), slack=0.3, N=N, dt=0.05, F=0.0,
-                                             perturbation=0.0)
+        inst = Instance(unzipped, refs).init(
+            {"ends": item("ends", bc), "base_state.slack": 0.3, "numerics.N": N,
+             "numerics.dt": 0.05, "loads.F": 0.0, "perturbation.amplitude": 0.0})
         inst.step(0.5)          # at rest it stays at rest
         F0 = inst.fmu.getReal([refs["F0_x"], refs["F0_z"]])
         inst.free()
@@ -524,7 +538,7 @@ def test_energy_balance_of_fmu_outputs_converges_at_order_two(fmu):
     outputs only (W_supports: the O(ds²) energy of holding the far clamp, docs/supports.md)."""
     worst = []
     for dt in (0.01, 0.005):
-        _, y = fmpy_run(fmu, SCENES["FF"] | {"dt": dt})
+        _, y = fmpy_run(fmu, SCENES["FF"] | {"numerics.dt": dt})
         col = {n: y[:, i] for i, n in enumerate(OUTPUT_NAMES)}
         e = col["E_strain"] + col["E_kin"]          # row 0: t = 0, the base state at rest
         balance = (e - e[0] - col["W_follower"] - col["W_drag"] - col["W_applied"]
@@ -539,12 +553,13 @@ def test_energy_balance_with_a_tip_follower_force(unzipped, refs, switch):
     mid-run (the tip's work must then be counted from the switch on)."""
     worst = []
     for dt in (0.01, 0.005):
-        inst = Instance(unzipped, refs).init(**SCENES["CF"] | {"dt": dt, "P_tip": 0.0 if switch
-                                                                else SCENES["CF"]["P_tip"]})
+        P_tip = 0.0 if switch else SCENES["CF"]["loads.P_tip"]
+        inst = Instance(unzipped, refs).init(SCENES["CF"] | {"numerics.dt": dt,
+                                                             "loads.P_tip": P_tip})
         rows = [inst.outputs()]
         for k in range(100):
             if switch and k == 30:
-                inst.set(P_tip=SCENES["CF"]["P_tip"])
+                inst.set({"loads.P_tip": SCENES["CF"]["loads.P_tip"]})
             inst.step()
             rows.append(inst.outputs())
         inst.free()
@@ -560,9 +575,9 @@ T_SWITCH, F_ON = 0.3, 25.0
 
 
 def test_f_changed_through_fmpy_input_follows_python_api(fmu, bundle_cache):
-    values = SCENES["FF"] | {"F": 0.0, "perturbation": 0.0}
+    values = SCENES["FF"] | {"loads.F": 0.0, "perturbation.amplitude": 0.0}
     signal = np.array([(0.0, 0.0), (T_SWITCH, 0.0), (T_SWITCH, F_ON), (T_END, F_ON)],
-                      dtype=[("time", float), ("F", float)])
+                      dtype=[("time", float), ("loads.F", float)])
     times, got = fmpy_run(fmu, values, input=signal)
     sim = python_simulation(values, bundle_cache)
     want = []
@@ -577,14 +592,14 @@ def test_f_changed_through_fmpy_input_follows_python_api(fmu, bundle_cache):
 
 
 def test_f_changed_by_set_real_equals_fmpy_input(fmu, unzipped, refs):
-    values = SCENES["FF"] | {"F": 0.0, "perturbation": 0.0}
+    values = SCENES["FF"] | {"loads.F": 0.0, "perturbation.amplitude": 0.0}
     signal = np.array([(0.0, 0.0), (T_SWITCH, 0.0), (T_SWITCH, F_ON), (T_END, F_ON)],
-                      dtype=[("time", float), ("F", float)])
+                      dtype=[("time", float), ("loads.F", float)])
     _, via_input = fmpy_run(fmu, values, input=signal)
-    inst = Instance(unzipped, refs).init(**values)
+    inst = Instance(unzipped, refs).init(values)
     n_switch = round(T_SWITCH / H)
     rows = inst.run(n_switch)
-    inst.set(F=F_ON)
+    inst.set({"loads.F": F_ON})
     rows = np.vstack([rows, inst.run(round(T_END / H) - n_switch)])
     inst.free()
     assert_round_off(rows, via_input[1:])
@@ -593,42 +608,52 @@ def test_f_changed_by_set_real_equals_fmpy_input(fmu, unzipped, refs):
 # --- bad parameters, Newton failure: status, message, the host survives ------------------------
 # (variable, values, words the message must hold: the FMU variable and its allowed range)
 BAD = [
-    ("EI", dict(EI=float("nan")), ["parameter EI", "finite", "EI > 0.0 [N.m2]"]),
-    ("EI", dict(EI=-1.0), ["parameter EI", "> 0", "EI > 0.0 [N.m2]"]),
-    ("A", dict(A=-0.5), ["parameter A", "A > 0.0"]),
-    ("slack", dict(slack=1.0), ["parameter slack", "1e-4 <= slack <= 0.7 with bc = 1, 2 or 4"]),
-    ("slack", dict(slack=0.2, bc=item("bc", "CF")), ["parameter slack", "must be 0 for bc"]),
-    ("slack", dict(slack=0.0, bc=item("bc", "FF")), ["parameter slack", "must be > 0 for bc"]),
-    ("bc", dict(bc=7), ["parameter bc = 7", "1 = FF, 2 = PF, 3 = CF"]),
-    ("drag", dict(drag=0), ["parameter drag = 0", "1 = none, 2 = morison, 3 = linear"]),
-    ("N", dict(N=3), ["parameter N", "4 <= N <= 100000"]),
-    ("dt", dict(dt=0.0), ["parameter dt", "dt > 0.0 [s]"]),
-    ("rho_inf", dict(rho_inf=2.0), ["parameter rho_inf", "0.0 <= rho_inf <= 1.0"]),
-    ("max_newton", dict(max_newton=0), ["parameter max_newton", "1 <= max_newton <= 100"]),
-    ("perturbation_lag", dict(perturbation_lag=-1.0), ["parameter perturbation_lag", ">= 0"]),
-    ("P_tip", dict(P_tip=1.0, bc=item("bc", "FF")), ["input P_tip = 1.0 N", "bc = 3 (CF)"]),
+    ("rod.EI", {"rod.EI": float("nan")}, ["parameter rod.EI", "finite", "rod.EI > 0.0 [N.m2]"]),
+    ("rod.EI", {"rod.EI": -1.0}, ["parameter rod.EI", "> 0", "rod.EI > 0.0 [N.m2]"]),
+    ("rod.A", {"rod.A": -0.5}, ["parameter rod.A", "rod.A > 0.0"]),
+    ("base_state.slack", {"base_state.slack": 1.0},
+     ["parameter base_state.slack",
+      "1e-4 <= base_state.slack <= 0.7 with ends = 1, 2 or 4"]),
+    ("base_state.slack", {"base_state.slack": 0.2, "ends": item("ends", "CF")},
+     ["parameter base_state.slack", "must be 0 for ends"]),
+    ("base_state.slack", {"base_state.slack": 0.0, "ends": item("ends", "FF")},
+     ["parameter base_state.slack", "must be > 0 for ends"]),
+    ("ends", {"ends": 7}, ["parameter ends = 7", "1 = FF, 2 = PF, 3 = CF"]),
+    ("fluid.drag", {"fluid.drag": 0}, ["parameter fluid.drag = 0", "1 = none, 2 = morison, 3 = linear"]),
+    ("numerics.N", {"numerics.N": 3}, ["parameter numerics.N", "4 <= numerics.N <= 100000"]),
+    ("numerics.dt", {"numerics.dt": 0.0}, ["parameter numerics.dt", "numerics.dt > 0.0 [s]"]),
+    ("numerics.rho_inf", {"numerics.rho_inf": 2.0},
+     ["parameter numerics.rho_inf", "0.0 <= numerics.rho_inf <= 1.0"]),
+    ("numerics.max_newton", {"numerics.max_newton": 0},
+     ["parameter numerics.max_newton", "1 <= numerics.max_newton <= 100"]),
+    ("perturbation.lag", {"perturbation.lag": -1.0}, ["parameter perturbation.lag", ">= 0"]),
+    ("loads.P_tip", {"loads.P_tip": 1.0, "ends": item("ends", "FF")},
+     ["input loads.P_tip = 1.0 N", "ends = 3 (CF)"]),
 ]
-PYTHON_FIELDS = ("rod.", "fluid.", "loads.", "numerics.", "perturbation.", "ends ")
+# what only the Python API has: its module paths, constructors and keys the FMU does not expose
+PYTHON_ONLY = ("rodfmu.", "Rod(", "Fluid(", "Loads(", "Numerics(", "Perturbation(",
+               "numerics.rtol", "numerics.atol", "numerics.min_dt_ratio")
 
 
 def _alive(unzipped, refs):
     """A fresh instance in this process still works."""
-    inst = Instance(unzipped, refs, name="after").init(**SCENES["CF"])
+    inst = Instance(unzipped, refs, name="after").init(SCENES["CF"])
     inst.step()
     assert inst.outputs()[OUTPUT_NAMES.index("newton_iterations")] > 0
     inst.free()
 
 
-@pytest.mark.parametrize("name, values, words", BAD, ids=[f"{b[0]}-{i}" for i, b in enumerate(BAD)])
+@pytest.mark.parametrize("name, values, words", BAD,
+                         ids=[f"{b[0]}-{i}" for i, b in enumerate(BAD)])
 def test_bad_parameter_is_an_error_naming_the_fmu_variable_and_its_range(
         unzipped, refs, name, values, words):
     inst = Instance(unzipped, refs, logging=False)      # errors are logged all the same
     with pytest.raises(FMICallException) as err:
-        inst.init(**values)
+        inst.init(values)
     assert err.value.status == ERROR and err.value.function == "fmi2ExitInitializationMode"
     text = " ".join(m for _, m in inst.messages)
     assert all(w in text for w in words), inst.messages
-    assert not any(f in text for f in PYTHON_FIELDS), inst.messages
+    assert not any(f in text for f in PYTHON_ONLY), inst.messages
     inst.fmu.freeInstance()
     _alive(unzipped, refs)
 
@@ -639,11 +664,11 @@ def test_n_too_large_for_a_base_state_is_refused_naming_n(unzipped, refs):
     n_max = next(n for n in range(10_000) if 32 * (12 * (n + 2)) ** 2 > 2 ** 31)  # 4 arrays
     inst = Instance(unzipped, refs, logging=False)
     with pytest.raises(FMICallException) as err:
-        inst.init(**SCENES["FF"] | {"N": 2000})
+        inst.init(SCENES["FF"] | {"numerics.N": 2000})
     assert err.value.status == ERROR and err.value.function == "fmi2ExitInitializationMode"
     text = " ".join(m for _, m in inst.messages)
-    assert "parameter N = 2000" in text and f"N <= {n_max}" in text, inst.messages
-    assert "parameter slack" not in text and "rodfmu." not in text, inst.messages
+    assert "parameter numerics.N = 2000" in text and f"N <= {n_max}" in text, inst.messages
+    assert "parameter base_state.slack" not in text and "rodfmu." not in text, inst.messages
     inst.fmu.freeInstance()
     _alive(unzipped, refs)
 
@@ -651,7 +676,7 @@ def test_n_too_large_for_a_base_state_is_refused_naming_n(unzipped, refs):
 def test_a_step_over_the_step_budget_is_discarded_with_its_numbers(unzipped, refs):
     """dt = 1 ns: one doStep of 0.01 s would take 1e7 internal steps, over rodfmu's budget
     of one call (1e6): refused before any step, as a budget refusal (not Newton's)."""
-    inst = Instance(unzipped, refs, logging=False).init(**SCENES["CF"] | {"dt": 1e-9})
+    inst = Instance(unzipped, refs, logging=False).init(SCENES["CF"] | {"numerics.dt": 1e-9})
     before = inst.outputs()
     with pytest.raises(FMICallException) as err:
         inst.step()
@@ -667,13 +692,14 @@ def test_a_step_over_the_step_budget_is_discarded_with_its_numbers(unzipped, ref
 
 def test_a_step_whose_internal_steps_shrink_past_the_budget_is_discarded(monkeypatch):
     """The budget also stops a doStep at a step boundary once its steps have shrunk (here
-    the PI controller of step_control = tolerance, with the budget of one call lowered to 3
+    the PI controller of numerics.controller = pi, with the budget of one call lowered to 3
     steps): do_step refuses (fmi2Discard in the face), says where the rod stopped, and a
     rollback works. The slave is driven directly, in this process: the budget is a constant
     of the model process, which a test cannot lower from outside."""
     import rodfmu.budget
     rod = slave.RodFMU(instance_name="budget")
-    values = SCENES["FF"] | {"step_control": item("step_control", "tolerance"), "dt": 0.05}
+    values = SCENES["FF"] | {"numerics.controller": item("numerics.controller", "pi"),
+                             "numerics.dt": 0.05}
     for name, value in values.items():
         rod._set_parameter(slave.PARAMETER[name], value)
     rod.setup_experiment(0.0, None, None)
@@ -704,7 +730,7 @@ def test_a_start_time_that_cannot_resolve_dt_is_refused(unzipped, refs, start):
     startTime and the largest time that resolves dt (rodfmu.clock)."""
     inst = Instance(unzipped, refs, logging=False)
     with pytest.raises(FMICallException) as err:
-        inst.init(start=start, **SCENES["CF"])
+        inst.init(SCENES["CF"], start=start)
     assert err.value.status == ERROR and err.value.function == "fmi2ExitInitializationMode"
     text = " ".join(m for _, m in inst.messages)
     assert "startTime" in text and "cannot resolve steps of dt = 0.01 s" in text, text
@@ -712,28 +738,30 @@ def test_a_start_time_that_cannot_resolve_dt_is_refused(unzipped, refs, start):
 
 
 # One Newton iteration per step suffices for a rod at rest; once F is switched on it cannot.
-NEWTON_STARVED = SCENES["CF"] | {"F": 0.0, "P_tip": 0.0, "perturbation": 0.0, "max_newton": 1}
+NEWTON_STARVED = SCENES["CF"] | {"loads.F": 0.0, "loads.P_tip": 0.0,
+                                 "perturbation.amplitude": 0.0, "numerics.max_newton": 1}
 
 
 def test_newton_failure_discards_the_step_and_the_instance_can_roll_back(unzipped, refs):
-    inst = Instance(unzipped, refs).init(**NEWTON_STARVED)
+    inst = Instance(unzipped, refs).init(NEWTON_STARVED)
     inst.run(3)
     saved, t_saved, before = inst.fmu.getFMUstate(), inst.t, inst.outputs()
-    inst.set(F=5.0)
+    inst.set({"loads.F": 5.0})
     with pytest.raises(FMICallException) as err:
         inst.step()
     assert err.value.status == DISCARD
     assert inst.fmu.getBooleanStatus(fmi2Terminated)
     text = " ".join(m for status, m in inst.messages if status == 3)
     assert "Newton failed" in text and "t = 0.03" in text and "residual" in text
-    assert "smaller dt, a larger N" in text and "numerics." not in text   # FMU variables
+    assert "smaller numerics.dt, a larger numerics.N" in text       # FMU variables' names
+    assert not any(f in text for f in PYTHON_ONLY), text
     reached = float(text.split("The rod stays at t = ")[1].split(" s")[0])
     assert t_saved <= reached < t_saved + H
     assert inst.fmu.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(reached, abs=1e-9)
     inst.fmu.setFMUstate(saved)                        # a master may roll back and go on
     inst.t = t_saved
     np.testing.assert_array_equal(inst.outputs(), before)
-    inst.set(F=0.0)
+    inst.set({"loads.F": 0.0})
     inst.run(2)
     inst.free()
     _alive(unzipped, refs)
@@ -741,7 +769,7 @@ def test_newton_failure_discards_the_step_and_the_instance_can_roll_back(unzippe
 
 def test_newton_failure_under_simulate_fmu_ends_the_run_early(fmu):
     signal = np.array([(0.0, 0.0), (0.05, 0.0), (0.05, 5.0), (T_END, 5.0)],
-                      dtype=[("time", float), ("F", float)])
+                      dtype=[("time", float), ("loads.F", float)])
     times, _ = fmpy_run(fmu, NEWTON_STARVED, input=signal)
     assert times[-1] == pytest.approx(0.05)
 
@@ -750,11 +778,11 @@ def test_newton_failure_under_simulate_fmu_ends_the_run_early(fmu):
 def test_two_instances_stepped_alternately_equal_each_alone(unzipped, refs):
     alone = {}
     for bc in ("FF", "CF"):
-        inst = Instance(unzipped, refs, name=bc).init(**SCENES[bc])
+        inst = Instance(unzipped, refs, name=bc).init(SCENES[bc])
         alone[bc] = inst.run(30)
         inst.free()
-    a = Instance(unzipped, refs, name="a").init(**SCENES["FF"])
-    b = Instance(unzipped, refs, name="b").init(**SCENES["CF"])
+    a = Instance(unzipped, refs, name="a").init(SCENES["FF"])
+    b = Instance(unzipped, refs, name="b").init(SCENES["CF"])
     rows = {"FF": [], "CF": []}
     for _ in range(30):
         for bc, inst in (("FF", a), ("CF", b)):
@@ -767,18 +795,19 @@ def test_two_instances_stepped_alternately_equal_each_alone(unzipped, refs):
 
 
 def test_reset_restores_defaults_and_replays(unzipped, refs):
-    inst = Instance(unzipped, refs).init(**SCENES["CF"])
+    inst = Instance(unzipped, refs).init(SCENES["CF"])
     first = inst.run(10)
     inst.fmu.reset()
-    assert inst.fmu.getReal([refs["F"]]) == [25.0] and inst.fmu.getInteger([refs["bc"]]) == [1]
+    assert inst.fmu.getReal([refs["loads.F"]]) == [25.0]
+    assert inst.fmu.getInteger([refs["ends"]]) == [1]
     inst.t = 0.0
-    inst.init(**SCENES["CF"])
+    inst.init(SCENES["CF"])
     np.testing.assert_array_equal(inst.run(10), first)
     inst.free()
 
 
 def test_state_rollback_replays_bit_for_bit(unzipped, refs):
-    inst = Instance(unzipped, refs).init(**SCENES["FF"])
+    inst = Instance(unzipped, refs).init(SCENES["FF"])
     inst.run(10)
     state, t0 = inst.fmu.getFMUstate(), inst.t
     blob = inst.fmu.serializeFMUstate(state)
@@ -796,12 +825,12 @@ def test_state_rollback_replays_bit_for_bit(unzipped, refs):
 def test_serialized_state_restores_into_a_fresh_instance(unzipped, refs):
     """The state carries the parameters: an instance initialised as another scene (FF, its
     own base state) becomes the saved CF one."""
-    inst = Instance(unzipped, refs, name="src").init(**SCENES["CF"])
+    inst = Instance(unzipped, refs, name="src").init(SCENES["CF"])
     inst.run(10)
     blob, t_saved = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()), inst.t
     first = inst.run(10)
     inst.free()
-    other = Instance(unzipped, refs, name="dst").init(**SCENES["FF"])
+    other = Instance(unzipped, refs, name="dst").init(SCENES["FF"])
     other.fmu.setFMUstate(other.fmu.deSerializeFMUstate(blob))
     other.t = t_saved
     np.testing.assert_array_equal(other.run(10), first)
@@ -809,7 +838,7 @@ def test_serialized_state_restores_into_a_fresh_instance(unzipped, refs):
 
 
 def test_foreign_bytes_are_refused_as_a_state(unzipped, refs):
-    inst = Instance(unzipped, refs).init(**SCENES["CF"])
+    inst = Instance(unzipped, refs).init(SCENES["CF"])
     with pytest.raises(FMICallException) as err:    # refused when read or when set
         bad = inst.fmu.deSerializeFMUstate(b"RodFMU-state-1\n" + b"cos\nsystem\n(S'true'\ntR.")
         inst.fmu.setFMUstate(bad)
@@ -847,9 +876,9 @@ def test_fmu_runs_its_own_runtime_not_the_hosts_packages(fmu, tmp_path):
 # --- inputs, tolerance, disturbances in any direction ---------------------------------------------
 def test_tip_force_input_from_fmpy_follows_the_python_api(fmu, bundle_cache):
     """P_tip is an input: a master's signal switches it on mid-run, as set_tip_force does."""
-    values = SCENES["CF"] | {"P_tip": 0.0}
+    values = SCENES["CF"] | {"loads.P_tip": 0.0}
     signal = np.array([(0.0, 0.0), (T_SWITCH, 0.0), (T_SWITCH, 4.0), (T_END, 4.0)],
-                      dtype=[("time", float), ("P_tip", float)])
+                      dtype=[("time", float), ("loads.P_tip", float)])
     times, got = fmpy_run(fmu, values, input=signal)
     sim = python_simulation(values, bundle_cache)
     want = []
@@ -861,10 +890,10 @@ def test_tip_force_input_from_fmpy_follows_the_python_api(fmu, bundle_cache):
     assert_round_off(got, np.array(want))
 
 
-def test_step_control_tolerance_uses_the_hosts_tolerance(fmu, bundle_cache):
-    """step_control = tolerance: the PI controller with rtol = atol = the tolerance given to
+def test_controller_pi_uses_the_hosts_tolerance(fmu, bundle_cache):
+    """numerics.controller = pi: the PI controller with rtol = atol = the tolerance given to
     fmi2SetupExperiment and steps <= dt; fixed (the default) ignores the tolerance."""
-    values = SCENES["FF"] | {"step_control": item("step_control", "tolerance")}
+    values = SCENES["FF"] | {"numerics.controller": item("numerics.controller", "pi")}
     times, got = fmpy_run(fmu, values, stop=0.3, relative_tolerance=1e-3)
     sim = python_simulation(values, bundle_cache, tolerance=1e-3)
     want = []
@@ -879,8 +908,9 @@ def test_step_control_tolerance_uses_the_hosts_tolerance(fmu, bundle_cache):
     assert got[-1, n] != fixed[-1, n]
 
 
-SWIRL = dict(bc=item("bc", "CF"), slack=0.0, F=0.0, P_tip=22.8, perturbation=0.05,
-             perturbation_angle=math.pi / 4, perturbation_duration=0.5, N=12, dt=0.02)
+SWIRL = {"ends": item("ends", "CF"), "base_state.slack": 0.0, "loads.F": 0.0, "loads.P_tip": 22.8,
+         "perturbation.amplitude": 0.05, "perturbation.angle": math.pi / 4,
+         "perturbation.duration": 0.5, "numerics.N": 12, "numerics.dt": 0.02}
 
 
 def test_a_turning_kick_through_the_fmu_starts_a_swirl(fmu):
@@ -888,7 +918,8 @@ def test_a_turning_kick_through_the_fmu_starts_a_swirl(fmu):
     direction gives planar flapping (the mid-span stays on that line, ω3 = 0); with the a2
     component lagging, the mid-span circles the axis one way, on and on, and the rod twists."""
     def mid_span(lag):
-        r = simulate_fmu(extracted(fmu), start_values=SWIRL | {"perturbation_lag": lag}, stop_time=8.0,
+        r = simulate_fmu(extracted(fmu), start_values=SWIRL | {"perturbation.lag": lag},
+                         stop_time=8.0,
                          output_interval=0.05, output=["r_mid_x", "r_mid_y", "omega3_mid"])
         return r["time"], r["r_mid_x"], r["r_mid_y"], r["omega3_mid"]
 
@@ -911,7 +942,8 @@ def test_the_fmu_carries_its_documentation(fmu):
     HTMLParser().feed(page)
     for name in [p.name for p in slave.PARAMETERS] + OUTPUT_NAMES:
         assert f"<code>{name}</code>" in page, name
-    for words in ("fmi2Discard", "fmi2Error", "nothing else: no Python", "RodFMU.BoundaryConditions",
+    for words in ("fmi2Discard", "fmi2Error", "nothing else: no Python",
+                  "RodFMU.Ends",
                   "N.m2", "[0.0, 0.7]"):
         assert words in page, words
 
@@ -928,5 +960,5 @@ def test_cross_check_folder_validates(fmu, tmp_path):
     ref = np.genfromtxt(folder / "RodFMU_ref.csv", delimiter=",", names=True)
     assert ref.dtype.names[0] == "time" and len(ref.dtype.names) <= 11
     assert ref["time"][-1] == 20.0 and np.ptp(ref["r_mid_x"]) > 1.0
-    inputs = np.genfromtxt(folder / "RodFMU_in.csv", delimiter=",", names=True)
-    assert inputs.dtype.names == ("time", "F", "P_tip")
+    inputs = np.genfromtxt(folder / "RodFMU_in.csv", delimiter=",", names=True, deletechars="")
+    assert inputs.dtype.names == ("time", "loads.F", "loads.P_tip")

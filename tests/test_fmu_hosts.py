@@ -30,8 +30,9 @@ from test_fmu import extracted, fmu, fmu_build, fmu_cache, refs, unzipped  # noq
 
 H = 0.01
 # a small scene: cantilever, straight, at rest, kicked, follower loads on, no fluid
-SMALL = dict(bc="CF", slack=0.0, F=5.0, P_tip=3.0, drag="none", perturbation=0.05, N=8,
-             dt=0.01)
+SMALL = {"ends": "CF", "base_state.slack": 0.0, "loads.F": 5.0, "loads.P_tip": 3.0,
+         "fluid.drag": "none", "perturbation.amplitude": 0.05, "numerics.N": 8,
+         "numerics.dt": 0.01}
 T_SMALL = 0.1
 OUTPUTS = ["E_bend", "E_kin", "W_follower", "r_mid_x", "F0_z", "M0_y"]
 
@@ -229,7 +230,8 @@ def step_fmu(tmp_path_factory):
 
 # the FF flapping scene (bc = FF is the default: libcosim 0.0.6 cannot set Enumerations),
 # at rest in its base state until F arrives
-DRIVEN = dict(slack=0.3, F=0.0, perturbation=0.0, N=8, dt=0.01)
+DRIVEN = {"base_state.slack": 0.3, "loads.F": 0.0, "perturbation.amplitude": 0.0, "numerics.N": 8,
+          "numerics.dt": 0.01}
 F_ON, T_ON, T_DRIVEN = 20.0, 0.05, 0.3
 
 
@@ -245,8 +247,8 @@ def test_libcosimpy_drives_f_from_another_fmu(fmu, refs, step_fmu):
     log_output_level(CosimLogLevel.ERROR)
     md = read_model_description(fmu)
     by_name = {v.name: v for v in md.modelVariables}
-    assert by_name["F"].causality == "input"
-    assert int(by_name["bc"].start) == typed(fmu, {"bc": "FF"})["bc"]
+    assert by_name["loads.F"].causality == "input"
+    assert int(by_name["ends"].start) == typed(fmu, {"ends": "FF"})["ends"]
     execution = CosimExecution.from_step_size(round(H * 1e9))       # nanoseconds
     observer = CosimObserver.create_time_series()
     execution.add_observer(observer)
@@ -260,7 +262,7 @@ def test_libcosimpy_drives_f_from_another_fmu(fmu, refs, step_fmu):
         setter(rod, refs[name], value)
     execution.real_initial_value(src, 0, F_ON)
     execution.real_initial_value(src, 1, T_ON)
-    assert execution.connect_real_variables(src, 2, rod, refs["F"]) == 0     # 0: success
+    assert execution.connect_real_variables(src, 2, rod, refs["loads.F"]) == 0     # 0: success
     for name in ("E_kin", "W_follower"):
         assert observer.start_time_series(rod, value_reference=refs[name],
                                           variable_type=CosimVariableType.REAL)
@@ -271,7 +273,7 @@ def test_libcosimpy_drives_f_from_another_fmu(fmu, refs, step_fmu):
             rod, value_reference=refs[name], from_step=0, sample_count=1000)
         got[name] = dict(zip(np.round(np.array(times) * 1e-9, 9), values))
     signal = np.array([(0.0, 0.0), (T_ON, 0.0), (T_ON, F_ON), (T_DRIVEN, F_ON)],
-                      dtype=[("time", float), ("F", float)])
+                      dtype=[("time", float), ("loads.F", float)])
     times, want = fmpy_outputs(fmu, DRIVEN, ["E_kin", "W_follower"], stop=T_DRIVEN,
                                input=signal)
     for j, name in enumerate(("E_kin", "W_follower")):
@@ -362,12 +364,12 @@ def test_c_host_refuses_a_bad_parameter_then_runs_and_exits_without_freeing(
     reads; a second instance in the same process then runs and agrees with fmpy; main
     returns without fmi2Terminate/fmi2FreeInstance and the process exits with status 0."""
     done = _run_c_host(c_host, fmu, fmu_cache, "run", SMALL, OUTPUTS, tmp_path,
-                       extra=lambda item, _: ["bad:" + item("EI", -1.0)])
+                       extra=lambda item, _: ["bad:" + item("rod.EI", -1.0)])
     assert done.returncode == 0, done.stdout + done.stderr[-3000:]
     assert "BAD 3" in done.stdout
     errors = [m for m in _logged(done.stderr) if m[0] == 3]
     assert errors and all(cat == "logStatusError" for _, cat, _ in errors)
-    assert any("EI" in text and "-1" in text for _, _, text in errors), errors
+    assert any("rod.EI" in text and "-1" in text for _, _, text in errors), errors
     assert_rows_equal_fmpy(done.stdout, fmu, SMALL)
     assert _gone(tmp_path / "fmu")          # exit without freeing: no model process left
 
@@ -390,9 +392,10 @@ def test_c_host_state_machine_discard_and_double_free(c_host, fmu, fmu_cache, tm
     follow a kicked, loaded rod: fmi2Discard (2), then LastSuccessfulTime and Terminated
     answer fmi2OK, doStep is refused until fmi2SetFMUstate rolls back. A double
     fmi2FreeInstance is harmless."""
-    starved = SMALL | {"F": 0.0, "P_tip": 0.0, "perturbation": 0.5, "max_newton": 1}
+    starved = SMALL | {"loads.F": 0.0, "loads.P_tip": 0.0, "perturbation.amplitude": 0.5,
+                       "numerics.max_newton": 1}
     done = _run_c_host(c_host, fmu, fmu_cache, "fsm", starved, ["E_kin"], tmp_path,
-                       extra=lambda item, by_name: [f"f:{by_name['F'].valueReference}"],
+                       extra=lambda item, by_name: [f"f:{by_name['loads.F'].valueReference}"],
                        t_end=0.0)
     assert done.returncode == 0, done.stdout + done.stderr[-3000:]
     got = dict(line.split(" ", 1) for line in done.stdout.splitlines())
@@ -437,9 +440,12 @@ def test_a_model_process_killed_or_hung_in_do_step_is_an_error_and_a_new_instanc
     """kill -9 of the model process during a long fmi2DoStep, or SIGSTOP (a hang, bounded
     by RODFMU_CALL_TIMEOUT = 3 s): the host gets fmi2Error with what happened, the instance
     refuses further calls, fmi2FreeInstance reaps the child, and a new instance in the same
-    host runs and agrees with fmpy."""
+    host runs and agrees with fmpy. The dead process's kernel copy (7 MB) is removed by the
+    next model process, which removes its own when freed: nothing is left in TMPDIR."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
     done = _run_c_host(c_host, fmu, fmu_cache, how, SMALL, OUTPUTS, tmp_path,
-                       env={"RODFMU_CALL_TIMEOUT": "3"})
+                       env={"RODFMU_CALL_TIMEOUT": "3", "TMPDIR": str(tmp)})
     assert done.returncode == 0, done.stdout + done.stderr[-3000:]
     got = dict(line.split(" ", 1) for line in done.stdout.splitlines()
                if not line.startswith("ROW "))
@@ -450,6 +456,7 @@ def test_a_model_process_killed_or_hung_in_do_step_is_an_error_and_a_new_instanc
             else "gave no answer within 3 s (RODFMU_CALL_TIMEOUT)")
     assert want in texts and "fmi2Reset starts a new model process" in texts, texts
     assert_rows_equal_fmpy(done.stdout, fmu, SMALL)
+    assert list(tmp.glob("rodfmu-kernels-*")) == []
 
 
 def test_twenty_instances_in_one_host_each_in_its_own_process(c_host, fmu, fmu_cache, tmp_path):
@@ -468,16 +475,21 @@ def test_twenty_instances_in_one_host_each_in_its_own_process(c_host, fmu, fmu_c
 
 
 def test_a_host_killed_without_freeing_leaves_no_model_process(c_host, fmu, fmu_cache, tmp_path):
-    """kill -9 of the host itself: the model process sees its socket close and ends."""
+    """kill -9 of the host itself: the model process sees its socket close and ends,
+    removing its kernel copy."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
     proc = _run_c_host(c_host, fmu, fmu_cache, "orphan", SMALL, ["E_kin"], tmp_path,
-                       popen=True)
+                       popen=True, env={"TMPDIR": str(tmp)})
     line = proc.stdout.readline()
     assert line.startswith("INIT 0 CHILD "), line + proc.stderr.read()
     child = int(line.split()[-1])
     assert child > 0 and runtime_processes(tmp_path / "fmu") == [child]
+    assert len(list(tmp.glob(f"rodfmu-kernels-{child}-*"))) == 1
     proc.kill()
     proc.wait()
     assert _gone(tmp_path / "fmu")
+    assert list(tmp.glob("rodfmu-kernels-*")) == []
 
 
 def test_a_resource_uri_with_a_space_and_an_accent_is_decoded(c_host, fmu, fmu_cache, tmp_path):
@@ -594,8 +606,8 @@ fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier="Rod
                 instanceName="left")
 fmu.instantiate()
 fmu.setupExperiment(startTime=0.0)
-fmu.setInteger([vr["bc"], vr["N"]], [int(sys.argv[3]), 8])
-fmu.setReal([vr["slack"], vr["dt"]], [0.0, 0.01])
+fmu.setInteger([vr["ends"], vr["numerics.N"]], [int(sys.argv[3]), 8])
+fmu.setReal([vr["base_state.slack"], vr["numerics.dt"]], [0.0, 0.01])
 fmu.enterInitializationMode()
 fmu.exitInitializationMode()
 fmu.doStep(0.0, 0.01)
@@ -612,7 +624,7 @@ print("STEPPED")
 @pytest.mark.parametrize("how", ["never-free", "free-at-shutdown"])
 def test_a_python_host_that_never_frees_or_frees_at_shutdown_exits_cleanly(fmu, fmu_cache,
                                                                              tmp_path, how):
-    cf = typed(fmu, {"bc": "CF"})["bc"]
+    cf = typed(fmu, {"ends": "CF"})["ends"]
     done = _python(["-c", LEFT_ALIVE, str(fmu), how, str(cf)],
                    {"RODFMU_CACHE_DIR": str(fmu_cache)}, tmp_path)
     assert done.returncode == 0 and "STEPPED" in done.stdout, done.stderr[-3000:]
@@ -640,7 +652,7 @@ log_output_level(CosimLogLevel.ERROR)
 refs = {v.name: v.valueReference for v in read_model_description(sys.argv[1]).modelVariables}
 execution = CosimExecution.from_step_size(10_000_000)
 rod = execution.add_local_slave(CosimLocalSlave(fmu_path=sys.argv[1], instance_name="rod"))
-execution.integer_initial_value(rod, refs["N"], 8)
+execution.integer_initial_value(rod, refs["numerics.N"], 8)
 print("RAN", execution.simulate_until(50_000_000), flush=True)
 """
 
@@ -668,11 +680,11 @@ print(json.dumps(observer.last_real_values(rod, [refs["E_kin"], refs["F0_z"]])))
 
 
 def test_libcosimpy_chooses_enumerations_by_name(fmu, tmp_path):
-    """libcosim ignores Enumeration variables; bc_name = "CF" and drag_name = "none"
+    """libcosim ignores Enumeration variables; ends_name = "CF" and fluid.drag_name = "none"
     (Strings) choose them: the cantilever of fmpy with bc = 3, drag = 1."""
     pytest.importorskip("libcosimpy")
-    values = {"bc_name": "CF", "drag_name": "none", "slack": 0.0, "F": 5.0, "P_tip": 3.0,
-              "perturbation": 0.05, "N": 8, "dt": 0.01}
+    values = {"ends_name": "CF", "fluid.drag_name": "none", "base_state.slack": 0.0,
+              "loads.F": 5.0, "loads.P_tip": 3.0, "perturbation.amplitude": 0.05, "numerics.N": 8, "numerics.dt": 0.01}
     done = _python(["-c", LIBCOSIM_NAMED, str(fmu), json.dumps(values)], {}, tmp_path)
     assert done.returncode == 0, done.stderr[-3000:]
     got = json.loads(done.stdout.strip().splitlines()[-1])

@@ -24,7 +24,7 @@ from fmpy import read_model_description
 from test_fmu import Instance as _Instance
 from test_fmu import SCENES, fmu, fmu_cache, refs, unzipped  # noqa: F401
 
-SMALL = SCENES["CF"] | {"N": 8}
+SMALL = SCENES["CF"] | {"numerics.N": 8}
 
 
 class Instance(_Instance):
@@ -36,9 +36,9 @@ class Instance(_Instance):
         self.items = {v.name: [i.name for i in v.declaredType.items]
                       for v in md.modelVariables if v.type == "Enumeration"}
 
-    def set(self, **values):
-        super().set(**{k: self.items[k].index(v) + 1 if k in self.items and isinstance(v, str)
-                       else v for k, v in values.items()})
+    def set(self, values: dict):
+        super().set({k: self.items[k].index(v) + 1 if k in self.items and isinstance(v, str)
+                     else v for k, v in values.items()})
 
 
 def _u(text: str) -> bytes:
@@ -114,7 +114,7 @@ def test_crafted_states_are_refused_by_the_fmu_without_side_effects(unzipped, re
     package = bundled_package(unzipped)
     marker, victim = tmp_path / "marker", tmp_path / "victim.h5"
     victim.write_bytes(b"precious")
-    inst = Instance(unzipped, refs).init(**SMALL)
+    inst = Instance(unzipped, refs).init(SMALL)
     inst.step()
     before = inst.outputs()
     face = face_header(inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()))
@@ -155,7 +155,7 @@ def test_crafted_states_are_refused_in_a_fresh_process(unzipped, refs, fmu_cache
     package = bundled_package(unzipped)
     marker, victim = tmp_path / "marker", tmp_path / "victim.h5"
     victim.write_bytes(b"precious")
-    inst = Instance(unzipped, refs).init(**SMALL)
+    inst = Instance(unzipped, refs).init(SMALL)
     face = face_header(inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()))
     inst.free()
     blobs = [b.hex() for b in attack_blobs(package, marker, victim, face).values()]
@@ -168,7 +168,7 @@ def test_crafted_states_are_refused_in_a_fresh_process(unzipped, refs, fmu_cache
 
 
 def test_every_flipped_bit_of_an_fmu_state_is_refused(unzipped, refs):
-    inst = Instance(unzipped, refs).init(**SMALL)
+    inst = Instance(unzipped, refs).init(SMALL)
     inst.step()
     blob = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())
     start = len(face_header(blob))      # the slave's bytes (the face's header is the face's)
@@ -192,7 +192,7 @@ def test_every_flipped_bit_of_the_face_header_is_refused_and_a_good_state_replay
     unchanged; the intact state (and the same state in format 1, which had no checksum)
     restores outputs, LastSuccessfulTime, header bytes and every field bit for bit."""
     from fmpy.fmi2 import fmi2LastSuccessfulTime
-    inst = Instance(unzipped, refs).init(**SMALL)
+    inst = Instance(unzipped, refs).init(SMALL)
     inst.step()
     blob, t_state = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()), inst.t
     saved = inst.outputs()
@@ -234,7 +234,7 @@ def _refields(blob: bytes, **changes) -> bytes:
 
 
 def test_states_that_do_not_fit_are_refused_with_the_reason(unzipped, refs):
-    inst = Instance(unzipped, refs).init(**(SCENES["CF"] | {"N": 16}))
+    inst = Instance(unzipped, refs).init(SCENES["CF"] | {"numerics.N": 16})
     inst.step()
     blob = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate())
     fields = sio.decode(blob[len(face_header(blob)):])
@@ -244,12 +244,13 @@ def test_states_that_do_not_fit_are_refused_with_the_reason(unzipped, refs):
     cases = {
         "shape (5, 12)": (_refields(blob, **{"sim.y": np.zeros((5, 12))}), "sim" and "y: shape"),
         "NaN in y": (_refields(blob, **{"sim.y": nan_y}), "not finite"),
-        "N of another rod": (_refields(blob, params=params | {"N": 8}), "shape"),
+        "N of another rod": (_refields(blob, params=params | {"numerics.N": 8}), "shape"),
         "unknown field": (_refields(blob, **{"sim.__class__": 1.0}), "not part of"),
-        "bad parameter": (_refields(blob, params=params | {"EI": -1.0}), "EI"),
-        "P_tip not the applied load": (_refields(blob, params=params | {"P_tip": 7.0}),
+        "bad parameter": (_refields(blob, params=params | {"rod.EI": -1.0}), "rod.EI"),
+        "P_tip not the applied load": (_refields(blob, params=params | {"loads.P_tip": 7.0}),
                                        "P_tip = 7.0 N"),
-        "F not the applied load": (_refields(blob, params=params | {"F": 1.0}), "F = 1.0 N/m"),
+        "F not the applied load": (_refields(blob, params=params | {"loads.F": 1.0}),
+                                   "F = 1.0 N/m"),
     }
     before = inst.outputs()
     for what, (bad, reason) in cases.items():
@@ -352,11 +353,11 @@ def test_set_state_refuses_the_packed_parameters_of_another_scene():
 def test_a_state_carries_the_loads(unzipped, refs):
     """F and P_tip are inputs a host changes between steps: a restored state brings back the
     loads it was taken with (the replay is bit for bit)."""
-    inst = Instance(unzipped, refs).init(**SMALL)
+    inst = Instance(unzipped, refs).init(SMALL)
     inst.step()
     blob, t0 = inst.fmu.serializeFMUstate(inst.fmu.getFMUstate()), inst.t
     reference = inst.run(3)
-    inst.set(F=40.0, P_tip=0.5)
+    inst.set({"loads.F": 40.0, "loads.P_tip": 0.5})
     changed = inst.run(3)
     assert not np.array_equal(changed, reference)
     inst.fmu.setFMUstate(inst.fmu.deSerializeFMUstate(blob))

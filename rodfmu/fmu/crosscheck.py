@@ -5,7 +5,7 @@ submission folder for its default experiment.
 
 writes ``<dest>/fmus/2.0/cs/<platform>/rodfmu/<version>/RodFMU/`` with the FMU,
 ``RodFMU_ref.csv`` (at most 10 signals of the default experiment, simulated by fmpy),
-``RodFMU_ref.opt``, ``RodFMU_in.csv`` (the inputs F and P_tip at their start values) and a
+``RodFMU_ref.opt``, ``RodFMU_in.csv`` (the inputs loads.F and loads.P_tip at their start values) and a
 ReadMe, then checks the folder with ``fmpy.cross_check.validate_vendor_repo`` (as
 ``python -m fmpy.cross_check.validate_vendor_repo <dest>`` does) and prints the problems.
 
@@ -28,7 +28,7 @@ TOOL = "rodfmu"
 # clamp loads, the energies and the twist rate
 REF_SIGNALS = ("r_mid_x", "r_mid_y", "r_mid_z", "M0_y", "F0_z", "E_strain", "E_kin",
                "W_follower", "omega3_mid")
-REL_TOL = 1e-4    # RodFMU_ref.opt's RelTol; unused by the FMU at its default step_control
+REL_TOL = 1e-4    # RodFMU_ref.opt's RelTol; unused by the FMU at its default numerics.controller
 
 STATUSES = (
     ("fmi2OK", "normal operation; a fixed parameter set again to its current value"),
@@ -108,24 +108,24 @@ padding:2px 6px;vertical-align:top}} table{{border-collapse:collapse}} code{{whi
 <body>
 <h1>RodFMU {e(root.get("version", ""))}: a pre-stressed active Kirchhoff rod (FMI 2.0 co-simulation)</h1>
 <p>{e(root.get("description", ""))}</p>
-<p>The rod is inextensible and unshearable, of length <code>L</code>, bending stiffness
-<code>EI</code>, torsional stiffness <code>A·EI</code> and mass <code>m</code> per length, in a
-fluid (Morison or linear drag). It is held at s = 0 (clamped) and at s = L as <code>bc</code>
-says, pre-stressed to its buckled base state (<code>slack</code> = 1 − L<sub>ee</sub>/L), and
-driven by a follower force density <code>F</code> along its tangent (and, for a cantilever, a
-tip follower force <code>P_tip</code>). A kick (<code>perturbation…</code>) breaks the
-symmetry: with <code>perturbation_lag</code> &gt; 0 it turns about the rod's axis and can start
+<p>The rod is inextensible and unshearable, of length <code>rod.L</code>, bending stiffness
+<code>rod.EI</code>, torsional stiffness <code>rod.A·rod.EI</code> and mass <code>rod.m</code> per length, in a
+fluid (Morison or linear drag). It is held at s = 0 (clamped) and at s = L as <code>ends</code>
+says, pre-stressed to its buckled base state (<code>base_state.slack</code> = 1 − L<sub>ee</sub>/L), and
+driven by a follower force density <code>loads.F</code> along its tangent (and, for a cantilever, a
+tip follower force <code>loads.P_tip</code>). A kick (<code>perturbation.…</code>) breaks the
+symmetry: with <code>perturbation.lag</code> &gt; 0 it turns about the rod's axis and can start
 a swirl. All quantities in SI units; outputs are in the global frame, loads are "exerted by the
 rod on its support". Each <code>fmi2DoStep</code> takes internal steps of at most
-<code>dt</code>; inputs are constant over a communication step and act from the next
+<code>numerics.dt</code>; inputs are constant over a communication step and act from the next
 <code>fmi2DoStep</code> on (no direct feedthrough).</p>
 
 <h2>Default experiment</h2>
 <p>{e(ex.get("startTime", "0") if ex is not None else "0")} s to
 {e(ex.get("stopTime", "") if ex is not None else "")} s in steps of
 {e(ex.get("stepSize", "") if ex is not None else "")} s: the rod flaps in three dimensions.
-What the numerical settings cost and buy is said with <code>N</code>, <code>dt</code> and
-<code>step_control</code> below and in the model description.</p>
+What the numerical settings cost and buy is said with <code>numerics.N</code>, <code>numerics.dt</code> and
+<code>numerics.controller</code> below and in the model description.</p>
 
 <h2>Inputs and parameters</h2>
 {table(variables, ("name", "causality", "variability", "type", "start", "range [min, max]", "unit", "meaning"))}
@@ -139,7 +139,7 @@ to its current value is accepted and changing it is refused with <code>fmi2Error
 <h2>Outputs</h2>
 {table(outputs, ("name", "type", "unit", "meaning"))}
 <p>Energy balance on outputs alone: <code>E_strain + E_kin − E0 − W_follower − W_drag −
-W_applied</code> ≈ 0 (E0: the energy at the start), second order in <code>dt</code>.</p>
+W_applied</code> ≈ 0 (E0: the energy at the start), second order in <code>numerics.dt</code>.</p>
 
 <h2>Statuses</h2>
 {table([(f"<code>{e(s)}</code>", e(t)) for s, t in STATUSES], ("status", "when"))}

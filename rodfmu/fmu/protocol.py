@@ -122,6 +122,14 @@ class Writer:
         return b"".join(self.parts)
 
 
+def frame_length(head: bytes) -> int:
+    """The length a frame's 4-byte head announces; ValueError if no peer would send it."""
+    (length,) = _U32.unpack(head)
+    if not 1 <= length <= MAX_FRAME:
+        raise ValueError(f"RodFMU: a frame of {length} bytes announced")
+    return length
+
+
 def reply(status: int, logs, payload: bytes = b"") -> bytes:
     """A whole reply frame: its length, then status, logs and payload."""
     w = Writer().i32(status).u32(len(logs))

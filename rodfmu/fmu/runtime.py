@@ -28,7 +28,9 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import math
 import os
+import re
 import shutil
 import socket
 import sys
@@ -44,9 +46,11 @@ STATUS_OF = {"ok": OK, "warning": WARNING, "discard": DISCARD, "error": ERROR, "
 CATEGORY_OF = {OK: "logAll", WARNING: "logStatusWarning", DISCARD: "logStatusDiscard",
                ERROR: "logStatusError", FATAL: "logStatusFatal"}
 MANIFEST = "MANIFEST.json"       # {relative path: sha256} of the shipped kernels
+DEFAULT_SPIN_US = 200.0         # µs of watching the socket before blocking (Channel)
 CPU_TARGETS = ("x86-64-v3", "generic")   # the shipped kernel sets, best first
 # what x86-64-v3 needs of a CPU, as Linux names the flags in /proc/cpuinfo (LZCNT is "abm")
 V3_FLAGS = frozenset({"avx", "avx2", "bmi1", "bmi2", "f16c", "fma", "abm", "movbe", "xsave"})
+KERNEL_FOLDER = "rodfmu-kernels-"   # + <pid>-<random>: a model process's verified copy
 SHIPPED = (".nbi", ".nbc", ".npz")   # numba's index and data files; base states (numbers only)
 
 
@@ -70,23 +74,50 @@ def kernel_cpu(argv=()) -> str:
     return CPU_TARGETS[0] if V3_FLAGS <= flags else CPU_TARGETS[-1]
 
 
-def verified_kernels(shipped: str, expected_manifest: str, cpu: str) -> tuple:
-    """Copy the shipped kernels of target ``cpu`` (and the base states) that match the
-    manifest into a private folder.
+def private_kernel_folder(tmp: str = None) -> str:
+    """A new folder (mode 0700) for this process's verified kernels,
+    ``rodfmu-kernels-<pid>-<random>`` in the temporary folder; the folders of model
+    processes of this user that are gone (killed before they could remove their own) are
+    removed first."""
+    tmp = tmp or tempfile.gettempdir()
+    for entry in os.scandir(tmp):
+        stale = re.fullmatch(re.escape(KERNEL_FOLDER) + r"(\d+)-\w+", entry.name)
+        try:
+            if (stale and entry.is_dir(follow_symlinks=False)
+                    and entry.stat(follow_symlinks=False).st_uid == os.getuid()
+                    and not _alive(int(stale.group(1)))):
+                shutil.rmtree(entry.path, ignore_errors=True)
+        except OSError:
+            continue
+    return tempfile.mkdtemp(prefix=f"{KERNEL_FOLDER}{os.getpid()}-", dir=tmp)
 
-    Returns (folder, number of kernels copied, list of problems). The manifest itself must
-    have the SHA-256 the C face carries; a file is copied only from the bytes that were
-    hashed (no second read that could differ).
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def verified_kernels(shipped: str, expected_manifest: str, cpu: str, private: str) -> tuple:
+    """Copy the shipped kernels of target ``cpu`` (and the base states) that match the
+    manifest into the folder ``private`` (:func:`private_kernel_folder`).
+
+    Returns (number of kernels copied, list of problems). The manifest itself must have the
+    SHA-256 the C face carries; a file is copied only from the bytes that were hashed (no
+    second read that could differ).
     """
-    private = tempfile.mkdtemp(prefix="rodfmu-kernels-")        # mode 0700
     problems: list = []
     try:
         with open(os.path.join(shipped, MANIFEST), "rb") as f:
             text = f.read(1 << 20)
     except OSError as err:
-        return private, 0, [f"no kernel manifest ({err.strerror})"]
+        return 0, [f"no kernel manifest ({err.strerror})"]
     if manifest_digest(text) != expected_manifest:
-        return private, 0, ["the kernel manifest does not match this FMU's binary"]
+        return 0, ["the kernel manifest does not match this FMU's binary"]
     copied = 0
     for name, digest in sorted(json.loads(text).items()):
         folder, _, base = name.rpartition("/")
@@ -108,7 +139,7 @@ def verified_kernels(shipped: str, expected_manifest: str, cpu: str) -> tuple:
         with open(os.path.join(private, base), "wb") as f:
             f.write(data)
         copied += 1
-    return private, copied, problems
+    return copied, problems
 
 
 def install_locator(folder: str, stamp: str) -> None:
@@ -309,8 +340,9 @@ class Server:
                                        f"{time.perf_counter() - start:.2f} s"))
 
 
-def _watch_parent(sock: socket.socket, parent: int) -> None:
-    """End this process when the C face's end of the socket closes or the parent is gone."""
+def _watch_parent(sock: socket.socket, parent: int, folder) -> None:
+    """End this process (removing its kernel folder) when the C face's end of the socket
+    closes or the parent is gone."""
     import select
     poller = select.poll()
     poller.register(sock.fileno(), select.POLLRDHUP | select.POLLHUP | select.POLLERR)
@@ -318,32 +350,104 @@ def _watch_parent(sock: socket.socket, parent: int) -> None:
         events = poller.poll(500)
         if any(e & (select.POLLRDHUP | select.POLLHUP | select.POLLERR) for _, e in events) \
                 or os.getppid() != parent:
+            if folder:
+                shutil.rmtree(folder, ignore_errors=True)
             os._exit(0)
 
 
-def _recv_exact(sock: socket.socket, n: int) -> bytes:
-    chunks, got = [], 0
-    while got < n:
-        chunk = sock.recv(min(n - got, 1 << 20))
-        if not chunk:
-            raise EOFError
-        chunks.append(chunk)
-        got += len(chunk)
-    return b"".join(chunks)
+class Channel:
+    """This process's end of the socket: whole request frames in, replies out.
+
+    Waiting for a request first watches the socket without blocking for up to
+    :meth:`_spin`: a process blocked in recv wakes some tens of microseconds after data
+    arrives (an idle core must be woken), several per cent of a doStep at the default
+    numerics. In a co-simulation loop the next request mostly comes within that bound; when
+    it does not, the process blocks as before. The C face does the same for the replies
+    (``await_reply`` in rodfmu_fmi2.c), with the same rule."""
+
+    def __init__(self, sock: socket.socket, environ=os.environ):
+        self.sock, self.environ, self.pending = sock, environ, bytearray()
+        self.spin, self.spin_checked = 0.0, -math.inf
+
+    def request(self) -> bytes:
+        """The next request's body (op and payload); EOFError when the face has gone."""
+        body_length = P.frame_length(self._take(4))
+        return self._take(body_length)
+
+    def send(self, frame: bytes) -> None:
+        self.sock.sendall(frame)
+
+    def _take(self, n: int) -> bytes:
+        while len(self.pending) < n:
+            chunk = self._receive()
+            if not chunk:
+                raise EOFError
+            self.pending += chunk
+        data = bytes(self.pending[:n])
+        del self.pending[:n]
+        return data
+
+    def _receive(self) -> bytes:
+        spin = self._spin()
+        if spin > 0:
+            until = time.perf_counter() + spin
+            while True:
+                try:
+                    return self.sock.recv(1 << 16, socket.MSG_DONTWAIT)
+                except BlockingIOError:
+                    if time.perf_counter() > until:
+                        break
+        return self.sock.recv(1 << 20)
+
+    def _spin(self) -> float:
+        """RODFMU_SPIN_US as seconds if set (0: block at once); unset, DEFAULT_SPIN_US while
+        the machine has a core to spare (looked at once a second): on a busy machine the
+        watching would take a core from the host and cost more than it saves."""
+        text = self.environ.get("RODFMU_SPIN_US")
+        if text is not None:
+            try:
+                us = float(text)
+            except ValueError:
+                return 0.0
+            return min(us, 1e6) * 1e-6 if us >= 0 and math.isfinite(us) else 0.0
+        now = time.monotonic()
+        if now - self.spin_checked > 1.0:
+            self.spin_checked = now
+            self.spin = DEFAULT_SPIN_US * 1e-6 if spare_core() else 0.0
+        return self.spin
+
+
+def spare_core() -> bool:
+    """The 1-minute load average is below this process's CPUs less half a core (the host
+    and its model process take turns: their own load is about one)."""
+    try:
+        return os.getloadavg()[0] < len(os.sched_getaffinity(0)) - 0.5
+    except OSError:
+        return False
 
 
 def serve(fd: int, kernels: str, manifest: str, build: str) -> int:
     sock = socket.socket(fileno=fd)
+    folder = private_kernel_folder() if kernels else None
+    threading.Thread(target=_watch_parent, args=(sock, os.getppid(), folder),
+                     daemon=True).start()
+    try:
+        return _serve(sock, folder, kernels, manifest, build)
+    finally:                            # 7 MB per process: never left behind
+        if folder:
+            shutil.rmtree(folder, ignore_errors=True)
+
+
+def _serve(sock, folder, kernels: str, manifest: str, build: str) -> int:
     notes: list = []
-    threading.Thread(target=_watch_parent, args=(sock, os.getppid()), daemon=True).start()
     if kernels:
-        folder, count, problems = verified_kernels(kernels, manifest,
-                                                   os.environ.get("NUMBA_CPU_NAME", "generic"))
+        count, problems = verified_kernels(kernels, manifest,
+                                           os.environ.get("NUMBA_CPU_NAME", "generic"), folder)
         install_locator(folder, build)
         if problems:
             notes.append((WARNING, "logStatusWarning",
-                          f"RodFMU: {len(problems)} shipped kernel file(s) not used "
-                          f"({'; '.join(problems[:3])}); numba compiles what they held "
+                          f"RodFMU: {len(problems)} shipped kernel file(s) not used, {count} "
+                          f"used ({'; '.join(problems[:3])}); numba compiles what they held "
                           "(about a minute) in " + folder))
     from .. import notices          # "compiling ...", "computing the base state ...": to the
     notices.set_sink(lambda line: notes.append((OK, "logAll", f"RodFMU: {line}")))   # logger
@@ -352,17 +456,16 @@ def serve(fd: int, kernels: str, manifest: str, build: str) -> int:
     from . import slave
     slave.BUILD.update(id=build, version=build.partition("+")[0],
                        seeds=folder if kernels else None)
-    server = Server(notes)
+    server, channel = Server(notes), Channel(sock)
     try:
         while True:
-            (length,) = P._U32.unpack(_recv_exact(sock, 4))
-            if not 1 <= length <= P.MAX_FRAME:
-                return 3
-            body = _recv_exact(sock, length)
+            body = channel.request()
             if body[0] == P.QUIT:
-                sock.sendall(P.reply(OK, []))
+                channel.send(P.reply(OK, []))
                 return 0
-            sock.sendall(server.handle(body[0], P.Reader(body[1:])))
+            channel.send(server.handle(body[0], P.Reader(body[1:])))
+    except ValueError:                  # a frame no face sends: not our peer
+        return 3
     except (EOFError, BrokenPipeError, ConnectionResetError):
         return 0
 

@@ -18,8 +18,8 @@ Failures and the status they give:
   call out of order: :class:`FmuError`, ``fmi2Error``, with a message naming the
   FMU variable, its allowed range and unit; the instance can be freed or reset;
 - a fixed parameter set again to its current value: accepted (``fmi2OK``);
-- a failed step inside ``fmi2DoStep`` (Newton, or the local error test of step_control =
-  tolerance): ``do_step`` returns False (``fmi2Discard``) and logs an error with the time
+- a failed step inside ``fmi2DoStep`` (Newton, or the local error test of
+  numerics.controller = pi): ``do_step`` returns False (``fmi2Discard``) and logs an error with the time
   and the test that failed, with its numbers; the rod stays at its last
   accepted internal step (:meth:`RodFMU.last_successful_time`), and a master may
   roll back with ``fmi2SetFMUstate``.
@@ -55,10 +55,10 @@ _RECORD_NEVER = 10 ** 9              # Outputs.every: the FMU keeps no history i
 # --- the one table of variables ---------------------------------------------------------------
 @dataclass(frozen=True)
 class Parameter:
-    """An FMI input or parameter and the scene field it fills.
+    """An FMI input or parameter and the scene key it fills (``name``, e.g. ``numerics.dt``).
 
-    ``field`` is the Python name (``numerics.dt``) that rodfmu's own messages use; the slave
-    rewrites it to ``name`` in every message. ``lo``/``hi`` are the range rodfmu.scene
+    ``field`` is the name rodfmu's own messages use where it is not ``name`` (``slack``); the
+    slave rewrites it to ``name`` in every message. ``lo``/``hi`` are the range rodfmu.scene
     validates (``lo_open``: the bound itself is refused); they become ``min``/``max`` in the
     model description (FMI bounds are inclusive: an open bound is written as its value and
     said in the description). ``choices``: an Enumeration, item values 1, 2, ... in order.
@@ -67,7 +67,6 @@ class Parameter:
     kind: type
     default: Any
     unit: Optional[str]
-    field: str
     description: str
     tunable: bool = False          # True: causality input (continuous), set between steps
     quantity: Optional[str] = None
@@ -79,6 +78,11 @@ class Parameter:
     allowed: Optional[str] = None  # the allowed values in words, where min/max say too little
     item_of: Optional[str] = None  # a String naming an item of this Enumeration (hosts that
                                    # cannot set Enumerations: libcosim, ecos)
+    field: str = ""                # the name rodfmu's own messages use, if not ``name``
+
+    def __post_init__(self):
+        if not self.field:
+            object.__setattr__(self, "field", self.name)
 
     def range_text(self) -> str:
         """The allowed values, in FMU terms (for messages and documentation)."""
@@ -126,111 +130,116 @@ BC_CHOICES = (("FF", "clamped at s = 0, clamped at s = L"),
               ("HF", "clamped at s = 0, hinged at s = L (turns about a2 only, the normal of the "
                      "base state's plane)"))
 DRAG_CHOICES = (("none", "no fluid"),
-                ("morison", "Morison drag (quadratic, rho_f, C_n, C_t, d)"),
-                ("linear", "linear (resistive-force) drag (c_n, c_t)"))
+                ("morison", "Morison drag (quadratic: fluid.rho_f, fluid.C_n, fluid.C_t, rod.d)"),
+                ("linear", "linear (resistive-force) drag (fluid.c_n, fluid.c_t)"))
 PLANE_CHOICES = (("in", "along a1: in the plane of a planar base state"),
                  ("out", "along a2: out of that plane"))
-STEP_CHOICES = (("fixed", "internal steps of dt, halved only where Newton fails; the tolerance "
-                          "of fmi2SetupExperiment is not used"),
-                ("tolerance", "error-controlled internal steps <= dt (PI controller) with rtol = "
-                              "atol = the tolerance of fmi2SetupExperiment (1e-3 if none)"))
+CONTROLLER_CHOICES = (
+    ("constant", "internal steps of numerics.dt, halved only where Newton fails; the tolerance "
+                 "of fmi2SetupExperiment is not used"),
+    ("pi", "error-controlled internal steps <= numerics.dt (PI controller) with rtol = atol = "
+           "the tolerance of fmi2SetupExperiment (1e-3 if none)"))
 DEFAULT_N, DEFAULT_DT, DEFAULT_TOLERANCE = 32, 0.025, 1e-3
+# The names are the scene's keys (rodfmu.Scene, TOML), so one vocabulary serves the Python
+# API, scene files, the CLI's --set and the FMU; docs/fmu.md lists what must differ.
 PARAMETERS = (
-    Parameter("F", Real, 25.0, "N/m", "loads.F",
+    Parameter("loads.F", Real, 25.0, "N/m",
               "follower force density along the tangent, toward s = 0 for F > 0 (input: "
               "a new value acts from the next doStep on)", tunable=True,
               quantity="ForcePerLength"),
-    Parameter("P_tip", Real, 0.0, "N", "loads.P_tip",
-              "tip follower force -P_tip a3 at the free end s = L; only with bc = CF (Beck's "
+    Parameter("loads.P_tip", Real, 0.0, "N",
+              "tip follower force -P_tip a3 at the free end s = L; only with ends = CF (Beck's "
               "column); input: a new value acts from the next doStep on", tunable=True,
               quantity="Force"),
-    Parameter("slack", Real, 0.3, "1", "slack",
-              "pre-stress 1 - L_ee/L of the base state: 1e-4 <= slack <= 0.7 for bc = FF, "
-              "PF or HF, slack = 0 for bc = CF (the straight rod)", quantity="Strain", lo=0.0,
-              hi=0.7, allowed="slack = 0 with bc = 3 (CF), 1e-4 <= slack <= 0.7 with bc = 1, 2 "
-                              "or 4 (FF, PF, HF)"),
-    Parameter("A", Real, 0.8, "1", "rod.A", "torsional-to-bending stiffness ratio GJ/EI (> 0)",
+    Parameter("base_state.slack", Real, 0.3, "1",
+              "pre-stress 1 - L_ee/L of the base state: 1e-4 <= slack <= 0.7 for ends = FF, "
+              "PF or HF, slack = 0 for ends = CF (the straight rod)", quantity="Strain", lo=0.0,
+              hi=0.7, allowed="base_state.slack = 0 with ends = 3 (CF), 1e-4 <= "
+                              "base_state.slack <= 0.7 with ends = 1, 2 or 4 (FF, PF, HF)",
+              field="slack"),
+    Parameter("rod.A", Real, 0.8, "1", "torsional-to-bending stiffness ratio GJ/EI (> 0)",
               quantity="StiffnessRatio", lo=0.0, lo_open=True),
-    Parameter("C_n", Real, 0.1, "1", "fluid.C_n",
-              "Morison normal drag coefficient C_perp (drag = morison)",
+    Parameter("fluid.C_n", Real, 0.1, "1",
+              "Morison normal drag coefficient C_perp (fluid.drag = morison)",
               quantity="DragCoefficient", lo=0.0),
-    Parameter("C_t", Real, 0.01, "1", "fluid.C_t",
-              "Morison tangential drag coefficient C_par (drag = morison)",
+    Parameter("fluid.C_t", Real, 0.01, "1",
+              "Morison tangential drag coefficient C_par (fluid.drag = morison)",
               quantity="DragCoefficient", lo=0.0),
-    Parameter("c_n", Real, 1.0, "N.s/m2", "fluid.c_n",
-              "linear drag per length and speed, normal (drag = linear)",
+    Parameter("fluid.c_n", Real, 1.0, "N.s/m2",
+              "linear drag per length and speed, normal (fluid.drag = linear)",
               quantity="DampingPerLength", lo=0.0),
-    Parameter("c_t", Real, 0.5, "N.s/m2", "fluid.c_t",
-              "linear drag per length and speed, tangential (drag = linear)",
+    Parameter("fluid.c_t", Real, 0.5, "N.s/m2",
+              "linear drag per length and speed, tangential (fluid.drag = linear)",
               quantity="DampingPerLength", lo=0.0),
-    Parameter("EI", Real, 29.231, "N.m2", "rod.EI", "bending stiffness (> 0)",
+    Parameter("rod.EI", Real, 29.231, "N.m2", "bending stiffness (> 0)",
               quantity="BendingStiffness", lo=0.0, lo_open=True),
-    Parameter("m", Real, 0.2019, "kg/m", "rod.m", "mass per unit length (> 0)",
+    Parameter("rod.m", Real, 0.2019, "kg/m", "mass per unit length (> 0)",
               quantity="LinearDensity", lo=0.0, lo_open=True),
-    Parameter("L", Real, 8.0, "m", "rod.L", "length (> 0)", quantity="Length",
+    Parameter("rod.L", Real, 8.0, "m", "length (> 0)", quantity="Length",
               lo=0.0, lo_open=True),
-    Parameter("d", Real, 0.0096, "m", "rod.d", "diameter, for drag and rotary inertia (> 0)",
+    Parameter("rod.d", Real, 0.0096, "m", "diameter, for drag and rotary inertia (> 0)",
               quantity="Diameter", lo=0.0, lo_open=True),
-    Parameter("rho_f", Real, 1000.0, "kg/m3", "fluid.rho_f", "fluid density (Morison drag)",
+    Parameter("fluid.rho_f", Real, 1000.0, "kg/m3", "fluid density (Morison drag)",
               quantity="Density", lo=0.0),
-    Parameter("bc", Integer, "FF", None, "ends", "end conditions", choices=BC_CHOICES,
-              type_name="RodFMU.BoundaryConditions"),
-    Parameter("drag", Integer, "morison", None, "fluid.drag", "drag law", choices=DRAG_CHOICES,
+    Parameter("ends", Integer, "FF", None, "end conditions", choices=BC_CHOICES,
+              type_name="RodFMU.Ends"),
+    Parameter("fluid.drag", Integer, "morison", None, "drag law", choices=DRAG_CHOICES,
               type_name="RodFMU.DragLaw"),
-    Parameter("N", Integer, DEFAULT_N, None, "numerics.N",
+    Parameter("numerics.N", Integer, DEFAULT_N, None,
               "number of cells along the rod. Buys accuracy at order 2 (space error dominates:"
               " flapping frequency 0.8 % off at N = 24, 0.5 % at 32, 0.2 % at 48); cost per step "
               "about proportional to N",
               lo=4, hi=100_000),
-    Parameter("dt", Real, DEFAULT_DT, "s", "numerics.dt",
+    Parameter("numerics.dt", Real, DEFAULT_DT, "s",
               "largest internal time step (> 0); doStep takes steps of at most dt. Time error "
               "order 2, small next to the space error down to dt = 0.04 s for the flapping; "
               "cost proportional to 1/dt", quantity="Time", lo=0.0, lo_open=True),
-    Parameter("rho_inf", Real, 0.5, "1", "numerics.rho_inf",
+    Parameter("numerics.rho_inf", Real, 0.5, "1",
               "generalized-alpha high-frequency spectral radius (0: most damping, 1: none)",
               quantity="SpectralRadius", lo=0.0, hi=1.0),
-    Parameter("step_control", Integer, "fixed", None, "numerics.controller",
-              "internal step control. fixed: reproducible in every host, the cheapest for a "
-              "given accuracy (the PI controller costs 2.4-4x a fixed step at "
-              "equal error). tolerance: honours the host's tolerance, at 3-4x the cost of fixed on "
-              "the default experiment (tolerance 1e-2 to 1e-3)",
-              choices=STEP_CHOICES, type_name="RodFMU.StepControl"),
-    Parameter("max_newton", Integer, 12, None, "numerics.max_newton",
+    Parameter("numerics.controller", Integer, "constant", None,
+              "internal step control. constant: reproducible in every host, the cheapest for a "
+              "given accuracy (the PI controller costs 2.4-4x a constant step at "
+              "equal error). pi: honours the host's tolerance, at 3-4x the cost of constant "
+              "steps on the default experiment (tolerance 1e-2 to 1e-3)",
+              choices=CONTROLLER_CHOICES, type_name="RodFMU.Controller"),
+    Parameter("numerics.max_newton", Integer, 12, None,
               "Newton iterations allowed per internal step before the step is halved",
               lo=1, hi=100),
-    Parameter("perturbation", Real, 0.05, "N/m", "perturbation.amplitude",
+    Parameter("perturbation.amplitude", Real, 0.05, "N/m",
               "amplitude of the kick amplitude*sin(pi s/L)*sin^2(pi t/duration); 0 = none",
               quantity="ForcePerLength"),
-    Parameter("perturbation_plane", Integer, "out", None, "perturbation.plane",
-              "direction of the kick at perturbation_angle = 0", choices=PLANE_CHOICES,
+    Parameter("perturbation.plane", Integer, "out", None,
+              "direction of the kick at perturbation.angle = 0", choices=PLANE_CHOICES,
               type_name="RodFMU.KickPlane"),
-    Parameter("perturbation_angle", Real, 0.0, "rad", "perturbation.angle",
+    Parameter("perturbation.angle", Real, 0.0, "rad",
               "turns the kick about the rod's axis a3, from the plane's director toward the "
               "next one (a1 toward a2)", quantity="Angle"),
-    Parameter("perturbation_lag", Real, 0.0, "s", "perturbation.lag",
+    Parameter("perturbation.lag", Real, 0.0, "s",
               "delay of the kick's a2 component, which then acts for lag <= t <= lag + "
               "duration: with a lag the kick turns about the rod's axis and can start a swirl",
               quantity="Time", lo=0.0),
-    Parameter("perturbation_duration", Real, 0.5, "s", "perturbation.duration",
+    Parameter("perturbation.duration", Real, 0.5, "s",
               "each component of the kick acts for duration seconds (> 0), from t = 0 "
               "(absolute time) or from t = lag", quantity="Time", lo=0.0, lo_open=True),
-    Parameter("rotary_inertia", Boolean, True, None, "rotary_inertia",
+    Parameter("rotary_inertia", Boolean, True, None,
               "include the rotary inertia of the cross-sections"),
 )
 # Each Enumeration also by its item's name, a String: libcosim (0.0.6) and ecos ignore or
 # cannot set Enumeration variables, but set Strings ("" = the Enumeration decides).
 PARAMETERS += tuple(
-    Parameter(f"{q.name}_name", String, "", None, q.field,
+    Parameter(f"{q.name}_name", String, "", None,
               f"{q.name} by name, for hosts that cannot set Enumerations: one of "
               f"{', '.join(i for i, _ in q.choices)}; empty: {q.name} decides",
-              allowed="'' or " + ", ".join(i for i, _ in q.choices), item_of=q.name)
+              allowed="'' or " + ", ".join(i for i, _ in q.choices), item_of=q.name,
+              field=q.field)
     for q in PARAMETERS if q.choices)
 PARAMETER = {p.name: p for p in PARAMETERS}
 
 # What each output is at t = start time, right after initialization: the base state at rest,
 # which rodfmu.base_state computes from the ends, the slack, N and the whole rod (m and d
 # move it at round-off level, ~1e-15 relative: declared too)
-_SHAPE = ("bc", "slack", "EI", "A", "m", "L", "d", "N")
+_SHAPE = ("ends", "base_state.slack", "rod.EI", "rod.A", "rod.m", "rod.L", "rod.d", "numerics.N")
 _LOADED = _SHAPE
 
 
@@ -260,12 +269,13 @@ OUTPUTS = (
     Output("W_applied", Real, "J", "W_applied", None, "work done by the perturbation kick",
            "Energy"),
     Output("W_supports", Real, "J", "W_supports", None,
-           "strain energy the projection onto the far support changed (O(ds^2); docs/supports.md)",
+           "work of holding the far support (O(ds^2); 0 for a free far end; "
+           "docs/supports.md)",
            "Energy"),
     Output("omega3_mid", Real, "rad/s", "omega3_mid", None, "twist rate omega.a3 at s = L/2",
            "AngularVelocity"),
     *_vector("Mf", "N.m", "Mf", "moment of the follower force about the midpoint", "Torque",
-             (*_SHAPE, "F")),
+             (*_SHAPE, "loads.F")),
     *_vector("r_mid", "m", "r_mid", "centerline position at s = L/2", "Position", _SHAPE),
     # counts, declared Real (whole numbers, variability discrete): hosts that read every
     # output with fmi2GetReal (cofmupy) must be able to read these too
@@ -299,18 +309,20 @@ class FmuError(Exception):
 
 # rodfmu's Python field names -> FMU variable names, longest first ("numerics.rtol/atol" is
 # the tolerance of fmi2SetupExperiment)
-_RENAMES = sorted([(p.field, p.name) for p in PARAMETERS if p.field != p.name]
+_RENAMES = sorted([(p.field, p.name) for p in PARAMETERS
+                   if p.field != p.name and not p.item_of]
                   + [("numerics.rtol/atol", "the tolerance of fmi2SetupExperiment"),
                      ("numerics.rtol", "the tolerance of fmi2SetupExperiment"),
                      ("numerics.atol", "the tolerance of fmi2SetupExperiment"),
-                     ("numerics.min_dt_ratio", "dt"),
-                     ("end kind", "bc")], key=lambda kv: -len(kv[0]))
+                     ("numerics.min_dt_ratio", "numerics.dt"),
+                     ("end kind", "ends")], key=lambda kv: -len(kv[0]))
 _RENAME_RE = re.compile("|".join(rf"(?<![\w.]){re.escape(f)}(?![\w])" for f, _ in _RENAMES))
 _RENAME = dict(_RENAMES)
 
 
 def fmu_names(text: str) -> str:
-    """``text`` with rodfmu's field names (``numerics.dt``) replaced by FMU variable names."""
+    """``text`` with the few names of rodfmu's messages that are not FMU variables
+    (``slack``, ``numerics.rtol``, ...) replaced by what the FMU calls them."""
     return _RENAME_RE.sub(lambda m: _RENAME[m.group(0)], text)
 
 
@@ -332,7 +344,7 @@ def step_failure(err) -> str:
     test = getattr(err, "test", "newton")
     if test == "error":
         return (f"the local error test failed (scaled error {err.error:.3g} > 1, "
-                "step_control = tolerance)")
+                "numerics.controller = pi)")
     if test == "non-finite":         # inf or NaN in the state, a work integral or an output
         return "a step went non-finite (inf or NaN; the scene's numbers overflow)"
     return f"Newton failed (scaled residual {err.residual:.3g})"
@@ -353,7 +365,7 @@ def budget_message(text: str, current_time: float, step_size: float, reached: fl
     if stopped:                                             # stopped: the steps shrank
         numbers = (f"it took {stopped.group(1)} internal steps, the budget of one "
                    f"fmi2DoStep, and reached only t = {stopped.group(2)} s")
-        hint = ("the internal steps shrank (Newton halving the step, or step_control = 2 "
+        hint = ("the internal steps shrank (Newton halving the step, or numerics.controller = 2 "
                 "(tolerance) shortening it); use a smaller communication step, a larger "
                 "max_newton or tolerance, or change the parameters")
     else:                                                   # refused before the first step
@@ -373,10 +385,18 @@ def dense_message(err, N: int) -> str:
     is what slack > 0 asks for)."""
     detail = str(err).split(": ", 1)[-1].split(" (rodfmu.base_state.")[0]
     bound = f"N <= {err.high}" if getattr(err, "high", None) is not None else "a smaller N"
-    return (f"RodFMU parameter N = {N} is too large for a pre-stressed rod (slack > 0, "
-            f"which starts from a base state): {detail}; use {bound} with bc = 1 (FF), "
-            f"2 (PF) or 4 (HF), or bc = 3 (CF) with slack = 0 (no base state; there "
-            f"{PARAMETER['N'].range_text()})")
+    return (f"RodFMU parameter numerics.N = {N} is too large for a pre-stressed rod "
+            f"(base_state.slack > 0, which starts from a base state): {detail}; use {bound} "
+            f"with ends = 1 (FF), "
+            f"2 (PF) or 4 (HF), or ends = 3 (CF) with base_state.slack = 0 (no base state; "
+            f"there {PARAMETER['numerics.N'].range_text()})")
+
+
+def _section(params: dict, section: str) -> dict:
+    """The fields of one scene section from parameters named by scene keys:
+    ``{"rod.EI": 29.2, ...}`` -> ``{"EI": 29.2, ...}`` for section "rod"."""
+    return {name.split(".", 1)[1]: value for name, value in params.items()
+            if name.startswith(section + ".") and not PARAMETER[name].item_of}
 
 
 # --- the one call into base states -------------------------------------------------------------
@@ -392,12 +412,12 @@ def initial_state(pkg, bc: str, slack: float, rod, N: int, seeds: Optional[str])
     code = f"{[item for item, _ in BC_CHOICES].index(bc) + 1} ({bc})"    # as the FMU numbers it
     if slack == 0.0:
         if held:
-            raise ValueError(f"slack must be > 0 for bc = {code}: a straight inextensible rod "
+            raise ValueError(f"slack must be > 0 for ends = {code}: a straight inextensible rod "
                              "between two held ends is taut (its tension is indeterminate); "
-                             "pre-stress it (e.g. slack = 0.3) or use bc = 3 (CF)")
+                             "pre-stress it (e.g. slack = 0.3) or use ends = 3 (CF)")
         return None
     if not held:
-        raise ValueError(f"slack must be 0 for bc = {code} (only a rod held at both ends can be "
+        raise ValueError(f"slack must be 0 for ends = {code} (only a rod held at both ends can be "
                          f"compressed), got {slack!r}")
     bs = importlib.import_module(f"{pkg.__name__}.base_state")
     key = bs.cache_key(bc, slack, rod, N)
@@ -447,10 +467,11 @@ class RodFMU(_completion.CompletedSlave):
     author = "rodfmu developers"
     description = (
         "3D nonlinear dynamics of a pre-stressed active Kirchhoff rod (follower forces, "
-        "Morison/linear drag), generalized-alpha in time, box scheme in space. Inputs F, P_tip. "
+        "Morison/linear drag), generalized-alpha in time, box scheme in space. Inputs loads.F, "
+        "loads.P_tip. "
         f"Defaults N = {DEFAULT_N}, dt = {DEFAULT_DT} s: flapping frequency, clamp moment and "
         "force within about 1 %, 30x faster than real time on one loaded core; N = 48, "
-        "dt = 0.02 s: within 0.5 %, 17x. step_control = tolerance uses the tolerance of "
+        "dt = 0.02 s: within 0.5 %, 17x. numerics.controller = pi uses the tolerance of "
         "fmi2SetupExperiment for error-controlled steps (<= dt): costlier. Carries its own "
         "runtime: needs Linux x86-64 and nothing else.")
     default_experiment = DefaultExperiment(start_time=_START, stop_time=_STOP, step_size=_STEP)
@@ -488,7 +509,7 @@ class RodFMU(_completion.CompletedSlave):
             raise FmuError(f"RodFMU: the start time of fmi2SetupExperiment must be finite [s], "
                            f"got {start_time!r}")
         self._t0 = float(start_time)
-        # used with step_control = tolerance only (0 or absent: DEFAULT_TOLERANCE)
+        # used with numerics.controller = pi only (0 or absent: DEFAULT_TOLERANCE)
         self._params["_tolerance"] = (float(tolerance) if tolerance is not None and tolerance
                                       else None)
 
@@ -497,20 +518,22 @@ class RodFMU(_completion.CompletedSlave):
         scene = self._scene()
         p = self._params
         try:
-            state = initial_state(self._pkg, p["bc"], p["slack"], scene.rod, scene.numerics.N,
+            state = initial_state(self._pkg, p["ends"], p["base_state.slack"], scene.rod,
+                                  scene.numerics.N,
                                   BUILD["seeds"])
         except ValueError as err:
             if getattr(err, "field", None) == "N":   # N too large for a base state's analysis
-                raise FmuError(dense_message(err, p["N"])) from None
-            raise self._refusal(err, PARAMETER["slack"]) from None
+                raise FmuError(dense_message(err, p["numerics.N"])) from None
+            raise self._refusal(err, PARAMETER["base_state.slack"]) from None
         # A base state is at rest: zero rates (as examples/demo.py does). With a tolerance
         # (the PI controller) no rates: a backward-Euler first step, as zero rates do not fit
         # the loads and the error estimate would refuse every step (docs/accuracy.md).
         rates = (None if state is None or scene.numerics.controller == "pi"
                  else np.zeros_like(state))
-        if p["_tolerance"] is not None and p["step_control"] == "fixed":
+        if p["_tolerance"] is not None and p["numerics.controller"] == "constant":
             self.log(f"RodFMU: the tolerance {p['_tolerance']!r} of fmi2SetupExperiment is not "
-                     "used: step_control = 1 (fixed steps of dt); set step_control = 2 "
+                     "used: numerics.controller = 1 (constant steps of numerics.dt); set "
+                     "numerics.controller = 2 "
                      "(tolerance) for error-controlled steps", Fmi2Status.ok)
         try:            # a start time that cannot resolve dt is refused (rodfmu.clock)
             self._sim = self._pkg.Simulation(scene, state=state, rates=rates, t0=self._t0)
@@ -597,7 +620,7 @@ class RodFMU(_completion.CompletedSlave):
                 f"{self._describe(p, value)}. Setting it to its current value is accepted; to "
                 f"change it, fmi2Reset, set {p.name} and initialize again")
         if self._sim is not None:
-            if p.name == "F":
+            if p.name == "loads.F":
                 self._tunable(p, self._sim.set_follower_force, value)
             else:
                 self._check_tip_force(value)
@@ -605,7 +628,7 @@ class RodFMU(_completion.CompletedSlave):
         self._params[p.name] = value
 
     def _set_item_name(self, p: Parameter, value) -> None:
-        """``bc_name = "PF"`` is ``bc = 2``; "" leaves the Enumeration as it is."""
+        """``ends_name = "PF"`` is ``ends = 2``; "" leaves the Enumeration as it is."""
         enum = PARAMETER[p.item_of]
         items = [item for item, _ in enum.choices]
         if not isinstance(value, str) or (value and value not in items):
@@ -632,10 +655,11 @@ class RodFMU(_completion.CompletedSlave):
         return f"{value!r}{unit}"
 
     def _check_tip_force(self, P_tip) -> None:
-        if P_tip != 0.0 and self._params["bc"] != "CF":
-            raise FmuError(f"RodFMU input P_tip = {P_tip!r} N needs a free end at s = L, i.e. "
-                           f"bc = 3 (CF); this rod has bc = {self._describe(PARAMETER['bc'], self._params['bc'])}."
-                           " Keep P_tip = 0 or choose bc = CF")
+        if P_tip != 0.0 and self._params["ends"] != "CF":
+            raise FmuError(f"RodFMU input loads.P_tip = {P_tip!r} N needs a free end at s = L, i.e. "
+                           f"ends = 3 (CF); this rod has ends = "
+                           f"{self._describe(PARAMETER['ends'], self._params['ends'])}. Keep "
+                           "loads.P_tip = 0 or choose ends = CF")
 
     def _tunable(self, p: Parameter, func, *args):
         try:
@@ -661,23 +685,18 @@ class RodFMU(_completion.CompletedSlave):
             if q.choices and not isinstance(p[q.name], str):
                 raise FmuError(f"RodFMU parameter {q.name} = {p[q.name]!r} is not one of its "
                                f"Enumeration items (allowed: {q.range_text()})")
-        self._check_tip_force(p["P_tip"])
-        numerics = dict(N=p["N"], dt=p["dt"], rho_inf=p["rho_inf"], max_newton=p["max_newton"])
-        if p["step_control"] == "tolerance":
+        self._check_tip_force(p["loads.P_tip"])
+        numerics = dict(N=p["numerics.N"], dt=p["numerics.dt"], rho_inf=p["numerics.rho_inf"],
+                        max_newton=p["numerics.max_newton"])
+        if p["numerics.controller"] == "pi":
             tol = p.get("_tolerance") or DEFAULT_TOLERANCE
-            numerics.update(controller="pi", rtol=tol, atol=tol, dt_max=p["dt"])
+            numerics.update(controller="pi", rtol=tol, atol=tol, dt_max=p["numerics.dt"])
         try:
             return R.Scene.with_ends(
-                p["bc"],
-                rod=R.Rod(EI=p["EI"], A=p["A"], m=p["m"], L=p["L"], d=p["d"]),
-                fluid=R.Fluid(drag=p["drag"], rho_f=p["rho_f"], C_n=p["C_n"], C_t=p["C_t"],
-                              c_n=p["c_n"], c_t=p["c_t"]),
-                loads=R.Loads(F=p["F"], P_tip=p["P_tip"]),
-                perturbation=R.Perturbation(amplitude=p["perturbation"],
-                                            plane=p["perturbation_plane"],
-                                            duration=p["perturbation_duration"],
-                                            angle=p["perturbation_angle"],
-                                            lag=p["perturbation_lag"]),
+                p["ends"],
+                rod=R.Rod(**_section(p, "rod")), fluid=R.Fluid(**_section(p, "fluid")),
+                loads=R.Loads(**_section(p, "loads")),
+                perturbation=R.Perturbation(**_section(p, "perturbation")),
                 numerics=R.Numerics(**numerics),
                 outputs=R.Outputs(energies=True, end_loads=True, omega3_mid=True,
                                   follower_moment=True, every=_RECORD_NEVER),
@@ -730,7 +749,7 @@ class RodFMU(_completion.CompletedSlave):
             return
         old = self._params
         fixed_changed = any(params.get(k) != old.get(k) for k in set(params) | set(old)
-                            if k not in ("F", "P_tip"))
+                            if k not in ("loads.F", "loads.P_tip"))
         self._pkg = self._pkg or _package()
         try:
             self._params = dict(params)
@@ -762,7 +781,8 @@ class RodFMU(_completion.CompletedSlave):
         """The inputs a state names must be the loads its simulation applies (a crafted state
         could say one thing and carry another)."""
         loads = sim.scene.loads
-        for name, applied, unit in (("F", loads.F, "N/m"), ("P_tip", loads.P_tip, "N")):
+        for name, applied, unit in (("loads.F", loads.F, "N/m"),
+                                    ("loads.P_tip", loads.P_tip, "N")):
             if params.get(name) != applied:
                 raise ValueError(f"the state says {name} = {params.get(name)!r} {unit} but its "
                                  f"simulation applies {name} = {applied!r} {unit}")
@@ -803,9 +823,12 @@ class RodFMU(_completion.CompletedSlave):
         """pythonfmu's modelDescription, completed (rodfmu/fmu/completion.py): units and
         quantities, min/max, shortest round-trip numbers, Enumerations, outputs
         ``calculated`` with their InitialUnknowns, inputs without direct feedthrough."""
-        return _completion.complete_model_description(
+        root = _completion.complete_model_description(
             super().to_xml(model_options), PARAMETERS, OUTPUTS, UNITS, (_START, _STOP, _STEP),
             self._start_text)
+        # the FMU is rodfmu's build (its own C face and runtime); pythonfmu declares variables
+        root.set("generationTool", f"rodfmu {BUILD['version']} (rodfmu fmu build)")
+        return root
 
     @staticmethod
     def _start_text(p: Parameter) -> str:

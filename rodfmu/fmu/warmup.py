@@ -18,12 +18,12 @@ from . import slave as S
 # (name, value) overrides of the defaults; every run takes a few internal steps
 SCENES = (
     {},                                                     # the defaults: FF, Morison
-    {"bc": 2}, {"bc": 4},                                   # PF, HF: their base states
-    {"bc": 3, "slack": 0.0, "P_tip": 5.0},                  # CF with a tip force
-    {"drag": 1}, {"drag": 3},                               # none, linear
-    {"step_control": 2},                                    # the PI controller
-    {"perturbation_plane": 1, "rotary_inertia": False},
-    {"N": 72},                  # a base state above N = 64: its sparse stability analysis
+    {"ends": 2}, {"ends": 4},                               # PF, HF: their base states
+    {"ends": 3, "base_state.slack": 0.0, "loads.P_tip": 5.0},   # CF with a tip force
+    {"fluid.drag": 1}, {"fluid.drag": 3},                   # none, linear
+    {"numerics.controller": 2},                             # the PI controller
+    {"perturbation.plane": 1, "rotary_inertia": False},
+    {"numerics.N": 72},         # a base state above N = 64: its sparse stability analysis
 )
 _STEPS = 4
 
@@ -36,16 +36,16 @@ def run_scene(overrides: dict, resources: str) -> None:
     slave = S.RodFMU(instance_name="warmup", resources=resources)
     for name, value in overrides.items():
         _set(slave, name, value)
-    slave.setup_experiment(0.0, None, 1e-3 if overrides.get("step_control") == 2 else None)
+    slave.setup_experiment(0.0, None, 1e-3 if overrides.get("numerics.controller") == 2 else None)
     slave.enter_initialization_mode()
     slave.exit_initialization_mode()
-    dt = S.PARAMETER["dt"].default
+    dt = S.PARAMETER["numerics.dt"].default
     saved = slave._get_fmu_state()
     for k in range(_STEPS):
         if not slave.do_step(k * dt, dt):
             raise RuntimeError(f"warm-up scene {overrides} failed: "
                                f"{[m.msg for m in slave._get_log_queue()]}")
-    _set(slave, "F", 20.0)                                  # an input between steps
+    _set(slave, "loads.F", 20.0)                                  # an input between steps
     slave.do_step(_STEPS * dt, dt)
     data = S.RodFMU._fmu_state_to_bytes(saved)
     slave._set_fmu_state(S.RodFMU._fmu_state_from_bytes(data))
@@ -55,12 +55,11 @@ def save_seeds(folder: str) -> list:
     """The defaults' base states (FF, PF, HF) as ``<key>.npz`` in ``folder``; their names."""
     pkg = S._package()
     from .. import base_state as bs
-    rod = pkg.Rod(EI=S.PARAMETER["EI"].default, A=S.PARAMETER["A"].default,
-                  m=S.PARAMETER["m"].default, L=S.PARAMETER["L"].default,
-                  d=S.PARAMETER["d"].default)
+    rod = pkg.Rod(**{name.split(".")[1]: p.default for name, p in S.PARAMETER.items()
+                     if name.startswith("rod.")})
     names = []
     for bc in ("FF", "PF", "HF"):
-        N, slack = S.PARAMETER["N"].default, S.PARAMETER["slack"].default
+        N, slack = S.PARAMETER["numerics.N"].default, S.PARAMETER["base_state.slack"].default
         state = bs.base_state(bc, slack, rod=rod, N=N, cache=None).state
         name = f"{bs.cache_key(bc, slack, rod, N)}.npz"
         with open(os.path.join(folder, name), "wb") as f:

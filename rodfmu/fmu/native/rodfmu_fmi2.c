@@ -21,6 +21,7 @@
 #include <math.h>
 #include <poll.h>
 #include <pthread.h>
+#include <sched.h>
 #include <signal.h>
 #include <spawn.h>
 #include <stdarg.h>
@@ -61,6 +62,7 @@ typedef enum { T_REAL, T_INTEGER, T_BOOLEAN, T_STRING } value_type;
 #define RUNTIME "runtime/rodfmu-runtime/rodfmu-runtime"
 #define KERNELS "kernels"
 #define DEFAULT_TIMEOUT 600.0               /* s: a call without reply ends the child */
+#define DEFAULT_SPIN_US 200.0               /* us: RODFMU_SPIN_US, see await_reply */
 
 typedef struct state_box {
     uint32_t magic;
@@ -96,6 +98,9 @@ typedef struct component {
     pid_t pid;                          /* the model process, 0 = none */
     int sock;                           /* our end of its socket, -1 = none */
     unsigned generation;                /* incremented with every model process */
+    double took[OP_QUIT + 1];           /* s: how long the last request of each kind took */
+    double step_rate;                   /* s of wait per s of communication step (doStep) */
+    double spin, spin_checked;          /* s of watching for a reply, and when it was decided */
 } component;
 
 static component *live;                 /* instances of this face, for a harmless double free */
@@ -172,6 +177,8 @@ static void put(buf *b, const void *data, size_t n) {
     b->n += n;
 }
 static void put_u8(buf *b, unsigned v) { unsigned char x = (unsigned char)v; put(b, &x, 1); }
+/* A request: 4 bytes for its length (rpc fills them in, to send the frame at once), its op. */
+static void request(buf *b, enum op op) { put(b, "\0\0\0\0", 4); put_u8(b, op); }
 static void put_u32(buf *b, uint32_t v) {
     unsigned char x[4] = {(unsigned char)v, (unsigned char)(v >> 8), (unsigned char)(v >> 16),
                           (unsigned char)(v >> 24)};
@@ -224,6 +231,35 @@ static double call_timeout(void) {
     const char *text = getenv("RODFMU_CALL_TIMEOUT");
     double t = text ? strtod(text, NULL) : 0.0;
     return t > 0 && isfinite(t) ? t : DEFAULT_TIMEOUT;
+}
+
+/* Whether the machine has a core to spare for watching a socket: the 1-minute load average
+ * is below the CPUs this process may run on less half a core (the host and its model
+ * process take turns, so their own load is about one). */
+static int spare_core(void) {
+    double load;
+    cpu_set_t set;
+    if (getloadavg(&load, 1) != 1 || sched_getaffinity(0, sizeof set, &set) != 0) return 0;
+    return load < CPU_COUNT(&set) - 0.5;
+}
+
+/* How long to watch the socket for a reply without blocking [s]. RODFMU_SPIN_US set: that
+ * many microseconds (0: always block at once). Unset: DEFAULT_SPIN_US while a core is spare,
+ * else 0, looked at once a second: on a busy machine the watching takes a core from the
+ * model process or the host and costs more than the wake-up it saves (measured at load 5 on
+ * 2 cores: 1.55x the Python API per doStep with it, 1.24x without). */
+static double spin_seconds(component *c) {
+    const char *text = getenv("RODFMU_SPIN_US");
+    if (text != NULL) {
+        double us = strtod(text, NULL);
+        return us >= 0 && isfinite(us) ? (us < 1e6 ? us : 1e6) * 1e-6 : 0.0;
+    }
+    double t = now();
+    if (t - c->spin_checked > 1.0) {
+        c->spin_checked = t;
+        c->spin = spare_core() ? DEFAULT_SPIN_US * 1e-6 : 0.0;
+    }
+    return c->spin;
 }
 
 /* The child's environment: the host's, less what would make its Python someone else's. */
@@ -324,6 +360,30 @@ static int send_all(int fd, const unsigned char *p, size_t n) {
     return 0;
 }
 
+/* Wait until a reply expected after about `expected` seconds can be read. A thread blocked in
+ * poll() wakes some tens of microseconds after its data arrives (an idle core has to be woken,
+ * more slowly on a virtual machine): with the model process's wake-up, that was 50-95 us of
+ * a 0.8 ms doStep at the default numerics. So the face sleeps through most of what the same
+ * call took last time (a reply that comes sooner ends the sleep), then watches the socket for
+ * a bounded while without blocking; a reply later than that is waited for by recv_all as
+ * before. The model process watches for the next request the same way
+ * (rodfmu/fmu/runtime.py); at most spin_seconds() + 30 % of the expected time is spent
+ * watching per call. */
+static void await_reply(int fd, double expected, double spin) {
+    if (spin <= 0) return;
+    struct pollfd pf = {fd, POLLIN, 0};
+    double nap = 0.9 * expected - 60e-6;        /* the kernel's timer slack is 50 us */
+    if (nap > 0) {
+        struct timespec ts = {(time_t)nap, (long)((nap - (double)(time_t)nap) * 1e9)};
+        if (ppoll(&pf, 1, &ts, NULL) != 0) return;      /* readable, or a signal: go on */
+    }
+    double until = now() + spin + 0.3 * expected;
+    do {
+        pf.revents = 0;
+        if (poll(&pf, 1, 0) != 0) return;
+    } while (now() < until);
+}
+
 /* 0 = n bytes read; -1 = the peer closed or failed; -2 = no data before the deadline */
 static int recv_all(int fd, unsigned char *p, size_t n, double deadline) {
     while (n > 0) {
@@ -381,13 +441,21 @@ static fmi2Status rpc(component *c, const char *where, buf *req, reader *payload
         logf_(c, fmi2Error, "RodFMU: %s: out of memory", where);
         return fmi2Error;
     }
-    unsigned char head[4];
-    uint32_t len = (uint32_t)req->n;
-    for (int i = 0; i < 4; i++) head[i] = (unsigned char)(len >> (8 * i));
-    int sent = send_all(c->sock, head, 4) == 0 && send_all(c->sock, req->p, req->n) == 0;
+    /* one frame, one send: its length goes into the 4 bytes request() reserved */
+    uint32_t len = (uint32_t)req->n - 4;
+    for (int i = 0; i < 4; i++) req->p[i] = (unsigned char)(len >> (8 * i));
+    int op = req->n > 4 && req->p[4] <= OP_QUIT ? req->p[4] : 0;
+    double sent_at = now(), expected = c->took[op], req_h = 0;
+    if (op == OP_STEP && req->n >= 4 + 1 + 16) {      /* a doStep's wait scales with its h */
+        memcpy(&req_h, req->p + 4 + 1 + 8, 8);        /* (little-endian, as the x86-64 host) */
+        expected = c->step_rate * req_h;
+    }
+    int sent = send_all(c->sock, req->p, req->n) == 0;
     free(req->p);
     if (!sent) return child_lost(c, where, "closed");
-    double deadline = now() + call_timeout();
+    unsigned char head[4];
+    double deadline = sent_at + call_timeout();
+    await_reply(c->sock, expected, spin_seconds(c));
     int r = recv_all(c->sock, head, 4, deadline);
     if (r != 0) return child_lost(c, where, r == -2 ? "timeout" : "closed");
     len = (uint32_t)head[0] | (uint32_t)head[1] << 8 | (uint32_t)head[2] << 16 |
@@ -400,6 +468,9 @@ static fmi2Status rpc(component *c, const char *where, buf *req, reader *payload
         free(body);
         return child_lost(c, where, r == -2 ? "timeout" : "closed");
     }
+    double took = now() - sent_at;
+    c->took[op] = took;
+    if (op == OP_STEP && req_h > 0) c->step_rate = took / req_h;
     reader rd = {body, len, 0, 0};
     int status = (int)get_u32(&rd);
     uint32_t n_logs = get_u32(&rd);
@@ -506,7 +577,7 @@ static fmi2Status make_slave(component *c, const char *where) {
         return fmi2Error;
     }
     buf req = {0};
-    put_u8(&req, OP_NEW);
+    request(&req, OP_NEW);
     put_str(&req, c->resources);
     put_str(&req, c->name);
     put_u8(&req, (unsigned)c->visible);
@@ -672,7 +743,7 @@ static fmi2Status settle(component *c, fmi2Status s, int changes_state) {
 static fmi2Status call0(component *c, const char *method, const char *where, int changes) {
     c->out_valid = 0;
     buf req = {0};
-    put_u8(&req, OP_CALL);
+    request(&req, OP_CALL);
     put_str(&req, method);
     return settle(c, rpc0(c, where, &req), changes);
 }
@@ -729,7 +800,7 @@ RODFMU_EXPORT fmi2Status fmi2SetupExperiment(fmi2Component p, fmi2Boolean tolDef
         return fmi2Error;
     }
     buf req = {0};
-    put_u8(&req, OP_SETUP);
+    request(&req, OP_SETUP);
     put_f64(&req, start);
     put_u8(&req, stopDefined != fmi2False);
     put_f64(&req, stop);
@@ -821,7 +892,7 @@ static fmi2Status get_values(fmi2Component p, value_type t, const fmi2ValueRefer
     }
     if (t == T_REAL && c->out_valid && cached_outputs(c, vr, n, out)) return fmi2OK;
     buf req = {0};
-    put_u8(&req, OP_GET);
+    request(&req, OP_GET);
     put_u8(&req, t);
     put_u32(&req, (uint32_t)n);
     for (size_t i = 0; i < n; i++) put_u32(&req, vr[i]);
@@ -868,7 +939,7 @@ static fmi2Status set_values(fmi2Component p, value_type t, const fmi2ValueRefer
         return fmi2Error;
     }
     buf req = {0};
-    put_u8(&req, OP_SET);
+    request(&req, OP_SET);
     put_u8(&req, t);
     put_u32(&req, (uint32_t)n);
     for (size_t i = 0; i < n; i++) put_u32(&req, vr[i]);
@@ -939,7 +1010,7 @@ RODFMU_EXPORT fmi2Status fmi2DoStep(fmi2Component p, fmi2Real t, fmi2Real h,
         return fmi2Error;
     }
     buf req = {0};
-    put_u8(&req, OP_STEP);
+    request(&req, OP_STEP);
     put_f64(&req, t);
     put_f64(&req, h);
     reader r;
@@ -1110,7 +1181,7 @@ RODFMU_EXPORT fmi2Status fmi2GetFMUstate(fmi2Component p, fmi2FMUstate *out) {
     state_box *old = *out ? find_state(*out) : NULL;
     if (old != NULL && (old->owner != c || old->generation != c->generation)) old = NULL;
     buf req = {0};
-    put_u8(&req, OP_GET_STATE);
+    request(&req, OP_GET_STATE);
     put_u64(&req, old ? old->handle : 0);       /* overwrite the given state */
     reader r;
     unsigned char *mem;
@@ -1141,7 +1212,7 @@ RODFMU_EXPORT fmi2Status fmi2SetFMUstate(fmi2Component p, fmi2FMUstate state) {
     if (b == NULL) return fmi2Error;
     c->out_valid = 0;
     buf req = {0};
-    put_u8(&req, OP_SET_STATE);
+    request(&req, OP_SET_STATE);
     put_u64(&req, b->handle);
     fmi2Status s = rpc0(c, "fmi2SetFMUstate", &req);
     if (s <= fmi2Warning) {
@@ -1165,7 +1236,7 @@ RODFMU_EXPORT fmi2Status fmi2FreeFMUstate(fmi2Component p, fmi2FMUstate *state) 
     unlink_box(b);
     if (b->generation == c->generation && c->sock >= 0) {
         buf req = {0};
-        put_u8(&req, OP_FREE_STATE);
+        request(&req, OP_FREE_STATE);
         put_u64(&req, b->handle);
         rpc0(c, "fmi2FreeFMUstate", &req);
     }
@@ -1205,7 +1276,7 @@ static uint64_t get_le(const unsigned char *p, int n) {
 static unsigned char *state_bytes(component *c, state_box *b, size_t *n, fmi2Status *s,
                                   const char *where) {
     buf req = {0};
-    put_u8(&req, OP_STATE_BYTES);
+    request(&req, OP_STATE_BYTES);
     put_u64(&req, b->handle);
     reader r;
     unsigned char *mem;
@@ -1295,7 +1366,7 @@ RODFMU_EXPORT fmi2Status fmi2DeSerializeFMUstate(fmi2Component p, const fmi2Byte
         return fmi2Error;
     }
     buf req = {0};
-    put_u8(&req, OP_STATE_FROM_BYTES);
+    request(&req, OP_STATE_FROM_BYTES);
     put_u32(&req, (uint32_t)(size - HEADER_SIZE));
     put(&req, bytes + HEADER_SIZE, size - HEADER_SIZE);
     reader r;
