@@ -5,11 +5,10 @@ and 3D shapes of a planar and a twisted base state.
 
 Writes the PNGs into -o (default results/ in the current folder; ``-o docs/img`` regenerates
 the committed ones). Each PNG carries the numbers it plots as JSON in its text chunk
-``rodfmu:data`` (:func:`figure_data` reads it back), so a test can compare a committed figure
+``rodfmu:data`` (:func:`rodfmu.viz.figdata.figure_data` reads it back), so a test can compare a committed figure
 with what this script computes.
 """
 import argparse
-import json
 from pathlib import Path
 
 import matplotlib
@@ -19,24 +18,16 @@ import numpy as np
 
 from rodfmu import Rod
 from rodfmu.base_state import base_state, secondary_bifurcation_slack
+from rodfmu.viz.figdata import save_figure
 
 
-DATA_KEY = "rodfmu:data"           # the PNG text chunk holding the plotted numbers
 SLACKS_1IV = np.linspace(0.02, 0.7, 18)
 
 
 def save(fig, path: Path, data: dict) -> None:
-    """Save ``fig`` as PNG with ``data`` (what it plots) in its text chunk DATA_KEY."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130, metadata={DATA_KEY: json.dumps(data)})
+    """Save ``fig`` as PNG with ``data`` (what it plots) in its text chunk (rodfmu.viz.figdata)."""
+    save_figure(fig, path, data, dpi=130)
     print(f"wrote {path}")
-
-
-def figure_data(path) -> dict:
-    """The numbers a figure of this script plots, read back from its PNG."""
-    from PIL import Image
-    with Image.open(path) as im:
-        return json.loads(im.text[DATA_KEY])
 
 
 def end_loads(ends, slacks, N, rod=Rod()):

@@ -2,7 +2,8 @@
 
 Every script prints the numbers it measured and saves its figures as paper_<fig>.png in
 ``-o/--out`` (default ``results/paper`` in the current folder; ``-o docs/img`` regenerates the
-committed ones). Intermediate results (sweep HDF5 files, time series) are a cache: they go to
+committed ones), each with the numbers it plots in the PNG (:mod:`rodfmu.viz.figdata`, read by
+tests/test_figures.py). Intermediate results (sweep HDF5 files, time series) are a cache: they go to
 ``WORK`` = ``rodfmu.io.cache_root()/paper`` (``$RODFMU_CACHE_DIR/paper`` when that is set),
 and an interrupted sweep resumes from there without recomputing.
 """
@@ -84,12 +85,11 @@ def parse(doc: str, argv=None, extra=(), **defaults) -> argparse.Namespace:
     return args
 
 
-def save(fig, name: str) -> Path:
-    """Save ``fig`` as paper_<name>.png in the ``--out`` folder and say so."""
-    folder = OUT
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"paper_{name}.png"
-    fig.savefig(path, dpi=110)
+def save(fig, name: str, data: dict) -> Path:
+    """Save ``fig`` as paper_<name>.png in the ``--out`` folder, with ``data`` (the numbers
+    it plots) in the PNG (rodfmu.viz.figdata: tests/test_figures.py reads them), and say so."""
+    from rodfmu.viz.figdata import save_figure
+    path = save_figure(fig, OUT / f"paper_{name}.png", data, dpi=110)
     print(f"[figure] {path}", flush=True)
     return path
 

@@ -183,6 +183,7 @@ def plot_onset(results, fits, continuation, name):
     straight-line fits, and the static continuation (crosses) where it ran."""
     fig, axes = figure(size=(6.0, 4.4))
     ax = axes[0, 0]
+    data = {"onsets": [], "fits": [], "continuation": []}     # the numbers plotted
     for ends, mark, color in (("FF", "o", "C0"), ("PF", "s", "C3")):
         for ramp, face in ((RAMP, color), (0.0, "none")):
             rows = [r for r in results if r["ends"] == ends and r.get("ramp", 0.0) == ramp]
@@ -193,7 +194,10 @@ def plot_onset(results, fits, continuation, name):
             err = np.array([0.5 * (r["hi"] - r["lo"]) for r in rows])
             how = f"F ramped over {RAMP:g} s, then kick" if ramp else "F switched on with the kick"
             ax.errorbar(s, F, yerr=err, fmt=mark, mfc=face, color=color, label=f"{ends}: {how}")
+            data["onsets"] += [{k: r[k] for k in ("ends", "slack", "N", "dt", "fluid", "ramp",
+                                                  "lo", "hi", "F_cr")} for r in rows]
             m, c, r2 = fits[(ends, ramp)]
+            data["fits"].append({"ends": ends, "ramp": ramp, "slope": m, "intercept": c, "R2": r2})
             ss = np.linspace(0.0, 0.55, 2)
             ax.plot(ss, m * ss + c, "-" if ramp else ":", lw=0.8, color=color,
                     label=f"  fit {m:.2f}·slack + {c:.2f} (R² = {r2:.3f})")
@@ -201,13 +205,15 @@ def plot_onset(results, fits, continuation, name):
         if rows:
             ax.plot([r["slack"] for r in rows], [r["F_cr"] for r in rows], "x", color="k", ms=7,
                     label=f"{ends}: static continuation ({rows[0]['kind']})")
+            data["continuation"] += [{k: r[k] for k in ("ends", "slack", "N", "F_cr", "kind")}
+                                     for r in rows]
     ax.set_xlabel("slack 1 − L_ee/L")
     ax.set_ylabel("F_cr [N/m]")
     sec = ax.secondary_yaxis("right", functions=(lambda F: scaled_force(F), lambda f: force_from_scaled(f)))
     sec.set_ylabel("F_cr L³/(4π² EI)")
     ax.legend(fontsize=6)
     ax.set_title("Fig. 3(a): onset of flapping (Morison drag)", fontsize=9)
-    save(fig, name)
+    save(fig, name, data)
 
 
 def continuation_onset(case: dict) -> dict:
@@ -233,9 +239,16 @@ def continuation_onsets(cases, workers) -> list[dict]:
         return client.gather(client.map(continuation_onset, cases, pure=False))
 
 
-def plot_frequencies(curves_by_drag, name):
+def plot_frequencies(curves_by_drag, name, setup):
+    """ω against F per drag law; ``setup`` (N, dt, t_end, slacks) goes into the PNG with the
+    curves, so that a point can be recomputed (frequency_spec)."""
     fig, axes = figure(1, len(curves_by_drag), size=(5.0 * len(curves_by_drag), 4.2))
+    data = {**setup, "drags": []}
     for ax, (drag, (curves, slope_th, window)) in zip(axes[0], curves_by_drag.items()):
+        fluid = next(f for label, f, *_ in DRAG_CASES if label == drag)
+        data["drags"].append({"label": drag, "fluid": fluid, "slope": slope_th, "window": window,
+                              "curves": [{"ends": e, "slack": s, "F": F, "omega": om}
+                                         for (e, s), (F, om) in sorted(curves.items())]})
         for (ends, slack), (F, om) in sorted(curves.items()):
             k = np.isfinite(om)
             lab = ends if ends == "CF" else f"{ends} slack {slack:g}"
@@ -255,7 +268,7 @@ def plot_frequencies(curves_by_drag, name):
         ax.set_ylabel("ω [rad/s]")
         ax.set_title(f"Fig. 3(b): flapping frequency, {drag}", fontsize=9)
         ax.legend(fontsize=6.5, ncol=2)
-    save(fig, name)
+    save(fig, name, data)
 
 
 # (label, Fluid fields, F grid [N/m], fit window in F L³/(4π² EI), theoretical exponent).
@@ -351,7 +364,8 @@ def main(argv=None):
             if np.all(np.isfinite(om)):
                 print(f"{label}: F = {F:g} N/m: spread of omega over all ends and slacks "
                       f"(max - min)/mean = {(om.max() - om.min()) / om.mean():.3f}")
-    plot_frequencies(by_drag, "fig3b_frequency")
+    plot_frequencies(by_drag, "fig3b_frequency",
+                     {"N": N, "dt": dt, "t_end": t_end, "slacks": fslacks, "quick": args.quick})
 
 
 if __name__ == "__main__":

@@ -26,6 +26,8 @@ import common  # noqa: E402
 from common import (ROD, SWIRL_T0, WORK, Loads, Numerics, Outputs, azimuth, figure, save,  # noqa: E402
                     swirl_summary, timed)
 
+from rodfmu.viz.figdata import stride  # noqa: E402
+
 SLACK, SLACK_FALLBACK = 0.60, 0.62
 F = 1.0                       # [N/m], paper Fig. 5: |F| = 1 N/m
 OUTPUTS = Outputs(energies=True, end_loads=True, omega3_mid=True, follower_moment=True, every=5)
@@ -103,7 +105,7 @@ def report(label, bs, res) -> dict:
     return sw
 
 
-def plot_shape(bs):
+def plot_shape(bs, N):
     """Three orthogonal views and a perspective view of the base state (paper Fig. 4a)."""
     c = bs.centerline
     fig = figure(1, 1, size=(10.0, 3.0))[0]
@@ -124,13 +126,26 @@ def plot_shape(bs):
     ax = fig.add_subplot(1, 4, 4, projection="3d")
     ax.plot(c[:, 0], c[:, 1], c[:, 2], "b-")
     ax.set_title(f"FF base state, slack {bs.slack}, A = {bs.rod.A}", fontsize=8)
-    save(fig, "fig4a_base_state")
+    save(fig, "fig4a_base_state", {"slack": bs.slack, "A": bs.rod.A, "N": N, "branch": bs.branch,
+                                   "centerline": c})
 
 
-def plot_time_series(runs, zoom):
-    """Paper Fig. 4(b, c) (follower moment) and Fig. 5 (energies, work, omega3_mid)."""
+def series_data(res, keys, n=600) -> dict:
+    """The recorded series ``keys`` of ``res`` (and t) thinned to about ``n`` samples (the
+    figure draws them all: the PNG keeps every k-th, k = "stride")."""
+    k = stride(len(res["t"]), n)
+    return {"stride": k, **{key: res[key][::k] for key in ("t", *keys)}}
+
+
+def plot_time_series(runs, zoom, setup):
+    """Paper Fig. 4(b, c) (follower moment) and Fig. 5 (energies, work, omega3_mid);
+    ``setup`` (dt, t_end and the N of each run) goes into the PNGs with the series."""
     (label, bs, res), others = runs[0], runs[1:]
     t = res["t"]
+    e0 = {key: float(res[key][0]) for key in ("E_twist", "E_bend", "E_strain", "E_kin")}
+    data = {**setup, "zoom": zoom, "E0": e0, "label": label,
+            **series_data(res, ("Mf", "E_twist", "E_bend", "E_strain", "E_kin", "omega3_mid")),
+            "others": [{"label": lab, **series_data(r, ("omega3_mid",))} for lab, _, r in others]}
     fig, ax = figure(3, 2, size=(11.0, 8.0))
     M = res["Mf"]
     for j, (a, b) in enumerate(((t[0], t[-1]), zoom)):
@@ -153,7 +168,7 @@ def plot_time_series(runs, zoom):
         ax[2, j].legend(fontsize=7)
     ax[0, 0].set_title(f"FF slack {bs.slack}, A = {bs.rod.A}, F = {F:g} N/m ({label})", fontsize=9)
     ax[0, 1].set_title(f"zoom {zoom[0]:g}–{zoom[1]:g} s", fontsize=9)
-    save(fig, "fig4_5_moment_energy_omega3")
+    save(fig, "fig4_5_moment_energy_omega3", data)
     fig, ax = figure(1, 2, size=(11.0, 3.6))
     ax[0, 0].plot(t, res["W_follower"], "m", label="W_F")
     ax[0, 0].plot(t, -res["W_drag"], "c--", label="−W_drag")
@@ -167,7 +182,14 @@ def plot_time_series(runs, zoom):
     ax[0, 1].set_ylabel("turns of the mid-span point about e3")
     ax[0, 1].legend(fontsize=8)
     ax[0, 1].set_title("swirl of the shape (unwrapped azimuth / 2π)", fontsize=9)
-    save(fig, "fig5_work_azimuth")
+    k = stride(len(t), 600)
+    save(fig, "fig5_work_azimuth",
+         {**setup, "stride": k, "t": t[::k], "W_follower": res["W_follower"][::k],
+          "W_drag": res["W_drag"][::k],
+          "turns": [{"label": lab, "stride": stride(len(r["t"]), 600),
+                     "t": r["t"][::stride(len(r["t"]), 600)],
+                     "turns": (azimuth(r["r_mid"]) / (2 * math.pi))[::stride(len(r["t"]), 600)]}
+                    for lab, _, r in runs]})
 
 
 def main(argv=None):
@@ -176,15 +198,17 @@ def main(argv=None):
         ("--N-check", {"type": int, "default": 32, "help": "second resolution (0: none)"})))
     N, t_end, checks = (16, 300.0, []) if args.quick else (args.N, args.t_end, [args.N_check])
     runs = []
-    for n in [N] + [c for c in checks if c]:
+    Ns = [N] + [c for c in checks if c]
+    for n in Ns:
         bs, res = simulate(n, args.dt, t_end)
         label = f"N = {n}, dt = {args.dt:g} s"
         report(label, bs, res)
         runs.append((label, bs, res))
-    plot_shape(runs[0][1])
+    plot_shape(runs[0][1], N)
     sw = swirl_summary(runs[0][2])
     t_flip = sw["flips_omega3"][0] if sw["flips_omega3"].size else 0.5 * t_end
-    plot_time_series(runs, (max(SWIRL_T0, t_flip - 150.0), min(t_end, t_flip + 100.0)))
+    plot_time_series(runs, (max(SWIRL_T0, t_flip - 150.0), min(t_end, t_flip + 100.0)),
+                     {"Ns": Ns, "dt": args.dt, "t_end": t_end})
 
 
 if __name__ == "__main__":

@@ -104,8 +104,15 @@ def print_rates(label, rows, t_rates):
                 print(f"{label} slack {slack}: {key} = {p[0]:.4f} F + {p[1]:+.4f} (R^2 = {r2:.4f})")
 
 
-def plot(rates, flips, name):
+def plot(rates, flips, name, setup):
+    """ω1 against F per rod case and slack; the flips against N. ``setup`` (N, dt, t_rates)
+    goes into the PNG with the points, so that one can be recomputed (spec, swirl_summary)."""
     fig, ax = figure(1, 3, size=(15.0, 4.2))
+    data = {**setup, "rates": [{"case": label, "rod": ROD_CASES[label][0], "slack": r["base_state.slack"],
+                                "F": r["loads.F"], "omega1": r["summary"]["omega1"],
+                                "omega1_geometric": r["summary"]["omega1_geometric"]}
+                               for label, rows in rates.items() for r in rows],
+            "flips": flips}
     styles = {"A = 0.8": "-", "EI, GJ halved": "--", "A = 1.0": ":"}
     for label, rows in rates.items():
         for slack in sorted({r["base_state.slack"] for r in rows}):
@@ -122,7 +129,7 @@ def plot(rates, flips, name):
         a.set_ylabel("ω1 [rad/s]")
         a.legend(fontsize=6)
     if not flips:
-        save(fig, name)
+        save(fig, name, data)
         return
     Ns = np.array([f["N"] for f in flips])
     tf = np.array([f["t_flip"] for f in flips])
@@ -138,7 +145,7 @@ def plot(rates, flips, name):
     a.set_xlabel("N (cells)")
     a.set_title(f"flips: slack {FLIP_CASE['slack']}, F = {FLIP_CASE['F']:g} N/m", fontsize=9)
     a.legend(fontsize=7)
-    save(fig, name)
+    save(fig, name, data)
 
 
 def main(argv=None):
@@ -189,7 +196,8 @@ def main(argv=None):
             t_flip = s["flips_omega3"][0] if s["flips_omega3"].size else math.nan
             print(f"dt = {dt2:g} s, N = {args.N}: first flip {t_flip:.1f} s, modulation growth rate "
                   f"{rate:.5f} 1/s, omega1 geometric {s['omega1_geometric']:.4f} rad/s")
-    plot(rates, flips, "fig6_7_rates")
+    plot(rates, flips, "fig6_7_rates", {"N": args.N, "dt": args.dt, "t_rates": t_rates,
+                                        "quick": args.quick})
 
 
 if __name__ == "__main__":

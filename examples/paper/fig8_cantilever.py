@@ -28,6 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 from common import ROD, Loads, Numerics, Outputs, Perturbation, Scene, Simulation, figure, save, timed  # noqa: E402
 
+from rodfmu.viz.figdata import stride  # noqa: E402
+
 BECK = 20.05 * ROD.EI / ROD.L ** 2                      # [N] flutter load without drag
 LOADS = {"caption: 20.2 π² EI/(4L²)": 20.2 * math.pi ** 2 / 4.0 * ROD.EI / ROD.L ** 2,
          "20.2 EI/L²": 20.2 * ROD.EI / ROD.L ** 2}
@@ -88,8 +90,23 @@ def measure(label, res) -> dict:
     return out
 
 
-def plot(cases, name):
+def curve_data(m, n=500) -> dict:
+    """The plotted curves of one run (its second half, every k-th sample, k = "stride") and
+    its shape at the end."""
+    k = m["late"]
+    step = stride(int(k.sum()), n)
+    return {"label": m["label"], "stride": step, "t": m["t"][k][::step],
+            "tip": m["tip"][k][::step], "speed": np.linalg.norm(m["vel"][k], axis=1)[::step],
+            "vx": m["vel"][k, 0][::step], "end_shape": m["centerline"][-1],
+            "omega": m["omega"], "x_amp": m["x_amp"], "y_amp": m["y_amp"]}
+
+
+def plot(cases, name, setup):
+    """The limit cycles and end shapes; ``setup`` (N, dt, t_end) goes into the PNG with them."""
     fig, ax = figure(len(cases), 4, size=(15.0, 3.6 * len(cases)))
+    data = {**setup, "cases": [{"load": load_label, "P": P, "planar": curve_data(planar),
+                                "whirl": curve_data(whirl)}
+                               for load_label, P, planar, whirl in cases]}
     for row, (load_label, P, planar, whirl) in enumerate(cases):
         a = ax[row]
         for m, c in ((planar, "g"), (whirl, "b")):
@@ -114,7 +131,7 @@ def plot(cases, name):
             c3 = m["centerline"][-1]
             a3.plot(c3[:, 0], c3[:, 1], c3[:, 2], c, label=m["label"])
         a3.set_title("shapes at the end", fontsize=8)
-    save(fig, name)
+    save(fig, name, data)
 
 
 def main(argv=None):
@@ -127,7 +144,7 @@ def main(argv=None):
         planar = measure("planar kick", simulate(P, "planar", t_end, args.N, args.dt))
         whirl = measure("in-plane then out-of-plane kick", simulate(P, "3d", t_end, args.N, args.dt))
         cases.append((label, P, planar, whirl))
-    plot(cases, "fig8_cantilever")
+    plot(cases, "fig8_cantilever", {"N": args.N, "dt": args.dt, "t_end": t_end})
 
 
 if __name__ == "__main__":

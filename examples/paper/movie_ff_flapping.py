@@ -23,17 +23,23 @@ from common import Fluid, Loads, Numerics, Outputs, Perturbation, Simulation, ba
 SLACK, F = 0.3, 25.0
 
 
+def simulate(N: int, dt: float, t_end: float) -> Simulation:
+    """The movie's run to ``t_end`` (its samples do not depend on t_end: tests/test_figures.py
+    recomputes a still from a shorter run)."""
+    scene, state, rates = base_scene(
+        "FF", SLACK, N=N, dt=dt, fluid=Fluid(drag="morison"), loads=Loads(F=F),
+        perturbation=Perturbation(amplitude=0.01, plane="in", duration=0.5),
+        outputs=Outputs(shape=True, every=max(1, round(0.04 / dt))), t_end=t_end)
+    sim = Simulation(scene, state=state, rates=rates)
+    sim.run()
+    return sim
+
+
 def main(argv=None):
     args = mc.parse(__doc__, argv)
     clock = mc.Clock()
     t_end = 8.0 if args.quick else 40.0
-    scene, state, rates = base_scene(
-        "FF", SLACK, N=args.N, dt=args.dt, fluid=Fluid(drag="morison"), loads=Loads(F=F),
-        perturbation=Perturbation(amplitude=0.01, plane="in", duration=0.5),
-        outputs=Outputs(shape=True, every=max(1, round(0.04 / args.dt))), t_end=t_end)
-    clock.mark("base state")
-    sim = Simulation(scene, state=state, rates=rates)
-    sim.run()
+    sim = simulate(args.N, args.dt, t_end)
     args.out.mkdir(parents=True, exist_ok=True)
     h5 = args.out / "ff_flapping.h5"
     sim.save(h5)

@@ -26,18 +26,24 @@ F = 1.0
 SPEED = 10.0                 # simulated seconds per second of movie
 
 
+def simulate(N: int, dt: float, t_end: float):
+    """(slack, the movie's run to ``t_end``); its samples do not depend on t_end
+    (tests/test_figures.py recomputes a still from a shorter run)."""
+    slack = 0.62 if N <= 16 else 0.60    # at N = 16 the state at 0.60 is still planar
+    scene, state, rates = base_scene(
+        "FF", slack, N=N, dt=dt, fluid=Fluid(drag="morison"), loads=Loads(F=F),
+        outputs=Outputs(shape=True, follower_moment=True, every=max(1, round(0.1 / dt))),
+        t_end=t_end)
+    sim = Simulation(scene, state=state, rates=rates)
+    sim.run()
+    return slack, sim
+
+
 def main(argv=None):
     args = mc.parse(__doc__, argv, dt=0.02)
     clock = mc.Clock()
-    slack = 0.62 if args.N <= 16 else 0.60    # at N = 16 the state at 0.60 is still planar
     t_end = 30.0 if args.quick else 150.0
-    scene, state, rates = base_scene(
-        "FF", slack, N=args.N, dt=args.dt, fluid=Fluid(drag="morison"), loads=Loads(F=F),
-        outputs=Outputs(shape=True, follower_moment=True, every=max(1, round(0.1 / args.dt))),
-        t_end=t_end)
-    clock.mark("base state")
-    sim = Simulation(scene, state=state, rates=rates)
-    sim.run()
+    slack, sim = simulate(args.N, args.dt, t_end)
     args.out.mkdir(parents=True, exist_ok=True)
     h5 = args.out / "swirl.h5"
     sim.save(h5)

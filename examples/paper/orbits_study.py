@@ -25,6 +25,7 @@ from rodfmu.orbits import StepMap
 from rodfmu.orbits.branches import orbit_branch, wave_branch
 from rodfmu.orbits.periodic import find_periodic_orbit, guess_by_recurrence, guess_from_run
 from rodfmu.orbits.rotating import find_rotating_wave, omega_guess
+from rodfmu.viz.figdata import save_figure
 
 IMG = Path("results")          # the figures' folder: -o/--out of main()
 DT = 0.02
@@ -69,10 +70,10 @@ def swirl(Ns=(12, 16, 24), F=2.0):
         curves[A] = np.array(pts)
         for p, om, g in pts[::3]:
             print(f"| {A} | {Ns[0]} | {p:.3f} | {om:+.5f} | {g:.4f} |")
-    _plot_swirl(curves, Ns[0])
+    _plot_swirl(curves, Ns[0], F)
 
 
-def _plot_swirl(curves, N):
+def _plot_swirl(curves, N, F):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -87,8 +88,11 @@ def _plot_swirl(curves, N):
     ax.set_title(f"twisted FF swirl as a rotating wave, N = {N}")
     ax.legend()
     fig.tight_layout()
-    IMG.mkdir(parents=True, exist_ok=True)
-    fig.savefig(IMG / "orbits_swirl_branch.png", dpi=120)
+    # the numbers plotted: (F, Ω, leading Re λ) of each branch, followed from the wave at F
+    save_figure(fig, IMG / "orbits_swirl_branch.png",
+                {"N": N, "dt": DT, "F_start": F,
+                 "branches": [{"A": A, "slack": PRESTRESS[A], "F": c[:, 0], "Omega": c[:, 1],
+                               "growth": c[:, 2]} for A, c in curves.items()]}, dpi=120)
     print(f"wrote {IMG / 'orbits_swirl_branch.png'}")
 
 
@@ -164,13 +168,17 @@ def flapping(Ns=(16, 24), F0=12.0, F_low=2.0, F_high=40.0, slack=0.3, max_points
             k = np.polyfit(np.log(rows[high, 0]), np.log(2 * np.pi / rows[high, 1]), 1)[0]
             print(f"N = {N}: ω ∝ F^{k:.4f} over F = {rows[high, 0].min():.3g}…"
                   f"{rows[high, 0].max():.3g} N/m (5/6 = 0.8333)", flush=True)
-    _plot_flapping(branches, tag)
+    _plot_flapping(branches, tag, {"slack": slack, "F0": F0, "F_low": F_low, "F_high": F_high,
+                                   "max_points": max_points, "dt": DT})
     out = Path("results")
     out.mkdir(exist_ok=True)
     np.savez(out / f"orbits_flapping{tag}.npz", **{f"N{N}": r for N, r in branches.items()})
 
 
-def _plot_flapping(branches, tag=""):
+BRANCH_COLUMNS = ("F", "T", "amplitude", "in_plane", "out_of_plane")   # rows of flapping()
+
+
+def _plot_flapping(branches, tag, setup):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -192,8 +200,10 @@ def _plot_flapping(branches, tag=""):
     for a in (ax, bx):
         a.legend(fontsize=8)
     fig.tight_layout()
-    IMG.mkdir(parents=True, exist_ok=True)
-    fig.savefig(IMG / f"orbits_flapping_branch{tag}.png", dpi=120)
+    # the numbers plotted: every branch's rows (BRANCH_COLUMNS) and how it was made
+    save_figure(fig, IMG / f"orbits_flapping_branch{tag}.png",
+                {**setup, "tag": tag, "columns": BRANCH_COLUMNS,
+                 "branches": [{"N": N, "rows": r} for N, r in branches.items()]}, dpi=120)
     print(f"wrote {IMG / f'orbits_flapping_branch{tag}.png'}")
 
 
@@ -227,9 +237,12 @@ def diagram(N=16, static_fold=13.138, divergence=12.995):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.8))
+    data = {"N": N, "static_fold": static_fold, "divergence": divergence,
+            "columns": BRANCH_COLUMNS}
     for tag, color in (("A", "C0"), ("B", "C3")):
         r = np.load(Path("results") / f"orbits_flapping_{tag}.npz")[f"N{N}"]
         r = r[np.argsort(r[:, 0])]
+        data[tag] = r
         inplane = r[:, 3] < 1.0
         both = inplane & (r[:, 4] < 1.0)
         for a, y in ((ax, r[:, 2]), (bx, 2 * np.pi / r[:, 1])):
@@ -248,7 +261,7 @@ def diagram(N=16, static_fold=13.138, divergence=12.995):
                  fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(IMG / "orbits_flapping_diagram.png", dpi=120)
+    save_figure(fig, IMG / "orbits_flapping_diagram.png", data, dpi=120)
     print(f"wrote {IMG / 'orbits_flapping_diagram.png'}")
 
 

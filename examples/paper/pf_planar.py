@@ -28,6 +28,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 from common import Loads, Outputs, Perturbation, base_scene, figure, run, save, timed  # noqa: E402
 
+from rodfmu.viz.figdata import stride  # noqa: E402
+
 F_FLAP = 20.0                                   # [N/m]
 F_PIN = [-5.0, -10.0, -20.0, -40.0]             # [N/m], toward the pinned end
 KICK = dict(amplitude=0.01, duration=0.5)       # [N/m], [s]
@@ -128,7 +130,15 @@ def main(argv=None):
     ax[0, 2].set_ylabel("mid-span x [m]")
     ax[0, 2].set_title("PF slack 0.3, follower force toward the pin, in-plane kick", fontsize=9)
     ax[0, 2].legend(fontsize=7)
-    save(fig, "pf_planar")
+
+    def series(r, n=500):        # every k-th sample (k = "stride") of what is plotted
+        k = stride(len(r["t"]), n)
+        return {"stride": k, "t": r["t"][::k], "out_of_plane": r["out_of_plane"][::k],
+                "r_mid": r["r_mid"][::k, :2]}
+    save(fig, "pf_planar", {"N": N, "dt": dt, "t_end": t_end, "F_flap": F_FLAP,
+                            "flap": [{"ends": e, "slack": sl, **series(r)} for (e, sl), r in flap.items()],
+                            "pin": [{"F": F, "plane": plane, **series(r)}
+                                    for (F, plane), r in pin.items() if plane == "in"]})
 
 
 if __name__ == "__main__":

@@ -7,7 +7,8 @@ linearisation, in plane and out of plane (shift-invert, rodfmu.onset.spectrum). 
 every located event (fold, Hopf with its ω, in-plane divergence, out-of-plane divergence or
 Hopf) with the stability of the branch just before it, and the first loss of stability
 in plane and in 3D. Figure: F against the mid-span in-plane displacement, stable solid,
-unstable dashed, events marked (-o, default results/paper/static_branch.png).
+unstable dashed, events marked (-o, default results/paper/static_branch.png; the branches it
+plots are stored in the PNG, rodfmu.viz.figdata).
 
     .venv/bin/python examples/paper/static_branch.py                   # N = 24, 32, 48
     .venv/bin/python examples/paper/static_branch.py --Ns 16 --points 24
@@ -28,6 +29,8 @@ import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
+
+from rodfmu.viz.figdata import save_figure  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from common import OUT_DEFAULT, ROD, WORK, figure, timed  # noqa: E402
@@ -123,8 +126,8 @@ def plot(branches, path: Path) -> None:
         ax.set_ylabel("mid-span in-plane displacement x_mid [m]")
         ax.set_title(f"{ends}, slack {slack:g}: planar static branch", fontsize=9)
         ax.legend(fontsize=6.5)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=130)
+    # the numbers plotted: every branch as compute() returns it (F, x_mid, stability, events)
+    save_figure(fig, path, {"branches": branches}, dpi=130)
     print(f"wrote {path}")
 
 

@@ -210,14 +210,24 @@ class RodFigure:
         for cursor in self.cursors:
             cursor.set_xdata([t, t])
 
+    def frame_data(self, index: int) -> dict:
+        """The numbers the still of sample ``index`` shows: its time, the centerline, the
+        colouring field at the nodes and the panel's scalars at that time (the panel's
+        curves are the results file's series; they are not repeated here)."""
+        k = index - self._offset
+        data = {"t": float(self.t[index]), "index": int(index),
+                "centerline": self.centerline[k].tolist()}
+        if self.values is not None:
+            data["field"] = self.values[k].tolist()
+        data["panel"] = {name: np.asarray(self.res.series(name)[0][index]).tolist()
+                         for name in self.panel if name not in FIELDS}
+        return data
+
     def save_png(self, index: int, path) -> Path:
-        """One still (PNG) of sample ``index``."""
-        require("imageio", "a still (PNG)")        # names the extra when it is missing
-        import imageio.v3 as iio
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        iio.imwrite(path, self.render(index)[..., :3])
-        return path
+        """One still (PNG) of sample ``index``, with :meth:`frame_data` in its text chunk
+        (:func:`rodfmu.viz.figdata.figure_data` reads it back)."""
+        from .figdata import save_png
+        return save_png(self.render(index)[..., :3], path, self.frame_data(index))
 
 
 UNITS = {"E_": "J", "W_": "J", "F0": "N", "FL": "N", "M0": "N m", "ML": "N m", "Mf": "N m",
