@@ -63,11 +63,16 @@ def figure_1iv(N, out):
     save(fig, out / "fig1iv_end_load.png", data)
 
 
+def bifurcation_slack(A, N):
+    """The slack of the secondary bifurcation of FF rods at A (Fig. 2's points)."""
+    return secondary_bifurcation_slack(Rod(A=A), N=N, bracket=(0.45, 0.7), xtol=2e-3)
+
+
 def figure_2(N, out):
     As = [0.6, 0.7, 0.8, 0.9, 1.0]
     slacks = []
     for A in As:
-        s = secondary_bifurcation_slack(Rod(A=A), N=N, bracket=(0.45, 0.7), xtol=2e-3)
+        s = bifurcation_slack(A, N)
         slacks.append(s)
         print(f"A = {A}: secondary bifurcation at slack {s:.4f}")
     fig, ax = plt.subplots(figsize=(5, 4))

@@ -32,6 +32,19 @@ DT = 0.02
 PRESTRESS = {0.8: 0.65, 1.0: 0.675}      # A → slack of the twisted base state (docs/paper.md)
 
 
+def swirl_wave(A, N, F):
+    """(step map, rotating wave) of the twisted FF swirl at A (its PRESTRESS slack), N, F."""
+    bs = base_state("FF", PRESTRESS[A], rod=Rod(A=A), N=N)
+    m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
+                         numerics=Numerics(N=N, dt=DT)), state=bs.state)
+    # a small 3D kick: from the exact equilibrium the swirl would grow from round-off
+    y = bs.state.copy()
+    y[:, lay.VEL:lay.VEL + 2] += 1e-3 * np.sin(np.pi * np.arange(N + 1) / N)[:, None]
+    settle = 30.0 if A < 1.0 else 200.0        # A = 1.0 sits near its bifurcation: slow start
+    xg, om = omega_guess(m, m.pack(y, np.zeros_like(y)), DT, settle)
+    return m, find_rotating_wave(m, xg, om, DT)
+
+
 def swirl(Ns=(12, 16, 24), F=2.0):
     print("| A | slack | N | Ω [rad/s] | leading exponent [1/s] | stable | Newton | CPU [s] |")
     print("|---|---|---|---|---|---|---|---|")
@@ -39,15 +52,7 @@ def swirl(Ns=(12, 16, 24), F=2.0):
     for A, slack in PRESTRESS.items():
         for N in Ns:
             t0 = time.process_time()
-            bs = base_state("FF", slack, rod=Rod(A=A), N=N)
-            m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
-                                 numerics=Numerics(N=N, dt=DT)), state=bs.state)
-            # a small 3D kick: from the exact equilibrium the swirl would grow from round-off
-            y = bs.state.copy()
-            y[:, lay.VEL:lay.VEL + 2] += 1e-3 * np.sin(np.pi * np.arange(N + 1) / N)[:, None]
-            settle = 30.0 if A < 1.0 else 200.0        # A = 1.0 sits near its bifurcation: slow start
-            xg, om = omega_guess(m, m.pack(y, np.zeros_like(y)), DT, settle)
-            rw = find_rotating_wave(m, xg, om, DT)
+            m, rw = swirl_wave(A, N, F)
             waves[(A, N)] = (m, rw)
             lam = rw.leading
             print(f"| {A} | {slack} | {N} | {rw.Omega:+.6f} | {lam.real:.4f} ± {abs(lam.imag):.3f}i | "
@@ -132,20 +137,26 @@ def cantilever(N=12, P_scaled=25.0):
         print(f"whirl: not found from the 3D kick ({err})")
 
 
+def flapping_orbit(N, F0, slack=0.3):
+    """(step map, periodic orbit) of the planar FF cycle at slack, F0, from an in-plane kick:
+    the first point of :func:`flapping`'s branches."""
+    bs = base_state("FF", slack, N=N)
+    m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F0),
+                         numerics=Numerics(N=N, dt=DT)), state=bs.state)
+    y = bs.state.copy()
+    y[:, lay.VEL] = 1e-2 * np.sin(np.pi * np.arange(N + 1) / N)
+    xg, T = guess_from_run(m, m.pack(y, np.zeros_like(y)), DT, 60.0,
+                           lambda x: m.unpack(x)[0][N // 2, lay.VEL])
+    return m, find_periodic_orbit(m, xg, T, int(round(T / DT)))
+
+
 def flapping(Ns=(16, 24), F0=12.0, F_low=2.0, F_high=40.0, slack=0.3, max_points=40,
              tag=""):
     """The planar flapping cycle of FF slack 0.3 followed in F both ways from F0."""
     branches = {}
     for N in Ns:
         t0 = time.process_time()
-        bs = base_state("FF", slack, N=N)
-        m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F0),
-                             numerics=Numerics(N=N, dt=DT)), state=bs.state)
-        y = bs.state.copy()
-        y[:, lay.VEL] = 1e-2 * np.sin(np.pi * np.arange(N + 1) / N)
-        xg, T = guess_from_run(m, m.pack(y, np.zeros_like(y)), DT, 60.0,
-                               lambda x: m.unpack(x)[0][N // 2, lay.VEL])
-        po = find_periodic_orbit(m, xg, T, int(round(T / DT)))
+        m, po = flapping_orbit(N, F0, slack)
         rows = []
         for p_end in (F_low, F_high):
             m.set("F", F0)
