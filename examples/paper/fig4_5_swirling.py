@@ -8,7 +8,7 @@ energies E_T, E_B, E_S = E_T + E_B and E_K relative to the base state's (E0), th
 follower force W_F and of the drag W_drag, and omega3_mid (ω·a3 at mid-span).
 
 The same run at a second resolution (default N = 32 next to N = 24) shows which features are
-converged: the swirl (its rate) is, the time of the first flip is not (see docs/paper.md).
+converged (docs/paper.md, Figs. 4–5: the swirl rate to about 9 %; neither run flips in 1500 s).
 
     .venv/bin/python examples/paper/fig4_5_swirling.py              # N = 24 and 32, 1500 s
     .venv/bin/python examples/paper/fig4_5_swirling.py --quick      # N = 16, 300 s
