@@ -25,10 +25,24 @@ from rodfmu.orbits import StepMap
 from rodfmu.orbits.branches import orbit_branch, wave_branch
 from rodfmu.orbits.periodic import find_periodic_orbit, guess_by_recurrence, guess_from_run
 from rodfmu.orbits.rotating import find_rotating_wave, omega_guess
+from rodfmu.viz.figdata import save_figure
 
 IMG = Path("results")          # the figures' folder: -o/--out of main()
 DT = 0.02
 PRESTRESS = {0.8: 0.65, 1.0: 0.675}      # A → slack of the twisted base state (docs/paper.md)
+
+
+def swirl_wave(A, N, F):
+    """(step map, rotating wave) of the twisted FF swirl at A (its PRESTRESS slack), N, F."""
+    bs = base_state("FF", PRESTRESS[A], rod=Rod(A=A), N=N)
+    m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
+                         numerics=Numerics(N=N, dt=DT)), state=bs.state)
+    # a small 3D kick: from the exact equilibrium the swirl would grow from round-off
+    y = bs.state.copy()
+    y[:, lay.VEL:lay.VEL + 2] += 1e-3 * np.sin(np.pi * np.arange(N + 1) / N)[:, None]
+    settle = 30.0 if A < 1.0 else 200.0        # A = 1.0 sits near its bifurcation: slow start
+    xg, om = omega_guess(m, m.pack(y, np.zeros_like(y)), DT, settle)
+    return m, find_rotating_wave(m, xg, om, DT)
 
 
 def swirl(Ns=(12, 16, 24), F=2.0):
@@ -38,15 +52,7 @@ def swirl(Ns=(12, 16, 24), F=2.0):
     for A, slack in PRESTRESS.items():
         for N in Ns:
             t0 = time.process_time()
-            bs = base_state("FF", slack, rod=Rod(A=A), N=N)
-            m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
-                                 numerics=Numerics(N=N, dt=DT)), state=bs.state)
-            # a small 3D kick: from the exact equilibrium the swirl would grow from round-off
-            y = bs.state.copy()
-            y[:, lay.VEL:lay.VEL + 2] += 1e-3 * np.sin(np.pi * np.arange(N + 1) / N)[:, None]
-            settle = 30.0 if A < 1.0 else 200.0        # A = 1.0 sits near its bifurcation: slow start
-            xg, om = omega_guess(m, m.pack(y, np.zeros_like(y)), DT, settle)
-            rw = find_rotating_wave(m, xg, om, DT)
+            m, rw = swirl_wave(A, N, F)
             waves[(A, N)] = (m, rw)
             lam = rw.leading
             print(f"| {A} | {slack} | {N} | {rw.Omega:+.6f} | {lam.real:.4f} ± {abs(lam.imag):.3f}i | "
@@ -69,10 +75,10 @@ def swirl(Ns=(12, 16, 24), F=2.0):
         curves[A] = np.array(pts)
         for p, om, g in pts[::3]:
             print(f"| {A} | {Ns[0]} | {p:.3f} | {om:+.5f} | {g:.4f} |")
-    _plot_swirl(curves, Ns[0])
+    _plot_swirl(curves, Ns[0], F)
 
 
-def _plot_swirl(curves, N):
+def _plot_swirl(curves, N, F):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -87,8 +93,11 @@ def _plot_swirl(curves, N):
     ax.set_title(f"twisted FF swirl as a rotating wave, N = {N}")
     ax.legend()
     fig.tight_layout()
-    IMG.mkdir(parents=True, exist_ok=True)
-    fig.savefig(IMG / "orbits_swirl_branch.png", dpi=120)
+    # the numbers plotted: (F, Ω, leading Re λ) of each branch, followed from the wave at F
+    save_figure(fig, IMG / "orbits_swirl_branch.png",
+                {"N": N, "dt": DT, "F_start": F,
+                 "branches": [{"A": A, "slack": PRESTRESS[A], "F": c[:, 0], "Omega": c[:, 1],
+                               "growth": c[:, 2]} for A, c in curves.items()]}, dpi=120)
     print(f"wrote {IMG / 'orbits_swirl_branch.png'}")
 
 
@@ -128,20 +137,26 @@ def cantilever(N=12, P_scaled=25.0):
         print(f"whirl: not found from the 3D kick ({err})")
 
 
+def flapping_orbit(N, F0, slack=0.3):
+    """(step map, periodic orbit) of the planar FF cycle at slack, F0, from an in-plane kick:
+    the first point of :func:`flapping`'s branches."""
+    bs = base_state("FF", slack, N=N)
+    m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F0),
+                         numerics=Numerics(N=N, dt=DT)), state=bs.state)
+    y = bs.state.copy()
+    y[:, lay.VEL] = 1e-2 * np.sin(np.pi * np.arange(N + 1) / N)
+    xg, T = guess_from_run(m, m.pack(y, np.zeros_like(y)), DT, 60.0,
+                           lambda x: m.unpack(x)[0][N // 2, lay.VEL])
+    return m, find_periodic_orbit(m, xg, T, int(round(T / DT)))
+
+
 def flapping(Ns=(16, 24), F0=12.0, F_low=2.0, F_high=40.0, slack=0.3, max_points=40,
              tag=""):
     """The planar flapping cycle of FF slack 0.3 followed in F both ways from F0."""
     branches = {}
     for N in Ns:
         t0 = time.process_time()
-        bs = base_state("FF", slack, N=N)
-        m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F0),
-                             numerics=Numerics(N=N, dt=DT)), state=bs.state)
-        y = bs.state.copy()
-        y[:, lay.VEL] = 1e-2 * np.sin(np.pi * np.arange(N + 1) / N)
-        xg, T = guess_from_run(m, m.pack(y, np.zeros_like(y)), DT, 60.0,
-                               lambda x: m.unpack(x)[0][N // 2, lay.VEL])
-        po = find_periodic_orbit(m, xg, T, int(round(T / DT)))
+        m, po = flapping_orbit(N, F0, slack)
         rows = []
         for p_end in (F_low, F_high):
             m.set("F", F0)
@@ -164,13 +179,17 @@ def flapping(Ns=(16, 24), F0=12.0, F_low=2.0, F_high=40.0, slack=0.3, max_points
             k = np.polyfit(np.log(rows[high, 0]), np.log(2 * np.pi / rows[high, 1]), 1)[0]
             print(f"N = {N}: ω ∝ F^{k:.4f} over F = {rows[high, 0].min():.3g}…"
                   f"{rows[high, 0].max():.3g} N/m (5/6 = 0.8333)", flush=True)
-    _plot_flapping(branches, tag)
+    _plot_flapping(branches, tag, {"slack": slack, "F0": F0, "F_low": F_low, "F_high": F_high,
+                                   "max_points": max_points, "dt": DT})
     out = Path("results")
     out.mkdir(exist_ok=True)
     np.savez(out / f"orbits_flapping{tag}.npz", **{f"N{N}": r for N, r in branches.items()})
 
 
-def _plot_flapping(branches, tag=""):
+BRANCH_COLUMNS = ("F", "T", "amplitude", "in_plane", "out_of_plane")   # rows of flapping()
+
+
+def _plot_flapping(branches, tag, setup):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -192,8 +211,10 @@ def _plot_flapping(branches, tag=""):
     for a in (ax, bx):
         a.legend(fontsize=8)
     fig.tight_layout()
-    IMG.mkdir(parents=True, exist_ok=True)
-    fig.savefig(IMG / f"orbits_flapping_branch{tag}.png", dpi=120)
+    # the numbers plotted: every branch's rows (BRANCH_COLUMNS) and how it was made
+    save_figure(fig, IMG / f"orbits_flapping_branch{tag}.png",
+                {**setup, "tag": tag, "columns": BRANCH_COLUMNS,
+                 "branches": [{"N": N, "rows": r} for N, r in branches.items()]}, dpi=120)
     print(f"wrote {IMG / f'orbits_flapping_branch{tag}.png'}")
 
 
@@ -227,9 +248,12 @@ def diagram(N=16, static_fold=13.138, divergence=12.995):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.8))
+    data = {"N": N, "static_fold": static_fold, "divergence": divergence,
+            "columns": BRANCH_COLUMNS}
     for tag, color in (("A", "C0"), ("B", "C3")):
         r = np.load(Path("results") / f"orbits_flapping_{tag}.npz")[f"N{N}"]
         r = r[np.argsort(r[:, 0])]
+        data[tag] = r
         inplane = r[:, 3] < 1.0
         both = inplane & (r[:, 4] < 1.0)
         for a, y in ((ax, r[:, 2]), (bx, 2 * np.pi / r[:, 1])):
@@ -248,7 +272,7 @@ def diagram(N=16, static_fold=13.138, divergence=12.995):
                  fontsize=9)
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(IMG / "orbits_flapping_diagram.png", dpi=120)
+    save_figure(fig, IMG / "orbits_flapping_diagram.png", data, dpi=120)
     print(f"wrote {IMG / 'orbits_flapping_diagram.png'}")
 
 
