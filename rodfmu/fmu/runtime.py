@@ -418,10 +418,11 @@ class Channel:
 
 
 def spare_core() -> bool:
-    """The 1-minute load average is below this process's CPUs less half a core (the host
-    and its model process take turns: their own load is about one)."""
+    """The 1-minute load average is below this process's CPUs less one and a half (the
+    host and its model process take turns: their own load is about one, and the watcher
+    needs a core that nothing else wants)."""
     try:
-        return os.getloadavg()[0] < len(os.sched_getaffinity(0)) - 0.5
+        return os.getloadavg()[0] < len(os.sched_getaffinity(0)) - 1.5
     except OSError:
         return False
 

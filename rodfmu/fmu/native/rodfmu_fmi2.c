@@ -233,21 +233,23 @@ static double call_timeout(void) {
     return t > 0 && isfinite(t) ? t : DEFAULT_TIMEOUT;
 }
 
-/* Whether the machine has a core to spare for watching a socket: the 1-minute load average
- * is below the CPUs this process may run on less half a core (the host and its model
- * process take turns, so their own load is about one). */
+/* Whether the machine has cores to spare for watching a socket: the 1-minute load average
+ * is below the CPUs this process may run on less one and a half (the host and its model
+ * process take turns, so their own load is about one, and the watcher needs a core that
+ * nothing else wants). */
 static int spare_core(void) {
     double load;
     cpu_set_t set;
     if (getloadavg(&load, 1) != 1 || sched_getaffinity(0, sizeof set, &set) != 0) return 0;
-    return load < CPU_COUNT(&set) - 0.5;
+    return load < CPU_COUNT(&set) - 1.5;
 }
 
 /* How long to watch the socket for a reply without blocking [s]. RODFMU_SPIN_US set: that
  * many microseconds (0: always block at once). Unset: DEFAULT_SPIN_US while a core is spare,
  * else 0, looked at once a second: on a busy machine the watching takes a core from the
  * model process or the host and costs more than the wake-up it saves (measured at load 5 on
- * 2 cores: 1.55x the Python API per doStep with it, 1.24x without). */
+ * 2 cores: 1.55x the Python API per doStep with it, 1.24x without; at load 0.6 on 2 cores
+ * still 1.39x against 1.23x). */
 static double spin_seconds(component *c) {
     const char *text = getenv("RODFMU_SPIN_US");
     if (text != NULL) {
@@ -361,23 +363,22 @@ static int send_all(int fd, const unsigned char *p, size_t n) {
 }
 
 /* Wait until a reply expected after about `expected` seconds can be read. A thread blocked in
- * poll() wakes some tens of microseconds after its data arrives (an idle core has to be woken,
- * more slowly on a virtual machine): with the model process's wake-up, that was 50-95 us of
- * a 0.8 ms doStep at the default numerics. So the face sleeps through most of what the same
- * call took last time (a reply that comes sooner ends the sleep), then watches the socket for
- * a bounded while without blocking; a reply later than that is waited for by recv_all as
- * before. The model process watches for the next request the same way
- * (rodfmu/fmu/runtime.py); at most spin_seconds() + 30 % of the expected time is spent
- * watching per call. */
+ * poll() wakes some tens of microseconds after its data arrives (an idle core has to be
+ * woken, more slowly on a virtual machine): a small call's round trip was 40 us blocking on
+ * both sides and 23 us watching, on an otherwise quiet machine. So, when spin_seconds()
+ * allows, the face sleeps through most of what the same call took last time (a reply that
+ * comes sooner ends the sleep), then watches the socket without blocking for at most
+ * `spin` seconds; a later reply is waited for by recv_all as before. The model process
+ * watches for the next request the same way (rodfmu/fmu/runtime.py). */
 static void await_reply(int fd, double expected, double spin) {
     if (spin <= 0) return;
     struct pollfd pf = {fd, POLLIN, 0};
-    double nap = 0.9 * expected - 60e-6;        /* the kernel's timer slack is 50 us */
+    double nap = 0.85 * expected - 60e-6;       /* the kernel's timer slack is 50 us */
     if (nap > 0) {
         struct timespec ts = {(time_t)nap, (long)((nap - (double)(time_t)nap) * 1e9)};
         if (ppoll(&pf, 1, &ts, NULL) != 0) return;      /* readable, or a signal: go on */
     }
-    double until = now() + spin + 0.3 * expected;
+    double until = now() + spin;
     do {
         pf.revents = 0;
         if (poll(&pf, 1, 0) != 0) return;
