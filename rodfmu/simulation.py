@@ -78,10 +78,14 @@ class Simulation:
         t0 = check_time_resolution("t0", finite_time("t0", t0), scene.numerics.dt)
         self.clock = Clock(t0)
         self.model = Model(scene)
-        self.controller = StepController(scene.numerics, shape, self.model.varscale,
-                                         9 if scene.rotary_inertia else 6)
-        self.stepper = Stepper(self.model, self.controller,
-                               start_with_euler=state is not None and rates is None)
+        self.controller = StepController(scene.numerics, shape, self.model.varscale, 6,
+                                         scene.rod.time_scale)
+        # the adaptive controller always starts with two backward-Euler steps: they need no
+        # initial rates (zero rates under a load switched on do not fit the loads); the
+        # first one's rate holds the stiff components' jump onto their slow manifold, the
+        # second's is a derivative (ẏ₂ = f(y₂)); its estimate starts after them
+        euler = 2 if self.controller.adaptive else int(state is not None and rates is None)
+        self.stepper = Stepper(self.model, self.controller, start_with_euler=euler)
         self.pose = Pose(self.model, self.y, far_support)
         if self.stepper.holds_support:     # a consistent start: the state on its support
             self.stepper.hold_supports(self.y, self.pose)

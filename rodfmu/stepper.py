@@ -60,15 +60,22 @@ class TimeScheme:
         ẏ_{n+1} = c_rate (y_{n+1} − y_n) − c_hist ẏ_n,   c_rate = 1/(γ dt), c_hist = (1 − γ)/γ,
 
     with (α_m, α_f, γ) of :func:`rodfmu.core.generalized_alpha.generalized_alpha` (ρ∞).
-    Start rule: when the initial rates are unknown (``start_with_euler``), the first step
-    is backward Euler (α_m = α_f = γ = 1: needs no ẏ_n; an O(dt²) error once, global
-    order 2 kept); every later step is the ρ∞ member.
+    Start rule: when the initial rates are unknown (``start_with_euler``, True or a number
+    of steps), the first step(s) are backward Euler (α_m = α_f = γ = 1: needs no ẏ_n; an
+    O(dt²) error once, global order 2 kept); every later step is the ρ∞ member. The adaptive
+    controller takes two: the first one's rate ẏ₁ = (y₁ − y₀)/h holds the jump of the stiff
+    components onto their slow manifold (a load switched on), the second's is a derivative.
     """
 
-    def __init__(self, rho_inf: float, start_with_euler: bool = False):
+    def __init__(self, rho_inf: float, start_with_euler: int = 0):
         self.rho_inf = float(rho_inf)
         self.alpha = generalized_alpha(rho_inf)
-        self.start_with_euler = bool(start_with_euler)
+        self.euler_steps = int(start_with_euler)    # backward-Euler steps still to take
+
+    @property
+    def start_with_euler(self) -> bool:
+        """Whether the next step is backward Euler."""
+        return self.euler_steps > 0
 
     def member(self):
         """The :class:`~rodfmu.core.generalized_alpha.AlphaCoefficients` of the next step."""
@@ -89,8 +96,8 @@ class TimeScheme:
         new_rates(y_new, y_n, yd_n, coef[0], coef[1], out)
 
     def started(self) -> None:
-        """A step was accepted: from now on the ρ∞ member."""
-        self.start_with_euler = False
+        """A step was accepted: one backward-Euler step fewer to take."""
+        self.euler_steps = max(0, self.euler_steps - 1)
 
 
 class MidpointScheme:
@@ -114,6 +121,7 @@ class MidpointScheme:
     """
 
     start_with_euler = False          # needs no ẏ_n: every step is the same
+    euler_steps = 0
 
     def __init__(self, rotary_inertia: bool):
         # columns of the algebraic unknowns: f (9–11), and ω (6–8) without rotary inertia
@@ -298,7 +306,7 @@ class Stepper:
 
     def accepted(self, y_n, yd_n, dt) -> None:
         """Book an accepted step (from ``y_n``, ``yd_n``) with the controller and the scheme."""
-        self.controller.accepted(yd_n, dt, self.scheme.start_with_euler)
+        self.controller.accepted(y_n, self.y_new, dt, self.scheme.start_with_euler)
         self.scheme.started()
         if self.in_step:
             commit_multipliers(self.sup)
@@ -355,14 +363,15 @@ class Stepper:
 
     # --- state ----------------------------------------------------------------------------------
     def state(self) -> dict:
-        return {"start_with_euler": self.scheme.start_with_euler,
+        return {"euler_steps": self.scheme.euler_steps,
                 "support_error": self.support_error,
                 "support_correction": self.support_correction,
                 "support_mu": self.sup[B_MU].copy(), "support_t": self.sup[B_TN].copy(),
                 "newton": self.newton_state, "y_jac": self.y_jac}
 
     def restore(self, st: dict) -> None:
-        self.scheme.start_with_euler = st["start_with_euler"]
+        if not self.midpoint:
+            self.scheme.euler_steps = int(st["euler_steps"])
         self.support_error = st["support_error"]
         self.support_correction = st["support_correction"]
         self.sup[B_MU][:] = st["support_mu"]

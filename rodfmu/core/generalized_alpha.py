@@ -70,19 +70,49 @@ def new_rates(y, y_n, yd_n, c_rate, c_hist, out):
             out[k, c] = c_rate * (y[k, c] - y_n[k, c]) - c_hist * yd_n[k, c]
 
 
-@njit(cache=True)
-def local_error_norm(yd_prev, yd_n, yd_new, dt_prev, dt, y_new, varscale, rtol, atol, ncols):
-    """RMS over nodes and the first ``ncols`` columns of dt³ |d³y/dt³| / 12 / (atol·scale + rtol·|y|).
+def error_constant(rho_inf):
+    """Normalised local error constant C₃/σ(1) [1] of generalized-α's y-sequence.
 
-    d³y/dt³ ≈ 2 (s₂ − s₁)/(dt_prev + dt), s₁, s₂ the slopes of ẏ over the last
-    two steps (controllers.py explains the constant).
+    On ẏ = λ y, eliminating the rates from the two rows of a step gives the two-step linear
+    multistep method ρ(E) y_n = h λ σ(E) y_n with
+    ρ(ζ) = (α_m ζ + 1 − α_m)(ζ − 1) and σ(ζ) = (γ ζ + 1 − γ)(α_f ζ + 1 − α_f).
+    Its error constant C₃ = Σ α_j j³/6 − Σ β_j j²/2, divided by σ(1) (the error that
+    accumulates per step, Hairer, Nørsett & Wanner I, §III.2), is what a step adds to the
+    global error: −h³ y‴/12 at ρ∞ = 1 (the trapezoidal rule), −h³ y‴/9 at ρ∞ = 0.5,
+    −h³ y‴/3 at ρ∞ = 0. The spurious root −(1 − α_m)/α_m (−0.2 at ρ∞ = 0.5) does not enter.
+    """
+    a = generalized_alpha(rho_inf)
+    rho = np.polymul([a.alpha_m, 1.0 - a.alpha_m], [1.0, -1.0])[::-1]
+    sigma = np.polymul([a.gamma, 1.0 - a.gamma], [a.alpha_f, 1.0 - a.alpha_f])[::-1]
+    j = np.arange(3.0)
+    c3 = np.dot(rho, j ** 3) / 6.0 - np.dot(sigma, j ** 2) / 2.0
+    return float(c3 / sigma.sum())
+
+
+@njit(cache=True)
+def history_error_norm(y_new, y_n, y_n1, y_n2, h, h1, h2, c_err, t_ref, theta, noise,
+                       varscale, rtol, atol, ncols):
+    """Scaled error norm of the step of ``h`` [s] to ``y_new`` from the states alone (a
+    Milne device on the last four accepted states; the rates are not read).
+
+    y‴ ≈ 6 D³y, the third divided difference of y_{n+1}, y_n, y_{n−1}, y_{n−2} (steps h,
+    h1, h2 [s] back); the step adds LTE = |c_err| h³ |y‴| to the global error (c_err:
+    :func:`error_constant`). Per component it is measured against
+    (atol·varscale + rtol·|y_new|)·(h/t_ref)^theta + noise·varscale: theta = 1 is the error
+    per unit step of t_ref [s] (global error ∝ tolerance), theta = 0 the error per step;
+    ``noise`` [1] is what four Newton solutions leave in D³ (the Newton tolerance), below
+    which no estimate can see. RMS over nodes and the first ``ncols`` columns.
     """
     acc = 0.0
-    c3 = dt ** 3 / 12.0 * 2.0 / (dt_prev + dt)
+    c = 6.0 * abs(c_err) * h ** 3 / (h + h1 + h2)
+    w = (h / t_ref) ** theta
     for k in range(y_new.shape[0]):
-        for c in range(ncols):
-            s2 = (yd_new[k, c] - yd_n[k, c]) / dt
-            s1 = (yd_n[k, c] - yd_prev[k, c]) / dt_prev
-            e = c3 * (s2 - s1) / (atol * varscale[c] + rtol * abs(y_new[k, c]))
+        for col in range(ncols):
+            d1a = (y_new[k, col] - y_n[k, col]) / h
+            d1b = (y_n[k, col] - y_n1[k, col]) / h1
+            d1c = (y_n1[k, col] - y_n2[k, col]) / h2
+            d3 = (d1a - d1b) / (h + h1) - (d1b - d1c) / (h1 + h2)     # (h + h1 + h2) D³y
+            tol = (atol * varscale[col] + rtol * abs(y_new[k, col])) * w + noise * varscale[col]
+            e = c * d3 / tol
             acc += e * e
     return (acc / (y_new.shape[0] * ncols)) ** 0.5
