@@ -9,11 +9,14 @@ The estimate (docs/accuracy.md, "The adaptive controller"): a Milne device on th
 alone. The third divided difference of the accepted y_{n+1}, y_n, y_{n−1}, y_{n−2} gives
 y‴; a step of h adds C₃/σ(1) h³ y‴ to the global error (generalized-α's y-sequence is a
 two-step method, :func:`rodfmu.core.generalized_alpha.error_constant`: −1/9 at ρ∞ = 0.5).
-It reads no rates, so inconsistent initial rates cannot poison it, and it is controlled per
-unit step (divided by h/T, T the rod's time scale) so that the global error is
-proportional to the tolerance, not to tol^(2/3). Only κ and v are read: f is algebraic and
-ω nearly so (a tiny rotary inertia), index-2-like components whose errors follow κ and v
-(as index-2 DAE codes leave them out of the norm).
+It reads no rates, so inconsistent initial rates cannot poison it; the start is two
+backward-Euler steps (Simulation), after which the rates are derivatives. The step's error
+is held to tol·(h/T)^θ, T the rod's time scale, θ = 1/3: between error per step (θ = 0,
+global error ∝ tol^(2/3)) and error per unit step (θ = 1, ∝ tol), which was measured to
+take 10–100× the steps where a sudden load leaves a lightly damped kHz ringing and to
+ask per step for less than the Newton tolerance resolves; θ = 1/3 gives ∝ tol^(3/4).
+Only κ and v are read: f is algebraic and ω nearly so (a tiny rotary inertia), index-2-like
+components whose errors follow κ and v (index-2 DAE codes leave them out of the norm too).
 
 The law is Söderlind's H211b digital filter (a PI controller; Söderlind, ACM TOMS 29, 2003)
 with his smooth limiter 1 + atan(u − 1), and no increase right after a rejection.
@@ -21,23 +24,21 @@ with his smooth limiter 1 + atan(u − 1), and no increase right after a rejecti
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 
 from .core.generalized_alpha import error_constant, history_error_norm
 
-THETA = float(os.environ.get("RODFMU_THETA", "1"))   # the norm is LTE/(h/T)^θ: 1 per unit step, 0 per step
-K = 3 - THETA               # the error norm ∝ h^K
+THETA = 1.0 / 3.0           # a step's error is held to tol·(h/T)^θ (docs/accuracy.md)
+K = 3.0 - THETA             # so the error norm ∝ h^K
 B = 4.0                     # H211b: β₁ = β₂ = 1/(b k), α₂ = 1/b
 FACTOR_MIN = 0.2            # on a rejection, the step shrinks at most 5×
 FACTOR_MAX = 2.0            # and grows at most 2× per accepted step
 SAFETY = 0.9                # of the rejection's step
-TARGET = float(os.environ.get("RODFMU_TARGET", "0.8"))   # the law aims at err = TARGET, not at the edge of acceptance
-NOISE = float(os.environ.get("RODFMU_NOISE", "1"))       # the estimate's floor, in Newton tolerances
-CALIBRATION = float(os.environ.get("RODFMU_CAL", "1"))           # error norm multiplier: sets error/rtol (docs/accuracy.md)
+TARGET = 0.8                # the law aims at err = TARGET, not at the edge of acceptance
+NOISE = 1.0                 # the estimate's floor, in Newton tolerances (of varscale)
+CALIBRATION = 8.0           # error norm multiplier: error/rtol in [0.2, 6] (docs/accuracy.md)
 START_FRACTION = 0.1        # first step ≤ START_FRACTION · √atol · T [s]
-UNCHECKED = 3               # steps before the estimate has four states (1 backward Euler)
 
 
 class ConstantStep:
@@ -59,14 +60,16 @@ class PIController:
 
     rtol, atol [1]: per component the tolerance is ``atol · scale + rtol · |y|``,
     with the characteristic scales of (κ, v) of the rod (simulation.characteristic_scales).
-    dt0 [s]: the first step at most; dt_max [s]: upper bound on every step; time_scale [s]:
-    T of the error per unit step (the rod's √(m L⁴/EI)).
+    dt0 [s]: the first step at most (smaller for a fine atol: the backward-Euler start's
+    O(h²) error within it), dt_min [s] at least (the run's floor); dt_max [s]: upper bound
+    on every step; time_scale [s]: T of the tolerance tol·(h/T)^θ (the rod's √(m L⁴/EI)).
     """
     adaptive = True
 
     def __init__(self, rtol: float, atol: float, dt0: float, dt_max: float = math.inf,
-                 time_scale: float = 1.0):
+                 time_scale: float = 1.0, dt_min: float = 0.0):
         self.rtol, self.atol, self.dt0, self.dt_max = rtol, atol, dt0, dt_max
+        self.dt_min = dt_min
         self.time_scale = time_scale
         self._err_prev = 1.0
         self._rho_prev = 1.0       # the last accepted step's factor h_{n+1}/h_n
@@ -75,7 +78,7 @@ class PIController:
     def initial(self) -> float:
         self._err_prev, self._rho_prev, self._rejected = 1.0, 1.0, False
         # the unchecked start (a backward-Euler step, O(h²) once) within the tolerance
-        start = START_FRACTION * math.sqrt(self.atol) * self.time_scale
+        start = max(START_FRACTION * math.sqrt(self.atol) * self.time_scale, self.dt_min)
         return min(self.dt0, self.dt_max, start)
 
     def adapt_step_size(self, h, err):
@@ -114,7 +117,7 @@ class StepController:
         if numerics.controller == "pi":
             self.law = PIController(numerics.rtol, numerics.atol, numerics.dt,
                                     numerics.dt_max if numerics.dt_max > 0 else math.inf,
-                                    time_scale)
+                                    time_scale, numerics.dt * numerics.min_dt_ratio)
             self.c_err = CALIBRATION * error_constant(numerics.rho_inf)
             self.noise = NOISE * numerics.newton_tol
         else:

@@ -166,9 +166,11 @@ def test_an_attempt_commits_nothing():
 
 
 def test_a_failed_error_test_reports_the_error_not_a_newton_residual():
-    """A tolerance no step can meet (atol = 1e-14, floor dt/2): the SolverError says
-    the local error test failed, carries the error norm and no Newton residual."""
-    sim = Simulation(_cantilever(controller="pi", rtol=0.0, atol=1e-14, min_dt_ratio=0.5))
+    """A tolerance no step can meet (atol = 1e-14 with a Newton tolerance as fine, below
+    which the estimate cannot see; floor dt/2): the SolverError says the local error test
+    failed, carries the error norm and no Newton residual."""
+    sim = Simulation(_cantilever(controller="pi", rtol=0.0, atol=1e-14, newton_tol=1e-14,
+                                 min_dt_ratio=0.5))
     with pytest.raises(SolverError) as err:
         sim.advance_to(1.0)
     e = err.value
