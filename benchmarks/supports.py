@@ -6,7 +6,9 @@ the support's work, and a long violent run.
 
     .venv/bin/python benchmarks/supports.py            # table + 10⁵-step hold run (≈ 3 min)
     .venv/bin/python benchmarks/supports.py --quick    # table only, fewer cases
-    .venv/bin/python benchmarks/supports.py --controller   # the 'pi' controller (≈ 3 min)
+    .venv/bin/python benchmarks/supports.py --controller --img docs/img/adaptive.png
+    .venv/bin/python benchmarks/supports.py --controller --completion   # N = 24, 32, 64
+    .venv/bin/python benchmarks/supports.py --controller --theta        # tol·(h/T)^θ
     .venv/bin/python benchmarks/supports.py --cost         # CPU per step, step vs projection
 
 Table: FF flapping (slack 0.3, F = 25 N/m, Morison, 10 s) at N = 16, 32 and dt = 0.01,
@@ -14,15 +16,20 @@ Table: FF flapping (slack 0.3, F = 25 N/m, Morison, 10 s) at N = 16, 32 and dt =
 pose correction per step (the projection's; 0 in the step), the largest |E_balance|, W_supports
 and the Newton iterations. Hold run: the same scene for 10⁵ steps of dt = 0.01 s at N = 24
 (1000 s of flapping), default numerics: the largest support error left after any step.
-Controller (docs/accuracy.md): the 'pi' controller with the support held in the step, 3 s of
-the same scene at rtol = atol = 1e-2 … 1e-6 (N = 24 from a backward-Euler start, N = 32 from
-zero rates): steps or where it was refused; and at N = 16, 2 s, zero rates, its global error
-(RMS over nodes and the κ, v, ω columns of |y − y_ref| / (scale + |y_ref|) at 2 s) against a
-fixed-step reference of dt = 1e-4 s.
+Controller (docs/accuracy.md): the adaptive ('pi') controller. ``--completion``: the flapping
+scene's first 0.5 s at N = 24, 32, 64 from rates None and zero rates, rtol = atol = 1e-2 …
+1e-7: accepted (rejected) steps or where it was refused. Default: on three scenes at N = 16
+(the kicked cantilever of tests/test_adaptive.py, 4 s; the flapping scene's start from zero
+rates, 2 s; a cantilever struck by a short strong kick, 20 N/m over 0.1 s, then 8 s of
+free motion) the global error — RMS over nodes and the κ, v columns of
+|y − y_ref|/(scale + |y_ref|) at the end, y_ref a fine fixed step — of fixed steps and of
+rtol = atol = 1e-2 … 1e-7, and the adaptive runs' steps and CPU against the fixed curve at
+equal error. ``--theta``: the same for the tolerance's exponent θ ∈ {0, 1/3, 1/2, 1}.
 """
 from __future__ import annotations
 
 import argparse
+import math
 import time
 
 import numpy as np
@@ -70,9 +77,10 @@ def hold(N=24, dt=0.01, steps=100_000):
           f"CPU {cpu:.0f} s")
 
 
+# --- the adaptive controller (docs/accuracy.md, "The adaptive controller") -------------------
 def pi_run(bs, N, t_end, tol, rates, columns=None):
-    """A 'pi' run; ``columns``: how many of (κ, v, ω) the error estimate reads (default: the
-    controller's own, 9 with rotary inertia)."""
+    """An adaptive run of the flapping scene from ``bs``; ``columns``: how many of (κ, v, ω)
+    the error estimate reads (default: the controller's own, κ and v)."""
     scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=25.0),
                      numerics=Numerics(N=N, dt=1e-3, controller="pi", rtol=tol, atol=tol),
                      t_end=t_end, perturbation=Perturbation(amplitude=0.05, plane="in"),
@@ -93,34 +101,163 @@ def fixed_run(bs, N, t_end, dt):
     return sim
 
 
-def controller(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6), columns=None):
-    for N, start in ((24, "None"), (32, "zeros")):
+def completion(ns=(24, 32, 64), tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), t_end=0.5):
+    """Does the controller complete the flapping scene's start (``t_end`` [s]) from a
+    backward-Euler start (rates None) and from zero rates, at every rtol = atol?"""
+    print(f"completion: FF flapping, {t_end} s from the base state, rtol = atol")
+    for N in ns:
         bs = base_state("FF", 0.3, N=N)
-        for tol in tols:
-            sim = pi_run(bs, N, 3.0, tol, None if start == "None" else np.zeros_like(bs.state),
-                         columns)
-            try:
-                sim.advance_to(3.0, max_steps=10 ** 6)
-                verdict = f"{sim.n_steps} steps, {sim.n_rejected} rejected"
-            except Exception as err:            # noqa: BLE001 - the refusal is the result
-                verdict = f"refused at t = {sim.t:.3g} s: {str(err)[:60]}"
-            print(f"pi N = {N} rates {start:<5s} rtol {tol:g}: {verdict}", flush=True)
-    N, t_end = 16, 2.0
-    bs = base_state("FF", 0.3, N=N)
-    ref, coarse = fixed_run(bs, N, t_end, 1e-4), fixed_run(bs, N, t_end, 2e-4)
-    scale = ref.model.varscale[:9]
+        for start in ("None", "zeros"):
+            cells = []
+            for tol in tols:
+                sim = pi_run(bs, N, t_end, tol, None if start == "None" else np.zeros_like(bs.state))
+                try:
+                    sim.advance_to(t_end, max_steps=10 ** 6)
+                    cells.append(f"{sim.n_steps} ({sim.n_rejected})")
+                except Exception as err:            # noqa: BLE001 - the refusal is the result
+                    cells.append(f"refused at t = {sim.t:.3g} s: {str(err)[:40]}")
+            print(f"| {N} | {start} | " + " | ".join(cells) + " |", flush=True)
 
-    def error(sim):
-        d = (sim.y - ref.y)[:, :9] / (scale + np.abs(ref.y[:, :9]))
-        return float(np.sqrt(np.mean(d ** 2)))
-    print(f"\nreference dt = 1e-4 s (N = {N}, {t_end} s): its error from dt = 2e-4 s "
-          f"{error(coarse):.3g}")
-    for tol in tols[:4]:
-        sim = pi_run(bs, N, t_end, tol, np.zeros_like(bs.state), columns)
+
+def cantilever(numerics, t_end=4.0, amplitude=2.0, duration=1.5):
+    """The kicked cantilever of tests/test_adaptive.py (CF, F = 1 N/m, Morison drag, an
+    out-of-plane sin² kick of ``amplitude`` [N/m] over ``duration`` [s]), from rest."""
+    from rodfmu import Scene
+    scene = Scene.with_ends("CF", fluid=Fluid(drag="morison"), loads=Loads(F=1.0),
+                            numerics=numerics, t_end=t_end, outputs=Outputs(every=10 ** 6),
+                            perturbation=Perturbation(amplitude=amplitude, plane="out",
+                                                      duration=duration))
+    return Simulation(scene)
+
+
+def state_error(sim, y_ref, columns=6) -> float:
+    """RMS over nodes and the first ``columns`` columns (κ, v) of |y − y_ref|/(scale + |y_ref|)."""
+    scale = sim.model.varscale[:columns]
+    d = (sim.y - y_ref)[:, :columns] / (scale + np.abs(y_ref[:, :columns]))
+    return float(np.sqrt(np.mean(d ** 2)))
+
+
+def timed(make, t_end):
+    """Run ``make()`` to ``t_end`` [s]; (simulation, CPU s) or (None, message)."""
+    sim = make()
+    cpu = time.process_time()
+    try:
         sim.advance_to(t_end, max_steps=10 ** 7)
-        e = error(sim)
-        print(f"pi rtol {tol:g}: global error {e:.3g} (error/rtol {e / tol:.3g}), "
-              f"{sim.n_steps} steps", flush=True)
+    except Exception as err:                        # noqa: BLE001 - the refusal is the result
+        return None, f"refused at t = {sim.t:.3g} s"
+    return sim, time.process_time() - cpu
+
+
+def sweep(name, make, t_end, y_ref, dts, tols):
+    """Fixed steps ``dts`` and rtol = atol ``tols`` on one scene (``make(numerics)``):
+    rows (kind, dt or rtol, steps, rejected, CPU s, error)."""
+    rows = []
+    for kind, values in (("fixed", dts), ("adaptive", tols)):
+        for x in values:
+            num = (Numerics(N=NC, dt=x) if kind == "fixed" else
+                   Numerics(N=NC, dt=1e-2, controller="pi", rtol=x, atol=x))
+            sim, cpu = timed(lambda: make(num), t_end)
+            if sim is None:
+                print(f"{name} {kind} {x:g}: {cpu}", flush=True)
+                continue
+            e = state_error(sim, y_ref)
+            rows.append((kind, x, sim.n_steps, sim.n_rejected, cpu, e))
+            ratio = f", error/rtol {e / x:.3g}" if kind == "adaptive" else ""
+            print(f"{name} {kind} {x:g}: {sim.n_steps} steps ({sim.n_rejected} rejected), "
+                  f"CPU {cpu:.2f} s, error {e:.3g}{ratio}", flush=True)
+    return rows
+
+
+def equal_error_ratio(rows):
+    """Per adaptive row: its attempts (steps + rejections) and CPU over the fixed step's at
+    the same error, the fixed curve interpolated log–log (None outside it)."""
+    fixed = sorted((r for r in rows if r[0] == "fixed"), key=lambda r: r[5])
+    le = np.log([r[5] for r in fixed])
+    out = []
+    for r in rows:
+        if r[0] != "adaptive" or not le[0] <= math.log(r[5]) <= le[-1]:
+            continue
+        steps = math.exp(np.interp(math.log(r[5]), le, np.log([f[2] for f in fixed])))
+        cpu = math.exp(np.interp(math.log(r[5]), le, np.log([f[4] for f in fixed])))
+        out.append((r[1], (r[2] + r[3]) / steps, r[4] / cpu))
+    return out
+
+
+NC = 16            # N of the error study
+
+
+def scenes():
+    """The three scenes of the error study: (name, make(numerics), t_end [s], reference dt [s])."""
+    bs = base_state("FF", 0.3, N=NC)
+
+    def flap(num):
+        scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=25.0), numerics=num,
+                         t_end=2.0, perturbation=Perturbation(amplitude=0.05, plane="in"),
+                         outputs=Outputs(every=10 ** 6))
+        return Simulation(scene, state=bs.state, rates=np.zeros_like(bs.state))
+    return (("cantilever", lambda num: cantilever(num), 4.0, 1e-4),
+            ("flapping start", flap, 2.0, 2.5e-5),
+            ("short kick", lambda num: cantilever(num, 8.0, 20.0, 0.1), 8.0, 1e-4))
+
+
+def controller(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), img=None):
+    """Global error against a fine fixed step, error/rtol, and the cost at equal error of the
+    adaptive runs against the fixed-step curve, on three scenes; a figure into ``img``."""
+    curves = {}
+    for name, make, t_end, dt_ref in scenes():
+        ref, _ = timed(lambda: make(Numerics(N=NC, dt=dt_ref)), t_end)
+        half, _ = timed(lambda: make(Numerics(N=NC, dt=2 * dt_ref)), t_end)
+        print(f"\n{name}: reference dt = {dt_ref:g} s, {t_end} s; its error from dt = "
+              f"{2 * dt_ref:g} s {state_error(half, ref.y):.2g}", flush=True)
+        dts = (0.04, 0.02, 0.01, 0.005, 0.0025, 0.00125, 0.000625)
+        rows = sweep(name, make, t_end, ref.y, dts, tols)
+        for tol, steps, cpu in equal_error_ratio(rows):
+            print(f"{name} rtol {tol:g}: attempts / fixed steps at equal error {steps:.2f}, "
+                  f"CPU ratio {cpu:.2f}", flush=True)
+        curves[name] = rows
+    if img:
+        plot_controller(curves, img)
+
+
+def plot_controller(curves, img):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, len(curves), figsize=(5 * len(curves), 4.2))
+    for ax, (name, rows) in zip(axes, curves.items()):
+        for kind, style in (("fixed", "o-"), ("adaptive", "s-")):
+            pts = [r for r in rows if r[0] == kind]
+            ax.loglog([r[2] + r[3] for r in pts], [r[5] for r in pts], style,
+                      label="fixed dt" if kind == "fixed" else "adaptive, rtol = atol")
+            for r in pts:
+                ax.annotate(f"{r[1]:g}", (r[2] + r[3], r[5]), fontsize=7,
+                            textcoords="offset points", xytext=(3, 3))
+        ax.set_title(f"{name} (N = {NC})")
+        ax.set_xlabel("steps tried (accepted + rejected)")
+        ax.set_ylabel("RMS scaled (κ, v) error at the end")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(img, dpi=110)
+    print(f"wrote {img}")
+
+
+def theta_study(thetas=(0.0, 1.0 / 3.0, 0.5, 1.0), tols=(1e-2, 1e-4, 1e-6, 1e-7)):
+    """How the tolerance's exponent θ (a step's error held to tol·(h/T)^θ) shapes error/rtol
+    and steps, on the cantilever and the flapping start (references as in controller())."""
+    from rodfmu import controllers
+    for name, make, t_end, dt_ref in scenes()[:2]:
+        ref, _ = timed(lambda: make(Numerics(N=NC, dt=dt_ref)), t_end)
+        for theta in thetas:
+            controllers.THETA, controllers.K = theta, 3.0 - theta
+            for tol in tols:
+                num = Numerics(N=NC, dt=1e-2, controller="pi", rtol=tol, atol=tol)
+                sim, cpu = timed(lambda: make(num), t_end)
+                verdict = (cpu if sim is None else
+                           f"{sim.n_steps} steps ({sim.n_rejected} rejected), error/rtol "
+                           f"{state_error(sim, ref.y) / tol:.3g}")
+                print(f"{name} θ = {theta:.3g} rtol {tol:g}: {verdict}", flush=True)
+        controllers.THETA, controllers.K = 1.0 / 3.0, 3.0 - 1.0 / 3.0
 
 
 def cost(ns=(16, 64), repeats=3, t_end=5.0):
@@ -148,11 +285,19 @@ def main(argv=None):
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--controller", action="store_true", help="the 'pi' controller only")
     ap.add_argument("--cost", action="store_true", help="CPU per step, step vs projection")
-    ap.add_argument("--columns", type=int, choices=(6, 9), default=None,
-                    help="with --controller: the estimate reads κ, v (6) or κ, v, ω (9)")
+    ap.add_argument("--completion", action="store_true",
+                    help="with --controller: only whether the flapping start completes")
+    ap.add_argument("--theta", action="store_true",
+                    help="with --controller: only the tolerance exponent θ study")
+    ap.add_argument("--img", help="with --controller: write the work–precision figure here")
     args = ap.parse_args(argv)
     if args.controller:
-        controller(columns=args.columns)
+        if args.completion:
+            completion()
+        elif args.theta:
+            theta_study()
+        else:
+            controller(img=args.img)
         return
     if args.cost:
         cost()
