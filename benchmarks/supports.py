@@ -112,7 +112,7 @@ def completion(ns=(24, 32, 64), tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), t_end
             for tol in tols:
                 sim = pi_run(bs, N, t_end, tol, None if start == "None" else np.zeros_like(bs.state))
                 try:
-                    sim.advance_to(t_end, max_steps=10 ** 6)
+                    sim.advance_to(t_end, max_steps=2 * 10 ** 5)
                     cells.append(f"{sim.n_steps} ({sim.n_rejected})")
                 except Exception as err:            # noqa: BLE001 - the refusal is the result
                     cells.append(f"refused at t = {sim.t:.3g} s: {str(err)[:40]}")

@@ -36,9 +36,12 @@ FACTOR_MIN = 0.2            # on a rejection, the step shrinks at most 5×
 FACTOR_MAX = 2.0            # and grows at most 2× per accepted step
 SAFETY = 0.9                # of the rejection's step
 TARGET = 0.8                # the law aims at err = TARGET, not at the edge of acceptance
-NOISE = 1.0                 # the estimate's floor, in Newton tolerances (of varscale)
+NOISE = 10.0                # the estimate's floor, in Newton tolerances (of varscale): what
+                            # the third difference of four Newton answers may hold
 CALIBRATION = 8.0           # error norm multiplier: error/rtol in [0.2, 6] (docs/accuracy.md)
 START_FRACTION = 0.1        # first step ≤ START_FRACTION · √atol · T [s]
+SETTLE = 4                  # unchecked generalized-α steps after a start, while the spurious
+                            # root's transient (×(α_m − 1)/α_m = −0.2 per step) decays
 
 
 class ConstantStep:
@@ -130,6 +133,7 @@ class StepController:
         self.h_hist = np.zeros(2)
         self.n_hist = 0
         self.n_checked = 0                          # accepted steps that were estimated
+        self.n_settle = 0                           # unchecked steps still to take
         self.dt_prev = None
         self.rates_trusted = False
         self.dt_next = self.law.initial()
@@ -153,6 +157,7 @@ class StepController:
         accept, h_next = self.law.adapt_step_size(h, err)
         if not accept and err is not None and self.adaptive and self.n_checked == 0:
             self.n_hist = min(self.n_hist, 1)
+            self.n_settle = SETTLE
             self.rates_trusted = False
         return accept, h_next
 
@@ -164,6 +169,10 @@ class StepController:
             self.n_checked += 1
         if from_backward_euler:
             self.n_hist = self.n_checked = 0
+            self.n_settle = SETTLE
+        elif self.n_settle > 0:           # still settling: the history starts later
+            self.n_settle -= 1
+            self.n_hist = 0
         elif self.n_hist == 0:            # a history that starts here (given rates)
             self.y_hist[0] = y_n
             self.n_hist = 1
@@ -184,7 +193,8 @@ class StepController:
     def state(self) -> dict:
         law = self.law
         return {"y_hist": self.y_hist.copy(), "h_hist": self.h_hist.copy(),
-                "n_hist": self.n_hist, "n_checked": self.n_checked, "dt_prev": self.dt_prev,
+                "n_hist": self.n_hist, "n_checked": self.n_checked,
+                "n_settle": self.n_settle, "dt_prev": self.dt_prev,
                 "rates_trusted": self.rates_trusted, "dt_next": self.dt_next,
                 "err_prev": getattr(law, "_err_prev", 1.0),
                 "rho_prev": getattr(law, "_rho_prev", 1.0),
@@ -193,6 +203,7 @@ class StepController:
     def restore(self, st: dict) -> None:
         self.y_hist[:], self.h_hist[:] = st["y_hist"], st["h_hist"]
         self.n_hist, self.n_checked = int(st["n_hist"]), int(st["n_checked"])
+        self.n_settle = int(st["n_settle"])
         self.dt_prev, self.rates_trusted = st["dt_prev"], st["rates_trusted"]
         self.dt_next = st["dt_next"]
         if self.adaptive:
