@@ -101,9 +101,11 @@ def fixed_run(bs, N, t_end, dt):
     return sim
 
 
-def completion(ns=(24, 32, 64), tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), t_end=0.5):
+def completion(ns=(24, 32, 64), tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), t_end=0.5,
+               max_steps=2 * 10 ** 5):
     """Does the controller complete the flapping scene's start (``t_end`` [s]) from a
-    backward-Euler start (rates None) and from zero rates, at every rtol = atol?"""
+    backward-Euler start (rates None) and from zero rates, at every rtol = atol, within
+    ``max_steps``?"""
     print(f"completion: FF flapping, {t_end} s from the base state, rtol = atol")
     for N in ns:
         bs = base_state("FF", 0.3, N=N)
@@ -112,7 +114,7 @@ def completion(ns=(24, 32, 64), tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), t_end
             for tol in tols:
                 sim = pi_run(bs, N, t_end, tol, None if start == "None" else np.zeros_like(bs.state))
                 try:
-                    sim.advance_to(t_end, max_steps=2 * 10 ** 5)
+                    sim.advance_to(t_end, max_steps=max_steps)
                     cells.append(f"{sim.n_steps} ({sim.n_rejected})")
                 except Exception as err:            # noqa: BLE001 - the refusal is the result
                     cells.append(f"refused at t = {sim.t:.3g} s: {str(err)[:40]}")
@@ -287,13 +289,18 @@ def main(argv=None):
     ap.add_argument("--cost", action="store_true", help="CPU per step, step vs projection")
     ap.add_argument("--completion", action="store_true",
                     help="with --controller: only whether the flapping start completes")
+    ap.add_argument("--ns", type=int, nargs="+", help="with --completion: these N")
+    ap.add_argument("--tols", type=float, nargs="+", help="with --completion: these rtol")
+    ap.add_argument("--max-steps", type=int, help="with --completion: budget of one run")
     ap.add_argument("--theta", action="store_true",
                     help="with --controller: only the tolerance exponent θ study")
     ap.add_argument("--img", help="with --controller: write the work–precision figure here")
     args = ap.parse_args(argv)
     if args.controller:
         if args.completion:
-            completion()
+            completion(**({"ns": tuple(args.ns)} if args.ns else {}),
+                       **({"tols": tuple(args.tols)} if args.tols else {}),
+                       **({"max_steps": args.max_steps} if args.max_steps else {}))
         elif args.theta:
             theta_study()
         else:

@@ -356,9 +356,11 @@ class Numerics:
     """N cells; dt [s] step (the first step for controller 'pi'); rho_inf ∈ [0, 1]
     high-frequency spectral radius; newton_tol [1] on the scaled update;
     max_newton iterations; min_dt_ratio: the smallest step the halving may reach,
-    as a fraction of dt. controller: 'constant' (fixed dt) or 'pi' (adaptive, on
-    a local error estimate with tolerances rtol, atol [1]); dt_max [s]: largest
-    adaptive step (0: no limit). compatibility: the rows of eqs. (3)–(4), 'box' (the
+    as a fraction of dt. controller: 'constant' (fixed dt) or 'pi' (adaptive: an H211b
+    PI law on generalized-α's local error, estimated from the last four states, held to
+    rtol, atol [1] × (h/T)^(1/3) with T the rod's time scale; it starts with two
+    backward-Euler steps, so it needs no initial rates; docs/accuracy.md); dt_max [s]:
+    largest adaptive step (0: no limit). compatibility: the rows of eqs. (3)–(4), 'box' (the
     plain box scheme, whose semi-discrete energy balance is exact; the far support then
     drifts at O(ds²) and is projected back after each step, its energy booked as
     W_supports) or 'geometric' (exact time derivatives of the rebuilt frames and chords:
@@ -420,7 +422,7 @@ class Numerics:
                                  "numerics.controller is 'pi'", choices=("generalized-alpha",),
                                  message="numerics.scheme = 'midpoint' needs numerics.controller"
                                          " = 'constant': the 'pi' controller's error estimate "
-                                         "is the trapezoidal rule's")
+                                         "is generalized-alpha's")
 
 
 @dataclass(frozen=True)
