@@ -9,6 +9,7 @@ the support's work, and a long violent run.
     .venv/bin/python benchmarks/supports.py --controller --img docs/img/adaptive.png
     .venv/bin/python benchmarks/supports.py --controller --completion   # N = 24, 32, 64
     .venv/bin/python benchmarks/supports.py --controller --theta        # tol·(h/T)^θ
+    .venv/bin/python benchmarks/supports.py --controller --swirl        # the swirl, 10 s
     .venv/bin/python benchmarks/supports.py --cost         # CPU per step, step vs projection
 
 Table: FF flapping (slack 0.3, F = 25 N/m, Morison, 10 s) at N = 16, 32 and dt = 0.01,
@@ -119,6 +120,26 @@ def completion(ns=(24, 32, 64), tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), t_end
                 except Exception as err:            # noqa: BLE001 - the refusal is the result
                     cells.append(f"refused at t = {sim.t:.3g} s: {str(err)[:40]}")
             print(f"| {N} | {start} | " + " | ".join(cells) + " |", flush=True)
+
+
+def swirl_completion(N=32, tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), t_end=10.0,
+                     max_steps=10 ** 5):
+    """The swirl scene of benchmarks/work_precision.py (twisted FF base state, slack 0.62,
+    A = 0.8, F = 1 N/m, Morison, no kick) for its first ``t_end`` [s], rtol = atol."""
+    from rodfmu import Rod
+    bs = base_state("FF", 0.62, rod=Rod(A=0.8), N=N)
+    cells = []
+    for tol in tols:
+        scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=1.0), t_end=t_end,
+                         numerics=Numerics(N=N, dt=1e-3, controller="pi", rtol=tol, atol=tol),
+                         outputs=Outputs(every=10 ** 6))
+        sim = Simulation(scene, state=bs.state)
+        try:
+            sim.advance_to(t_end, max_steps=max_steps)
+            cells.append(f"{sim.n_steps} ({sim.n_rejected})")
+        except Exception as err:                    # noqa: BLE001 - the refusal is the result
+            cells.append(f"refused at t = {sim.t:.3g} s: {str(err)[:40]}")
+        print(f"swirl N = {N}, {t_end} s, rtol {tol:g}: {cells[-1]}", flush=True)
 
 
 def cantilever(numerics, t_end=4.0, amplitude=2.0, duration=1.5):
@@ -289,6 +310,8 @@ def main(argv=None):
     ap.add_argument("--cost", action="store_true", help="CPU per step, step vs projection")
     ap.add_argument("--completion", action="store_true",
                     help="with --controller: only whether the flapping start completes")
+    ap.add_argument("--swirl", action="store_true",
+                    help="with --controller: whether the swirl's first 10 s complete")
     ap.add_argument("--ns", type=int, nargs="+", help="with --completion: these N")
     ap.add_argument("--tols", type=float, nargs="+", help="with --completion: these rtol")
     ap.add_argument("--max-steps", type=int, help="with --completion: budget of one run")
@@ -297,7 +320,9 @@ def main(argv=None):
     ap.add_argument("--img", help="with --controller: write the work–precision figure here")
     args = ap.parse_args(argv)
     if args.controller:
-        if args.completion:
+        if args.swirl:
+            swirl_completion()
+        elif args.completion:
             completion(**({"ns": tuple(args.ns)} if args.ns else {}),
                        **({"tols": tuple(args.tols)} if args.tols else {}),
                        **({"max_steps": args.max_steps} if args.max_steps else {}))
