@@ -160,14 +160,14 @@ def state_error(sim, y_ref, columns=6) -> float:
     return float(np.sqrt(np.mean(d ** 2)))
 
 
-def timed(make, t_end):
+def timed(make, t_end, max_steps=10 ** 7):
     """Run ``make()`` to ``t_end`` [s]; (simulation, CPU s) or (None, message)."""
     sim = make()
     cpu = time.process_time()
     try:
-        sim.advance_to(t_end, max_steps=10 ** 7)
+        sim.advance_to(t_end, max_steps=max_steps)
     except Exception as err:                        # noqa: BLE001 - the refusal is the result
-        return None, f"refused at t = {sim.t:.3g} s"
+        return None, f"refused at t = {sim.t:.3g} s ({type(err).__name__})"
     return sim, time.process_time() - cpu
 
 
@@ -265,7 +265,7 @@ def plot_controller(curves, img):
     print(f"wrote {img}")
 
 
-def theta_study(thetas=(0.0, 1.0 / 3.0, 0.5, 1.0), tols=(1e-2, 1e-4, 1e-6, 1e-7)):
+def theta_study(thetas=(0.0, 1.0 / 3.0, 0.5, 1.0), tols=(1e-2, 1e-4, 1e-6)):
     """How the tolerance's exponent θ (a step's error held to tol·(h/T)^θ) shapes error/rtol
     and steps, on the cantilever and the flapping start (references as in controller())."""
     from rodfmu import controllers
@@ -275,7 +275,7 @@ def theta_study(thetas=(0.0, 1.0 / 3.0, 0.5, 1.0), tols=(1e-2, 1e-4, 1e-6, 1e-7)
             controllers.THETA, controllers.K = theta, 3.0 - theta
             for tol in tols:
                 num = Numerics(N=NC, dt=1e-2, controller="pi", rtol=tol, atol=tol)
-                sim, cpu = timed(lambda: make(num), t_end)
+                sim, cpu = timed(lambda: make(num), t_end, max_steps=2 * 10 ** 5)
                 verdict = (cpu if sim is None else
                            f"{sim.n_steps} steps ({sim.n_rejected} rejected), error/rtol "
                            f"{state_error(sim, ref.y) / tol:.3g}")
