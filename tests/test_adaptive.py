@@ -72,7 +72,8 @@ def _oscillator_run(tol, t_end=1.0, rho_inf=0.5):
     controller as Simulation steps the rod (two backward-Euler steps first). Returns (max
     error at t_end against cos/sin, accepted steps, rejected steps)."""
     A = np.array([[0.0, 1.0], [-1.0, 0.0]])
-    num = Numerics(N=4, dt=0.1, controller="pi", rtol=tol, atol=tol, rho_inf=rho_inf)
+    # the first step, which the six unchecked start steps take, 1e-4 T: their error ≈ 1e-8
+    num = Numerics(N=4, dt=1e-4, controller="pi", rtol=tol, atol=tol, rho_inf=rho_inf)
     ctl = StepController(num, (1, 12), np.ones(12), error_columns=2, time_scale=1.0)
     scheme = TimeScheme(rho_inf, start_with_euler=2)
     y, yd = np.zeros((1, 12)), np.zeros((1, 12))
