@@ -178,7 +178,7 @@ def sweep(name, make, t_end, y_ref, dts, tols):
     for kind, values in (("fixed", dts), ("adaptive", tols)):
         for x in values:
             num = (Numerics(N=NC, dt=x) if kind == "fixed" else
-                   Numerics(N=NC, dt=1e-2, controller="pi", rtol=x, atol=x))
+                   Numerics(N=NC, dt=1e-3, controller="pi", rtol=x, atol=x))
             sim, cpu = timed(lambda: make(num), t_end)
             if sim is None:
                 print(f"{name} {kind} {x:g}: {cpu}", flush=True)
@@ -274,7 +274,7 @@ def theta_study(thetas=(0.0, 1.0 / 3.0, 0.5, 1.0), tols=(1e-2, 1e-4, 1e-6)):
         for theta in thetas:
             controllers.THETA, controllers.K = theta, 3.0 - theta
             for tol in tols:
-                num = Numerics(N=NC, dt=1e-2, controller="pi", rtol=tol, atol=tol)
+                num = Numerics(N=NC, dt=1e-3, controller="pi", rtol=tol, atol=tol)
                 sim, cpu = timed(lambda: make(num), t_end, max_steps=2 * 10 ** 5)
                 verdict = (cpu if sim is None else
                            f"{sim.n_steps} steps ({sim.n_rejected} rejected), error/rtol "

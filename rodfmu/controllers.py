@@ -39,6 +39,7 @@ TARGET = 0.8                # the law aims at err = TARGET, not at the edge of a
 NOISE = 10.0                # the estimate's floor, in Newton tolerances (of varscale): what
                             # the third difference of four Newton answers may hold
 CALIBRATION = 8.0           # error norm multiplier: error/rtol in [0.2, 6] (docs/accuracy.md)
+START_FRACTION = 0.1        # first step ≤ START_FRACTION · √atol · T [s]
 SETTLE = 4                  # unchecked generalized-α steps after a start, while the spurious
                             # root's transient (×(α_m − 1)/α_m = −0.2 per step) decays
 
@@ -62,10 +63,10 @@ class PIController:
 
     rtol, atol [1]: per component the tolerance is ``atol · scale + rtol · |y|``,
     with the characteristic scales of (κ, v) of the rod (simulation.characteristic_scales).
-    dt0 [s]: the first step (the start's six unchecked steps take it: two backward-Euler
-    steps, O(dt0²) once, and four of generalized-α); dt_min [s]: the run's floor;
-    dt_max [s]: upper bound on every step; time_scale [s]: T of the tolerance tol·(h/T)^θ
-    (the rod's √(m L⁴/EI)).
+    dt0 [s]: the first step at most, smaller for a fine atol (the start's six unchecked
+    steps take it: two backward-Euler steps, O(h²) once, and four of generalized-α);
+    dt_min [s]: the run's floor; dt_max [s]: upper bound on every step; time_scale [s]: T
+    of the tolerance tol·(h/T)^θ (the rod's √(m L⁴/EI)).
     """
     adaptive = True
 
@@ -80,7 +81,10 @@ class PIController:
 
     def initial(self) -> float:
         self._err_prev, self._rho_prev, self._rejected = 1.0, 1.0, False
-        return min(self.dt0, self.dt_max)
+        # the start's six unchecked steps take it: their error (two backward-Euler steps,
+        # O(h²) once) within the tolerance
+        start = max(START_FRACTION * math.sqrt(self.atol) * self.time_scale, self.dt_min)
+        return min(self.dt0, self.dt_max, start)
 
     def adapt_step_size(self, h, err):
         if err is None:                                  # Newton failed: halve

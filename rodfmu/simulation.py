@@ -204,7 +204,10 @@ class Simulation:
                                       or not isinstance(max_steps, (int, np.integer))
                                       or not max_steps >= 1):
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-        dt = self._next_dt()
+        # the adaptive controller's steps are not known in advance (its first ones are short
+        # for a fine tolerance): the estimate takes the larger of its proposal and numerics.dt
+        dt = (max(self._next_dt(), self.scene.numerics.dt) if self.controller.adaptive
+              else self._next_dt())
         work_estimate(self.scene, self.t, t, dt, max_steps, self.recorder.sample_bytes())
         check_time_resolution("t", t, self.scene.numerics.dt)
         limit = budget.MAX_STEPS_PER_CALL if max_steps is None else max_steps
