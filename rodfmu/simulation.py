@@ -78,10 +78,14 @@ class Simulation:
         t0 = check_time_resolution("t0", finite_time("t0", t0), scene.numerics.dt)
         self.clock = Clock(t0)
         self.model = Model(scene)
-        self.controller = StepController(scene.numerics, shape, self.model.varscale,
-                                         9 if scene.rotary_inertia else 6)
-        self.stepper = Stepper(self.model, self.controller,
-                               start_with_euler=state is not None and rates is None)
+        self.controller = StepController(scene.numerics, shape, self.model.varscale, 6,
+                                         scene.rod.time_scale)
+        # the adaptive controller always starts with two backward-Euler steps: they need no
+        # initial rates (zero rates under a load switched on do not fit the loads); the
+        # first one's rate holds the stiff components' jump onto their slow manifold, the
+        # second's is a derivative (ẏ₂ = f(y₂)); its estimate starts after them
+        euler = 2 if self.controller.adaptive else int(state is not None and rates is None)
+        self.stepper = Stepper(self.model, self.controller, start_with_euler=euler)
         self.pose = Pose(self.model, self.y, far_support)
         if self.stepper.holds_support:     # a consistent start: the state on its support
             self.stepper.hold_supports(self.y, self.pose)
@@ -200,7 +204,10 @@ class Simulation:
                                       or not isinstance(max_steps, (int, np.integer))
                                       or not max_steps >= 1):
             raise ValueError(f"max_steps must be an integer >= 1, got {max_steps!r}")
-        dt = self._next_dt()
+        # the adaptive controller's steps are not known in advance (its first ones are short
+        # for a fine tolerance): the estimate takes the larger of its proposal and numerics.dt
+        dt = (max(self._next_dt(), self.scene.numerics.dt) if self.controller.adaptive
+              else self._next_dt())
         work_estimate(self.scene, self.t, t, dt, max_steps, self.recorder.sample_bytes())
         check_time_resolution("t", t, self.scene.numerics.dt)
         limit = budget.MAX_STEPS_PER_CALL if max_steps is None else max_steps
