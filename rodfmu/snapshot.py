@@ -20,8 +20,9 @@ class Snapshot:
     t [s]; y, yd (N+1, 12) the nodal (κ, v, ω, f) and their rates; counters (n_steps,
     n_newton, n_rejected); then each part's state: model (the loads F [N/m], P_tip [N] and
     the packed parameters they run with), stepper (the start rule, the last projection's
-    errors), controller (the estimator: yd_prev, dt_prev [s], rates_trusted, dt_next [s],
-    the PI law's err_prev), pose (q0, r0 [m] of the s = 0 section, q_far, r_far [m] of the far
+    errors), controller (the estimator's last states y_hist and steps h_hist [s], its
+    counters, dt_prev, dt_next [s], rates_trusted, the PI law's err_prev, rho_prev and
+    rejected flag), pose (q0, r0 [m] of the s = 0 section, q_far, r_far [m] of the far
     support), work (W_* [J], E0 [J]), recorder (samples), clock (t_lo [s], the remainder of
     the exact time t + t_lo). The model's ``scene`` is a fingerprint (JSON of the scene
     but its loads and t_end): a state fits only a simulation of the same scene.

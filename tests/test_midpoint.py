@@ -166,7 +166,7 @@ def test_scheme_is_a_checked_choice():
     with pytest.raises(ParameterError) as err:
         Numerics(scheme="leapfrog")
     assert err.value.field == "numerics.scheme"
-    # the 'pi' controller's error estimate is the trapezoidal rule's: refused, not guessed
+    # the 'pi' controller's error estimate is generalized-alpha's: refused, not guessed
     with pytest.raises(ParameterError) as err:
         Numerics(scheme="midpoint", controller="pi")
     assert err.value.field == "numerics.scheme" and "numerics.controller" in str(err.value)

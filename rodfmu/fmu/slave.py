@@ -199,9 +199,9 @@ PARAMETERS = (
               quantity="SpectralRadius", lo=0.0, hi=1.0),
     Parameter("numerics.controller", Integer, "constant", None,
               "internal step control. constant: reproducible in every host, the cheapest for a "
-              "given accuracy (the PI controller costs 2.4-4x a constant step at "
-              "equal error). pi: honours the host's tolerance, at 3-4x the cost of constant "
-              "steps on the default experiment (tolerance 1e-2 to 1e-3)",
+              "steady motion (the PI controller costs 1.6-1.8x a constant step at equal error "
+              "on the flapping limit cycle). pi: honours the host's tolerance and follows "
+              "changes of time scale (a kicked or suddenly loaded start); docs/accuracy.md",
               choices=CONTROLLER_CHOICES, type_name="RodFMU.Controller"),
     Parameter("numerics.max_newton", Integer, 12, None,
               "Newton iterations allowed per internal step before the step is halved",
