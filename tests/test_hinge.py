@@ -193,14 +193,14 @@ def test_hinge_scene_from_toml_and_cli(tmp_path, monkeypatch):
 
 
 def test_fmu_bc_hf_starts_from_the_hf_base_state(tmp_path):
-    """The FMU's one call into base states (bc = 4, HF) gives the API's HF state."""
+    """The FMU's one call into base states (ends = 4, HF) gives the API's HF state."""
     import rodfmu
     from rodfmu.fmu.slave import BC_CHOICES, initial_state
     from rodfmu.scene import END_CODES
     assert [code for code, _ in BC_CHOICES] == list(END_CODES)
     state = initial_state(rodfmu, "HF", 0.3, ROD, 8, tmp_path)
     assert np.array_equal(state, base_state("HF", 0.3, N=8, cache=tmp_path).state)
-    with pytest.raises(ValueError, match="slack must be > 0 for bc = 4"):
+    with pytest.raises(ValueError, match="slack must be > 0 for ends = 4"):
         initial_state(rodfmu, "HF", 0.0, ROD, 8, tmp_path)
 
 
