@@ -90,7 +90,7 @@ for k, v in values.items():
 fmu.enterInitializationMode()
 fmu.exitInitializationMode()
 t2 = time.perf_counter()
-fmu.doStep(0.0, values["dt"])
+fmu.doStep(0.0, float(md.defaultExperiment.stepSize))
 t3 = time.perf_counter()
 fmu.terminate()
 fmu.freeInstance()

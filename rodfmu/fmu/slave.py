@@ -187,7 +187,7 @@ PARAMETERS = (
               type_name="RodFMU.DragLaw"),
     Parameter("numerics.N", Integer, DEFAULT_N, None,
               "number of cells along the rod. Buys accuracy at order 2 (space error dominates:"
-              " flapping frequency 0.8 % off at N = 24, 0.5 % at 32, 0.2 % at 48); cost per step "
+              " flapping frequency 1.0 % off at N = 24, 0.6 % at 32, 0.2 % at 48); cost per step "
               "about proportional to N",
               lo=4, hi=100_000),
     Parameter("numerics.dt", Real, DEFAULT_DT, "s",
@@ -470,8 +470,8 @@ class RodFMU(_completion.CompletedSlave):
         "Morison/linear drag), generalized-alpha in time, box scheme in space. Inputs loads.F, "
         "loads.P_tip. "
         f"Defaults N = {DEFAULT_N}, dt = {DEFAULT_DT} s: flapping frequency, clamp moment and "
-        "force within about 1 %, 30x faster than real time on one loaded core; N = 48, "
-        "dt = 0.02 s: within 0.5 %, 17x. numerics.controller = pi uses the tolerance of "
+        "force within about 1 %, 66x faster than real time on one core; N = 48, "
+        "dt = 0.02 s: within 0.5 %, 39x. numerics.controller = pi uses the tolerance of "
         "fmi2SetupExperiment for error-controlled steps (<= dt): costlier. Carries its own "
         "runtime: needs Linux x86-64 and nothing else.")
     default_experiment = DefaultExperiment(start_time=_START, stop_time=_STOP, step_size=_STEP)
