@@ -123,7 +123,7 @@ _num = _completion.shortest
 # the flapping scene of examples/demo.py (F = 25 N/m ≈ 2 F_cr, a kick; out of plane, as in
 # examples/fmu_flapping.py), and
 # numerics chosen from the work–precision table in docs/accuracy.md (N = 32, dt = 25 ms:
-# flapping frequency within about 1 %, 30× faster than real time; docs/fmu.md).
+# flapping frequency within about 1 %, 66× faster than real time; docs/fmu.md).
 BC_CHOICES = (("FF", "clamped at s = 0, clamped at s = L"),
               ("PF", "clamped at s = 0, pinned at s = L"),
               ("CF", "clamped at s = 0, free at s = L (cantilever)"),
