@@ -392,11 +392,11 @@ def dense_message(err, N: int) -> str:
             f"there {PARAMETER['numerics.N'].range_text()})")
 
 
-def _section(params: dict, section: str) -> dict:
+def section(params: dict, part: str) -> dict:
     """The fields of one scene section from parameters named by scene keys:
-    ``{"rod.EI": 29.2, ...}`` -> ``{"EI": 29.2, ...}`` for section "rod"."""
+    ``{"rod.EI": 29.2, ...}`` -> ``{"EI": 29.2, ...}`` for part "rod"."""
     return {name.split(".", 1)[1]: value for name, value in params.items()
-            if name.startswith(section + ".") and not PARAMETER[name].item_of}
+            if name.startswith(part + ".") and not PARAMETER[name].item_of}
 
 
 # --- the one call into base states -------------------------------------------------------------
@@ -694,9 +694,9 @@ class RodFMU(_completion.CompletedSlave):
         try:
             return R.Scene.with_ends(
                 p["ends"],
-                rod=R.Rod(**_section(p, "rod")), fluid=R.Fluid(**_section(p, "fluid")),
-                loads=R.Loads(**_section(p, "loads")),
-                perturbation=R.Perturbation(**_section(p, "perturbation")),
+                rod=R.Rod(**section(p, "rod")), fluid=R.Fluid(**section(p, "fluid")),
+                loads=R.Loads(**section(p, "loads")),
+                perturbation=R.Perturbation(**section(p, "perturbation")),
                 numerics=R.Numerics(**numerics),
                 outputs=R.Outputs(energies=True, end_loads=True, omega3_mid=True,
                                   follower_moment=True, every=_RECORD_NEVER),

@@ -55,8 +55,7 @@ def save_seeds(folder: str) -> list:
     """The defaults' base states (FF, PF, HF) as ``<key>.npz`` in ``folder``; their names."""
     pkg = S._package()
     from .. import base_state as bs
-    rod = pkg.Rod(**{name.split(".")[1]: p.default for name, p in S.PARAMETER.items()
-                     if name.startswith("rod.")})
+    rod = pkg.Rod(**S.section({name: p.default for name, p in S.PARAMETER.items()}, "rod"))
     names = []
     for bc in ("FF", "PF", "HF"):
         N, slack = S.PARAMETER["numerics.N"].default, S.PARAMETER["base_state.slack"].default
