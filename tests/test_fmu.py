@@ -20,6 +20,7 @@ import math
 import os
 import subprocess
 import sys
+import time
 import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
@@ -124,6 +125,7 @@ def bundle_cache(fmu_cache):
 # message by the componentEnvironment of the instance's callbacks (a number per Instance),
 # and every callbacks struct handed to an FMU is kept too.
 _SINKS: dict[int, list[tuple[int, str]]] = {}
+_ARRIVALS: dict[int, list[tuple[float, str]]] = {}     # (perf_counter, category) of each
 _CALLBACKS: list[fmi2CallbackFunctions] = []
 
 
@@ -133,6 +135,7 @@ def _route(env, instance_name, status, category, message):
         printLogMessage(env, instance_name, status, category, message)
     else:
         sink.append((status, message.decode()))
+        _ARRIVALS[env].append((time.perf_counter(), category.decode()))
 
 
 _LOGGER = fmi2CallbackLoggerTYPE(_route)
@@ -147,8 +150,9 @@ class Instance:
         md = read_model_description(unzipped)
         self.refs = refs
         self.messages: list[tuple[int, str]] = []
+        self.arrivals: list[tuple[float, str]] = []        # when, and under which category
         env = len(_CALLBACKS) + 1
-        _SINKS[env] = self.messages
+        _SINKS[env], _ARRIVALS[env] = self.messages, self.arrivals
         self._callbacks = fmi2CallbackFunctions()
         self._callbacks.logger = _LOGGER
         self._callbacks.allocateMemory = _ALLOCATE
@@ -962,3 +966,25 @@ def test_cross_check_folder_validates(fmu, tmp_path):
     assert ref["time"][-1] == 20.0 and np.ptp(ref["r_mid_x"]) > 1.0
     inputs = np.genfromtxt(folder / "RodFMU_in.csv", delimiter=",", names=True, deletechars="")
     assert inputs.dtype.names == ("time", "loads.F", "loads.P_tip")
+
+
+def test_a_wait_is_announced_while_it_lasts_with_logging_off(unzipped, refs):
+    """A base state that is not shipped (slack 0.27 at N = 128) is computed in
+    fmi2ExitInitializationMode, seconds of a host's wait. With debug logging off its notice
+    reaches the logger under logNotice, and while the computation runs: more than half of
+    the call's time comes after it (a notice sent with the call's reply would come at its
+    end, as it did before)."""
+    inst = Instance(unzipped, refs, name="notice", logging=False)
+    inst.fmu.setupExperiment(startTime=0.0)
+    inst.set({"base_state.slack": 0.27, "numerics.N": 128})
+    inst.fmu.enterInitializationMode()
+    called = time.perf_counter()
+    inst.fmu.exitInitializationMode()
+    returned = time.perf_counter()
+    notices = [(at, text) for (at, category), (_, text) in zip(inst.arrivals, inst.messages)
+               if category == "logNotice"]
+    assert [text for _, text in notices if "computing the base state" in text], inst.messages
+    at = notices[0][0]
+    assert returned - at > 0.5 * (returned - called), (at - called, returned - called)
+    inst.fmu.terminate()
+    inst.fmu.freeInstance()

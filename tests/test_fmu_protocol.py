@@ -30,6 +30,9 @@ def test_the_requests_and_value_types_are_numbered_alike_in_c_and_python():
     types = _c_enum(r"typedef enum \{(.*?)\} value_type;")
     assert types == ["T_REAL", "T_INTEGER", "T_BOOLEAN", "T_STRING"]
     assert (P.REAL, P.INTEGER, P.BOOLEAN, P.STRING) == (0, 1, 2, 3)
+    text = C_FACE.read_text()               # a note's status and the notices' category
+    assert f"#define STATUS_NOTE ({P.NOTE})" in text
+    assert f'#define NOTICE_CATEGORY "{P.NOTICE}"' in text
 
 
 def _frame(body: bytes) -> bytes:

@@ -1,13 +1,16 @@
 """The wire format between RodFMU's C face (in the host) and its model process (the child).
 
 The host's FMI calls reach the child as requests on one stream socket (the child's fd 3);
-every request gets exactly one reply. Standard library only: the frozen runtime and the
-tests import it, never the host.
+every request gets exactly one reply, which any number of notes may precede: a note carries
+log messages that must reach the host while the call is still running (a notice of a wait,
+"computing the base state ..."), so a reply's messages would come too late for them.
+Standard library only: the frozen runtime and the tests import it, never the host.
 
 Frames, little-endian:
     request  = u32 length | u8 op | payload
     reply    = u32 length | i32 status | u32 n_logs | n_logs × (i32 status, str category,
                str text) | payload (only if status <= fmi2Warning)
+    note     = a reply with status NOTE and no payload; the call's reply is still to come
     str      = u32 n | n bytes of UTF-8;   bytes = u32 n | n bytes
     values   = u32 n | n × (f64 | i32 | u8 | str) by type
 
@@ -23,6 +26,9 @@ NEW, CALL, SETUP, GET, SET, STEP, GET_STATE, SET_STATE, FREE_STATE, STATE_BYTES,
     STATE_FROM_BYTES, QUIT = range(1, 13)
 # value types (the C half's enum value_type)
 REAL, INTEGER, BOOLEAN, STRING = range(4)
+
+NOTE = -1                    # the status of a note frame (the C half's STATUS_NOTE)
+NOTICE = "logNotice"         # the log category of notices: sent even with debug logging off
 
 MAX_FRAME = 1 << 30          # a frame above 1 GiB is a broken peer, not a message
 
@@ -128,6 +134,11 @@ def frame_length(head: bytes) -> int:
     if not 1 <= length <= MAX_FRAME:
         raise ValueError(f"RodFMU: a frame of {length} bytes announced")
     return length
+
+
+def note(logs) -> bytes:
+    """A note frame: log messages for the host now, ahead of the call's reply."""
+    return reply(NOTE, logs)
 
 
 def reply(status: int, logs, payload: bytes = b"") -> bytes:

@@ -450,14 +450,15 @@ def _serve(sock, folder, kernels: str, manifest: str, build: str) -> int:
                           f"RodFMU: {len(problems)} shipped kernel file(s) not used, {count} "
                           f"used ({'; '.join(problems[:3])}); numba compiles what they held "
                           "(about a minute) in " + folder))
-    from .. import notices          # "compiling ...", "computing the base state ...": to the
-    notices.set_sink(lambda line: notes.append((OK, "logAll", f"RodFMU: {line}")))   # logger
+    server, channel = Server(notes), Channel(sock)
+    from .. import notices          # "computing the base state ...": to the host's logger at
+    notices.set_sink(lambda line: channel.send(       # once, in a note, while it waits
+        P.note([(OK, P.NOTICE, f"RodFMU: {line}")])))
     if kernels:
         notices.set_kernel_folders([folder])
     from . import slave
     slave.BUILD.update(id=build, version=build.partition("+")[0],
                        seeds=folder if kernels else None)
-    server, channel = Server(notes), Channel(sock)
     try:
         while True:
             body = channel.request()

@@ -44,6 +44,7 @@ from pythonfmu.default_experiment import DefaultExperiment
 from pythonfmu.enums import Fmi2Initial, Fmi2Status, Fmi2Variability
 
 from . import completion as _completion
+from .protocol import NOTICE
 
 # What this build is; the runtime fills it before the first instance (the C face passes it).
 BUILD: dict = {"id": "unbuilt", "version": "unbuilt", "seeds": None}
@@ -475,6 +476,9 @@ class RodFMU(_completion.CompletedSlave):
         "fmi2SetupExperiment for error-controlled steps (<= dt): costlier. Carries its own "
         "runtime: needs Linux x86-64 and nothing else.")
     default_experiment = DefaultExperiment(start_time=_START, stop_time=_STOP, step_size=_STEP)
+    log_categories = {**_completion.CompletedSlave.log_categories, NOTICE:
+                      "Notices of a wait of more than a couple of seconds (computing a base "
+                      "state), sent as it begins, also with debug logging off."}
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)

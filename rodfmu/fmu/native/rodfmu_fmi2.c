@@ -52,6 +52,8 @@ static const char *const FSM_NAME[S_COUNT] = {
 enum op { OP_NEW = 1, OP_CALL, OP_SETUP, OP_GET, OP_SET, OP_STEP, OP_GET_STATE, OP_SET_STATE,
           OP_FREE_STATE, OP_STATE_BYTES, OP_STATE_FROM_BYTES, OP_QUIT };
 typedef enum { T_REAL, T_INTEGER, T_BOOLEAN, T_STRING } value_type;
+#define STATUS_NOTE (-1)                /* a note frame: log messages now, the reply follows */
+#define NOTICE_CATEGORY "logNotice"     /* notices of waits: sent with debug logging off too */
 
 #define ANY_BUT_FATAL ((1u << S_FATAL) - 1u)
 #define BIT(s) (1u << (s))
@@ -123,9 +125,11 @@ static int category_index(const component *c, const char *category) {
     return -1;
 }
 
-/* Warnings and worse always reach the logger; debug messages only when enabled. */
+/* Warnings and worse always reach the logger, and so do notices of a wait ("computing the
+ * base state ...": information a host should show while it waits, not debug output);
+ * debug messages only when enabled. */
 static int wanted(const component *c, fmi2Status s, const char *category) {
-    if (s >= fmi2Warning) return 1;
+    if (s >= fmi2Warning || strcmp(category, NOTICE_CATEGORY) == 0) return 1;
     if (!c->debug) return 0;
     int i = category_index(c, category);
     return i < 0 || (c->enabled >> i) & 1u;
@@ -425,7 +429,37 @@ static fmi2Status child_lost(component *c, const char *where, const char *what) 
     return fmi2Error;
 }
 
-/* Send a request, wait for its reply; forward the reply's log messages. On success *body
+/* One frame from the model process: 0 with *body (free it) and *len; else recv_all's code. */
+static int recv_frame(int fd, unsigned char **body, uint32_t *len, double deadline) {
+    unsigned char head[4];
+    int r = recv_all(fd, head, 4, deadline);
+    if (r != 0) return r;
+    *len = (uint32_t)head[0] | (uint32_t)head[1] << 8 | (uint32_t)head[2] << 16 |
+           (uint32_t)head[3] << 24;
+    if (*len < 8 || *len > MAX_FRAME) return -1;
+    *body = malloc(*len);
+    if (*body == NULL) return -1;
+    r = recv_all(fd, *body, *len, deadline);
+    if (r != 0) free(*body);
+    return r;
+}
+
+/* The log messages of a reply or note, each to the host's logger if wanted. */
+static void forward_logs(component *c, reader *rd) {
+    uint32_t n_logs = get_u32(rd);
+    for (uint32_t i = 0; i < n_logs && !rd->bad; i++) {
+        int st = (int)get_u32(rd);
+        char *category = get_str(rd), *text = get_str(rd);
+        if (st < fmi2OK || st > fmi2Fatal) st = fmi2Error;
+        if (category && text && wanted(c, (fmi2Status)st, category))
+            emit(&c->cb, c->name, (fmi2Status)st, category, text);
+        free(category);
+        free(text);
+    }
+}
+
+/* Send a request, wait for its reply; forward the log messages of the reply and of the notes
+ * before it (as each arrives: a notice of a long wait must come during it). On success *body
  * holds the reply's payload (free it with free(*mem)) and the return value is the reply's
  * status; a lost child gives fmi2Error with its message logged. */
 static fmi2Status rpc(component *c, const char *where, buf *req, reader *payload,
@@ -454,43 +488,30 @@ static fmi2Status rpc(component *c, const char *where, buf *req, reader *payload
     int sent = send_all(c->sock, req->p, req->n) == 0;
     free(req->p);
     if (!sent) return child_lost(c, where, "closed");
-    unsigned char head[4];
     double deadline = sent_at + call_timeout();
     await_reply(c->sock, expected, spin_seconds(c));
-    int r = recv_all(c->sock, head, 4, deadline);
-    if (r != 0) return child_lost(c, where, r == -2 ? "timeout" : "closed");
-    len = (uint32_t)head[0] | (uint32_t)head[1] << 8 | (uint32_t)head[2] << 16 |
-          (uint32_t)head[3] << 24;
-    if (len < 8 || len > MAX_FRAME) return child_lost(c, where, "closed");
-    unsigned char *body = malloc(len);
-    if (body == NULL) return child_lost(c, where, "closed");
-    r = recv_all(c->sock, body, len, deadline);
-    if (r != 0) {
-        free(body);
-        return child_lost(c, where, r == -2 ? "timeout" : "closed");
-    }
+    unsigned char *body;
+    reader rd;
+    int status;
+    do {                                /* notes first, each logged as it comes; then the reply */
+        uint32_t n;
+        int r = recv_frame(c->sock, &body, &n, deadline);
+        if (r != 0) return child_lost(c, where, r == -2 ? "timeout" : "closed");
+        rd = (reader){body, n, 0, 0};
+        status = (int)get_u32(&rd);
+        forward_logs(c, &rd);
+        if (status == STATUS_NOTE && !rd.bad) free(body);
+    } while (status == STATUS_NOTE && !rd.bad);
     double took = now() - sent_at;
     c->took[op] = took;
     if (op == OP_STEP && req_h > 0) c->step_rate = took / req_h;
-    reader rd = {body, len, 0, 0};
-    int status = (int)get_u32(&rd);
-    uint32_t n_logs = get_u32(&rd);
-    for (uint32_t i = 0; i < n_logs && !rd.bad; i++) {
-        int st = (int)get_u32(&rd);
-        char *category = get_str(&rd), *text = get_str(&rd);
-        if (st < fmi2OK || st > fmi2Fatal) st = fmi2Error;
-        if (category && text && wanted(c, (fmi2Status)st, category))
-            emit(&c->cb, c->name, (fmi2Status)st, category, text);
-        free(category);
-        free(text);
-    }
     if (rd.bad || status < fmi2OK || status > fmi2Fatal) {
         free(body);
         logf_(c, fmi2Error, "RodFMU: %s: the model process sent a reply this face cannot read",
               where);
         return fmi2Error;
     }
-    *payload = (reader){body + rd.at, len - rd.at, 0, 0};
+    *payload = (reader){body + rd.at, rd.n - rd.at, 0, 0};
     *mem = body;
     return (fmi2Status)status;
 }
