@@ -33,6 +33,7 @@ Writes ``results/benchmarks/bench_fmu.md`` and ``bench_fmu.json``.
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
 import os
 import platform
@@ -113,13 +114,21 @@ def python_api(cache_dir, dt):
     return Simulation(scene, state=bs.state, rates=np.zeros_like(bs.state))
 
 
+def _unzip_folder() -> str:
+    """A folder for one extraction (about 300 MB: the FMU carries its runtime), removed when
+    this process ends."""
+    folder = tempfile.mkdtemp(prefix="rodfmu-bench-unzipped-")
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    return folder
+
+
 def fmu_slave(fmu_path, dt):
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
     md = read_model_description(fmu_path)
     vr = {v.name: v.valueReference for v in md.modelVariables}
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu_path), modelIdentifier="RodFMU",
-                    instanceName="bench")
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu_path, unzipdir=_unzip_folder()),
+                    modelIdentifier="RodFMU", instanceName="bench")
     fmu.instantiate()
     fmu.setupExperiment(startTime=0.0)
     for k, v in fmu_values({**SCENE, "numerics.dt": dt}).items():

@@ -118,7 +118,7 @@ def states_fmu(tmp: Path):
     from fmpy.fmi1 import FMICallException
     from rodfmu.fmu import build
     fmu = build.build_fmu(tmp / "RodFMU.fmu", cache_dir=RUNTIME_CACHE)
-    unzipped = extract(fmu)
+    unzipped = extract(fmu, unzipdir=tmp / "unzipped")
     refs = {v.name: v.valueReference for v in read_model_description(unzipped).modelVariables}
     import test_security as ts
     inst = ts.Instance(unzipped, refs).init(ts.SMALL)

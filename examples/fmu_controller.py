@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import argparse
 import csv
+import shutil
 import sys
+import tempfile
 from pathlib import Path
 
 import matplotlib
@@ -59,7 +61,9 @@ class Rod:
     def __init__(self, fmu: Path, params: dict):
         md = read_model_description(fmu)
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu),
+        # the FMU unzips to about 300 MB (it carries its runtime): removed again by close()
+        self.unzipped = tempfile.mkdtemp(prefix="rodfmu-unzipped-")
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu, unzipdir=self.unzipped),
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="rod")
         self.fmu.instantiate()
         self.fmu.setupExperiment(startTime=0.0)
@@ -101,6 +105,7 @@ class Rod:
     def close(self) -> None:
         self.fmu.terminate()
         self.fmu.freeInstance()
+        shutil.rmtree(self.unzipped, ignore_errors=True)
 
 
 def main(argv=None) -> int:
@@ -121,13 +126,15 @@ def main(argv=None) -> int:
     controller = PIController(args.target, args.F0)
     rows = []
     F = args.F0
-    for _ in range(round(args.t_end / args.h)):
-        rod.set_force(F)
-        rod.step(args.h)
-        e_kin, r_mid_x, w_follower = rod.get("E_kin", "r_mid_x", "W_follower")
-        F = controller.update(e_kin, args.h)
-        rows.append((rod.t, F, e_kin, controller.filtered, r_mid_x, w_follower))
-    rod.close()
+    try:
+        for _ in range(round(args.t_end / args.h)):
+            rod.set_force(F)
+            rod.step(args.h)
+            e_kin, r_mid_x, w_follower = rod.get("E_kin", "r_mid_x", "W_follower")
+            F = controller.update(e_kin, args.h)
+            rows.append((rod.t, F, e_kin, controller.filtered, r_mid_x, w_follower))
+    finally:
+        rod.close()
 
     table = np.array(rows)
     args.out.mkdir(parents=True, exist_ok=True)

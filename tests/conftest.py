@@ -6,6 +6,27 @@ gain there, by up to 10× on a loaded 2-core machine (measured with tests/test_o
 One thread per process, set before numpy is imported; a user's explicit setting wins.
 """
 import os
+import tempfile
+
+import pytest
 
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+
+
+@pytest.fixture(scope="session", autouse=True)
+def temporary_files_under_pytests_folder(tmp_path_factory):
+    """$TMPDIR for the session (and every process it starts) under pytest's own folder,
+    which pytest prunes to the last three sessions. fmpy's extract() leaves its folder
+    behind, and an FMU that carries its runtime unzips to about 300 MB: in /tmp each
+    session left a few of them for good."""
+    folder = tmp_path_factory.mktemp("tmp")
+    before = os.environ.get("TMPDIR")
+    os.environ["TMPDIR"] = str(folder)
+    tempfile.tempdir = None                 # gettempdir() reads TMPDIR again
+    yield folder
+    if before is None:
+        os.environ.pop("TMPDIR", None)
+    else:
+        os.environ["TMPDIR"] = before
+    tempfile.tempdir = None
