@@ -162,7 +162,8 @@ def warm_kernels(runtime: Path, kernels: Path, ident: str) -> str:
 
 
 def runtime_and_kernels(ident: str, rebuild: bool = False, cache_dir=None) -> tuple:
-    """(runtime folder, kernels folder, manifest SHA-256), from the cache or built now.
+    """(runtime folder, kernels folder, manifest SHA-256, the newest glibc the runtime
+    needs), from the cache or built now.
 
     One build at a time per cache folder (a lock file): a second process waits for the
     first and then uses its result."""
@@ -174,8 +175,11 @@ def runtime_and_kernels(ident: str, rebuild: bool = False, cache_dir=None) -> tu
         fcntl.flock(lock, fcntl.LOCK_EX)
         stamp = home / "complete.json"
         if stamp.is_file() and not rebuild:
-            manifest = json.loads(stamp.read_text())["manifest"]
-            return home / RUNTIME_NAME, home / "kernels", manifest
+            done = json.loads(stamp.read_text())
+            if "glibc" not in done:         # a runtime cached before the scan was kept
+                done["glibc"] = oldest_glibc(home / RUNTIME_NAME)
+                stamp.write_text(json.dumps(done))
+            return home / RUNTIME_NAME, home / "kernels", done["manifest"], done["glibc"]
         if home.exists():
             shutil.rmtree(home)
         home.mkdir(parents=True)
@@ -189,9 +193,10 @@ def runtime_and_kernels(ident: str, rebuild: bool = False, cache_dir=None) -> tu
             start = time.perf_counter()
             manifest = warm_kernels(runtime, home / "kernels", ident)
             say(f"  done in {time.perf_counter() - start:.0f} s")
-        stamp.write_text(json.dumps({"manifest": manifest}))
+        glibc = oldest_glibc(runtime)       # read once: the runtime is 280 MB
+        stamp.write_text(json.dumps({"manifest": manifest, "glibc": glibc}))
         _prune(cache, keep=2)
-    return runtime, home / "kernels", manifest
+    return runtime, home / "kernels", manifest, glibc
 
 
 def _prune(cache: Path, keep: int) -> None:
@@ -225,15 +230,21 @@ def compile_face(out: Path, guid: str, ident: str, manifest: str) -> Path:
     return library
 
 
-def oldest_glibc(folder: Path) -> str:
-    """The newest GLIBC_2.x symbol version any library or program in ``folder`` needs."""
-    newest = (2, 17)
+def oldest_glibc(*paths: Path) -> str:
+    """The newest GLIBC_2.x symbol version any library or program in ``paths`` (files, or
+    folders searched whole) needs: the oldest glibc the FMU runs on."""
+    newest = 17
     pattern = re.compile(rb"GLIBC_2\.(\d+)(?:\.(\d+))?\x00")
-    for path in folder.rglob("*"):
-        if path.is_file() and (".so" in path.name or os.access(path, os.X_OK)):
-            for m in pattern.finditer(path.read_bytes()):
-                newest = max(newest, (2, int(m.group(1))))
-    return f"{newest[0]}.{newest[1]}"
+    for top in paths:
+        for path in (top.rglob("*") if top.is_dir() else [top]):
+            if path.is_file() and (".so" in path.name or os.access(path, os.X_OK)):
+                for m in pattern.finditer(path.read_bytes()):
+                    newest = max(newest, int(m.group(1)))
+    return f"2.{newest}"
+
+
+def _glibc_of(version: str) -> int:
+    return int(version.split(".")[1])
 
 
 # --- the FMU --------------------------------------------------------------------------------------
@@ -267,13 +278,14 @@ def build_fmu(dest: Path = Path("build/RodFMU.fmu"), rebuild_runtime: bool = Fal
         raise BuildError("RodFMU is built on and for Linux x86-64")
     compiler()                          # say what is missing before anything long
     ident = build_id()
-    runtime, kernels, manifest = runtime_and_kernels(ident, rebuild_runtime, cache_dir)
+    runtime, kernels, manifest, runtime_glibc = runtime_and_kernels(ident, rebuild_runtime,
+                                                                     cache_dir)
     xml, guid = model_description(ident)
     dest = Path(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="rodfmu-face-") as tmp:
         library = compile_face(Path(tmp), guid, ident, manifest)
-        glibc = oldest_glibc(runtime.parent)
+        glibc = max(runtime_glibc, oldest_glibc(library), key=_glibc_of)   # the face too
         files = {"modelDescription.xml": xml}
         from .crosscheck import add_documentation
         add_documentation(files, glibc)
