@@ -1,0 +1,369 @@
+"""Conjugate rows (issue 19): a NumPy model of the box scheme whose far pose is an exact
+invariant AND whose energy identity is exact, written apart from the numba kernels so that it
+can be checked before any kernel is touched (docs/supports.md, "Conjugate rows").
+
+Three variants of the semi-discrete rod, on the same nodal unknowns y_j = (κ, v, ω, f):
+
+* ``box``        the box rows of eqs. (1)–(4): exact energy identity, the pose drifts O(ds²);
+* ``geometric``  the box momentum rows with the geometric compatibility rows of
+                 core/compatibility.py: exact pose, energy defect O(ds²);
+* ``conjugate``  the geometric compatibility rows written in a *cell strain* k̃ (the Cayley
+                 parameter of the cell is x = (ds/2) k̃) with the box momentum rows in k̃, and
+                 k̃ found cell by cell from the nodal means by the cell law
+
+                     B κ̄ = A(k̃) (B k̃ − D(k̃)ᵀ f̄) − c d(k̃) × (f̄ × k̃),
+
+                 A = I + c k̃ k̃ᵀ, d = e3 − c k̃3 k̃/s, s = 1 + c|k̃|², D = ∂d/∂k̃, c = ds²/4:
+                 exact pose and exact identity for the energy Σ ds ½ k̃·B k̃ + kinetic.
+
+Time: the implicit midpoint rule with k̃ (a cell quantity) as the differential strain variable,
+k̃_{n+1} = 2 k̃_m − k̃_n, so f̄ never needs a rate. Nothing here imports the solver.
+
+    .venv/bin/python benchmarks/conjugate_rows.py --identity     # algebraic power/pose checks
+    .venv/bin/python benchmarks/conjugate_rows.py                # pulsed clamped rod, table
+"""
+from __future__ import annotations
+
+import argparse
+import math
+
+import numpy as np
+from scipy.linalg import lu_factor, lu_solve
+
+E3 = np.array([0.0, 0.0, 1.0])
+
+
+# ----------------------------------------------------------------------------- rod ---------
+class Rod:
+    """The package's default rod (scene.Rod): EI [N m²], GJ = 0.8 EI, m [kg/m], L [m],
+    rotary inertia J = m d²/16 diag(1, 1, 2) [kg m]."""
+
+    def __init__(self, N, EI=29.231, A=0.8, m=0.2019, L=8.0, d=0.0096):
+        self.N, self.L, self.m = N, L, m
+        self.ds = L / N
+        self.c = 0.25 * self.ds ** 2
+        self.B = np.array([EI, EI, A * EI])
+        self.J = m * d ** 2 / 16.0 * np.array([1.0, 1.0, 2.0])
+
+
+# ------------------------------------------------------------------------ cell law ---------
+def _dot(a, b):
+    return np.sum(a * b, axis=-1)
+
+
+def chord_dir(k, c):
+    """d = e3 − c k3 k / s (per cell)."""
+    s = 1.0 + c * _dot(k, k)
+    return E3 - (c * k[..., 2] / s)[..., None] * k
+
+
+def d_rate(k, u, c):
+    """D(k) u: the rate of d along k̇ = u."""
+    s = 1.0 + c * _dot(k, k)
+    b = 2.0 * c * c * k[..., 2] * _dot(k, u) / s ** 2
+    return (-(c / s)[..., None] * (u[..., 2:3] * k + k[..., 2:3] * u) + b[..., None] * k)
+
+
+def d_transpose(k, f, c):
+    """D(k)ᵀ f."""
+    s = 1.0 + c * _dot(k, k)
+    kf = _dot(k, f)
+    out = -(c / s)[..., None] * (k[..., 2:3] * f)
+    out[..., 2] -= c / s * kf
+    return out + (2.0 * c * c * k[..., 2] * kf / s ** 2)[..., None] * k
+
+
+def cell_moment(k, fb, rod):
+    """The nodal-mean moment B κ̄ [N m] that the cell law assigns to a cell strain k̃ and f̄."""
+    c = rod.c
+    w = rod.B * k - d_transpose(k, fb, c)
+    aw = w + c * _dot(k, w)[..., None] * k
+    return aw - c * np.cross(chord_dir(k, c), np.cross(fb, k))
+
+
+def cell_strain(kb, fb, rod, k0=None, tol=1e-15):
+    """k̃ (N, 3) [1/m] solving cell_moment(k̃, f̄) = B κ̄, cell by cell (Newton, complex-step
+    3 × 3 Jacobians)."""
+    k = (kb if k0 is None else k0).astype(complex).copy()
+    target = rod.B * kb
+    h = 1e-30
+    for _ in range(50):
+        r = cell_moment(k.real.astype(complex), fb, rod) - target
+        jac = np.empty(k.shape[:-1] + (3, 3))
+        for col in range(3):
+            z = k.real.astype(complex)
+            z[..., col] += 1j * h
+            jac[..., :, col] = cell_moment(z, fb, rod).imag / h
+        dk = np.linalg.solve(jac, -r.real[..., None])[..., 0]
+        k = k.real + dk
+        if np.max(np.abs(dk)) <= tol * (1.0 + np.max(np.abs(k))):
+            return k.real
+    raise RuntimeError("cell law did not converge (a cell past its buckling load c|f| ~ EI?)")
+
+
+# --------------------------------------------------------------------------- rows ----------
+def cell_rows(variant, rod, y, kt, u, vb_rate, wb_rate, fe):
+    """The twelve rows of every cell, (N, 12) = (LM, AM, PC, OC), given nodal y (N+1, 12), the
+    cell strain kt and its rate u (N, 3), the cell-mean rates of v and ω, and f_e (N, 3)."""
+    ds, c = rod.ds, rod.c
+    yb = 0.5 * (y[1:] + y[:-1])
+    dy = (y[1:] - y[:-1]) / ds
+    kb, vb, wb, fb = yb[:, 0:3], yb[:, 3:6], yb[:, 6:9], yb[:, 9:12]
+    dk, dv, dw, df = dy[:, 0:3], dy[:, 3:6], dy[:, 6:9], dy[:, 9:12]
+    lm = rod.m * vb_rate - df + rod.m * np.cross(wb, vb) - np.cross(kt, fb) - fe
+    am = (rod.J * wb_rate - rod.B * dk + np.cross(wb, rod.J * wb)
+          - np.cross(kt, rod.B * kb) + np.cross(fb, E3))
+    if variant == "box":
+        pc = -dv - np.cross(kt, vb) + np.cross(wb, E3)
+        oc = u - dw - np.cross(kt, wb)
+    else:
+        d = chord_dir(kt, c)
+        pc = (-dv - np.cross(kt, vb) + np.cross(wb, d) + c * np.cross(kt, np.cross(dw, d))
+              + d_rate(kt, u, c))
+        oc = u - dw - np.cross(kt, wb) - c * _dot(kt, dw)[:, None] * kt
+    return np.hstack([lm, am, pc, oc])
+
+
+def strain(variant, rod, y, k0=None):
+    """The cell strain the rows use: κ̄ for box/geometric, the cell law's k̃ for conjugate."""
+    kb = 0.5 * (y[1:, 0:3] + y[:-1, 0:3])
+    if variant != "conjugate":
+        return kb
+    return cell_strain(kb, 0.5 * (y[1:, 9:12] + y[:-1, 9:12]), rod, k0)
+
+
+def energy(rod, y, kt):
+    """E [J] = Σ ds (½ m |v̄|² + ½ ω̄·J ω̄ + ½ k̃·B k̃)."""
+    yb = 0.5 * (y[1:] + y[:-1])
+    vb, wb = yb[:, 3:6], yb[:, 6:9]
+    return rod.ds * np.sum(0.5 * rod.m * _dot(vb, vb) + 0.5 * _dot(wb, rod.J * wb)
+                           + 0.5 * _dot(kt, rod.B * kt))
+
+
+# ------------------------------------------------------------------------ rebuild ----------
+def quat_mul(p, q):
+    return np.array([p[0] * q[0] - p[1:] @ q[1:],
+                     *(p[0] * q[1:] + q[0] * p[1:] + np.cross(p[1:], q[1:]))])
+
+
+def rotate(q, v):
+    t = 2.0 * np.cross(q[1:], v)
+    return v + q[0] * t + np.cross(q[1:], t)
+
+
+def far_pose(rod, kt):
+    """(r_N [m], q_N) from s = 0 at the origin with the identity frame: the Cayley step and
+    chord of x = (ds/2) k̃ per cell (kinematics.py's maps, written again here)."""
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    r = np.zeros(3)
+    for x in 0.5 * rod.ds * kt:
+        s = 1.0 + x @ x
+        r = r + rod.ds * rotate(q, np.array([x[1], -x[0], 1.0]) / s)
+        q = quat_mul(q, np.concatenate([[1.0], x]) / math.sqrt(s))
+    return r, q
+
+
+def pose_error(rod, kt, r_ref, q_ref):
+    """max(|r_N − r_ref|/L, rotation angle [rad] between q_N and q_ref)."""
+    r, q = far_pose(rod, kt)
+    rel = quat_mul(np.array([q_ref[0], *(-q_ref[1:])]), q)
+    return max(np.abs(r - r_ref).max() / rod.L, 2.0 * np.linalg.norm(rel[1:]))
+
+
+# ------------------------------------------------------------------- midpoint step ---------
+class Midpoint:
+    """Implicit midpoint on the rows above: unknown y_m (N+1, 12); v, ω, κ at n+1 are 2y_m − y_n,
+    the cell strain k̃_{n+1} = 2 k̃_m − k̃_n; the ends are clamped at s = 0 and clamped
+    ('CC': v = ω = 0, no pose row) or free ('CF': κ = f = 0) at s = L."""
+
+    def __init__(self, variant, rod, ends, y0, load):
+        self.variant, self.rod, self.ends, self.load = variant, rod, ends, load
+        self.y = y0.copy()
+        self.kt = strain(variant, rod, y0)
+        self.t = 0.0
+        self.newton = 0
+
+    def residual(self, ym, dt):
+        rod = self.rod
+        km = strain(self.variant, rod, ym, self._k_guess)
+        self._k_guess = km
+        u = 2.0 * (km - self.kt) / dt
+        rate = 2.0 * (ym - self.y) / dt
+        rb = 0.5 * (rate[1:] + rate[:-1])
+        fe = self.load(self.t + 0.5 * dt, rod)
+        rows = cell_rows(self.variant, rod, ym, km, u, rb[:, 3:6], rb[:, 6:9], fe)
+        scale = np.concatenate([np.full(3, 1.0), np.full(3, 1.0), np.full(3, 1.0),
+                                np.full(3, 1.0)])
+        start = ym[0, 3:9]                                   # v = ω = 0 at s = 0
+        end = ym[-1, 3:9] if self.ends == "CC" else np.concatenate([ym[-1, 0:3], ym[-1, 9:12]])
+        return np.concatenate([start, (rows * scale).ravel(), end]), km
+
+    def step(self, dt, tol=1e-11):
+        n = self.y.size
+        ym = self.y.copy()
+        self._k_guess = self.kt
+        r, km = self.residual(ym, dt)
+        jac = np.empty((n, n))
+        for col in range(n):                                 # dense central differences
+            h = 1e-6 * (1.0 + abs(ym.flat[col]))
+            yp = ym.copy()
+            yp.flat[col] += h
+            rp, _ = self.residual(yp, dt)
+            yp.flat[col] -= 2 * h
+            rm, _ = self.residual(yp, dt)
+            jac[:, col] = (rp - rm) / (2 * h)
+        lu = lu_factor(jac)
+        for it in range(40):
+            dy = lu_solve(lu, -r).reshape(ym.shape)
+            ym += dy
+            self._k_guess = km
+            r, km = self.residual(ym, dt)
+            self.newton += 1
+            if np.abs(dy).max() < tol * (1.0 + np.abs(ym).max()) and np.abs(r).max() < 1e-9:
+                break
+        else:
+            raise RuntimeError(f"Newton did not converge at t = {self.t}")
+        fe = self.load(self.t + 0.5 * dt, self.rod)
+        vb = 0.5 * (ym[1:, 3:6] + ym[:-1, 3:6])
+        work = dt * self.rod.ds * np.sum(fe * vb)
+        y_new = 2.0 * ym - self.y
+        y_new[:, 9:12] = ym[:, 9:12]                        # f is algebraic: its midpoint value
+        self.y = y_new
+        self.kt = 2.0 * km - self.kt
+        self.t += dt
+        return work
+
+
+def pulse(amplitude=3.0, t_pulse=0.4):
+    """A body-frame force density [N/m] (a1: a sin bump, a2: a tilted one), sin² in time."""
+    def load(t, rod):
+        s = (np.arange(rod.N) + 0.5) * rod.ds / rod.L
+        a = amplitude * math.sin(math.pi * t / t_pulse) ** 2 if t < t_pulse else 0.0
+        out = np.zeros((rod.N, 3))
+        out[:, 0] = a * np.sin(math.pi * s)
+        out[:, 1] = 0.7 * a * np.sin(2 * math.pi * s)
+        return out
+    return load
+
+
+def run(variant, N, dt, t_end, ends="CC", amplitude=3.0):
+    """The pulsed rod: largest |E − E0 − W| [J] and far pose error over the run, and W [J]."""
+    rod = Rod(N)
+    y0 = np.zeros((N + 1, 12))
+    sim = Midpoint(variant, rod, ends, y0, pulse(amplitude))
+    r0, q0 = far_pose(rod, sim.kt)
+    e0, w = energy(rod, sim.y, sim.kt), 0.0
+    worst_e = worst_pose = 0.0
+    nstep = int(round(t_end / dt))
+    for _ in range(nstep):
+        w += sim.step(dt)
+        worst_e = max(worst_e, abs(energy(rod, sim.y, sim.kt) - e0 - w))
+        worst_pose = max(worst_pose, pose_error(rod, sim.kt, r0, q0))
+    return worst_e, worst_pose, w, sim
+
+
+# ------------------------------------------------------------ algebraic identity -----------
+def random_motion(variant, rod, rng, scale=1.0):
+    """A state and rates that satisfy the OC and PC rows exactly (ω random, v marched along the
+    rod from v_0 through the PC rows, k̃ rate from the OC rows), with the cell-mean rates of v, ω
+    from the LM and AM rows at f_e = 0: one instant of the semi-discrete dynamics."""
+    N, ds, c = rod.N, rod.ds, rod.c
+    y = np.zeros((N + 1, 12))
+    y[:, 0:3] = scale * rng.normal(size=(N + 1, 3))
+    y[:, 6:9] = rng.normal(size=(N + 1, 3))
+    y[:, 9:12] = 10.0 * rng.normal(size=(N + 1, 3))
+    y[0, 3:6] = rng.normal(size=3)
+    kt = strain(variant, rod, y)
+    wb = 0.5 * (y[1:, 6:9] + y[:-1, 6:9])
+    dw = (y[1:, 6:9] - y[:-1, 6:9]) / ds
+    u = dw + np.cross(kt, wb)
+    if variant != "box":
+        u += c * _dot(kt, dw)[:, None] * kt
+    for j in range(N):                                       # PC rows: (I/ds + ½k̂) v_{j+1} = ...
+        k = kt[j]
+        kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
+        rhs = np.cross(wb[j], E3)
+        if variant != "box":
+            d = chord_dir(k, c)
+            rhs = (np.cross(wb[j], d) + c * np.cross(k, np.cross(dw[j], d))
+                   + d_rate(k, u[j], c))
+        v0 = y[j, 3:6]
+        y[j + 1, 3:6] = np.linalg.solve(np.eye(3) / ds + 0.5 * kx, v0 / ds - 0.5 * kx @ v0 + rhs)
+    zero = np.zeros((N, 3))
+    rows = cell_rows(variant, rod, y, kt, u, zero, zero, zero)
+    vb_rate = -rows[:, 0:3] / rod.m                          # LM rows hold with these rates
+    wb_rate = -rows[:, 3:6] / rod.J
+    return y, kt, u, vb_rate, wb_rate
+
+
+def power_defect(variant, rod, y, kt, u, vb_rate, wb_rate):
+    """dE/dt − [f·v + Bκ·ω]₀ᴸ [W]: zero when the rows are power-conjugate."""
+    yb = 0.5 * (y[1:] + y[:-1])
+    de = rod.ds * np.sum(rod.m * _dot(yb[:, 3:6], vb_rate) + _dot(yb[:, 6:9], rod.J * wb_rate)
+                         + _dot(rod.B * kt, u))
+    flux = [y[i, 9:12] @ y[i, 3:6] + (rod.B * y[i, 0:3]) @ y[i, 6:9] for i in (0, -1)]
+    return de - (flux[1] - flux[0])
+
+
+def identity(seed=1):
+    rng = np.random.default_rng(seed)
+    print("variant     N   power defect / |dE/dt parts|   pose-rate defect (FD, scaled)")
+    for variant in ("box", "geometric", "conjugate"):
+        for N in (8, 16, 32):
+            rod = Rod(N)
+            y, kt, u, vr, wr = random_motion(variant, rod, rng, scale=0.2)
+            yb = 0.5 * (y[1:] + y[:-1])
+            size = rod.ds * np.sum(np.abs(rod.m * _dot(yb[:, 3:6], vr))
+                                   + np.abs(_dot(yb[:, 6:9], rod.J * wr))
+                                   + np.abs(_dot(rod.B * kt, u)))
+            pd = power_defect(variant, rod, y, kt, u, vr, wr)
+            print(f"{variant:10s} {N:3d}   {pd / size:12.2e}                 "
+                  f"{pose_rate_defect(rod, y, kt, u):10.2e}")
+
+
+def pose_rate_defect(rod, y, kt, u, h=1e-6):
+    """|ṙ_N − R_N v_N|/|v| and |ω(R_N) − ω_N|/|ω| with ṙ_N, Ṙ_N by central differences of the
+    rebuild along k̃̇ = u (the s = 0 end at rest: v_0 = ω_0 = 0 is imposed by moving y's
+    s = 0 velocities into the frame of the whole rod instead: here we subtract them)."""
+    rp, qp = far_pose(rod, kt + h * u)
+    rm, qm = far_pose(rod, kt - h * u)
+    r, q = far_pose(rod, kt)
+    rdot = (rp - rm) / (2 * h)
+    qdot = (qp - qm) / (2 * h)
+    wbody = 2.0 * quat_mul(np.array([q[0], *(-q[1:])]), qdot)[1:]
+    # rebuilt from a fixed s = 0 pose: subtract the rigid motion of node 0's velocities
+    v0, w0 = y[0, 3:6], y[0, 6:9]
+    rN, qN = far_pose(rod, kt)
+    v_rigid_global = v0 + np.cross(w0, rN)
+    w_rigid_body = rotate(np.array([qN[0], *(-qN[1:])]), w0)
+    v_pred = rotate(qN, y[-1, 3:6]) - v_rigid_global
+    w_pred = y[-1, 6:9] - w_rigid_body
+    return max(np.abs(rdot - v_pred).max() / (1.0 + np.abs(y[:, 3:6]).max()),
+               np.abs(wbody - w_pred).max() / (1.0 + np.abs(y[:, 6:9]).max()))
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--identity", action="store_true")
+    ap.add_argument("--ns", type=int, nargs="*", default=[12, 24])
+    ap.add_argument("--dts", type=float, nargs="*", default=[0.02, 0.01])
+    ap.add_argument("--t-end", type=float, default=1.0)
+    ap.add_argument("--ends", default="CC")
+    ap.add_argument("--amplitude", type=float, default=3.0)
+    args = ap.parse_args()
+    if args.identity:
+        identity()
+        return
+    print(f"pulsed rod, ends {args.ends}, amplitude {args.amplitude} N/m, {args.t_end} s, "
+          "implicit midpoint")
+    print("variant     N   dt      max|E-E0-W| [J]  max far-pose error  W [J]   Newton")
+    for variant in ("box", "geometric", "conjugate"):
+        for N in args.ns:
+            for dt in args.dts:
+                e, p, w, sim = run(variant, N, dt, args.t_end, args.ends, args.amplitude)
+                print(f"{variant:10s} {N:3d}  {dt:6.4f}  {e:12.3e}     {p:12.3e}      "
+                      f"{w:8.4f}  {sim.newton}", flush=True)
+
+
+if __name__ == "__main__":
+    main()
