@@ -20,7 +20,8 @@ Time: the implicit midpoint rule with k̃ (a cell quantity) as the differential 
 k̃_{n+1} = 2 k̃_m − k̃_n, so f̄ never needs a rate. Nothing here imports the solver.
 
     .venv/bin/python benchmarks/conjugate_rows.py --identity     # algebraic power/pose checks
-    .venv/bin/python benchmarks/conjugate_rows.py                # pulsed clamped rod, table
+    .venv/bin/python benchmarks/conjugate_rows.py --ns 12 24 48 --dts 0.02 0.01 0.005
+    .venv/bin/python benchmarks/conjugate_rows.py --order --ns 12 24 48 96 --dts 0.01 --t-end 0.5
 """
 from __future__ import annotations
 
@@ -154,12 +155,12 @@ def rotate(q, v):
 def far_pose(rod, kt):
     """(r_N [m], q_N) from s = 0 at the origin with the identity frame: the Cayley step and
     chord of x = (ds/2) k̃ per cell (kinematics.py's maps, written again here)."""
-    q = np.array([1.0, 0.0, 0.0, 0.0])
-    r = np.zeros(3)
+    q = np.array([1.0, 0.0, 0.0, 0.0], dtype=kt.dtype)
+    r = np.zeros(3, dtype=kt.dtype)
     for x in 0.5 * rod.ds * kt:
         s = 1.0 + x @ x
         r = r + rod.ds * rotate(q, np.array([x[1], -x[0], 1.0]) / s)
-        q = quat_mul(q, np.concatenate([[1.0], x]) / math.sqrt(s))
+        q = quat_mul(q, np.concatenate([[1.0], x]) / np.sqrt(s))       # complex-step safe
     return r, q
 
 
@@ -198,20 +199,41 @@ class Midpoint:
         end = ym[-1, 3:9] if self.ends == "CC" else np.concatenate([ym[-1, 0:3], ym[-1, 9:12]])
         return np.concatenate([start, (rows * scale).ravel(), end]), km
 
+    def _jacobian(self, ym, dt):
+        """Central differences, three colours of nodes: cell j's rows see nodes j, j+1 only."""
+        nnode = ym.shape[0]
+        n = ym.size
+        jac = np.zeros((n, n))
+        owner = np.empty(n, dtype=int)                       # the node a row sees, per colour
+        for g in range(3):
+            for row in range(n):
+                if row < 6:
+                    node = 0
+                elif row >= n - 6:
+                    node = nnode - 1
+                else:
+                    k = (row - 6) // 12
+                    node = k if k % 3 == g else k + 1
+                owner[row] = node if node % 3 == g else -1
+            rows = np.nonzero(owner >= 0)[0]
+            for col in range(12):
+                h = 1e-6 * (1.0 + np.abs(ym[g::3, col]))
+                yp = ym.copy()
+                yp[g::3, col] += h
+                rp, _ = self.residual(yp, dt)
+                yp[g::3, col] -= 2 * h
+                rm, _ = self.residual(yp, dt)
+                hh = np.zeros(nnode)
+                hh[g::3] = h
+                jac[rows, 12 * owner[rows] + col] = (rp - rm)[rows] / (2 * hh[owner[rows]])
+        return jac
+
     def step(self, dt, tol=1e-11):
         n = self.y.size
         ym = self.y.copy()
         self._k_guess = self.kt
         r, km = self.residual(ym, dt)
-        jac = np.empty((n, n))
-        for col in range(n):                                 # dense central differences
-            h = 1e-6 * (1.0 + abs(ym.flat[col]))
-            yp = ym.copy()
-            yp.flat[col] += h
-            rp, _ = self.residual(yp, dt)
-            yp.flat[col] -= 2 * h
-            rm, _ = self.residual(yp, dt)
-            jac[:, col] = (rp - rm) / (2 * h)
+        jac = self._jacobian(ym, dt)
         lu = lu_factor(jac)
         for it in range(40):
             dy = lu_solve(lu, -r).reshape(ym.shape)
@@ -246,10 +268,24 @@ def pulse(amplitude=3.0, t_pulse=0.4):
     return load
 
 
-def run(variant, N, dt, t_end, ends="CC", amplitude=3.0):
-    """The pulsed rod: largest |E − E0 − W| [J] and far pose error over the run, and W [J]."""
+def released(rod, ends, bend):
+    """A rod at rest in a 3D shape that is no equilibrium: κ(s) = bend (sin πs/L + 0.3,
+    0.5 cos 2πs/L, 0.4) [1/m], times (1 − s/L) for a free far end (κ(L) = 0 there)."""
+    s = np.linspace(0.0, 1.0, rod.N + 1)
+    y0 = np.zeros((rod.N + 1, 12))
+    y0[:, 0] = bend * (np.sin(math.pi * s) + 0.3)
+    y0[:, 1] = bend * 0.5 * np.cos(2 * math.pi * s)
+    y0[:, 2] = bend * 0.4
+    if ends == "CF":
+        y0[:, 0:3] *= (1.0 - s)[:, None]
+    return y0
+
+
+def run(variant, N, dt, t_end, ends="CC", amplitude=0.0, bend=0.3):
+    """The rod released at rest from ``released`` (and pulsed by ``pulse(amplitude)``): largest
+    |E − E0 − W| [J] and far pose error over the run, W [J] (the pulse's work)."""
     rod = Rod(N)
-    y0 = np.zeros((N + 1, 12))
+    y0 = released(rod, ends, bend)
     sim = Midpoint(variant, rod, ends, y0, pulse(amplitude))
     r0, q0 = far_pose(rod, sim.kt)
     e0, w = energy(rod, sim.y, sim.kt), 0.0
@@ -307,7 +343,7 @@ def power_defect(variant, rod, y, kt, u, vb_rate, wb_rate):
 
 def identity(seed=1):
     rng = np.random.default_rng(seed)
-    print("variant     N   power defect / |dE/dt parts|   pose-rate defect (FD, scaled)")
+    print("variant     N   power defect / |dE/dt parts|   pose-rate defect (complex step, scaled)")
     for variant in ("box", "geometric", "conjugate"):
         for N in (8, 16, 32):
             rod = Rod(N)
@@ -321,25 +357,50 @@ def identity(seed=1):
                   f"{pose_rate_defect(rod, y, kt, u):10.2e}")
 
 
-def pose_rate_defect(rod, y, kt, u, h=1e-6):
-    """|ṙ_N − R_N v_N|/|v| and |ω(R_N) − ω_N|/|ω| with ṙ_N, Ṙ_N by central differences of the
-    rebuild along k̃̇ = u (the s = 0 end at rest: v_0 = ω_0 = 0 is imposed by moving y's
-    s = 0 velocities into the frame of the whole rod instead: here we subtract them)."""
-    rp, qp = far_pose(rod, kt + h * u)
-    rm, qm = far_pose(rod, kt - h * u)
-    r, q = far_pose(rod, kt)
-    rdot = (rp - rm) / (2 * h)
-    qdot = (qp - qm) / (2 * h)
-    wbody = 2.0 * quat_mul(np.array([q[0], *(-q[1:])]), qdot)[1:]
-    # rebuilt from a fixed s = 0 pose: subtract the rigid motion of node 0's velocities
+def pose_rate_defect(rod, y, kt, u, h=1e-30):
+    """How far the far end's rebuilt motion is from its nodal velocities, scaled:
+    max(|ṙ_N − v_pred|/(1 + max|v|), |ω_N^rebuilt − ω_pred|/(1 + max|ω|)). ṙ_N and Ṙ_N are the
+    complex-step derivatives of the rebuild (s = 0 held at the origin) along k̃̇ = u; the nodal
+    prediction removes the rigid motion that node 0's velocities v_0, ω_0 give the whole rod."""
+    rc, qc = far_pose(rod, kt + 1j * h * u)
+    r, q = rc.real, qc.real
+    rdot, qdot = rc.imag / h, qc.imag / h
+    q_inv = np.array([q[0], *(-q[1:])])
+    w_rebuilt = 2.0 * quat_mul(q_inv, qdot)[1:]
     v0, w0 = y[0, 3:6], y[0, 6:9]
-    rN, qN = far_pose(rod, kt)
-    v_rigid_global = v0 + np.cross(w0, rN)
-    w_rigid_body = rotate(np.array([qN[0], *(-qN[1:])]), w0)
-    v_pred = rotate(qN, y[-1, 3:6]) - v_rigid_global
-    w_pred = y[-1, 6:9] - w_rigid_body
+    v_pred = rotate(q, y[-1, 3:6]) - v0 - np.cross(w0, r)
+    w_pred = y[-1, 6:9] - rotate(q_inv, w0)
     return max(np.abs(rdot - v_pred).max() / (1.0 + np.abs(y[:, 3:6]).max()),
-               np.abs(wbody - w_pred).max() / (1.0 + np.abs(y[:, 6:9]).max()))
+               np.abs(w_rebuilt - w_pred).max() / (1.0 + np.abs(y[:, 6:9]).max()))
+
+
+def centerline(rod, kt):
+    """Nodal positions (N+1, 3) [m] rebuilt from k̃ (far_pose's maps, every node)."""
+    q = np.array([1.0, 0.0, 0.0, 0.0])
+    r = [np.zeros(3)]
+    for x in 0.5 * rod.ds * kt:
+        s = 1.0 + x @ x
+        r.append(r[-1] + rod.ds * rotate(q, np.array([x[1], -x[0], 1.0]) / s))
+        q = quat_mul(q, np.concatenate([[1.0], x]) / np.sqrt(s))
+    return np.array(r)
+
+
+def order(ns, dt, t_end, ends, bend):
+    """Space order: the mid-rod position r(L/2, t_end) at N, 2N, 4N, per variant, and the
+    conjugate minus box difference (both must tend to the same rod at O(ds²))."""
+    mids = {}
+    for variant in ("box", "conjugate"):
+        for N in ns:
+            _, _, _, sim = run(variant, N, dt, t_end, ends, 0.0, bend)
+            mids[variant, N] = centerline(sim.rod, sim.kt)[N // 2]
+    for variant in ("box", "conjugate"):
+        e = [np.linalg.norm(mids[variant, a] - mids[variant, b]) for a, b in zip(ns, ns[1:])]
+        rates = [math.log2(e0 / e1) for e0, e1 in zip(e, e[1:])]
+        print(f"{variant:10s} |r(N) − r(2N)| at L/2:", " ".join(f"{x:.3e}" for x in e),
+              " observed order", " ".join(f"{x:.2f}" for x in rates))
+    dif = [np.linalg.norm(mids["conjugate", n] - mids["box", n]) for n in ns]
+    print("conjugate − box at L/2:", " ".join(f"{x:.3e}" for x in dif), " ratios",
+          " ".join(f"{a / b:.2f}" for a, b in zip(dif, dif[1:])))
 
 
 def main():
@@ -349,18 +410,23 @@ def main():
     ap.add_argument("--dts", type=float, nargs="*", default=[0.02, 0.01])
     ap.add_argument("--t-end", type=float, default=1.0)
     ap.add_argument("--ends", default="CC")
-    ap.add_argument("--amplitude", type=float, default=3.0)
+    ap.add_argument("--amplitude", type=float, default=0.0)
+    ap.add_argument("--bend", type=float, default=0.3)
+    ap.add_argument("--order", action="store_true")
     args = ap.parse_args()
+    if args.order:
+        order(args.ns, args.dts[0], args.t_end, args.ends, args.bend)
+        return
     if args.identity:
         identity()
         return
-    print(f"pulsed rod, ends {args.ends}, amplitude {args.amplitude} N/m, {args.t_end} s, "
-          "implicit midpoint")
+    print(f"released rod, ends {args.ends}, bend {args.bend} 1/m, pulse {args.amplitude} N/m, "
+          f"{args.t_end} s, implicit midpoint")
     print("variant     N   dt      max|E-E0-W| [J]  max far-pose error  W [J]   Newton")
     for variant in ("box", "geometric", "conjugate"):
         for N in args.ns:
             for dt in args.dts:
-                e, p, w, sim = run(variant, N, dt, args.t_end, args.ends, args.amplitude)
+                e, p, w, sim = run(variant, N, dt, args.t_end, args.ends, args.amplitude, args.bend)
                 print(f"{variant:10s} {N:3d}  {dt:6.4f}  {e:12.3e}     {p:12.3e}      "
                       f"{w:8.4f}  {sim.newton}", flush=True)
 
