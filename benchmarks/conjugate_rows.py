@@ -16,11 +16,15 @@ Three variants of the semi-discrete rod, on the same nodal unknowns y_j = (κ, v
                  A = I + c k̃ k̃ᵀ, d = e3 − c k̃3 k̃/s, s = 1 + c|k̃|², D = ∂d/∂k̃, c = ds²/4:
                  exact pose and exact identity for the energy Σ ds ½ k̃·B k̃ + kinetic.
 
-Time: the implicit midpoint rule with k̃ (a cell quantity) as the differential strain variable,
-k̃_{n+1} = 2 k̃_m − k̃_n, so f̄ never needs a rate. Nothing here imports the solver.
+Time: the θ-method (θ = 1/2 + 5 dt/s: second order) with k̃ (a cell quantity) as the
+differential strain variable, k̃_{n+1} = k̃_n + (k̃_θ − k̃_n)/θ, so f̄ never needs a rate; the
+implicit midpoint rule (θ = 1/2) keeps the energy exactly but not the fast mode that the cell
+law gives f (it alternates and grows). Nothing here imports the solver except --flapping's
+base state.
 
     .venv/bin/python benchmarks/conjugate_rows.py --identity     # algebraic power/pose checks
     .venv/bin/python benchmarks/conjugate_rows.py --ns 12 24 48 --dts 0.02 0.01 0.005
+    .venv/bin/python benchmarks/conjugate_rows.py --flapping --ns 16 24 --dts 0.01 --t-end 2
     .venv/bin/python benchmarks/conjugate_rows.py --order --ns 12 24 48 96 --dts 0.01 --t-end 0.5
 """
 from __future__ import annotations
@@ -172,9 +176,10 @@ def pose_error(rod, kt, r_ref, q_ref):
 
 
 # ------------------------------------------------------------------- midpoint step ---------
-class Midpoint:
-    """Implicit midpoint on the rows above: unknown y_m (N+1, 12); v, ω, κ at n+1 are 2y_m − y_n,
-    the cell strain k̃_{n+1} = 2 k̃_m − k̃_n; the ends are clamped at s = 0 and clamped
+class ThetaStep:
+    """The θ-method on the rows above, all rows at the θ-point: unknown y_θ (N+1, 12); v, ω, κ
+    at n+1 are y_n + (y_θ − y_n)/θ, the cell strain k̃_{n+1} = k̃_n + (k̃_θ − k̃_n)/θ, f is
+    algebraic (its θ-point value is kept); the ends are clamped at s = 0 and clamped
     ('CC': v = ω = 0, no pose row) or free ('CF': κ = f = 0) at s = L."""
 
     def __init__(self, variant, rod, ends, y0, load):
@@ -183,15 +188,17 @@ class Midpoint:
         self.kt = strain(variant, rod, y0)
         self.t = 0.0
         self.newton = 0
+        self.theta = 0.5                 # 0.5: implicit midpoint; > 0.5: the θ-method, damped
+        self.loss = 0.0                  # the θ-method's energy loss so far [J]
 
     def residual(self, ym, dt):
         rod = self.rod
         km = strain(self.variant, rod, ym, self._k_guess)
         self._k_guess = km
-        u = 2.0 * (km - self.kt) / dt
-        rate = 2.0 * (ym - self.y) / dt
+        u = (km - self.kt) / (self.theta * dt)
+        rate = (ym - self.y) / (self.theta * dt)
         rb = 0.5 * (rate[1:] + rate[:-1])
-        fe = self.load(self.t + 0.5 * dt, rod)
+        fe = self.load(self.t + self.theta * dt, rod)
         rows = cell_rows(self.variant, rod, ym, km, u, rb[:, 3:6], rb[:, 6:9], fe)
         scale = np.concatenate([np.full(3, 1.0), np.full(3, 1.0), np.full(3, 1.0),
                                 np.full(3, 1.0)])
@@ -235,9 +242,14 @@ class Midpoint:
         r, km = self.residual(ym, dt)
         jac = self._jacobian(ym, dt)
         lu = lu_factor(jac)
+        last = np.inf
         for it in range(40):
             dy = lu_solve(lu, -r).reshape(ym.shape)
             ym += dy
+            size = np.abs(dy).max()
+            if size > 0.3 * last:                            # slow contraction: refresh J
+                lu = lu_factor(self._jacobian(ym, dt))
+            last = size
             self._k_guess = km
             r, km = self.residual(ym, dt)
             self.newton += 1
@@ -245,13 +257,21 @@ class Midpoint:
                 break
         else:
             raise RuntimeError(f"Newton did not converge at t = {self.t}")
-        fe = self.load(self.t + 0.5 * dt, self.rod)
+        rod = self.rod
+        fe = self.load(self.t + self.theta * dt, rod)
         vb = 0.5 * (ym[1:, 3:6] + ym[:-1, 3:6])
-        work = dt * self.rod.ds * np.sum(fe * vb)
-        y_new = 2.0 * ym - self.y
+        work = dt * rod.ds * np.sum(fe * vb)
+        y_new = self.y + (ym - self.y) / self.theta
+        # the θ-method's own loss: for E quadratic in (v̄, ω̄, k̃), E_{n+1} − E_n = (rows' power at
+        # the θ-point) dt − (θ − ½) ΔᵀQΔ exactly, Δ the step's change
+        dyb = 0.5 * ((y_new - self.y)[1:] + (y_new - self.y)[:-1])
+        dk = (km - self.kt) / self.theta
+        self.loss += (self.theta - 0.5) * rod.ds * np.sum(
+            rod.m * dyb[:, 3:6] ** 2 + rod.J * dyb[:, 6:9] ** 2 + rod.B * dk ** 2)
         y_new[:, 9:12] = ym[:, 9:12]                        # f is algebraic: its midpoint value
         self.y = y_new
-        self.kt = 2.0 * km - self.kt
+        self.kt = self.kt + (km - self.kt) / self.theta
+        self.f3_min = min(getattr(self, "f3_min", np.inf), ym[:, 11].min())
         self.t += dt
         return work
 
@@ -268,6 +288,11 @@ def pulse(amplitude=3.0, t_pulse=0.4):
     return load
 
 
+# θ = 1/2 + DAMPING dt [1/s]: second order, and damped enough for the fast mode that the cell
+# law's dependence on f̄ gives f (the plain midpoint rule, θ = 1/2, lets it alternate and grow)
+DAMPING = 5.0
+
+
 def released(rod, ends, bend):
     """A rod at rest in a 3D shape that is no equilibrium: κ(s) = bend (sin πs/L + 0.3,
     0.5 cos 2πs/L, 0.4) [1/m], times (1 − s/L) for a free far end (κ(L) = 0 there)."""
@@ -281,19 +306,32 @@ def released(rod, ends, bend):
     return y0
 
 
-def run(variant, N, dt, t_end, ends="CC", amplitude=0.0, bend=0.3):
-    """The rod released at rest from ``released`` (and pulsed by ``pulse(amplitude)``): largest
-    |E − E0 − W| [J] and far pose error over the run, W [J] (the pulse's work)."""
+def run(variant, N, dt, t_end, ends="CC", amplitude=0.0, bend=0.3, follower=0.0, y0=None,
+        damping=DAMPING):
+    """The rod released at rest from ``released`` (or ``y0``), pulsed by ``pulse(amplitude)``
+    and loaded by a follower force density ``follower`` [N/m] (f_e = −F a3): largest
+    |E − E0 − W + D| [J] (D the θ-method's own loss, known exactly: this is the semi-discrete
+    energy identity's defect) and far pose error over the run, W [J] (the loads' work), and the
+    stepper (sim.loss = D). The θ-method with θ = 1/2 + damping·dt (damping = 0: the implicit
+    midpoint rule, D = 0)."""
     rod = Rod(N)
-    y0 = released(rod, ends, bend)
-    sim = Midpoint(variant, rod, ends, y0, pulse(amplitude))
+    if y0 is None:
+        y0 = released(rod, ends, bend)
+    bump = pulse(amplitude)
+
+    def load(t, rod):
+        out = bump(t, rod)
+        out[:, 2] -= follower
+        return out
+    sim = ThetaStep(variant, rod, ends, y0, load)
+    sim.theta = 0.5 + damping * dt
     r0, q0 = far_pose(rod, sim.kt)
     e0, w = energy(rod, sim.y, sim.kt), 0.0
     worst_e = worst_pose = 0.0
     nstep = int(round(t_end / dt))
     for _ in range(nstep):
         w += sim.step(dt)
-        worst_e = max(worst_e, abs(energy(rod, sim.y, sim.kt) - e0 - w))
+        worst_e = max(worst_e, abs(energy(rod, sim.y, sim.kt) - e0 - w + sim.loss))
         worst_pose = max(worst_pose, pose_error(rod, sim.kt, r0, q0))
     return worst_e, worst_pose, w, sim
 
@@ -403,6 +441,27 @@ def order(ns, dt, t_end, ends, bend):
           " ".join(f"{a / b:.2f}" for a, b in zip(dif, dif[1:])))
 
 
+def flapping(N, dt, t_end, follower=25.0, amplitude=1.0):
+    """The FF scene without drag: the package's clamped–clamped base state (slack 0.3, box
+    rows) under the follower load, kicked in plane by a pulse; per variant the energy balance,
+    the pose error and the largest compression and c|f̄3|/GJ reached (the cell law's twist
+    entry GJ + 2c f̄3 must stay positive)."""
+    from rodfmu.base_state import base_state
+    y0 = base_state("FF", 0.3, N=N).state
+    print(f"FF base state, follower {follower} N/m, pulse {amplitude} N/m, no drag, {t_end} s")
+    print("variant     N   dt      max|E-E0-W+D| [J]  max far-pose error  W [J]   min f3 [N]  "
+          "2c|f3|/GJ")
+    for variant in ("box", "conjugate"):
+        try:
+            e, p, w, sim = run(variant, N, dt, t_end, "CC", amplitude, 0.0, follower, y0)
+        except RuntimeError as err:
+            print(f"{variant:10s} {N:3d}  {dt:6.4f}  failed: {err}")
+            continue
+        f3 = sim.f3_min
+        print(f"{variant:10s} {N:3d}  {dt:6.4f}  {e:12.3e}     {p:12.3e}      {w:8.4f}  "
+              f"{f3:9.1f}   {2 * sim.rod.c * abs(min(f3, 0.0)) / sim.rod.B[2]:.3f}", flush=True)
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--identity", action="store_true")
@@ -413,7 +472,14 @@ def main():
     ap.add_argument("--amplitude", type=float, default=0.0)
     ap.add_argument("--bend", type=float, default=0.3)
     ap.add_argument("--order", action="store_true")
+    ap.add_argument("--flapping", action="store_true")
+    ap.add_argument("--follower", type=float, default=25.0)
+    ap.add_argument("--damping", type=float, default=DAMPING)
     args = ap.parse_args()
+    if args.flapping:
+        for N in args.ns:
+            flapping(N, args.dts[0], args.t_end, args.follower, max(args.amplitude, 1.0))
+        return
     if args.order:
         order(args.ns, args.dts[0], args.t_end, args.ends, args.bend)
         return
@@ -421,14 +487,15 @@ def main():
         identity()
         return
     print(f"released rod, ends {args.ends}, bend {args.bend} 1/m, pulse {args.amplitude} N/m, "
-          f"{args.t_end} s, implicit midpoint")
-    print("variant     N   dt      max|E-E0-W| [J]  max far-pose error  W [J]   Newton")
+          f"{args.t_end} s, θ = 1/2 + {args.damping} dt")
+    print("variant     N   dt      max|E-E0-W+D| [J]  max far-pose error  D [J]      Newton")
     for variant in ("box", "geometric", "conjugate"):
         for N in args.ns:
             for dt in args.dts:
-                e, p, w, sim = run(variant, N, dt, args.t_end, args.ends, args.amplitude, args.bend)
-                print(f"{variant:10s} {N:3d}  {dt:6.4f}  {e:12.3e}     {p:12.3e}      "
-                      f"{w:8.4f}  {sim.newton}", flush=True)
+                e, p, w, sim = run(variant, N, dt, args.t_end, args.ends, args.amplitude, args.bend,
+                                  damping=args.damping)
+                print(f"{variant:10s} {N:3d}  {dt:6.4f}  {e:12.3e}       {p:12.3e}      "
+                      f"{sim.loss:9.3e}  {sim.newton}", flush=True)
 
 
 if __name__ == "__main__":
