@@ -185,7 +185,10 @@ class ThetaStep:
     def __init__(self, variant, rod, ends, y0, load):
         self.variant, self.rod, self.ends, self.load = variant, rod, ends, load
         self.y = y0.copy()
-        self.kt = strain(variant, rod, y0)
+        # the initial shape is given by its cell strain (the rebuild's), k̃_0 = κ̄ of y0: nodal κ
+        # and f are then the cell law's and the rows' (solved by the first step); k̃ from y0's
+        # f (zero) instead would start off the cell law and kick the fast mode of f
+        self.kt = 0.5 * (y0[1:, 0:3] + y0[:-1, 0:3])
         self.t = 0.0
         self.newton = 0
         self.theta = 0.5                 # 0.5: implicit midpoint; > 0.5: the θ-method, damped
@@ -441,7 +444,7 @@ def order(ns, dt, t_end, ends, bend):
           " ".join(f"{a / b:.2f}" for a, b in zip(dif, dif[1:])))
 
 
-def flapping(N, dt, t_end, follower=25.0, amplitude=1.0):
+def flapping(N, dt, t_end, follower=25.0, amplitude=1.0, variants=("box", "conjugate")):
     """The FF scene without drag: the package's clamped–clamped base state (slack 0.3, box
     rows) under the follower load, kicked in plane by a pulse; per variant the energy balance,
     the pose error and the largest compression and c|f̄3|/GJ reached (the cell law's twist
@@ -451,7 +454,7 @@ def flapping(N, dt, t_end, follower=25.0, amplitude=1.0):
     print(f"FF base state, follower {follower} N/m, pulse {amplitude} N/m, no drag, {t_end} s")
     print("variant     N   dt      max|E-E0-W+D| [J]  max far-pose error  W [J]   min f3 [N]  "
           "2c|f3|/GJ")
-    for variant in ("box", "conjugate"):
+    for variant in variants:
         try:
             e, p, w, sim = run(variant, N, dt, t_end, "CC", amplitude, 0.0, follower, y0)
         except RuntimeError as err:
@@ -472,13 +475,15 @@ def main():
     ap.add_argument("--amplitude", type=float, default=0.0)
     ap.add_argument("--bend", type=float, default=0.3)
     ap.add_argument("--order", action="store_true")
+    ap.add_argument("--variants", nargs="*", default=["box", "geometric", "conjugate"])
     ap.add_argument("--flapping", action="store_true")
     ap.add_argument("--follower", type=float, default=25.0)
     ap.add_argument("--damping", type=float, default=DAMPING)
     args = ap.parse_args()
     if args.flapping:
         for N in args.ns:
-            flapping(N, args.dts[0], args.t_end, args.follower, max(args.amplitude, 1.0))
+            flapping(N, args.dts[0], args.t_end, args.follower, max(args.amplitude, 1.0),
+                     args.variants)
         return
     if args.order:
         order(args.ns, args.dts[0], args.t_end, args.ends, args.bend)
@@ -489,7 +494,7 @@ def main():
     print(f"released rod, ends {args.ends}, bend {args.bend} 1/m, pulse {args.amplitude} N/m, "
           f"{args.t_end} s, θ = 1/2 + {args.damping} dt")
     print("variant     N   dt      max|E-E0-W+D| [J]  max far-pose error  D [J]      Newton")
-    for variant in ("box", "geometric", "conjugate"):
+    for variant in args.variants:
         for N in args.ns:
             for dt in args.dts:
                 e, p, w, sim = run(variant, N, dt, args.t_end, args.ends, args.amplitude, args.bend,
