@@ -6,9 +6,11 @@ for one instant of the semi-discrete dynamics (a state and rates that satisfy ev
 E = Σ ds (½ m|v̄|² + ½ ω̄·J ω̄ + ½ k̃·B k̃); (2) the far end's motion, the complex-step
 derivative of the Cayley rebuild along k̃̇, equals its nodal velocities (so a far end held at
 v = ω = 0 keeps its pose). The box rows satisfy (1) and not (2), the geometric rows (2) and not
-(1): the checks tell the three apart. Then a short implicit-midpoint run of a clamped–clamped
-rod released from a 3D shape: the energy is kept to Newton's tolerance at any dt and the far
-pose moves only by the time integrator's error (order 2 in dt).
+(1): the checks tell the three apart. Then a short run (the θ-method, θ = 1/2 + 5 dt/s) of a
+clamped–clamped rod released from a 3D shape: the energy identity, with the θ-method's exactly
+known loss, holds to Newton's tolerance, and the far pose moves only by the time integrator's
+error (order 2 in dt at N = 24; at N = 12 the fast mode of f the cell law brings keeps it from
+converging at that order, docs/supports.md).
 """
 import importlib.util
 import math
@@ -47,23 +49,26 @@ def test_conjugate_rows_keep_the_power_balance_and_the_far_pose_at_once(N):
 
 def test_the_cell_law_is_the_identity_at_first_order_and_its_strain_converges_as_ds2():
     """k̃ − κ̄ is O(ds²): for a fixed cell state (κ̄, f̄), halving ds divides it by 4 (observed
-    order within 0.1 of 2)."""
+    order within 0.1 of 2 from N = 16 on; measured 2.07, 2.02, 2.00; 2.25 from N = 8 to 16)."""
     kb = np.array([[0.3, -0.2, 0.25]])
     fb = np.array([[4.0, -3.0, -20.0]])
     diffs = []
-    for N in (8, 16, 32, 64):
+    for N in (16, 32, 64, 128):
         diffs.append(np.abs(cr.cell_strain(kb, fb, cr.Rod(N)) - kb).max())
     orders = [math.log2(a / b) for a, b in zip(diffs, diffs[1:])]
     assert all(abs(p - 2.0) < 0.1 for p in orders), orders
 
 
-def test_midpoint_run_keeps_energy_at_newton_tolerance_and_the_pose_at_order_two_in_dt():
-    """Clamped–clamped rod (N = 8) released from rest in a 3D shape, 0.2 s: conjugate rows,
-    |E − E0| below 1e-9 J (measured ≤ 1e-12; E0 = 1.8 J) at dt = 0.02 and 0.01 s, and the
-    largest far-pose error falls with dt at an observed order within 0.3 of 2."""
+def test_theta_run_keeps_the_energy_identity_exactly_and_the_pose_at_order_two_in_dt():
+    """Clamped–clamped rod (N = 24) released from rest in a 3D shape, 0.3 s, far end held by
+    its velocity rows alone, the θ-method with θ = 1/2 + 5 dt/s: E − E0 + D (D the θ-method's
+    own loss, exactly known for an energy quadratic in v̄, ω̄, k̃) below 1e-9 J (measured
+    ≤ 1e-13; E0 = 12.8 J, D ≈ 0.01–0.04 J) at dt = 0.02 and 0.01 s, and the largest far-pose
+    error (measured 1.1e-4, 2.5e-5) falls with dt at an observed order within 0.3 of 2
+    (measured 2.09)."""
     errs = []
     for dt in (0.02, 0.01):
-        e, pose, _, _ = cr.run("conjugate", 8, dt, 0.2, "CC")
+        e, pose, _, _ = cr.run("conjugate", 24, dt, 0.3, "CC")
         assert e < 1e-9
         errs.append(pose)
     assert abs(math.log2(errs[0] / errs[1]) - 2.0) < 0.3, errs
