@@ -22,10 +22,15 @@ implicit midpoint rule (θ = 1/2) keeps the energy exactly but not the fast mode
 law gives f (it alternates and grows). Nothing here imports the solver except --flapping's
 base state.
 
+The commands of docs/supports.md's tables (the released clamped rod; CPU minutes each):
+
     .venv/bin/python benchmarks/conjugate_rows.py --identity     # algebraic power/pose checks
-    .venv/bin/python benchmarks/conjugate_rows.py --ns 12 24 48 --dts 0.02 0.01 0.005
-    .venv/bin/python benchmarks/conjugate_rows.py --flapping --ns 16 24 --dts 0.01 --t-end 2
-    .venv/bin/python benchmarks/conjugate_rows.py --order --ns 12 24 48 96 --dts 0.01 --t-end 0.5
+    .venv/bin/python benchmarks/conjugate_rows.py --variants box geometric --ns 12 24 48 \
+        --dts 0.02 0.01 0.005 --t-end 1 --damping 0              # midpoint rule
+    .venv/bin/python benchmarks/conjugate_rows.py --variants conjugate --ns 12 24 48 \
+        --dts 0.02 0.01 0.005 --t-end 0.5                        # θ = 1/2 + 5 dt
+    .venv/bin/python benchmarks/conjugate_rows.py --order --ns 12 24 48 96 --dts 0.01 --t-end 0.3
+    .venv/bin/python benchmarks/conjugate_rows.py --flapping --ns 16 --dts 0.01 --t-end 0.5
 """
 from __future__ import annotations
 
@@ -175,7 +180,7 @@ def pose_error(rod, kt, r_ref, q_ref):
     return max(np.abs(r - r_ref).max() / rod.L, 2.0 * np.linalg.norm(rel[1:]))
 
 
-# ------------------------------------------------------------------- midpoint step ---------
+# ---------------------------------------------------------------------- θ-method ----------
 class ThetaStep:
     """The θ-method on the rows above, all rows at the θ-point: unknown y_θ (N+1, 12); v, ω, κ
     at n+1 are y_n + (y_θ − y_n)/θ, the cell strain k̃_{n+1} = k̃_n + (k̃_θ − k̃_n)/θ, f is
@@ -203,11 +208,9 @@ class ThetaStep:
         rb = 0.5 * (rate[1:] + rate[:-1])
         fe = self.load(self.t + self.theta * dt, rod)
         rows = cell_rows(self.variant, rod, ym, km, u, rb[:, 3:6], rb[:, 6:9], fe)
-        scale = np.concatenate([np.full(3, 1.0), np.full(3, 1.0), np.full(3, 1.0),
-                                np.full(3, 1.0)])
         start = ym[0, 3:9]                                   # v = ω = 0 at s = 0
         end = ym[-1, 3:9] if self.ends == "CC" else np.concatenate([ym[-1, 0:3], ym[-1, 9:12]])
-        return np.concatenate([start, (rows * scale).ravel(), end]), km
+        return np.concatenate([start, rows.ravel(), end]), km
 
     def _jacobian(self, ym, dt):
         """Central differences, three colours of nodes: cell j's rows see nodes j, j+1 only."""
@@ -239,7 +242,6 @@ class ThetaStep:
         return jac
 
     def step(self, dt, tol=1e-11):
-        n = self.y.size
         ym = self.y.copy()
         self._k_guess = self.kt
         r, km = self.residual(ym, dt)
