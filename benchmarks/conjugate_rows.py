@@ -31,6 +31,7 @@ The commands of docs/supports.md's tables (the released clamped rod; CPU minutes
         --dts 0.02 0.01 0.005 --t-end 0.5                        # θ = 1/2 + 5 dt
     .venv/bin/python benchmarks/conjugate_rows.py --order --ns 12 24 48 96 --dts 0.01 --t-end 0.3
     .venv/bin/python benchmarks/conjugate_rows.py --flapping --ns 16 --dts 0.01 --t-end 0.5
+    .venv/bin/python benchmarks/conjugate_rows.py --modes --ns 8 --variants box conjugate
 """
 from __future__ import annotations
 
@@ -467,6 +468,45 @@ def flapping(N, dt, t_end, follower=25.0, amplitude=1.0, variants=("box", "conju
               f"{f3:9.1f}   {2 * sim.rod.c * abs(min(f3, 0.0)) / sim.rod.B[2]:.3f}", flush=True)
 
 
+def modes(N, variants, dt=1e-4):
+    """Eigenvalues λ [1/s] of the semi-discrete rod linearised about the released state after
+    0.011 s, from the backward-Euler step map: λ = (1 − 1/μ)/dt for each eigenvalue μ of
+    ∂X_{n+1}/∂X_n, X = (k̃, v, ω) (central differences; |μ| < 1e-3, the constraints, dropped)."""
+    for variant in variants:
+        rod = Rod(N)
+        base = ThetaStep(variant, rod, "CC", released(rod, "CC", 0.3), pulse(0.0))
+        base.theta = 1.0
+        for h in (0.01, 1e-3, dt):                           # f consistent, then small steps
+            base.step(h)
+        y0 = base.y.copy()
+
+        def pack(y, k):
+            return np.concatenate([k.ravel(), y[:, 3:9].ravel()])
+
+        def advance(x):
+            s = ThetaStep(variant, rod, "CC", y0, pulse(0.0))
+            s.theta = 1.0
+            s.kt = x[:3 * N].reshape(N, 3).copy()
+            s.y = y0.copy()
+            s.y[:, 3:9] = x[3 * N:].reshape(N + 1, 6)
+            s.step(dt, tol=1e-13)
+            return pack(s.y, s.kt)
+        x0 = pack(y0, base.kt)
+        phi = np.empty((x0.size, x0.size))
+        for i in range(x0.size):
+            h = 1e-6 * (1.0 + abs(x0[i]))
+            xp, xm = x0.copy(), x0.copy()
+            xp[i] += h
+            xm[i] -= h
+            phi[:, i] = (advance(xp) - advance(xm)) / (2 * h)
+        mu = np.linalg.eigvals(phi)
+        lam = (1.0 - 1.0 / mu[np.abs(mu) > 1e-3]) / dt
+        lam = lam[np.argsort(-np.abs(lam))]
+        print(f"{variant:10s} N = {N}: largest |λ| [1/s]",
+              " ".join(f"{z.real:.3g}{z.imag:+.3g}j" for z in lam[:6]),
+              f"; Re λ from {lam.real.min():.3g} to {lam.real.max():.3g}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--identity", action="store_true")
@@ -479,9 +519,14 @@ def main():
     ap.add_argument("--order", action="store_true")
     ap.add_argument("--variants", nargs="*", default=["box", "geometric", "conjugate"])
     ap.add_argument("--flapping", action="store_true")
+    ap.add_argument("--modes", action="store_true")
     ap.add_argument("--follower", type=float, default=25.0)
     ap.add_argument("--damping", type=float, default=DAMPING)
     args = ap.parse_args()
+    if args.modes:
+        for N in args.ns:
+            modes(N, args.variants)
+        return
     if args.flapping:
         for N in args.ns:
             flapping(N, args.dts[0], args.t_end, args.follower, max(args.amplitude, 1.0),
