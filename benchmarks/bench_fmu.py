@@ -38,6 +38,7 @@ import json
 import os
 import platform
 import shutil
+import struct
 import subprocess
 import sys
 import tempfile
@@ -184,6 +185,74 @@ def doStep_costs(fmu_path, repeats):
         fmu.freeFMUstate(starts[dt][1])
         fmu.terminate()
         fmu.freeInstance()
+    return best
+
+
+# --- 1b. where a doStep's extra time goes ---------------------------------------------------------
+def _child_cpu_seconds(pid: int) -> float:
+    """utime + stime of process ``pid`` [s] (/proc/<pid>/stat)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _model_process() -> int:
+    """The pid of this process's model process (its one child running the FMU's runtime)."""
+    runtime = "rodfmu-runtime"
+    for entry in os.scandir("/proc"):
+        if entry.name.isdigit():
+            try:
+                with open(f"/proc/{entry.name}/stat") as f:
+                    stat = f.read()
+            except OSError:
+                continue
+            if f"({runtime})" in stat and int(stat.rsplit(")", 1)[1].split()[1]) == os.getpid():
+                return int(entry.name)
+    raise RuntimeError("no model process of this benchmark found")
+
+
+def breakdown(fmu_path, dt=1e-3, n=2000, repeats=3) -> dict:
+    """ms per doStep of one internal step: the API's CPU time (advance_to + outputs), the
+    slave's do_step in this process (the model process's Python around the step, without
+    the socket), and the model process's CPU time and the host's wall time through the FMU.
+    The differences say which part of the FMU's extra cost is the process boundary itself."""
+    from rodfmu.fmu import protocol as P, runtime as R
+    cache = Path(tempfile.gettempdir()) / "rodfmu-bench-bs"
+    sim = python_api(cache, dt)
+    server = R.Server([])
+    server.handle(P.NEW, P.Reader(P.Writer().str("").str("bench").u8(0).bytes()))
+    slave = server.slave
+    slave.setup_experiment(0.0)
+    setters = {v.name: v.setter for v in slave.vars.values()}
+    for k, v in fmu_values({**SCENE, "numerics.dt": dt}).items():
+        setters[k](v)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    fmu, _ = fmu_slave(fmu_path, dt)
+    child = _model_process()
+    best, t_fmu = {}, 0.0
+
+    def keep(key, value):
+        best[key] = min(best.get(key, np.inf), value * 1e3 / n)
+    for _ in range(repeats):
+        c0, t = time.process_time(), sim.t
+        for k in range(1, n + 1):
+            sim.advance_to(t + k * dt)
+            sim.outputs()
+        keep("API, CPU", time.process_time() - c0)
+        c0, t = time.process_time(), slave._sim.t
+        for _ in range(n):
+            server.handle(P.STEP, P.Reader(struct.pack("<dd", t, dt)))
+            t += dt
+        keep("model process's request handler in this process, CPU", time.process_time() - c0)
+        c0, w0 = _child_cpu_seconds(child), time.perf_counter()
+        for _ in range(n):
+            fmu.doStep(currentCommunicationPoint=t_fmu, communicationStepSize=dt)
+            t_fmu += dt
+        keep("model process, CPU", _child_cpu_seconds(child) - c0)
+        keep("FMU doStep, host wall", time.perf_counter() - w0)
+    fmu.terminate()
+    fmu.freeInstance()
     return best
 
 
@@ -352,6 +421,10 @@ def main(argv=None) -> int:
     p.add_argument("--fmu", type=Path, default=DEFAULT_DEST)
     p.add_argument("--clean-root", type=int, default=0, metavar="N",
                    help="also time N first initializations in a clean Debian root (root only)")
+    p.add_argument("--breakdown", action="store_true",
+                   help="only: where a doStep of one internal step spends its extra time "
+                        "(CPU of the API, of the model process's handler in this process, of "
+                        "the model process; the host's wall time)")
     p.add_argument("--defaults", action="store_true",
                    help="also measure the accuracy and cost of the FMU's default numerics "
                         "(about 2 min more)")
@@ -360,6 +433,13 @@ def main(argv=None) -> int:
     if args.quick:
         args.repeats = args.init_repeats = 1
     fmu_path = ensure_fmu(args.fmu, cache_dir=BUILD_CACHE)
+    if args.breakdown:
+        rows = breakdown(fmu_path, repeats=args.repeats)
+        print("| ms per doStep of one internal step (dt = 1 ms, N = 32; minimum of "
+              f"{args.repeats}) | |\n|---|---:|")
+        for what, ms in rows.items():
+            print(f"| {what} | {ms:.3f} |")
+        return 0
     print("time to initialise (fresh processes) ...", flush=True)
     inits = init_times(fmu_path, args.init_repeats)
     print("cost per doStep ...", flush=True)
