@@ -142,50 +142,157 @@ def swirl_completion(N=32, tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), t_end=10.0
         print(f"swirl N = {N}, {t_end} s, rtol {tol:g}: {cells[-1]}", flush=True)
 
 
-def cantilever(numerics, t_end=4.0, amplitude=2.0, duration=1.5):
+def completion_scenes():
+    """(name, setup(N, dt) -> (scene, state, rates), N, window [s]) of every scene the
+    completion table of docs/accuracy.md covers besides the flapping start: the swirl, PF and
+    HF ends in the flapping scene's load, the kicked cantilever (CF) and every hard case
+    (rodfmu.scenes.hard_cases) at the first N of its test ladder. Short windows: the start,
+    where the tolerance meets the load switched on."""
+    import dataclasses
+    from rodfmu import Rod
+    from rodfmu.scenes.hard_cases import CASES
+
+    def kicked(ends, slack, F, rod=None, kick=0.05):
+        def setup(N, dt):
+            bs = base_state(ends, slack, N=N, **({"rod": rod} if rod else {}))
+            scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
+                             numerics=Numerics(N=N, dt=dt),
+                             perturbation=Perturbation(amplitude=kick, plane="in"))
+            return scene, bs.state, None
+        return setup
+
+    def cf(N, dt):
+        return cantilever_scene(Numerics(N=N, dt=dt)), None, None
+
+    out = [("swirl: twisted FF, slack 0.62, A = 0.8, F = 1 N/m", kicked("FF", 0.62, 1.0,
+            Rod(A=0.8), kick=0.0), 32, 5.0),
+           ("PF, slack 0.3, F = 25 N/m, kick 0.05", kicked("PF", 0.3, 25.0), 24, 0.5),
+           ("HF, slack 0.3, F = 25 N/m, kick 0.05", kicked("HF", 0.3, 25.0), 24, 0.5),
+           ("CF: the kicked cantilever", cf, 24, 4.0)]
+    for case in CASES:
+        def setup(N, dt, case=case):
+            scene, state, rates = case.setup(N, dt)
+            if scene.numerics.scheme == "midpoint":      # 'pi' estimates generalized-α only
+                scene = scene.replace(numerics=dataclasses.replace(
+                    scene.numerics, scheme="generalized-alpha", newton="auto"))
+            return scene, state, rates
+        out.append((f"hard case {case.id}", setup, case.short[0][0], 0.5))
+    return out
+
+
+def scenes_completion(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), max_steps=2 * 10 ** 5,
+                      only=None):
+    """Does the controller complete each of :func:`completion_scenes` over its window at
+    every rtol = atol (first step 1e-3 s, the scene's own ρ∞ and rates), within
+    ``max_steps``? A markdown row per scene: accepted (rejected) steps or why not.
+    ``only``: substrings of the scene names to run."""
+    import dataclasses
+    print("| scene | N | window | " + " | ".join(f"rtol {t:g}" for t in tols) + " |")
+    print("|---|---|---|" + "---|" * len(tols))
+    for name, setup, N, window in completion_scenes():
+        if only and not any(o in name for o in only):
+            continue
+        cells = []
+        for tol in tols:
+            scene, state, rates = setup(N, 1e-3)
+            num = dataclasses.replace(scene.numerics, dt=1e-3, controller="pi", rtol=tol,
+                                      atol=tol)
+            scene = scene.replace(numerics=num, t_end=window, outputs=Outputs(every=10 ** 6))
+            sim = Simulation(scene, state=state, rates=rates)
+            try:
+                sim.advance_to(window, max_steps=max_steps)
+                cells.append(f"{sim.n_steps} ({sim.n_rejected})")
+            except Exception as err:                # noqa: BLE001 - the refusal is the result
+                kind = "over budget" if type(err).__name__ == "BudgetError" else "refused"
+                cells.append(f"{kind} at t = {sim.t:.3g} s")
+        print(f"| {name} | {N} | {window:g} s | " + " | ".join(cells) + " |", flush=True)
+
+
+def cantilever_scene(numerics, t_end=4.0, amplitude=2.0, duration=1.5):
     """The kicked cantilever of tests/test_adaptive.py (CF, F = 1 N/m, Morison drag, an
     out-of-plane sin² kick of ``amplitude`` [N/m] over ``duration`` [s]), from rest."""
     from rodfmu import Scene
-    scene = Scene.with_ends("CF", fluid=Fluid(drag="morison"), loads=Loads(F=1.0),
-                            numerics=numerics, t_end=t_end, outputs=Outputs(every=10 ** 6),
-                            perturbation=Perturbation(amplitude=amplitude, plane="out",
-                                                      duration=duration))
-    return Simulation(scene)
+    return Scene.with_ends("CF", fluid=Fluid(drag="morison"), loads=Loads(F=1.0),
+                           numerics=numerics, t_end=t_end, outputs=Outputs(every=10 ** 6),
+                           perturbation=Perturbation(amplitude=amplitude, plane="out",
+                                                     duration=duration))
 
 
-def state_error(sim, y_ref, columns=6) -> float:
-    """RMS over nodes and the first ``columns`` columns (κ, v) of |y − y_ref|/(scale + |y_ref|)."""
+def cantilever(numerics, t_end=4.0, amplitude=2.0, duration=1.5):
+    """A :class:`Simulation` of :func:`cantilever_scene`."""
+    return Simulation(cantilever_scene(numerics, t_end, amplitude, duration))
+
+
+def state_error(sim, y_ref, columns=6, y=None) -> float:
+    """RMS over nodes and the first ``columns`` columns (κ, v) of |y − y_ref|/(scale + |y_ref|)
+    (``y``: default the simulation's state)."""
     scale = sim.model.varscale[:columns]
-    d = (sim.y - y_ref)[:, :columns] / (scale + np.abs(y_ref[:, :columns]))
+    y = sim.y if y is None else y
+    d = (y - y_ref)[:, :columns] / (scale + np.abs(y_ref[:, :columns]))
     return float(np.sqrt(np.mean(d ** 2)))
 
 
-def timed(make, t_end, max_steps=10 ** 7):
-    """Run ``make()`` to ``t_end`` [s]; (simulation, CPU s) or (None, message)."""
+def timed(make, t_end, max_steps=10 ** 7, checkpoints=()):
+    """Run ``make()`` to ``t_end`` [s], stopping at ``checkpoints`` [s] on the way; (simulation,
+    CPU s, {checkpoint: state}) or (None, message, {})."""
     sim = make()
     cpu = time.process_time()
+    states = {}
     try:
-        sim.advance_to(t_end, max_steps=max_steps)
+        for t in sorted(set(checkpoints) | {t_end}):
+            sim.advance_to(t, max_steps=max_steps)
+            states[t] = sim.y.copy()
     except Exception as err:                        # noqa: BLE001 - the refusal is the result
-        return None, f"refused at t = {sim.t:.3g} s ({type(err).__name__})"
-    return sim, time.process_time() - cpu
+        return None, f"refused at t = {sim.t:.3g} s ({type(err).__name__})", {}
+    return sim, time.process_time() - cpu, states
 
 
-def sweep(name, make, t_end, y_ref, dts, tols):
-    """Fixed steps ``dts`` and rtol = atol ``tols`` on one scene (``make(numerics)``):
-    rows (kind, dt or rtol, steps, rejected, CPU s, error)."""
+def reference(make, t_end, dt_ref, checkpoints=()):
+    """The reference states at ``checkpoints`` and ``t_end`` [s]: Richardson's extrapolation
+    dt → 0 of fixed steps 4, 2, 1 × ``dt_ref`` [s] at the order observed on them (rounded to
+    an integer ≥ 1: a start from zero rates under a load switched on is first order, from
+    consistent ones second order). Returns ({t: y_ref}, report): the report has the observed
+    order and the reference's error bound at t_end, the difference between the extrapolations
+    from (4, 2) and (2, 1) × dt_ref."""
+    runs = []
+    for k in (4, 2, 1):
+        sim, _, states = timed(lambda: make(Numerics(N=NC, dt=k * dt_ref)), t_end,
+                               checkpoints=checkpoints)
+        runs.append(states)
+    d_coarse = state_error(sim, runs[1][t_end], y=runs[0][t_end])
+    d_fine = state_error(sim, runs[2][t_end], y=runs[1][t_end])
+    order = math.log2(d_coarse / d_fine)
+    p = max(1, round(order))
+    refs = {t: runs[2][t] + (runs[2][t] - runs[1][t]) / (2 ** p - 1) for t in runs[2]}
+    coarser = runs[1][t_end] + (runs[1][t_end] - runs[0][t_end]) / (2 ** p - 1)
+    bound = state_error(sim, refs[t_end], y=coarser)
+    return refs, (f"fixed dt = {4 * dt_ref:g}, {2 * dt_ref:g}, {dt_ref:g} s: observed order "
+                  f"{order:.2f}, extrapolated at order {p}; the reference's error at "
+                  f"{t_end:g} s ≤ {bound:.2g} (its finest run's own error: {d_fine:.2g})")
+
+
+def sweep(name, make, t_end, refs, dts, tols, checkpoints=()):
+    """Fixed steps ``dts`` and rtol = atol ``tols`` on one scene (``make(numerics)``) against
+    the reference states ``refs`` ({t: y}): rows (kind, dt or rtol, steps, rejected, CPU s,
+    error at t_end); for the adaptive runs also error/rtol at each checkpoint."""
     rows = []
     for kind, values in (("fixed", dts), ("adaptive", tols)):
         for x in values:
             num = (Numerics(N=NC, dt=x) if kind == "fixed" else
                    Numerics(N=NC, dt=1e-3, controller="pi", rtol=x, atol=x))
-            sim, cpu = timed(lambda: make(num), t_end)
+            sim, cpu, states = timed(lambda: make(num), t_end, checkpoints=checkpoints)
             if sim is None:
                 print(f"{name} {kind} {x:g}: {cpu}", flush=True)
                 continue
-            e = state_error(sim, y_ref)
+            e = state_error(sim, refs[t_end])
             rows.append((kind, x, sim.n_steps, sim.n_rejected, cpu, e))
-            ratio = f", error/rtol {e / x:.3g}" if kind == "adaptive" else ""
+            ratio = ""
+            if kind == "adaptive":
+                ratio = f", error/rtol {e / x:.3g}"
+                if len(states) > 1:
+                    ratio += " (at t = " + ", ".join(
+                        f"{t:g}: {state_error(sim, refs[t], y=states[t]) / x:.3g}"
+                        for t in sorted(states)) + " s)"
             print(f"{name} {kind} {x:g}: {sim.n_steps} steps ({sim.n_rejected} rejected), "
                   f"CPU {cpu:.2f} s, error {e:.3g}{ratio}", flush=True)
     return rows
@@ -210,7 +317,8 @@ NC = 16            # N of the error study
 
 
 def scenes():
-    """The three scenes of the error study: (name, make(numerics), t_end [s], reference dt [s])."""
+    """The three scenes of the error study: (name, make(numerics), t_end [s], finest reference
+    dt [s], checkpoints [s] where the error is also read)."""
     bs = base_state("FF", 0.3, N=NC)
 
     def flap(num):
@@ -218,22 +326,21 @@ def scenes():
                          t_end=2.0, perturbation=Perturbation(amplitude=0.05, plane="in"),
                          outputs=Outputs(every=10 ** 6))
         return Simulation(scene, state=bs.state, rates=np.zeros_like(bs.state))
-    return (("cantilever", lambda num: cantilever(num), 4.0, 1e-4),
-            ("flapping start", flap, 2.0, 2.5e-5),
-            ("short kick", lambda num: cantilever(num, 8.0, 20.0, 0.1), 8.0, 1e-4))
+    return (("cantilever", lambda num: cantilever(num), 4.0, 5e-5, (1.0, 2.0)),
+            ("flapping start", flap, 2.0, 6.25e-6, (0.5, 1.0)),
+            ("short kick", lambda num: cantilever(num, 8.0, 20.0, 0.1), 8.0, 2.5e-5,
+             (1.0, 2.0, 4.0)))
 
 
 def controller(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), img=None):
-    """Global error against a fine fixed step, error/rtol, and the cost at equal error of the
-    adaptive runs against the fixed-step curve, on three scenes; a figure into ``img``."""
+    """Global error against a Richardson reference, error/rtol, and the cost at equal error of
+    the adaptive runs against the fixed-step curve, on three scenes; a figure into ``img``."""
     curves = {}
-    for name, make, t_end, dt_ref in scenes():
-        ref, _ = timed(lambda: make(Numerics(N=NC, dt=dt_ref)), t_end)
-        half, _ = timed(lambda: make(Numerics(N=NC, dt=2 * dt_ref)), t_end)
-        print(f"\n{name}: reference dt = {dt_ref:g} s, {t_end} s; its error from dt = "
-              f"{2 * dt_ref:g} s {state_error(half, ref.y):.2g}", flush=True)
+    for name, make, t_end, dt_ref, checkpoints in scenes():
+        refs, report = reference(make, t_end, dt_ref, checkpoints)
+        print(f"\n{name}, {t_end} s: reference {report}", flush=True)
         dts = (0.04, 0.02, 0.01, 0.005, 0.0025, 0.00125, 0.000625)
-        rows = sweep(name, make, t_end, ref.y, dts, tols)
+        rows = sweep(name, make, t_end, refs, dts, tols, checkpoints)
         for tol, steps, cpu in equal_error_ratio(rows):
             print(f"{name} rtol {tol:g}: attempts / fixed steps at equal error {steps:.2f}, "
                   f"CPU ratio {cpu:.2f}", flush=True)
@@ -269,16 +376,16 @@ def theta_study(thetas=(0.0, 1.0 / 3.0, 0.5, 1.0), tols=(1e-2, 1e-4, 1e-6)):
     """How the tolerance's exponent θ (a step's error held to tol·(h/T)^θ) shapes error/rtol
     and steps, on the cantilever and the flapping start (references as in controller())."""
     from rodfmu import controllers
-    for name, make, t_end, dt_ref in scenes()[:2]:
-        ref, _ = timed(lambda: make(Numerics(N=NC, dt=dt_ref)), t_end)
+    for name, make, t_end, dt_ref, _ in scenes()[:2]:
+        refs, _ = reference(make, t_end, dt_ref)
         for theta in thetas:
             controllers.THETA, controllers.K = theta, 3.0 - theta
             for tol in tols:
                 num = Numerics(N=NC, dt=1e-3, controller="pi", rtol=tol, atol=tol)
-                sim, cpu = timed(lambda: make(num), t_end, max_steps=2 * 10 ** 5)
+                sim, cpu, _ = timed(lambda: make(num), t_end, max_steps=2 * 10 ** 5)
                 verdict = (cpu if sim is None else
                            f"{sim.n_steps} steps ({sim.n_rejected} rejected), error/rtol "
-                           f"{state_error(sim, ref.y) / tol:.3g}")
+                           f"{state_error(sim, refs[t_end]) / tol:.3g}")
                 print(f"{name} θ = {theta:.3g} rtol {tol:g}: {verdict}", flush=True)
         controllers.THETA, controllers.K = 1.0 / 3.0, 3.0 - 1.0 / 3.0
 
@@ -312,6 +419,9 @@ def main(argv=None):
                     help="with --controller: only whether the flapping start completes")
     ap.add_argument("--swirl", action="store_true",
                     help="with --controller: whether the swirl's first 10 s complete")
+    ap.add_argument("--scenes", nargs="*",
+                    help="with --controller: completion on the swirl, PF, HF, CF and every "
+                    "hard case (optionally only names containing these words)")
     ap.add_argument("--ns", type=int, nargs="+", help="with --completion: these N")
     ap.add_argument("--tols", type=float, nargs="+", help="with --completion: these rtol")
     ap.add_argument("--max-steps", type=int, help="with --completion: budget of one run")
@@ -320,7 +430,11 @@ def main(argv=None):
     ap.add_argument("--img", help="with --controller: write the work–precision figure here")
     args = ap.parse_args(argv)
     if args.controller:
-        if args.swirl:
+        if args.scenes is not None:
+            scenes_completion(**({"tols": tuple(args.tols)} if args.tols else {}),
+                              **({"max_steps": args.max_steps} if args.max_steps else {}),
+                              only=args.scenes)
+        elif args.swirl:
             swirl_completion()
         elif args.completion:
             completion(**({"ns": tuple(args.ns)} if args.ns else {}),
