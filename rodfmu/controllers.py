@@ -39,7 +39,10 @@ TARGET = 0.8                # the law aims at err = TARGET, not at the edge of a
 NOISE = 10.0                # the estimate's floor, in Newton tolerances (of varscale): what
                             # the third difference of four Newton answers may hold
 CALIBRATION = 8.0           # error norm multiplier: error/rtol in [0.2, 6] (docs/accuracy.md)
-START_FRACTION = 0.1        # first step ≤ START_FRACTION · √atol · T [s]
+START_FRACTION = 0.01       # first step ≤ START_FRACTION · √atol · T [s]: the backward-Euler
+                            # start damps what a load switched on makes ring; with 0.1 that
+                            # damping was the error (flapping start, rtol 1e-6: error/rtol 183
+                            # at 0.5 s, 16 with 0.01; docs/accuracy.md)
 SETTLE = 4                  # unchecked generalized-α steps after a start, while the spurious
                             # root's transient (×(α_m − 1)/α_m = −0.2 per step) decays
 

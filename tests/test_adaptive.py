@@ -111,6 +111,36 @@ def test_oscillator_error_is_proportional_to_the_tolerance_as_theory_says():
     assert all(r[2] <= 0.05 * r[1] for r in runs), runs          # few rejections
 
 
+def test_the_start_leaves_a_mode_switched_on_within_the_tolerance():
+    """A load switched on makes a mode ring: ż = v, v̇ = −ω² z from z = −1, v = 0 with zero
+    (inconsistent) rates, ω T = 50 (T = 1 s), exact z = −cos ωt, v = ω sin ωt. The start's six
+    unchecked steps (two backward-Euler, four generalized-α, all of the first step) must leave
+    it within the tolerance: each backward-Euler step errs by ≈ (ωh)²/2, so the first step is
+    ∝ √atol with a small enough constant (0.1 √atol T left ≈ 25 tol here; the flapping start's
+    kHz ringing showed it, docs/accuracy.md)."""
+    omega, tol = 50.0, 1e-6
+    A = np.array([[0.0, 1.0], [-omega ** 2, 0.0]])
+    scale = np.ones(12)
+    scale[1] = omega
+    num = Numerics(N=4, dt=1e-2, controller="pi", rtol=tol, atol=tol)
+    ctl = StepController(num, (1, 12), scale, error_columns=2, time_scale=1.0)
+    scheme = TimeScheme(0.5, start_with_euler=2)
+    y, yd = np.zeros((1, 12)), np.zeros((1, 12))
+    y[0, 0] = -1.0
+    t = 0.0
+    for _ in range(2 + controllers.SETTLE):
+        h = ctl.dt_next
+        y1, yd1 = _linear_step(scheme, A, y, yd, h)
+        accept, h_next = ctl.adapt_step_size(h, ctl.error_norm(yd, yd1, y1, h))
+        assert accept                                   # unchecked
+        ctl.accepted(y, y1, h, scheme.start_with_euler)
+        scheme.started()
+        y, yd, t = y1, yd1, t + h
+        ctl.propose(h_next, False)
+    error = max(abs(y[0, 0] + math.cos(omega * t)), abs(y[0, 1] - omega * math.sin(omega * t)) / omega)
+    assert error <= tol, error                       # measured 2.6e-7 (0.1 √atol T: 2.6e-5)
+
+
 # --- the rod ------------------------------------------------------------------------------------
 def _cantilever(numerics, t_end=4.0):
     scene = Scene.with_ends("CF", fluid=Fluid(drag="morison"), loads=Loads(F=1.0),
