@@ -7,6 +7,8 @@ Richardson extrapolation dt → 0 of dt = 1.25 and 0.625 ms, and per run what an
 
     PYTHONPATH=. nice .venv/bin/python benchmarks/controller_cost.py            # ≈ 3 min
     PYTHONPATH=. nice .venv/bin/python benchmarks/controller_cost.py --tols 1e-2 1e-3
+    PYTHONPATH=. nice .venv/bin/python benchmarks/controller_cost.py --dts 0.01 0.005 0.0025 \
+        --tols 1e-2 1e-3 --target 0.6                    # the law aimed lower (or --theta 0)
 
 Printed per run: steps, rejections in the start (0–1 s) and on the cycle (5–25 s), steps per
 simulated second in both, Newton iterations per attempt, Jacobian factorizations per step
@@ -81,7 +83,14 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--dts", type=float, nargs="+", default=[0.01, 0.005, 0.0025, 0.00125])
     ap.add_argument("--tols", type=float, nargs="+", default=[1e-2, 3e-3, 1e-3, 1e-4])
+    ap.add_argument("--target", type=float, help="the law's aim (controllers.TARGET)")
+    ap.add_argument("--theta", type=float, help="the tolerance's exponent (controllers.THETA)")
     args = ap.parse_args(argv)
+    from rodfmu import controllers
+    if args.target is not None:
+        controllers.TARGET = args.target
+    if args.theta is not None:
+        controllers.THETA, controllers.K = args.theta, 3.0 - args.theta
     coarse, fine = (run(d, None)[0] for d in SPEC.dt_ref)
     ref = fine + (fine - coarse) / 3.0
     print(f"reference ω = {ref:.9g} 1/s (dt = {SPEC.dt_ref[0]:g}, {SPEC.dt_ref[1]:g} s differ "
