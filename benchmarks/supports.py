@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 import time
 
 import numpy as np
@@ -205,6 +206,7 @@ def scenes_completion(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), max_steps=2 * 1
             except Exception as err:                # noqa: BLE001 - the refusal is the result
                 kind = "over budget" if type(err).__name__ == "BudgetError" else "refused"
                 cells.append(f"{kind} at t = {sim.t:.3g} s")
+            print(f"  {name}, rtol {tol:g}: {cells[-1]}", file=sys.stderr, flush=True)
         print(f"| {name} | {N} | {window:g} s | " + " | ".join(cells) + " |", flush=True)
 
 
