@@ -119,7 +119,8 @@ def completion(ns=(24, 32, 64), tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), t_end
                     sim.advance_to(t_end, max_steps=max_steps)
                     cells.append(f"{sim.n_steps} ({sim.n_rejected})")
                 except Exception as err:            # noqa: BLE001 - the refusal is the result
-                    cells.append(f"refused at t = {sim.t:.3g} s: {str(err)[:40]}")
+                    kind = "over budget" if type(err).__name__ == "BudgetError" else "refused"
+                    cells.append(f"{kind} at t = {sim.t:.3g} s: {str(err)[:40]}")
             print(f"| {N} | {start} | " + " | ".join(cells) + " |", flush=True)
 
 
