@@ -104,14 +104,14 @@ def fixed_run(bs, N, t_end, dt):
 
 
 def completion(ns=(24, 32, 64), tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), t_end=0.5,
-               max_steps=2 * 10 ** 5):
+               max_steps=2 * 10 ** 5, starts=("None", "zeros")):
     """Does the controller complete the flapping scene's start (``t_end`` [s]) from a
     backward-Euler start (rates None) and from zero rates, at every rtol = atol, within
     ``max_steps``?"""
     print(f"completion: FF flapping, {t_end} s from the base state, rtol = atol")
     for N in ns:
         bs = base_state("FF", 0.3, N=N)
-        for start in ("None", "zeros"):
+        for start in starts:
             cells = []
             for tol in tols:
                 sim = pi_run(bs, N, t_end, tol, None if start == "None" else np.zeros_like(bs.state))
@@ -427,6 +427,8 @@ def main(argv=None):
                     "hard case (optionally only names containing these words)")
     ap.add_argument("--ns", type=int, nargs="+", help="with --completion: these N")
     ap.add_argument("--tols", type=float, nargs="+", help="with --completion: these rtol")
+    ap.add_argument("--rates", nargs="+", choices=("None", "zeros"),
+                    help="with --completion: only these starts (default both)")
     ap.add_argument("--max-steps", type=int, help="with --completion: budget of one run")
     ap.add_argument("--theta", action="store_true",
                     help="with --controller: only the tolerance exponent θ study")
@@ -442,7 +444,8 @@ def main(argv=None):
         elif args.completion:
             completion(**({"ns": tuple(args.ns)} if args.ns else {}),
                        **({"tols": tuple(args.tols)} if args.tols else {}),
-                       **({"max_steps": args.max_steps} if args.max_steps else {}))
+                       **({"max_steps": args.max_steps} if args.max_steps else {}),
+                       **({"starts": tuple(args.rates)} if args.rates else {}))
         elif args.theta:
             theta_study()
         else:
