@@ -96,7 +96,8 @@ def main(argv=None):
     print(f"reference ω = {ref:.9g} 1/s (dt = {SPEC.dt_ref[0]:g}, {SPEC.dt_ref[1]:g} s differ "
           f"by {abs(fine / coarse - 1):.2g})")
     print("| run | frequency error | steps (rejected: start, cycle) | steps/s start, cycle | "
-          "Newton/attempt | factorizations/step | share |Δh/h| > 0.1 | h on the cycle 5/50/95 % [s] "
+          "Newton/attempt | factorizations/step | share |Δh/h| > 0.1 | "
+          "h on the cycle 5/50/95 % [s] "
           "| CPU s | attempts, CPU ÷ fixed at equal error |")
     print("|---|---|---|---|---|---|---|---|---|---|")
     fixed = []

@@ -8,6 +8,8 @@ Oracles, none of them the controller's own numbers:
 * a linear oscillator ẍ = −x run by the controller itself (:class:`TimeScheme` steps, the
   residual written here, the controller's estimate and law) against its exact solution:
   the global error against rtol, its observed order (theory: tol^(2/(3 − θ)) = tol^(3/4));
+* a mode switched on (ż = v, v̇ = −ω² z from rest, ωT = 50) after the start's six unchecked
+  steps against its exact solution −cos ωt: within the tolerance;
 * the kicked cantilever of the rod against a fixed step of dt = 5e-4 s (its own error
   ≈ 2e-7 in the same norm, below every tolerance tested).
 """
@@ -137,7 +139,8 @@ def test_the_start_leaves_a_mode_switched_on_within_the_tolerance():
         scheme.started()
         y, yd, t = y1, yd1, t + h
         ctl.propose(h_next, False)
-    error = max(abs(y[0, 0] + math.cos(omega * t)), abs(y[0, 1] - omega * math.sin(omega * t)) / omega)
+    error = max(abs(y[0, 0] + math.cos(omega * t)),
+                abs(y[0, 1] - omega * math.sin(omega * t)) / omega)
     assert error <= tol, error                       # measured 2.6e-7 (0.1 √atol T: 2.6e-5)
 
 
