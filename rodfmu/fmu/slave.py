@@ -200,9 +200,10 @@ PARAMETERS = (
               quantity="SpectralRadius", lo=0.0, hi=1.0),
     Parameter("numerics.controller", Integer, "constant", None,
               "internal step control. constant: reproducible in every host, the cheapest for a "
-              "steady motion (the PI controller costs 1.6-1.8x a constant step at equal error "
-              "on the flapping limit cycle). pi: honours the host's tolerance and follows "
-              "changes of time scale (a kicked or suddenly loaded start); docs/accuracy.md",
+              "steady motion (the PI controller costs 1.3-1.6x the CPU of a constant step "
+              "at equal error on the flapping limit cycle). pi: honours the host's tolerance "
+              "and follows changes of time scale (a kicked or suddenly loaded start); "
+              "docs/accuracy.md",
               choices=CONTROLLER_CHOICES, type_name="RodFMU.Controller"),
     Parameter("numerics.max_newton", Integer, 12, None,
               "Newton iterations allowed per internal step before the step is halved",
