@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import shutil
 import sys
 import tempfile
 from pathlib import Path
@@ -58,12 +57,10 @@ class PIController:
 class Rod:
     """RodFMU through fmpy's low-level FMU2Slave: set F, step, read outputs, roll back."""
 
-    def __init__(self, fmu: Path, params: dict):
+    def __init__(self, fmu: Path, params: dict, unzipped: str):
         md = read_model_description(fmu)
         self.vr = {v.name: v.valueReference for v in md.modelVariables}
-        # the FMU unzips to about 300 MB (it carries its runtime): removed again by close()
-        self.unzipped = tempfile.mkdtemp(prefix="rodfmu-unzipped-")
-        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu, unzipdir=self.unzipped),
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=extract(fmu, unzipdir=unzipped),
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName="rod")
         self.fmu.instantiate()
         self.fmu.setupExperiment(startTime=0.0)
@@ -103,9 +100,10 @@ class Rod:
             self.fmu.freeFMUstate(saved)
 
     def close(self) -> None:
-        self.fmu.terminate()
-        self.fmu.freeInstance()
-        shutil.rmtree(self.unzipped, ignore_errors=True)
+        try:
+            self.fmu.terminate()        # refused after a failed step: free the instance anyway
+        finally:
+            self.fmu.freeInstance()
 
 
 def main(argv=None) -> int:
@@ -120,21 +118,24 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
 
     fmu = ensure_fmu(args.fmu)
-    rod = Rod(fmu, {"ends": "FF", "base_state.slack": 0.3, "loads.F": args.F0,
-                    "fluid.drag": "morison", "perturbation.amplitude": 0.05,
-                    "perturbation.plane": "in", "numerics.N": 32, "numerics.dt": 0.01})
     controller = PIController(args.target, args.F0)
     rows = []
     F = args.F0
-    try:
-        for _ in range(round(args.t_end / args.h)):
-            rod.set_force(F)
-            rod.step(args.h)
-            e_kin, r_mid_x, w_follower = rod.get("E_kin", "r_mid_x", "W_follower")
-            F = controller.update(e_kin, args.h)
-            rows.append((rod.t, F, e_kin, controller.filtered, r_mid_x, w_follower))
-    finally:
-        rod.close()
+    # the FMU unzips to about 300 MB (it carries its runtime): into a folder removed after
+    with tempfile.TemporaryDirectory(prefix="rodfmu-unzipped-") as unzipped:
+        rod = Rod(fmu, {"ends": "FF", "base_state.slack": 0.3, "loads.F": args.F0,
+                        "fluid.drag": "morison", "perturbation.amplitude": 0.05,
+                        "perturbation.plane": "in", "numerics.N": 32, "numerics.dt": 0.01},
+                  unzipped)
+        try:
+            for _ in range(round(args.t_end / args.h)):
+                rod.set_force(F)
+                rod.step(args.h)
+                e_kin, r_mid_x, w_follower = rod.get("E_kin", "r_mid_x", "W_follower")
+                F = controller.update(e_kin, args.h)
+                rows.append((rod.t, F, e_kin, controller.filtered, r_mid_x, w_follower))
+        finally:
+            rod.close()
 
     table = np.array(rows)
     args.out.mkdir(parents=True, exist_ok=True)

@@ -74,7 +74,8 @@ def _oscillator_run(tol, t_end=1.0, rho_inf=0.5):
     controller as Simulation steps the rod (two backward-Euler steps first). Returns (max
     error at t_end against cos/sin, accepted steps, rejected steps)."""
     A = np.array([[0.0, 1.0], [-1.0, 0.0]])
-    # the first step, which the six unchecked start steps take, 1e-4 T: their error ≈ 1e-8
+    # numerics.dt caps the first step (the six unchecked start steps): 1e-4 T, or
+    # START_FRACTION √tol T where that is shorter (tol < 1e-4)
     num = Numerics(N=4, dt=1e-4, controller="pi", rtol=tol, atol=tol, rho_inf=rho_inf)
     ctl = StepController(num, (1, 12), np.ones(12), error_columns=2, time_scale=1.0)
     scheme = TimeScheme(rho_inf, start_with_euler=2)
@@ -101,8 +102,9 @@ def _oscillator_run(tol, t_end=1.0, rho_inf=0.5):
 def test_oscillator_error_is_proportional_to_the_tolerance_as_theory_says():
     """Global error ∝ tol^(2/(3 − θ)) (θ = 1/3: 3/4) for a step error held to tol·(h/T)^θ;
     over one time scale T (here 1 s) error/rtol in [0.1, 10], the band issue 19 asks for,
-    from 1e-3 to 1e-7 (measured 0.59 … 7.7; over one period 2π T it is 5.9 … 61: the error
-    a tolerance allows grows with the run's length in T, as for any local error control)."""
+    from 1e-3 to 1e-7 (measured 0.60, 1.25, 2.36, 4.41, 8.21: at 1e-7 within 1.2× of the
+    band's edge; over one period 2π T error/rtol grows further, as for any local error
+    control: the error a tolerance allows grows with the run's length in T)."""
     tols = [1e-3, 1e-4, 1e-5, 1e-6, 1e-7]
     runs = [_oscillator_run(t) for t in tols]
     errors = [r[0] for r in runs]
@@ -113,14 +115,10 @@ def test_oscillator_error_is_proportional_to_the_tolerance_as_theory_says():
     assert all(r[2] <= 0.05 * r[1] for r in runs), runs          # few rejections
 
 
-def test_the_start_leaves_a_mode_switched_on_within_the_tolerance():
-    """A load switched on makes a mode ring: ż = v, v̇ = −ω² z from z = −1, v = 0 with zero
-    (inconsistent) rates, ω T = 50 (T = 1 s), exact z = −cos ωt, v = ω sin ωt. The start's six
-    unchecked steps (two backward-Euler, four generalized-α, all of the first step) must leave
-    it within the tolerance: each backward-Euler step errs by ≈ (ωh)²/2, so the first step is
-    ∝ √atol with a small enough constant (0.1 √atol T left ≈ 25 tol here; the flapping start's
-    kHz ringing showed it, docs/accuracy.md)."""
-    omega, tol = 50.0, 1e-6
+def _start_error(omega, tol):
+    """ż = v, v̇ = −ω² z from z = −1, v = 0 with zero (inconsistent) rates (a mode that a load
+    switched on makes ring; T = 1 s), through the start's six unchecked steps: the error
+    against the exact z = −cos ωt, v = ω sin ωt (v scaled by ω) after them."""
     A = np.array([[0.0, 1.0], [-omega ** 2, 0.0]])
     scale = np.ones(12)
     scale[1] = omega
@@ -139,9 +137,21 @@ def test_the_start_leaves_a_mode_switched_on_within_the_tolerance():
         scheme.started()
         y, yd, t = y1, yd1, t + h
         ctl.propose(h_next, False)
-    error = max(abs(y[0, 0] + math.cos(omega * t)),
-                abs(y[0, 1] - omega * math.sin(omega * t)) / omega)
-    assert error <= tol, error                       # measured 2.6e-7 (0.1 √atol T: 2.6e-5)
+    return max(abs(y[0, 0] + math.cos(omega * t)),
+               abs(y[0, 1] - omega * math.sin(omega * t)) / omega)
+
+
+@pytest.mark.parametrize("omega", [25.0, 50.0, 100.0])
+@pytest.mark.parametrize("tol", [1e-4, 1e-6])
+def test_the_start_errs_on_a_mode_switched_on_as_backward_euler_does(omega, tol):
+    """Each backward-Euler step damps a mode of frequency ω by ≈ (ωh)²/2, and the start's
+    steps are h = START_FRACTION √atol T: after it the mode is off by
+    ≈ 2 · (ωh)²/2 = (START_FRACTION ω T)² tol, whatever the tolerance. So the start leaves a
+    mode within the tolerance up to ω T ≈ 1 / START_FRACTION (100); faster ringing starts
+    above it and is left to generalized-α's damping (measured 0.064, 0.26, 1.03 tol at
+    ω T = 25, 50, 100; with the previous START_FRACTION = 0.1, 26 tol at ω T = 50)."""
+    predicted = (controllers.START_FRACTION * omega) ** 2
+    assert 0.8 < _start_error(omega, tol) / tol / predicted < 1.25
 
 
 # --- the rod ------------------------------------------------------------------------------------
@@ -200,8 +210,9 @@ def test_given_rates_do_not_change_an_adaptive_run():
 def test_completes_from_zero_rates_under_a_sudden_load():
     """rtol = atol = 1e-5 from a base state with zero rates and F = 25 N/m switched on (the
     old estimate refused every step at t = 1e-3 s from rtol 3e-5 on, N = 32). At 1e-6 and
-    1e-7 this scene is still refused (docs/accuracy.md: the kHz ringing the sudden load
-    excites must then be resolved, down to the step floor)."""
+    1e-7 the kHz ringing the sudden load excites must be resolved: over a budget of 1e5
+    steps at N = 24 to 64 (docs/accuracy.md; N = 8 was refused at the step floor with the
+    previous start, not measured with this one)."""
     from rodfmu.base_state import base_state
     bs = base_state("FF", 0.3, N=8, cache=None)
     scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=25.0), t_end=0.05,

@@ -28,7 +28,8 @@ _spec.loader.exec_module(cr)
 @pytest.mark.parametrize("N", [8, 16, 32])
 def test_conjugate_rows_keep_the_power_balance_and_the_far_pose_at_once(N):
     """Random motion (κ ~ 0.2 1/m, f ~ 10 N): conjugate rows, power defect below 1e-12 of the
-    power's parts (measured ≤ 1e-16) and far-pose rate defect below 1e-12 (measured 2e-15);
+    power's parts (measured about 1e-16 with these seeds) and far-pose rate defect below
+    1e-12 (measured 2e-15);
     the box rows' pose-rate defect and the geometric rows' power defect are above 1e-5
     (measured 7e-3 … 3e-2 and 4e-4 … 5e-3)."""
     rng = np.random.default_rng(N)

@@ -975,16 +975,18 @@ def test_a_wait_is_announced_while_it_lasts_with_logging_off(unzipped, refs):
     the call's time comes after it (a notice sent with the call's reply would come at its
     end, as it did before)."""
     inst = Instance(unzipped, refs, name="notice", logging=False)
-    inst.fmu.setupExperiment(startTime=0.0)
-    inst.set({"base_state.slack": 0.27, "numerics.N": 128})
-    inst.fmu.enterInitializationMode()
-    called = time.perf_counter()
-    inst.fmu.exitInitializationMode()
-    returned = time.perf_counter()
-    notices = [(at, text) for (at, category), (_, text) in zip(inst.arrivals, inst.messages)
-               if category == "logNotice"]
-    assert [text for _, text in notices if "computing the base state" in text], inst.messages
-    at = notices[0][0]
-    assert returned - at > 0.5 * (returned - called), (at - called, returned - called)
-    inst.fmu.terminate()
-    inst.fmu.freeInstance()
+    try:
+        inst.fmu.setupExperiment(startTime=0.0)
+        inst.set({"base_state.slack": 0.27, "numerics.N": 128})
+        inst.fmu.enterInitializationMode()
+        called = time.perf_counter()
+        inst.fmu.exitInitializationMode()
+        returned = time.perf_counter()
+        inst.fmu.terminate()
+    finally:
+        inst.fmu.freeInstance()
+    arrivals = [at for (at, category), (_, text) in zip(inst.arrivals, inst.messages)
+                if category == "logNotice" and "computing the base state" in text]
+    assert arrivals, inst.messages
+    assert returned - arrivals[0] > 0.5 * (returned - called), (arrivals[0] - called,
+                                                                returned - called)

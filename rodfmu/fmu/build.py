@@ -162,7 +162,7 @@ def warm_kernels(runtime: Path, kernels: Path, ident: str) -> str:
 
 
 def runtime_and_kernels(ident: str, rebuild: bool = False, cache_dir=None) -> tuple:
-    """(runtime folder, kernels folder, manifest SHA-256, the newest glibc the runtime
+    """(runtime folder, kernels folder, manifest SHA-256, x of the glibc 2.x the runtime
     needs), from the cache or built now.
 
     One build at a time per cache folder (a lock file): a second process waits for the
@@ -176,9 +176,6 @@ def runtime_and_kernels(ident: str, rebuild: bool = False, cache_dir=None) -> tu
         stamp = home / "complete.json"
         if stamp.is_file() and not rebuild:
             done = json.loads(stamp.read_text())
-            if "glibc" not in done:         # a runtime cached before the scan was kept
-                done["glibc"] = oldest_glibc(home / RUNTIME_NAME)
-                stamp.write_text(json.dumps(done))
             return home / RUNTIME_NAME, home / "kernels", done["manifest"], done["glibc"]
         if home.exists():
             shutil.rmtree(home)
@@ -193,7 +190,7 @@ def runtime_and_kernels(ident: str, rebuild: bool = False, cache_dir=None) -> tu
             start = time.perf_counter()
             manifest = warm_kernels(runtime, home / "kernels", ident)
             say(f"  done in {time.perf_counter() - start:.0f} s")
-        glibc = oldest_glibc(runtime)       # read once: the runtime is 280 MB
+        glibc = required_glibc(runtime)     # read once: the runtime is 280 MB
         stamp.write_text(json.dumps({"manifest": manifest, "glibc": glibc}))
         _prune(cache, keep=2)
     return runtime, home / "kernels", manifest, glibc
@@ -230,9 +227,9 @@ def compile_face(out: Path, guid: str, ident: str, manifest: str) -> Path:
     return library
 
 
-def oldest_glibc(*paths: Path) -> str:
-    """The newest GLIBC_2.x symbol version any library or program in ``paths`` (files, or
-    folders searched whole) needs: the oldest glibc the FMU runs on."""
+def required_glibc(*paths: Path) -> int:
+    """x of the newest GLIBC_2.x symbol version any library or program in ``paths`` (files,
+    or folders searched whole) needs: the FMU runs on glibc 2.x and newer."""
     newest = 17
     pattern = re.compile(rb"GLIBC_2\.(\d+)(?:\.(\d+))?\x00")
     for top in paths:
@@ -240,11 +237,7 @@ def oldest_glibc(*paths: Path) -> str:
             if path.is_file() and (".so" in path.name or os.access(path, os.X_OK)):
                 for m in pattern.finditer(path.read_bytes()):
                     newest = max(newest, int(m.group(1)))
-    return f"2.{newest}"
-
-
-def _glibc_of(version: str) -> int:
-    return int(version.split(".")[1])
+    return newest
 
 
 # --- the FMU --------------------------------------------------------------------------------------
@@ -285,7 +278,7 @@ def build_fmu(dest: Path = Path("build/RodFMU.fmu"), rebuild_runtime: bool = Fal
     dest.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="rodfmu-face-") as tmp:
         library = compile_face(Path(tmp), guid, ident, manifest)
-        glibc = max(runtime_glibc, oldest_glibc(library), key=_glibc_of)   # the face too
+        glibc = f"2.{max(runtime_glibc, required_glibc(library))}"          # the face too
         files = {"modelDescription.xml": xml}
         from .crosscheck import add_documentation
         add_documentation(files, glibc)

@@ -233,7 +233,7 @@ class Server:
         self.outputs: list = []         # value references of the Real outputs
         self.states: dict = {}
         self.next_handle = 1
-        self.notes = notes              # messages for the host, sent with the next reply
+        self.notes = notes              # start-up warnings, sent with the first reply
         self.first_initialization = True
 
     def handle(self, op: int, r: P.Reader) -> bytes:
@@ -245,8 +245,6 @@ class Server:
         except Exception as exc:        # noqa: BLE001 (every failure is a status)
             status, text = describe(exc, where)
             payload, failure = b"", (status, CATEGORY_OF[status], text)
-        logs += self.notes                  # notices that came during the call
-        self.notes[:] = []
         if self.slave is not None:          # what the slave logged comes before its failure
             logs += drain(self.slave._get_log_queue())
         if failure is not None:

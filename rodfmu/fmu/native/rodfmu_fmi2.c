@@ -125,12 +125,12 @@ static int category_index(const component *c, const char *category) {
     return -1;
 }
 
-/* Warnings and worse always reach the logger, and so do notices of a wait ("computing the
- * base state ...": information a host should show while it waits, not debug output);
- * debug messages only when enabled. */
+/* Warnings and worse always reach the logger. So do notices of a wait ("computing the base
+ * state ...": information a host should show while it waits, not debug output) while debug
+ * logging is off; with it on they follow its categories, as debug messages do. */
 static int wanted(const component *c, fmi2Status s, const char *category) {
-    if (s >= fmi2Warning || strcmp(category, NOTICE_CATEGORY) == 0) return 1;
-    if (!c->debug) return 0;
+    if (s >= fmi2Warning) return 1;
+    if (!c->debug) return strcmp(category, NOTICE_CATEGORY) == 0;
     int i = category_index(c, category);
     return i < 0 || (c->enabled >> i) & 1u;
 }
@@ -418,6 +418,14 @@ static fmi2Status child_lost(component *c, const char *where, const char *what) 
               "(RODFMU_CALL_TIMEOUT) and was ended; this instance cannot go on: fmi2Reset "
               "starts a new model process, fmi2FreeInstance ends the instance", where,
               call_timeout());
+    } else if (strcmp(what, "garbled") == 0) {
+        /* the rest of the call's frames may still be on their way: no later frame can be
+         * matched to its request, so the process is ended, not asked again */
+        kill(c->pid, SIGKILL);
+        reap(c, why, sizeof why);
+        logf_(c, fmi2Error, "RodFMU: %s: the model process sent a note this face cannot "
+              "read and was ended; this instance cannot go on: fmi2Reset starts a new model "
+              "process, fmi2FreeInstance ends the instance", where);
     } else {
         int pid = c->pid;
         reap(c, why, sizeof why);
@@ -500,8 +508,11 @@ static fmi2Status rpc(component *c, const char *where, buf *req, reader *payload
         rd = (reader){body, n, 0, 0};
         status = (int)get_u32(&rd);
         forward_logs(c, &rd);
-        if (status == STATUS_NOTE && !rd.bad) free(body);
-    } while (status == STATUS_NOTE && !rd.bad);
+        if (status == STATUS_NOTE) {
+            free(body);
+            if (rd.bad) return child_lost(c, where, "garbled");
+        }
+    } while (status == STATUS_NOTE);
     double took = now() - sent_at;
     c->took[op] = took;
     if (op == OP_STEP && req_h > 0) c->step_rate = took / req_h;
