@@ -14,6 +14,7 @@ from rodfmu.base_state import base_state
 from rodfmu.core import layout as lay
 from rodfmu.orbits import StepMap
 from rodfmu.orbits.periodic import find_periodic_orbit, guess_from_run, monodromy
+from rodfmu.orbits.newton_log import not_converged, round_off_level, stop_test
 from rodfmu.orbits.rotating import find_rotating_wave, omega_guess
 
 N_FLAP, DT = 8, 0.02
@@ -147,3 +148,70 @@ def test_orbit_command(tmp_path, capsys):
     import json
     result = json.loads(out.read_text())
     assert result["stable"] and abs(result["Omega"]) > 0.5
+
+
+# --- Newton's stop rule (rodfmu.orbits.newton_log) on problems whose achievable residual is known
+
+
+def _noisy(x, eta):
+    """η times a pseudo-random vector in [-1, 1] that changes with every bit of ``x``: round-off
+    of known amplitude."""
+    seed = int.from_bytes(x.tobytes()[-8:], "little") ^ hash(x.tobytes())
+    return eta * np.random.default_rng(seed & (2 ** 63 - 1)).uniform(-1.0, 1.0, x.shape)
+
+
+def _ill_conditioned(n=20, condition=1e4):
+    """(A, b, x*) with A symmetric of the given condition number, x* = A⁻¹ b exactly O(1)."""
+    q, _ = np.linalg.qr(np.random.default_rng(3).standard_normal((n, n)))
+    A = q @ np.diag(np.geomspace(1.0, 1.0 / condition, n)) @ q.T
+    x_star = np.linspace(1.0, 2.0, n)
+    return A, A @ x_star, x_star
+
+
+def _newton(residual_of, jacobian_of, x, tol, max_iter):
+    """A plain Newton with the orbit solvers' stop rule: (x, how it stopped, history)."""
+    history = []
+    for it in range(1, max_iter + 1):
+        r = residual_of(x)
+        size = np.abs(x).max()
+        delta = np.linalg.solve(jacobian_of(x), -r)
+        stop = stop_test(history, False, it, np.abs(r).max() / size,
+                         np.abs(delta).max() / size, tol, "x1", x[0], "",
+                         lambda: round_off_level(residual_of, x, size))
+        if stop == "round-off":
+            return x, stop, history
+        x = x + delta
+        if stop == "converged":
+            return x, stop, history
+    raise not_converged("test problem", max_iter, history)
+
+
+def test_round_off_level_is_the_residuals_noise():
+    """On A x − b plus noise of amplitude η the estimate is η's range: between η and 2η (the
+    largest of 3 × 20 differences of two uniform draws; A's own round-off is 1e-16)."""
+    A, b, x_star = _ill_conditioned()
+    eta = 1e-12
+    level = round_off_level(lambda x: A @ x - b + _noisy(x, eta), x_star, 1.0)
+    assert eta < level <= 2 * eta
+
+
+def test_newton_accepts_a_residual_at_its_round_off():
+    """Condition 1e4 and noise 1e-14: the achievable residual is ≈ 1e-14, the update then
+    ≈ 1e-10 > tol forever (the swirl at A = 1.0's case). Newton stops at round-off, and the
+    solution is x* to the condition times the noise."""
+    A, b, x_star = _ill_conditioned()
+    eta, tol = 1e-14, 1e-11
+    x, stop, history = _newton(lambda x: A @ x - b + _noisy(x, eta), lambda x: A,
+                               x_star + 0.1, tol, 20)
+    assert stop == "round-off"
+    assert history[-1]["update"] > tol and history[-1]["residual"] <= 2 * eta
+    assert np.abs(x - x_star).max() < 1e4 * 2 * eta * np.sqrt(x.size)
+
+
+def test_newton_refuses_a_stagnation_above_round_off():
+    """r = x² (a double root): Newton only halves x, so relative to |x| the residual (x² / x)
+    falls below tol while the update stays 1/2, and the residual stays 1e15 times above its
+    round-off (≈ 4 ε x² / x): not accepted, and the failure names residual, update and
+    round-off level."""
+    with pytest.raises(RuntimeError, match=r"residual .*update 0.5.*round-off level"):
+        _newton(lambda x: x * x, lambda x: np.diag(2 * x), np.ones(3), 1e-11, 45)

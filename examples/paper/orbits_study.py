@@ -4,7 +4,7 @@
     python examples/paper/orbits_study.py cantilever # tip follower (Fig. 8): planar cycle, whirl
     python examples/paper/orbits_study.py flapping   # FF slack 0.3: the planar cycle's branch in F
     python examples/paper/orbits_study.py pinned     # PF ball joint vs hinge: out-of-plane multipliers
-    python examples/paper/orbits_study.py diagram    # FF cycles A and B in one figure (after flapping)
+    python examples/paper/orbits_study.py diagram    # FF cycles A and B in one figure (from their figures)
     python examples/paper/orbits_study.py exponent --N 16 24 32   # ω(40)/ω(20) on cycle B vs N
 
 Prints markdown tables; figures go to orbits_*.png in -o/--out (default results/; -o docs/img
@@ -25,7 +25,7 @@ from rodfmu.orbits import StepMap
 from rodfmu.orbits.branches import orbit_branch, wave_branch
 from rodfmu.orbits.periodic import find_periodic_orbit, guess_by_recurrence, guess_from_run
 from rodfmu.orbits.rotating import find_rotating_wave, omega_guess
-from rodfmu.viz.figdata import save_figure
+from rodfmu.viz.figdata import figure_data, save_figure
 
 IMG = Path("results")          # the figures' folder: -o/--out of main()
 DT = 0.02
@@ -45,9 +45,15 @@ def swirl_wave(A, N, F):
     return m, find_rotating_wave(m, xg, om, DT)
 
 
+def is_static(rw):
+    """Whether the rotating wave ``rw`` is the twisted equilibrium rather than a swirl: its Ω is
+    zero to within Newton's last update (|Ω| dt at most the scaled update)."""
+    return abs(rw.Omega) * rw.dt <= rw.history[-1]["update"]
+
+
 def swirl(Ns=(12, 16, 24), F=2.0):
-    print("| A | slack | N | Ω [rad/s] | leading exponent [1/s] | stable | Newton | CPU [s] |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| A | slack | N | Ω [rad/s] | leading exponent [1/s] | stable | state | Newton | CPU [s] |")
+    print("|---|---|---|---|---|---|---|---|---|")
     waves = {}
     for A, slack in PRESTRESS.items():
         for N in Ns:
@@ -55,14 +61,21 @@ def swirl(Ns=(12, 16, 24), F=2.0):
             m, rw = swirl_wave(A, N, F)
             waves[(A, N)] = (m, rw)
             lam = rw.leading
+            state = "static" if is_static(rw) else "swirl"
             print(f"| {A} | {slack} | {N} | {rw.Omega:+.6f} | {lam.real:.4f} ± {abs(lam.imag):.3f}i | "
-                  f"{rw.stable} | {rw.iterations} | {time.process_time() - t0:.1f} |", flush=True)
+                  f"{rw.stable} | {state} | {rw.iterations} | {time.process_time() - t0:.1f} |",
+                  flush=True)
     print()
     print("| A | N | F [N/m] | Ω [rad/s] | leading Re λ [1/s] |")
     print("|---|---|---|---|---|")
     curves = {}
     for A in PRESTRESS:
-        m, rw = waves[(A, Ns[0])]
+        # the branch of the coarsest N that swirls (a static state is no swirl to follow)
+        N = next((N for N in Ns if not is_static(waves[(A, N)][1])), None)
+        if N is None:
+            print(f"A = {A}: no swirl at N = {Ns}: no branch")
+            continue
+        m, rw = waves[(A, N)]
         pts = []
         for p_end in (0.5, 4.0):
             m.set("F", F)
@@ -72,32 +85,34 @@ def swirl(Ns=(12, 16, 24), F=2.0):
                 print(f"event on the A = {A} branch: {ev['kind']} at F = {ev['p']:.5g} "
                       f"({ev.get('type', '')})")
         pts.sort()
-        curves[A] = np.array(pts)
+        curves[A] = (N, np.array(pts))
         for p, om, g in pts[::3]:
-            print(f"| {A} | {Ns[0]} | {p:.3f} | {om:+.5f} | {g:.4f} |")
-    _plot_swirl(curves, Ns[0], F)
+            print(f"| {A} | {N} | {p:.3f} | {om:+.5f} | {g:.4f} |")
+    _plot_swirl(curves, F)
 
 
-def _plot_swirl(curves, N, F):
+def _plot_swirl(curves, F):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    for A, c in curves.items():
+    for A, (N, c) in curves.items():
         stable = c[:, 2] < 0
-        ax.plot(c[stable, 0], np.abs(c[stable, 1]), "-", label=f"A = {A} (stable)")
+        ax.plot(c[stable, 0], np.abs(c[stable, 1]), "-", label=f"A = {A}, N = {N} (stable)")
         if (~stable).any():
-            ax.plot(c[~stable, 0], np.abs(c[~stable, 1]), "--", label=f"A = {A} (unstable)")
+            ax.plot(c[~stable, 0], np.abs(c[~stable, 1]), "--",
+                    label=f"A = {A}, N = {N} (unstable)")
     ax.set_xlabel("F [N/m]")
     ax.set_ylabel("|Ω| [rad/s]")
-    ax.set_title(f"twisted FF swirl as a rotating wave, N = {N}")
+    ax.set_title("twisted FF swirl as a rotating wave")
     ax.legend()
     fig.tight_layout()
     # the numbers plotted: (F, Ω, leading Re λ) of each branch, followed from the wave at F
     save_figure(fig, IMG / "orbits_swirl_branch.png",
-                {"N": N, "dt": DT, "F_start": F,
-                 "branches": [{"A": A, "slack": PRESTRESS[A], "F": c[:, 0], "Omega": c[:, 1],
-                               "growth": c[:, 2]} for A, c in curves.items()]}, dpi=120)
+                {"dt": DT, "F_start": F,
+                 "branches": [{"A": A, "N": N, "slack": PRESTRESS[A], "F": c[:, 0],
+                               "Omega": c[:, 1], "growth": c[:, 2]}
+                              for A, (N, c) in curves.items()]}, dpi=120)
     print(f"wrote {IMG / 'orbits_swirl_branch.png'}")
 
 
@@ -242,8 +257,9 @@ def pinned(Ns=(16,), F=20.0, slack=0.3):
 
 
 def diagram(N=16, static_fold=13.138, divergence=12.995):
-    """Families A and B (results/orbits_flapping_A.npz, _B.npz) and the static fold in one
-    bifurcation diagram: docs/img/orbits_flapping_diagram.png."""
+    """Families A and B and the static fold in one bifurcation diagram
+    (orbits_flapping_diagram.png), drawn from the numbers the branch figures
+    orbits_flapping_branch_A.png and _B.png in the same folder carry."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -251,7 +267,8 @@ def diagram(N=16, static_fold=13.138, divergence=12.995):
     data = {"N": N, "static_fold": static_fold, "divergence": divergence,
             "columns": BRANCH_COLUMNS}
     for tag, color in (("A", "C0"), ("B", "C3")):
-        r = np.load(Path("results") / f"orbits_flapping_{tag}.npz")[f"N{N}"]
+        branch = figure_data(IMG / f"orbits_flapping_branch_{tag}.png")
+        r = np.asarray(next(b["rows"] for b in branch["branches"] if b["N"] == N))
         r = r[np.argsort(r[:, 0])]
         data[tag] = r
         inplane = r[:, 3] < 1.0

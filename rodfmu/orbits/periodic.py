@@ -26,7 +26,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from .flow import StepMap
-from .newton_log import not_converged, record
+from .newton_log import not_converged, round_off_level, stop_test
 from .symmetry import generator, plane_split, rotate
 
 SYMMETRY_TOL = 1e-8        # relative equivariance defect below which the rotation symmetry holds
@@ -105,7 +105,9 @@ def find_periodic_orbit(stepmap: StepMap, x_guess: np.ndarray, T_guess: float, s
                         progress: bool = False) -> PeriodicOrbit:
     """Newton on Φ^M(x₀; T/M) = x₀ from a guess (e.g. :func:`guess_from_run`).
 
-    ``tol`` bounds the scaled residual ‖Φ^M(x₀) − x₀‖∞/‖x₀‖∞ and the scaled update.
+    ``tol`` bounds the scaled residual ‖Φ^M(x₀) − x₀‖∞/‖x₀‖∞ and the scaled update; when the
+    residual is within ``tol`` and at its round-off level, Newton stops with the update above
+    ``tol`` (:mod:`.newton_log`).
     """
     s = stepmap.scales()
     x = np.asarray(x_guess, float).copy()
@@ -120,6 +122,10 @@ def find_periodic_orbit(stepmap: StepMap, x_guess: np.ndarray, T_guess: float, s
         g = generator(x_ref, stepmap.N + 1) / s
         rows.append(g / np.linalg.norm(g))
     history = []
+
+    def scaled_residual(z, period):
+        return (stepmap.flow(z, period / steps, steps) - z) / s
+
     for it in range(1, max_iter + 1):
         xT, M, dT = monodromy(stepmap, x, T, steps)
         r = (xT - x) / s
@@ -137,13 +143,17 @@ def find_periodic_orbit(stepmap: StepMap, x_guess: np.ndarray, T_guess: float, s
         size_dx = np.abs(delta[:n]).max() / size
         limit = max(abs(delta[n]) / (MAX_PERIOD_CHANGE * T), size_dx / MAX_STATE_CHANGE, 1.0)
         delta /= limit
+        upd = max(np.abs(delta[:n]).max() / size, abs(delta[n]) / (T + delta[n]))
+        stop = stop_test(history, progress, it, res, upd, tol, "T", T, "s",
+                         lambda: round_off_level(lambda z: scaled_residual(z, T), x, size))
+        if stop == "round-off":          # x's residual is its round-off: the update is noise
+            break
         x = x + delta[:n] * s
         T = T + delta[n]
-        upd = max(np.abs(delta[:n]).max() / size, abs(delta[n]) / T)
-        if record(history, progress, it, res, upd, tol, "T", T, "s"):
+        if stop == "converged":
             break
     else:
-        raise not_converged("periodic orbit", max_iter, res, upd)
+        raise not_converged("periodic orbit", max_iter, history)
     return floquet(stepmap, x, T, steps, sym, res, it, history)
 
 

@@ -24,7 +24,7 @@ import numpy as np
 
 from ..core import layout as lay
 from .flow import StepMap
-from .newton_log import not_converged, record
+from .newton_log import not_converged, round_off_level, stop_test
 from .symmetry import generator, rotate
 
 
@@ -87,7 +87,9 @@ def find_rotating_wave(stepmap: StepMap, x_guess: np.ndarray, Omega_guess: float
                        progress: bool = False) -> RotatingWave:
     """Newton on rotate(Φ(x; dt), −Ω dt) = x, phase x − x_ref ⟂ G x_ref.
 
-    ``tol`` bounds the scaled residual (relative to ‖x‖∞) and the scaled update.
+    ``tol`` bounds the scaled residual (relative to ‖x‖∞) and the scaled update; when the
+    residual is within ``tol`` and at its round-off level, Newton stops with the update above
+    ``tol`` (:mod:`.newton_log`).
     """
     s = stepmap.scales()
     nodes = stepmap.N + 1
@@ -98,6 +100,10 @@ def find_rotating_wave(stepmap: StepMap, x_guess: np.ndarray, Omega_guess: float
     g_ref /= np.linalg.norm(g_ref)
     n = stepmap.n
     history = []
+
+    def scaled_residual(z, Om):
+        return (rotate(stepmap.step(z, dt), -Om * dt, nodes) - z) / s
+
     for it in range(1, max_iter + 1):
         x1, D, _ = tangent_matrix(stepmap, x, dt)
         back = rotate(x1, -Omega * dt, nodes)
@@ -111,13 +117,17 @@ def find_rotating_wave(stepmap: StepMap, x_guess: np.ndarray, Omega_guess: float
         A[n, :n] = g_ref
         b = np.concatenate([-r, [-(g_ref @ ((x - x_ref) / s))]])
         delta = np.linalg.solve(A, b)
+        upd = max(np.abs(delta[:n]).max() / size, abs(delta[n]) * dt)
+        stop = stop_test(history, progress, it, res, upd, tol, "Omega", Omega, "rad/s",
+                         lambda: round_off_level(lambda z: scaled_residual(z, Omega), x, size))
+        if stop == "round-off":          # x's residual is its round-off: the update is noise
+            break
         x = x + delta[:n] * s
         Omega += delta[n]
-        upd = max(np.abs(delta[:n]).max() / size, abs(delta[n]) * dt)
-        if record(history, progress, it, res, upd, tol, "Omega", Omega, "rad/s"):
+        if stop == "converged":
             break
     else:
-        raise not_converged("rotating wave", max_iter, res, upd)
+        raise not_converged("rotating wave", max_iter, history)
     return spectrum(stepmap, x, Omega, dt, res, it, history)
 
 
