@@ -14,7 +14,7 @@ from rodfmu.base_state import base_state
 from rodfmu.core import layout as lay
 from rodfmu.orbits import StepMap
 from rodfmu.orbits.periodic import find_periodic_orbit, guess_from_run, monodromy
-from rodfmu.orbits.newton_log import not_converged, round_off_level, stop_test
+from rodfmu.orbits.newton_log import ROUND_OFF_FACTOR, not_converged, round_off_level, stop_test
 from rodfmu.orbits.rotating import find_rotating_wave, omega_guess
 
 N_FLAP, DT = 8, 0.02
@@ -215,3 +215,33 @@ def test_newton_refuses_a_stagnation_above_round_off():
     round-off level."""
     with pytest.raises(RuntimeError, match=r"residual .*update 0.5.*round-off level"):
         _newton(lambda x: x * x, lambda x: np.diag(2 * x), np.ones(3), 1e-11, 45)
+
+
+def _twisted_map(F):
+    """(step map, state) of the FF rod at slack 0.65, A = 0.8 (the swirl's scene) at load F,
+    started on the static twisted base state with zero rates."""
+    bs = base_state("FF", 0.65, N=N_SWIRL)
+    m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
+                         numerics=Numerics(N=N_SWIRL, dt=DT)), state=bs.state)
+    return m, m.pack(bs.state, np.zeros_like(bs.state))
+
+
+def test_rotating_wave_solver_accepts_the_static_twisted_state_at_round_off():
+    """At F = 0 the twisted base state (rodfmu.base_state's solver, not the step map) is a
+    rotating wave with Ω = 0. Its residual is round-off, but the bordered Jacobian is nearly
+    singular there, so the Newton update computed from that round-off stays above tol: the
+    solver stops at round-off on the first iterate, the base state itself."""
+    m, x = _twisted_map(0.0)
+    wave = find_rotating_wave(m, x, 0.0, DT)
+    last = wave.history[-1]
+    assert last["update"] > 1e-11 and last["residual"] <= 1e-11
+    assert last["residual"] <= ROUND_OFF_FACTOR * last["round_off"]
+    assert wave.iterations == 1 and wave.Omega == 0.0 and np.array_equal(wave.x, x)
+
+
+def test_rotating_wave_solver_names_residual_and_update_when_it_fails():
+    """From the F = 0 base state at F = 2 N/m the swirl is far: two iterations do not get there."""
+    m, x = _twisted_map(F_SWIRL)
+    with pytest.raises(RuntimeError, match=r"rotating wave: Newton did not converge in 2 "
+                                           r"iterations \(residual [0-9.e+-]+, update [0-9.e+-]+\)"):
+        find_rotating_wave(m, x, 0.0, DT, max_iter=2)
