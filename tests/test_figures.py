@@ -274,22 +274,18 @@ def orbits():
 def test_orbits_swirl_branch_is_current(orbits):
     """The point of the A = 0.8 curve of orbits_swirl_branch.png where its branch starts
     (F = 2 N/m) is the script's rotating wave now."""
-    try:
-        data = _data("orbits_swirl_branch.png")
-    except KeyError:
-        pytest.skip("docs/img/orbits_swirl_branch.png carries no numbers: `orbits_study.py swirl "
-                    "-o docs/img` stops before the figure (the A = 1.0, N = 12 rotating wave: "
-                    "Newton did not converge in 20 iterations, residual 1.4e-13, update 1.2e-10)")
+    data = _data("orbits_swirl_branch.png")
     b = next(b for b in data["branches"] if b["A"] == 0.8)
     k = int(np.argmin(np.abs(np.asarray(b["F"]) - data["F_start"])))
     assert b["F"][k] == pytest.approx(data["F_start"], abs=1e-12)
-    _, rw = orbits.swirl_wave(0.8, data["N"], data["F_start"])
+    _, rw = orbits.swirl_wave(0.8, b["N"], data["F_start"])
     assert rw.Omega == pytest.approx(b["Omega"][k], rel=REL)
     assert rw.leading.real == pytest.approx(b["growth"][k], rel=REL)
 
 
 FLAPPING_FIGURES = ("_A", "_B", "_B24", "_Blow")
-FLAPPING_COMMANDS = {     # the commands of docs/orbits.md: long continuations (30-70 points)
+FLAPPING_COMMANDS = {     # the commands of docs/orbits.md (long continuations, 30-70 points;
+                          # the diagram then: `diagram -o docs/img`)
     "_A": "flapping --N 16 --F0 12 --F-low 0.5 --F-high 13.13 --max-points 60 --tag _A",
     "_B": "flapping --N 16 --F0 20 --F-low 12 --F-high 40 --max-points 30 --tag _B",
     "_B24": "flapping --N 24 --F0 20 --F-low 19.9 --F-high 40 --max-points 30 --tag _B24",
@@ -297,22 +293,27 @@ FLAPPING_COMMANDS = {     # the commands of docs/orbits.md: long continuations (
 }
 
 
-def _flapping_data(name, tag):
-    """The figure's numbers, or a skip naming the command when the committed PNG predates
-    stored numbers (these branches have not been recomputed since: see FLAPPING_COMMANDS)."""
-    try:
-        return _data(name)
-    except KeyError:
-        pytest.skip(f"docs/img/{name} carries no numbers yet: regenerate it with "
-                    f"`python examples/paper/orbits_study.py {FLAPPING_COMMANDS[tag]} -o docs/img`"
-                    + (" (and then `diagram -o docs/img`)" if tag in ("_A", "_B") else ""))
+@pytest.mark.parametrize("tag", FLAPPING_FIGURES)
+def test_orbits_flapping_branch_is_the_documented_command(tag):
+    """The committed branch figure was made by the command docs/orbits.md gives for it (the
+    setup it stores is that command's), so the docs' numbers and the figure are one run."""
+    words = FLAPPING_COMMANDS[tag].split()
+    docs = " ".join((ROOT / "docs" / "orbits.md").read_text().split())
+    assert " ".join(words[1:]) in docs
+    opts = dict(zip(words[1::2], words[2::2]))
+    data = _data(f"orbits_flapping_branch{tag}.png")
+    assert [b["N"] for b in data["branches"]] == [int(opts["--N"])]
+    for key, opt in (("F0", "--F0"), ("F_low", "--F-low"), ("F_high", "--F-high"),
+                     ("max_points", "--max-points")):
+        assert data[key] == float(opts[opt]), key
+    assert data["tag"] == tag
 
 
 @pytest.mark.parametrize("tag", FLAPPING_FIGURES)
 def test_orbits_flapping_branch_is_current(orbits, tag):
     """The first point of the committed branch (the cycle at F0, where the continuation
     starts) is the script's periodic orbit now: period, largest speed, multipliers."""
-    data = _flapping_data(f"orbits_flapping_branch{tag}.png", tag)
+    data = _data(f"orbits_flapping_branch{tag}.png")
     b = data["branches"][0]
     rows = np.asarray(b["rows"])
     k = int(np.argmin(np.abs(rows[:, 0] - data["F0"])))
@@ -324,10 +325,10 @@ def test_orbits_flapping_branch_is_current(orbits, tag):
 
 def test_orbits_flapping_diagram_shows_the_branches():
     """The diagram plots families A and B as the branch figures _A and _B store them (it is
-    drawn from their data files; their points are checked above)."""
-    data = _flapping_data("orbits_flapping_diagram.png", "_A")
+    drawn from their numbers; their points are checked above)."""
+    data = _data("orbits_flapping_diagram.png")
     for tag in ("A", "B"):
-        branch = _flapping_data(f"orbits_flapping_branch_{tag}.png", f"_{tag}")
+        branch = _data(f"orbits_flapping_branch_{tag}.png")
         rows = next(b["rows"] for b in branch["branches"] if b["N"] == data["N"])
         rows = np.asarray(rows)
         assert close(np.asarray(data[tag]), rows[np.argsort(rows[:, 0])])

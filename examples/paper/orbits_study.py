@@ -51,9 +51,17 @@ def is_static(rw):
     return abs(rw.Omega) * rw.dt <= rw.history[-1]["update"]
 
 
+def twist(m, x):
+    """The total twist ∫κ3 ds [rad] of the state ``x``: its sign is the handedness of the
+    twisted shape, which the sense of the swirl (the sign of Ω) follows."""
+    y, _ = m.unpack(x)
+    return float(np.trapezoid(y[:, lay.KAP + 2], dx=m.scene.rod.L / m.N))
+
+
 def swirl(Ns=(12, 16, 24), F=2.0):
-    print("| A | slack | N | Ω [rad/s] | leading exponent [1/s] | stable | state | Newton | CPU [s] |")
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("| A | slack | N | Ω [rad/s] | twist ∫κ3 ds [rad] | leading exponent [1/s] | stable | "
+          "state | Newton | CPU [s] |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     waves = {}
     for A, slack in PRESTRESS.items():
         for N in Ns:
@@ -62,7 +70,8 @@ def swirl(Ns=(12, 16, 24), F=2.0):
             waves[(A, N)] = (m, rw)
             lam = rw.leading
             state = "static" if is_static(rw) else "swirl"
-            print(f"| {A} | {slack} | {N} | {rw.Omega:+.6f} | {lam.real:.4f} ± {abs(lam.imag):.3f}i | "
+            print(f"| {A} | {slack} | {N} | {rw.Omega:+.6f} | {twist(m, rw.x):+.4f} | "
+                  f"{lam.real:.4f} ± {abs(lam.imag):.3f}i | "
                   f"{rw.stable} | {state} | {rw.iterations} | {time.process_time() - t0:.1f} |",
                   flush=True)
     print()
