@@ -85,15 +85,17 @@ def swirl(Ns=(12, 16, 24), F=2.0):
             print(f"A = {A}: no swirl at N = {Ns}: no branch")
             continue
         m, rw = waves[(A, N)]
-        pts = []
+        legs = []
         for p_end in (0.5, 4.0):
             m.set("F", F)
             br = wave_branch(m, rw, "F", p_end, ds=0.1, ds_max=0.5, max_points=25)
-            pts += [(pt.p, pt.data["Omega"], pt.data["growth"]) for pt in br.points]
+            legs.append([(pt.p, pt.data["Omega"], pt.data["growth"]) for pt in br.points])
             for ev in br.events:
                 print(f"event on the A = {A} branch: {ev['kind']} at F = {ev['p']:.5g} "
                       f"({ev.get('type', '')})")
-        pts.sort()
+        # one sequence in arclength order (both legs start at the wave itself), not sorted in
+        # F: a branch may turn back in F (A = 1.0 passes Ω = 0 and returns as the other sense)
+        pts = legs[0][::-1] + legs[1][1:]
         curves[A] = (N, np.array(pts))
         for p, om, g in pts[::3]:
             print(f"| {A} | {N} | {p:.3f} | {om:+.5f} | {g:.4f} |")
@@ -107,16 +109,16 @@ def _plot_swirl(curves, F):
     fig, ax = plt.subplots(figsize=(5, 3.5))
     for A, (N, c) in curves.items():
         stable = c[:, 2] < 0
-        ax.plot(c[stable, 0], np.abs(c[stable, 1]), "-", label=f"A = {A}, N = {N} (stable)")
-        if (~stable).any():
-            ax.plot(c[~stable, 0], np.abs(c[~stable, 1]), "--",
-                    label=f"A = {A}, N = {N} (unstable)")
+        line, = ax.plot(c[:, 0], np.abs(c[:, 1]), "--", lw=1, label=f"A = {A}, N = {N}")
+        ax.plot(c[:, 0], np.where(stable, np.abs(c[:, 1]), np.nan), "-", color=line.get_color())
     ax.set_xlabel("F [N/m]")
     ax.set_ylabel("|Ω| [rad/s]")
-    ax.set_title("twisted FF swirl as a rotating wave")
+    ax.set_title("twisted FF swirl as a rotating wave\nsolid: stable, dashed: unstable",
+                 fontsize=10)
     ax.legend()
     fig.tight_layout()
-    # the numbers plotted: (F, Ω, leading Re λ) of each branch, followed from the wave at F
+    # the numbers plotted: (F, Ω, leading Re λ) of each branch in arclength order, followed
+    # both ways from the wave at F_start
     save_figure(fig, IMG / "orbits_swirl_branch.png",
                 {"dt": DT, "F_start": F,
                  "branches": [{"A": A, "N": N, "slack": PRESTRESS[A], "F": c[:, 0],
