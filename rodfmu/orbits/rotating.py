@@ -32,8 +32,9 @@ from .symmetry import generator, rotate
 class RotatingWave:
     """A rotating wave of the stepper.
 
-    x: state (2·12(N+1),); Omega: rotation rate of the shape about e3 [rad/s] (its sign is
-    the sense of rotation); dt: the step it is a relative fixed point of [s]; exponents: the
+    x: state (2·12(N+1),); Omega: rotation rate of the shape about e3 [rad/s], positive
+    counterclockwise seen from +e3 (a twisted swirl turns in the sense of its twist ∫κ3 ds;
+    Ω = 0: a static state, which solves the same equations); dt: the step it is a relative fixed point of [s]; exponents: the
     nontrivial Floquet exponents log(μ)/dt [1/s] by decreasing real part; neutral: the
     multiplier of the rotation itself (1 in exact arithmetic); residual, iterations: Newton's.
     """
