@@ -271,14 +271,15 @@ def orbits():
     return _script("paper/orbits_study")
 
 
-def test_orbits_swirl_branch_is_current(orbits):
-    """The point of the A = 0.8 curve of orbits_swirl_branch.png where its branch starts
-    (F = 2 N/m) is the script's rotating wave now."""
+@pytest.mark.parametrize("A", (0.8, 1.0))
+def test_orbits_swirl_branch_is_current(orbits, A):
+    """The point of each curve of orbits_swirl_branch.png where its branch starts (F = 2 N/m,
+    at the N the figure gives it) is the script's rotating wave now."""
     data = _data("orbits_swirl_branch.png")
-    b = next(b for b in data["branches"] if b["A"] == 0.8)
+    b = next(b for b in data["branches"] if b["A"] == A)
     k = int(np.argmin(np.abs(np.asarray(b["F"]) - data["F_start"])))
     assert b["F"][k] == pytest.approx(data["F_start"], abs=1e-12)
-    _, rw = orbits.swirl_wave(0.8, b["N"], data["F_start"])
+    _, rw = orbits.swirl_wave(A, b["N"], data["F_start"])
     assert rw.Omega == pytest.approx(b["Omega"][k], rel=REL)
     assert rw.leading.real == pytest.approx(b["growth"][k], rel=REL)
 
