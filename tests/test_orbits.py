@@ -6,6 +6,8 @@ swirl), the rotation about e3 being an exact symmetry of the discrete map (its
 multiplier is 1 to round-off), and the decay onto a stable orbit at the rate its
 leading multiplier predicts.
 """
+import hashlib
+
 import numpy as np
 import pytest
 
@@ -156,8 +158,8 @@ def test_orbit_command(tmp_path, capsys):
 def _noisy(x, eta):
     """η times a pseudo-random vector in [-1, 1] that changes with every bit of ``x``: round-off
     of known amplitude."""
-    seed = int.from_bytes(x.tobytes()[-8:], "little") ^ hash(x.tobytes())
-    return eta * np.random.default_rng(seed & (2 ** 63 - 1)).uniform(-1.0, 1.0, x.shape)
+    seed = int.from_bytes(hashlib.blake2b(x.tobytes(), digest_size=8).digest(), "little")
+    return eta * np.random.default_rng(seed).uniform(-1.0, 1.0, x.shape)
 
 
 def _ill_conditioned(n=20, condition=1e4):
