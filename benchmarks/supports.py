@@ -103,6 +103,17 @@ def fixed_run(bs, N, t_end, dt):
     return sim
 
 
+def completion_cell(sim, t_end, max_steps, why=False) -> str:
+    """A completion table's cell: "steps (rejected)" if ``sim`` reaches ``t_end`` within
+    ``max_steps``, else "over budget at t = …" or "refused at t = …" (and why)."""
+    try:
+        sim.advance_to(t_end, max_steps=max_steps)
+        return f"{sim.n_steps} ({sim.n_rejected})"
+    except Exception as err:                    # noqa: BLE001 - the refusal is the result
+        kind = "over budget" if type(err).__name__ == "BudgetError" else "refused"
+        return f"{kind} at t = {sim.t:.3g} s" + (f": {str(err)[:40]}" if why else "")
+
+
 def completion(ns=(24, 32, 64), tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), t_end=0.5,
                max_steps=2 * 10 ** 5, starts=("None", "zeros")):
     """Does the controller complete the flapping scene's start (``t_end`` [s]) from a
@@ -115,12 +126,7 @@ def completion(ns=(24, 32, 64), tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), t_end
             cells = []
             for tol in tols:
                 sim = pi_run(bs, N, t_end, tol, None if start == "None" else np.zeros_like(bs.state))
-                try:
-                    sim.advance_to(t_end, max_steps=max_steps)
-                    cells.append(f"{sim.n_steps} ({sim.n_rejected})")
-                except Exception as err:            # noqa: BLE001 - the refusal is the result
-                    kind = "over budget" if type(err).__name__ == "BudgetError" else "refused"
-                    cells.append(f"{kind} at t = {sim.t:.3g} s: {str(err)[:40]}")
+                cells.append(completion_cell(sim, t_end, max_steps, why=True))
             print(f"| {N} | {start} | " + " | ".join(cells) + " |", flush=True)
 
 
@@ -201,12 +207,7 @@ def scenes_completion(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), max_steps=2 * 1
                                       atol=tol)
             scene = scene.replace(numerics=num, t_end=window, outputs=Outputs(every=10 ** 6))
             sim = Simulation(scene, state=state, rates=rates)
-            try:
-                sim.advance_to(window, max_steps=max_steps)
-                cells.append(f"{sim.n_steps} ({sim.n_rejected})")
-            except Exception as err:                # noqa: BLE001 - the refusal is the result
-                kind = "over budget" if type(err).__name__ == "BudgetError" else "refused"
-                cells.append(f"{kind} at t = {sim.t:.3g} s")
+            cells.append(completion_cell(sim, window, max_steps))
             print(f"  {name}, rtol {tol:g}: {cells[-1]}", file=sys.stderr, flush=True)
         print(f"| {name} | {N} | {window:g} s | " + " | ".join(cells) + " |", flush=True)
 
