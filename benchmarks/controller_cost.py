@@ -20,7 +20,6 @@ attempts and CPU over the fixed curve's at equal frequency error (interpolated l
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
 from pathlib import Path
@@ -92,7 +91,7 @@ def main(argv=None):
     if args.theta is not None:
         controllers.THETA, controllers.K = args.theta, 3.0 - args.theta
     coarse, fine = (run(d, None)[0] for d in SPEC.dt_ref)
-    ref = fine + (fine - coarse) / 3.0
+    ref = wp.richardson({"w": coarse}, {"w": fine}, SPEC.dt_ref[0] / SPEC.dt_ref[1])["w"]
     print(f"reference ω = {ref:.9g} 1/s (dt = {SPEC.dt_ref[0]:g}, {SPEC.dt_ref[1]:g} s differ "
           f"by {abs(fine / coarse - 1):.2g})")
     print("| run | frequency error | steps (rejected: start, cycle) | steps/s start, cycle | "
@@ -108,13 +107,8 @@ def main(argv=None):
             ratio = "—"
             if kind == "fixed dt":
                 fixed.append((err, s["steps"], cpu))
-            else:
-                fx = sorted(fixed)
-                le = np.log([f[0] for f in fx])
-                if le[0] <= math.log(err) <= le[-1]:
-                    steps = math.exp(np.interp(math.log(err), le, np.log([f[1] for f in fx])))
-                    cpu_f = math.exp(np.interp(math.log(err), le, np.log([f[2] for f in fx])))
-                    ratio = f"{(s['steps'] + s['rejected']) / steps:.2f}, {cpu / cpu_f:.2f}"
+            elif (at := wp.cost_at_error(err, fixed)) is not None:
+                ratio = f"{(s['steps'] + s['rejected']) / at[0]:.2f}, {cpu / at[1]:.2f}"
             q = s["h_cycle"]
             print(f"| {kind} {x:g} | {err:.3g} | {s['steps']} ({s['rejected']}: {s['rej_start']}, "
                   f"{s['rej_cycle']}) | {s['rate_start']:.0f}, {s['rate_cycle']:.0f} | "

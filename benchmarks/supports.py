@@ -38,6 +38,7 @@ import numpy as np
 
 from rodfmu import Fluid, Loads, Numerics, Outputs, Perturbation, Simulation
 from rodfmu.base_state import base_state
+from work_precision import cost_at_error   # benchmarks/, this script's folder
 
 
 def flapping(N, dt, rows, supports, t_end):
@@ -305,15 +306,12 @@ def sweep(name, make, t_end, refs, dts, tols, checkpoints=()):
 def equal_error_ratio(rows):
     """Per adaptive row: its attempts (steps + rejections) and CPU over the fixed step's at
     the same error, the fixed curve interpolated log–log (None outside it)."""
-    fixed = sorted((r for r in rows if r[0] == "fixed"), key=lambda r: r[5])
-    le = np.log([r[5] for r in fixed])
+    fixed = [(r[5], r[2], r[4]) for r in rows if r[0] == "fixed"]
     out = []
     for r in rows:
-        if r[0] != "adaptive" or not le[0] <= math.log(r[5]) <= le[-1]:
-            continue
-        steps = math.exp(np.interp(math.log(r[5]), le, np.log([f[2] for f in fixed])))
-        cpu = math.exp(np.interp(math.log(r[5]), le, np.log([f[4] for f in fixed])))
-        out.append((r[1], (r[2] + r[3]) / steps, r[4] / cpu))
+        at = cost_at_error(r[5], fixed) if r[0] == "adaptive" else None
+        if at is not None:
+            out.append((r[1], (r[2] + r[3]) / at[0], r[4] / at[1]))
     return out
 
 

@@ -253,6 +253,17 @@ def richardson(coarse: dict, fine: dict, ratio: float, order: float = 2.0) -> di
     return {q: fine[q] + (fine[q] - coarse[q]) / (k - 1.0) for q in fine}
 
 
+def cost_at_error(err: float, fixed) -> tuple:
+    """(steps, CPU s) of the fixed-step curve ``fixed`` — (error, steps, CPU s) per run — at
+    the error ``err``, interpolated log–log; None outside the curve."""
+    fixed = sorted(fixed)
+    le = np.log([f[0] for f in fixed])
+    if not le[0] <= math.log(err) <= le[-1]:
+        return None
+    return tuple(math.exp(np.interp(math.log(err), le, np.log([f[k] for f in fixed])))
+                 for k in (1, 2))
+
+
 def observed_order(runs) -> dict:
     """p of error ∝ N^−p from the last three runs of a curve (any refinement ratios):
     (q1 − q2)/(q2 − q3) = (N1^−p − N2^−p)/(N2^−p − N3^−p); nan where that has no root."""
