@@ -333,18 +333,19 @@ def _support_rows(ends, rod, y, support, want_jacobian):
     q0, r0 = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)
     quats, cl = np.empty((N + 1, 4)), np.empty((N + 1, 3))
     g = np.zeros(6)
+    kc = 0.5 * (y[1:, lay.KAP:lay.KAP + 3] + y[:-1, lay.KAP:lay.KAP + 3])   # the box rows' k̃
     if support is None:
-        reconstruct(y, ds, q0, r0, quats, cl)
+        reconstruct(kc, ds, q0, r0, quats, cl)
         r_s, q_s = cl[-1].copy(), quats[-1].copy()
     else:
         r_s, q_s = np.asarray(support[0], float), np.asarray(support[1], float)
-    support_error(y, ds, q0, r0, q_s, r_s, kind, quats, cl, g)
+    support_error(kc, ds, q0, r0, q_s, r_s, kind, quats, cl, g)
     scale = np.ones(m)
     scale[:position_rows(kind)] = 1.0 / rod.L
     J = None
     if want_jacobian:
         Jk = np.zeros((6, 3 * (N + 1)))
-        support_jacobian(y, ds, q_s, kind, quats, cl, Jk)
+        support_jacobian(kc, ds, q_s, kind, quats, cl, Jk)
         J = np.zeros((m, lay.NVAR * (N + 1)))
         for k in range(N + 1):
             J[:, lay.NVAR * k + lay.KAP:lay.NVAR * k + lay.KAP + 3] = Jk[:m, 3 * k:3 * k + 3]

@@ -15,6 +15,7 @@ import math
 import numpy as np
 
 from .core import layout as lay
+from .core.cell_law import cell_strains as _cell_strains
 from .core.discretization import NBC
 from .ends import END_COMPONENTS, SUPPORT_CODES
 from .scene import Scene
@@ -33,8 +34,13 @@ def support_method(scene: Scene) -> str:
     return method
 
 
+_COMPAT_CODES = {"box": lay.COMPAT_BOX, "geometric": lay.COMPAT_GEOMETRIC,
+                 "conjugate": lay.COMPAT_CONJUGATE}
+
+
 def compatibility_rows(scene: Scene) -> str:
-    """'box' or 'geometric': the compatibility rows ``scene`` runs with (Numerics.compatibility)."""
+    """'box', 'geometric' or 'conjugate': the compatibility rows ``scene`` runs with
+    (Numerics.compatibility)."""
     rows = scene.numerics.compatibility
     if rows == "auto":
         # with the projection, the 'pi' estimate would read the box rows' projected drift as
@@ -61,7 +67,7 @@ def pack_parameters(scene: Scene):
     flags[lay.S_FOLLOW] = scene.loads.F != 0.0
     flags[lay.S_ROTARY] = scene.rotary_inertia
     flags[lay.S_DRAG] = _DRAG_CODES[fluid.drag]
-    flags[lay.S_COMPAT] = compatibility_rows(scene) == "geometric"
+    flags[lay.S_COMPAT] = _COMPAT_CODES[compatibility_rows(scene)]
     if fluid.drag == "morison":
         par[lay.P_DRAG_N] = 0.5 * fluid.rho_f * rod.d * fluid.C_n
         par[lay.P_DRAG_T] = 0.5 * fluid.rho_f * rod.d * math.pi * fluid.C_t
@@ -69,6 +75,18 @@ def pack_parameters(scene: Scene):
         par[lay.P_DRAG_N] = fluid.c_n
         par[lay.P_DRAG_T] = fluid.c_t
     return par, flags
+
+
+def cell_strains(par, flags, y) -> np.ndarray:
+    """The cell strains k̃ (N, 3) [1/m] of state ``y`` (N+1, 12) that its frames, centerline and
+    strain energy are built from: κ̄ per cell, or the cell law's with the conjugate rows
+    (docs/supports.md). A ValueError if a cell law has no solution (a cell past its
+    buckling load)."""
+    out = np.empty((y.shape[0] - 1, 3))
+    if not _cell_strains(y, par, flags, out):
+        raise ValueError("a cell of the conjugate rows is past its buckling load (the cell "
+                         "law has no solution): numerics.N must be larger")
+    return out
 
 
 def characteristic_scales(scene: Scene):
@@ -151,6 +169,10 @@ class Model:
     def ds(self) -> float:
         """Cell length [m]."""
         return float(self.par[lay.P_DS])
+
+    def cell_strains(self, y) -> np.ndarray:
+        """The cell strains k̃ (N, 3) [1/m] of ``y`` (:func:`cell_strains`)."""
+        return cell_strains(self.par, self.flags, y)
 
     @property
     def ends_do_work(self) -> bool:

@@ -84,7 +84,7 @@ class WorkIntegrals:
 class Pose:
     """Pose of the s = 0 section (``q0`` quaternion body → global, ``r0`` [m]), the far
     support's (``q_far``, ``r_far`` [m]), and the frames ``quats`` (N+1, 4) and
-    ``centerline`` (N+1, 3) [m] rebuilt from κ (``fresh``: they belong to the current y).
+    ``centerline`` (N+1, 3) [m] rebuilt from the cell strains (``fresh``: they belong to the current y).
 
     The origin is midway between the supports; ``far_support`` (position [m], quaternion)
     relative to the s = 0 support, default: where ``y`` puts the far end."""
@@ -96,7 +96,8 @@ class Pose:
         self.r0 = np.zeros(3)
         self.quats = np.empty((n + 1, 4))
         self.centerline = np.empty((n + 1, 3))
-        reconstruct(y, model.ds, self.q0, self.r0, self.quats, self.centerline)
+        reconstruct(model.cell_strains(y), model.ds, self.q0, self.r0, self.quats,
+                    self.centerline)
         r_far, q_far = self.centerline[-1].copy(), self.quats[-1].copy()
         if far_support is not None:
             r_far = checked_array("far_support position", far_support[0], (3,))
@@ -119,7 +120,8 @@ class Pose:
     def update(self, y) -> None:
         """Rebuild frames and centerline from ``y``'s κ unless they are current."""
         if not self.fresh:
-            reconstruct(y, self.model.ds, self.q0, self.r0, self.quats, self.centerline)
+            reconstruct(self.model.cell_strains(y), self.model.ds, self.q0, self.r0, self.quats,
+                        self.centerline)
             self.fresh = True
 
     def state(self) -> dict:

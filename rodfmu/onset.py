@@ -153,14 +153,15 @@ class StaticProblem:
         m = support_rows(self.kind)
         quats, cl, g = np.empty((N + 1, 4)), np.empty((N + 1, 3)), np.zeros(6)
         r_s, q_s = (np.asarray(a, float) for a in self.support)
-        support_error(y, ds, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), q_s, r_s, self.kind,
+        kc = _mean_curvatures(y)
+        support_error(kc, ds, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), q_s, r_s, self.kind,
                       quats, cl, g)
         s = np.ones(m)
         s[:position_rows(self.kind)] = 1.0 / self.rod.L        # positions in L, angles in rad
         if not want_jac:
             return g[:m] * s, None
         Jk = np.zeros((6, 3 * (N + 1)))
-        support_jacobian(y, ds, q_s, self.kind, quats, cl, Jk)
+        support_jacobian(kc, ds, q_s, self.kind, quats, cl, Jk)
         G = np.zeros((m, self.n))
         for k in range(N + 1):
             G[:, lay.NVAR * k + lay.KAP:lay.NVAR * k + lay.KAP + 3] = Jk[:m, 3 * k:3 * k + 3]
@@ -347,11 +348,17 @@ def _collision(osc) -> float:
     return float(rel[~np.eye(mu.size, dtype=bool)].min())
 
 
+def _mean_curvatures(y):
+    """κ̄ (N, 3) [1/m]: the cell strains of the box and geometric rows, the only ones here."""
+    return 0.5 * (y[1:, lay.KAP:lay.KAP + 3] + y[:-1, lay.KAP:lay.KAP + 3])
+
+
 def _shape_measures(problem, z):
     y = problem.state(z)
     N = problem.N
     quats, cl = np.empty((N + 1, 4)), np.empty((N + 1, 3))
-    reconstruct(y, problem.rod.L / N, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), quats, cl)
+    reconstruct(_mean_curvatures(y), problem.rod.L / N, np.array([1.0, 0.0, 0.0, 0.0]),
+                np.zeros(3), quats, cl)
     return {"x_mid": float(cl[N // 2, 0]), "M0": float(problem.rod.EI * y[0, lay.KAP + 1])}
 
 
@@ -516,7 +523,8 @@ def branch_point(ends: str, rod: Rod, y: np.ndarray, F: float, slack: Optional[f
 def _far_pose(rod, y):
     N = y.shape[0] - 1
     quats, cl = np.empty((N + 1, 4)), np.empty((N + 1, 3))
-    reconstruct(y, rod.L / N, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), quats, cl)
+    reconstruct(_mean_curvatures(y), rod.L / N, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3),
+                quats, cl)
     return cl[-1].copy(), quats[-1].copy()
 
 

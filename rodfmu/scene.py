@@ -345,7 +345,7 @@ class Perturbation:
 
 
 CONTROLLERS = ("constant", "pi")
-COMPATIBILITY = ("auto", "box", "geometric")     # see docs/supports.md
+COMPATIBILITY = ("auto", "box", "geometric", "conjugate")     # see docs/supports.md
 SCHEMES = ("generalized-alpha", "midpoint")       # time integrators, see Numerics
 NEWTON_SOLVERS = ("auto", "simplified", "full")   # the step's Newton, see Numerics
 SUPPORTS = ("auto", "step", "projection")        # how a held far end is held, see Numerics
@@ -417,6 +417,20 @@ class Numerics:
         _choice("numerics.scheme", self.scheme, SCHEMES)
         _choice("numerics.newton", self.newton, NEWTON_SOLVERS)
         _choice("numerics.supports", self.supports, SUPPORTS)
+        if self.compatibility == "conjugate" and self.scheme == "midpoint":
+            raise ParameterError("numerics.compatibility", self.compatibility, "'auto', 'box' "
+                                 "or 'geometric' with numerics.scheme 'midpoint'",
+                                 choices=("auto", "box", "geometric"),
+                                 message="numerics.compatibility = 'conjugate' needs numerics."
+                                         "scheme = 'generalized-alpha': the cell law gives the "
+                                         "internal force a fast mode that the midpoint rule "
+                                         "does not damp (docs/supports.md)")
+        if self.compatibility == "conjugate" and self.supports == "projection":
+            raise ParameterError("numerics.supports", self.supports, "'auto' or 'step' with "
+                                 "numerics.compatibility 'conjugate'", choices=("auto", "step"),
+                                 message="numerics.compatibility = 'conjugate' holds the far "
+                                         "support in the step; numerics.supports = "
+                                         "'projection' is not available with it")
         if self.scheme == "midpoint" and self.controller == "pi":
             raise ParameterError("numerics.scheme", self.scheme, "'generalized-alpha' when "
                                  "numerics.controller is 'pi'", choices=("generalized-alpha",),
@@ -497,6 +511,15 @@ class Scene:
                                          "far pose is rebuilt from the s = 0 section, which "
                                          f"must not move during the step); got start.kind "
                                          f"{self.start.kind!r}")
+        if (self.numerics.compatibility == "conjugate" and self.start.kind != "clamped"
+                and self.end.kind in ("clamped", "pinned", "hinge", "sliding")):
+            raise ParameterError("numerics.compatibility", self.numerics.compatibility,
+                                 "'auto', 'box' or 'geometric' unless start.kind is 'clamped' "
+                                 "or the far end is free or driven",
+                                 choices=("auto", "box", "geometric"),
+                                 message="numerics.compatibility = 'conjugate' holds the far "
+                                         "support in the step, which needs a clamped start; got "
+                                         f"start.kind {self.start.kind!r}")
 
     # --- convenience constructors ----------------------------------------------------------
     @classmethod

@@ -90,6 +90,7 @@ class Simulation:
         if self.stepper.holds_support:     # a consistent start: the state on its support
             self.stepper.hold_supports(self.y, self.pose)
             self.stepper.hold_in_step(self.pose)
+        self.stepper.start_strains(self.y, self.yd)
         self.pose.fresh = False
         self.n_steps = self.n_newton = self.n_rejected = 0
         self.work_integrals = WorkIntegrals(self.model, self.y)

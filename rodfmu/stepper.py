@@ -37,7 +37,8 @@ import numpy as np
 
 from .core import layout as lay
 from .core.banded import band_width
-from .core.discretization import KL, KU, cell_history
+from .core.cell_law import cell_strain_jacobians
+from .core.discretization import KL, KU, cell_history, strain_history
 from .core.generalized_alpha import BACKWARD_EULER, generalized_alpha, new_rates, predict
 from .core.held import (B_FLOATS, B_MU, B_TN, F_DS, F_EI, F_ERROR, F_EXTRAP, F_L, F_Q0, F_QS,
                         F_R0, F_RS, F_T, F_W, commit_multipliers, multiplier_history,
@@ -46,7 +47,7 @@ from .core.newton import (CONVERGED, STATUS_TEXT, forget_factor, newton_solve, n
                           restored_factor, simplified_newton_solve)
 from .core.supports import SUPPORT_NONE, project_onto_support, strain_energy
 from .ends import SUPPORT_CODES
-from .model import support_method
+from .model import compatibility_rows, support_method
 
 SUPPORT_TOL = 1e-13          # scaled pose error (position/L, angle) the projection leaves
 SUPPORT_MAX_ITER = 8         # Gauss–Newton iterations of one projection
@@ -223,6 +224,11 @@ class Stepper:
         self.support = SUPPORT_CODES.get(model.scene.end.kind, SUPPORT_NONE)
         self.in_step = support_method(model.scene) == "step"
         self.sup = support_block(self.support, n + 1) if self.in_step else no_support(n + 1)
+        # the conjugate rows' cell strains k̃_n [1/m] and their rates k̃̇_n [1/(m s)] (N, 3): the
+        # cell variable their OC rows step (core/discretization.py); unread by the other rows
+        self.conjugate = compatibility_rows(model.scene) == "conjugate"
+        self.strains = np.zeros((n, 3))
+        self.strain_rates = np.zeros((n, 3))
         self.support_J = np.empty((6, 3 * (n + 1)) if self.support != SUPPORT_NONE else (0, 0))
         self.support_info = np.zeros(2)
         self.support_error = 0.0                 # scaled pose error left after the last step
@@ -253,8 +259,11 @@ class Stepper:
         if self.midpoint:          # backward Euler's a_m = a_k = 0: no level-n history
             self.hist[:] = 0.0
         else:
-            cell_history(y, yd, m.par, m.flags, self.fext_n, coef[2], coef[3], self.hist)
+            cell_history(y, yd, self.strain_rates, m.par, m.flags, self.fext_n, coef[2], coef[3],
+                         self.hist)
             multiplier_history(self.hist, coef[3], self.sup)
+            if self.conjugate:
+                strain_history(self.strains, self.strain_rates, coef, self.hist)
         self.scheme.predict(y, yd, dt, self.y_new)
         return coef, external
 
@@ -304,8 +313,29 @@ class Stepper:
         return StepResult(accepted, "converged" if accepted else "error", t, dt, self.y_new,
                           self.yd_new, int(its), upd, res, err, dt_next, external)
 
+    def start_strains(self, y, yd) -> None:
+        """The conjugate rows' k̃ and k̃̇ of a start from (``y``, ``yd``): k̃̇ = K_κ κ̄̇ + K_f f̄̇
+        (a start from unknown rates takes backward-Euler steps, which do not read it)."""
+        if not self.conjugate:
+            return
+        m = self.model
+        self.strains[:] = m.cell_strains(y)
+        n = self.strains.shape[0]
+        Kk, Kf = np.empty((n, 3, 3)), np.empty((n, 3, 3))
+        cell_strain_jacobians(y, m.par, m.flags, Kk, Kf)
+        kd = 0.5 * (yd[1:, lay.KAP:lay.KAP + 3] + yd[:-1, lay.KAP:lay.KAP + 3])
+        fd = 0.5 * (yd[1:, lay.FRC:lay.FRC + 3] + yd[:-1, lay.FRC:lay.FRC + 3])
+        self.strain_rates[:] = (np.einsum("jab,jb->ja", Kk, kd)
+                                + np.einsum("jab,jb->ja", Kf, fd))
+
     def accepted(self, y_n, yd_n, dt) -> None:
         """Book an accepted step (from ``y_n``, ``yd_n``) with the controller and the scheme."""
+        if self.conjugate:             # k̃_{n+1} and k̃̇_{n+1}, with the step's coefficients
+            coef = self.scheme.coefficients(dt)
+            new = self.model.cell_strains(self.y_new)
+            self.strain_rates *= -coef[1]
+            self.strain_rates += coef[0] * (new - self.strains)
+            self.strains[:] = new
         self.controller.accepted(y_n, self.y_new, dt, self.scheme.start_with_euler)
         self.scheme.started()
         if self.in_step:
@@ -337,11 +367,16 @@ class Stepper:
     def support_work(self, y_n, y_new, dt) -> float:
         """Work [J] the in-step support multipliers did over the accepted step from ``y_n``
         to ``y_new`` of ``dt`` [s] (0 unless held in the step)."""
-        return float(multiplier_work(y_n, y_new, dt, self.sup)) if self.in_step else 0.0
+        if not self.in_step or self.conjugate:
+            # the conjugate rows keep the pose and the energy together: the multipliers only
+            # remove the time integrator's error, and their work is part of E_balance's O(dt²)
+            return 0.0
+        return float(multiplier_work(y_n, y_new, dt, self.sup))
 
     def _pose_error(self, y_n, coef) -> float:
         """Scaled far pose error of the solution in ``y_new`` (rebuilt once more)."""
-        support_residual(self.y_new, y_n, coef, self.sup, self.res, False)
+        m = self.model
+        support_residual(self.y_new, y_n, m.par, m.flags, coef, self.sup, self.res, False)
         return float(self.sup[B_FLOATS][F_ERROR])
 
     def hold_supports(self, y, pose, energy: bool = False) -> float:
@@ -354,7 +389,7 @@ class Stepper:
         m = self.model
         before = strain_energy(y, m.ds, m.stiffness) if energy else 0.0
         self.support_error = project_onto_support(
-            y, m.ds, m.stiffness, pose.q0, pose.r0, pose.q_far, pose.r_far, self.support,
+            y, m.par, m.flags, pose.q0, pose.r0, pose.q_far, pose.r_far, self.support,
             SUPPORT_TOL, SUPPORT_MAX_ITER, pose.quats, pose.centerline, self.support_J,
             self.support_info)
         self.support_correction = float(self.support_info[0])
@@ -367,6 +402,7 @@ class Stepper:
                 "support_error": self.support_error,
                 "support_correction": self.support_correction,
                 "support_mu": self.sup[B_MU].copy(), "support_t": self.sup[B_TN].copy(),
+                "strains": self.strains.copy(), "strain_rates": self.strain_rates.copy(),
                 "newton": self.newton_state, "y_jac": self.y_jac}
 
     def restore(self, st: dict) -> None:
@@ -376,6 +412,7 @@ class Stepper:
         self.support_correction = st["support_correction"]
         self.sup[B_MU][:] = st["support_mu"]
         self.sup[B_TN][:] = st["support_t"]
+        self.strains[:], self.strain_rates[:] = st["strains"], st["strain_rates"]
         self.newton_state[:], self.y_jac[:] = st["newton"], st["y_jac"]
         self.factor_restored = True               # rebuilt from y_jac: replays bit for bit
 

@@ -28,16 +28,24 @@ def _dense(ab, n):
 @pytest.mark.parametrize("drag", ["morison", "linear", "none"])
 @pytest.mark.parametrize("ends", END_PAIRS)
 @pytest.mark.parametrize("rotary", [True, False])
-@pytest.mark.parametrize("rows", ["box", "geometric"])
+@pytest.mark.parametrize("rows", ["box", "geometric", "conjugate"])
 def test_jacobian_matches_finite_differences(drag, ends, rotary, rows):
-    """Also for the geometric compatibility rows (core/compatibility.py, complex-step Jacobian)."""
+    """Also for the geometric compatibility rows (core/compatibility.py, complex-step Jacobian)
+    and the conjugate rows (the cell law's k̃, cell_law.py, through the implicit function
+    theorem)."""
     rng = np.random.default_rng(hash((drag, ends, rotary, rows)) % 2 ** 32)
     N = 6
+    # a scene refuses the conjugate rows with a held far end and a start that is not clamped
+    # (they hold the support in the step); the rows themselves are the same for every end
+    packed = rows if rows != "conjugate" or ends[0] == "clamped" else "box"
     scene = Scene(start=_end(ends[0]), end=_end(ends[1]), fluid=Fluid(drag=drag),
-                  loads=Loads(F=1.3), numerics=Numerics(N=N, compatibility=rows),
+                  loads=Loads(F=1.3), numerics=Numerics(N=N, compatibility=packed),
                   rotary_inertia=rotary)
     par, flags = pack_parameters(scene)
-    assert flags[lay.S_COMPAT] == (rows == "geometric")
+    codes = {"box": lay.COMPAT_BOX, "geometric": lay.COMPAT_GEOMETRIC,
+             "conjugate": lay.COMPAT_CONJUGATE}
+    assert flags[lay.S_COMPAT] == codes[packed]
+    flags[lay.S_COMPAT] = codes[rows]
     flags[lay.S_EXTERNAL] = 1
     var, row = characteristic_scales(scene)
     n = lay.NVAR * (N + 1)

@@ -12,6 +12,11 @@ from rodfmu import End, Fluid, Loads, Numerics, Perturbation, Scene, Simulation
 from rodfmu.core.kinematics import reconstruct, rotate
 
 
+def _kbar(y):
+    """κ̄ (N, 3) [1/m]: the cell strains of the box rows."""
+    return 0.5 * (y[1:, :3] + y[:-1, :3])
+
+
 def _helix(kappa, s):
     """Exact r(s), R(s) of a rod with constant body-frame κ from r = 0, R = I (Rodrigues)."""
     k = np.linalg.norm(kappa)
@@ -25,7 +30,7 @@ def _rebuild(kappa, N, L=1.0):
     y = np.zeros((N + 1, 12))
     y[:, :3] = kappa
     q, r = np.empty((N + 1, 4)), np.empty((N + 1, 3))
-    reconstruct(y, L / N, np.array([1.0, 0, 0, 0]), np.zeros(3), q, r)
+    reconstruct(_kbar(y), L / N, np.array([1.0, 0, 0, 0]), np.zeros(3), q, r)
     a3 = np.empty(3)
     rotate(q[-1], np.array([0.0, 0.0, 1.0]), a3)
     return r[-1], a3
@@ -98,7 +103,7 @@ def test_static_cell_conserves_the_global_internal_force():
         X = np.array([[0, -x[2], x[1]], [x[2], 0, -x[0]], [-x[1], x[0], 0]])
         y[j + 1, 9:12] = np.linalg.solve(np.eye(3) + X, (np.eye(3) - X) @ y[j, 9:12])
     q, r = np.empty((N + 1, 4)), np.empty((N + 1, 3))
-    reconstruct(y, ds, np.array([1.0, 0, 0, 0]), np.zeros(3), q, r)
+    reconstruct(_kbar(y), ds, np.array([1.0, 0, 0, 0]), np.zeros(3), q, r)
     F = np.array([_rot(q[k], y[k, 9:12]) for k in range(N + 1)])
     assert np.abs(F - F[0]).max() < 1e-14 * np.abs(F[0]).max() * 10
 

@@ -45,6 +45,11 @@ def test_support_reactions_balance_at_rest_and_the_slack_is_the_one_asked(ends, 
     assert np.abs(r[-1] - r[0] - [0.0, 0.0, L * (1.0 - slack)]).max() < 1e-11 * L
 
 
+def _kbar(y):
+    """κ̄ (N, 3) [1/m]: the cell strains of the box rows."""
+    return 0.5 * (y[1:, :3] + y[:-1, :3])
+
+
 def test_a_flapped_rod_returns_to_its_base_state():
     """25 s of flapping far past onset, then rest (F = 0, a damping fluid): the clamp load is
     the base state's again, at every N: the equilibrium on the support is unique, and the
@@ -85,7 +90,7 @@ def _far_drift(rows, dt, N=16, t_end=10.0):
     q, r = sim.frames(), sim.centerline()
     sim.run()
     g = np.zeros(6)
-    support_error(sim.y, bs.rod.L / N, q[0], r[0], q[-1].copy(), r[-1].copy(), SUPPORT_CLAMP,
+    support_error(_kbar(sim.y), bs.rod.L / N, q[0], r[0], q[-1].copy(), r[-1].copy(), SUPPORT_CLAMP,
                   np.empty((N + 1, 4)), np.empty((N + 1, 3)), g)
     return np.linalg.norm(g[3:])
 
@@ -109,7 +114,7 @@ def test_support_jacobian_matches_finite_differences(kind):
     y[:, :3] = rng.normal(size=(N + 1, 3))           # bent and twisted, O(1) turns [1/m]
     q0, r0 = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)
     quats, cl = np.empty((N + 1, 4)), np.empty((N + 1, 3))
-    reconstruct(y, ds, q0, r0, quats, cl)
+    reconstruct(_kbar(y), ds, q0, r0, quats, cl)
     poses = [(quats[-1].copy(), cl[-1].copy())]
     if kind == SUPPORT_HINGE:
         q_off = quats[-1] + 0.2 * rng.normal(size=4)
@@ -117,15 +122,15 @@ def test_support_jacobian_matches_finite_differences(kind):
 
     def g_of(yk, q_s, r_s):
         g = np.zeros(6)
-        m = support_error(yk, ds, q0, r0, q_s, r_s, kind, np.empty((N + 1, 4)),
+        m = support_error(_kbar(yk), ds, q0, r0, q_s, r_s, kind, np.empty((N + 1, 4)),
                           np.empty((N + 1, 3)), g)
         return g[:m]
 
     for q_s, r_s in poses:
         g = np.zeros(6)
-        m = support_error(y, ds, q0, r0, q_s, r_s, kind, quats, cl, g)
+        m = support_error(_kbar(y), ds, q0, r0, q_s, r_s, kind, quats, cl, g)
         J = np.zeros((6, 3 * (N + 1)))
-        assert support_jacobian(y, ds, q_s, kind, quats, cl, J) == m
+        assert support_jacobian(_kbar(y), ds, q_s, kind, quats, cl, J) == m
         J_fd = np.zeros((m, 3 * (N + 1)))
         for c in range(3 * (N + 1)):
             h = 1e-6

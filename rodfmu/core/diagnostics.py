@@ -6,6 +6,7 @@ box scheme uses for every non-derivative term.
 import numpy as np
 from numba import njit
 
+from .cell_law import cell_strains
 from .drag import drag_force
 from .kinematics import rotate
 from .layout import (DRAG_NONE, FRC, KAP, OMG, P_DRAG_N, P_DRAG_T, P_DS, P_EI1, P_EI2, P_FOLLOW,
@@ -14,13 +15,14 @@ from .layout import (DRAG_NONE, FRC, KAP, OMG, P_DRAG_N, P_DRAG_T, P_DS, P_EI1, 
 
 @njit(cache=True)
 def energies(y, par, flags, out):
-    """out (4,) = (E_B, E_T, E_K translational, E_K rotational) [J]."""
+    """out (4,) = (E_B, E_T, E_K translational, E_K rotational) [J]; the strain energies are
+    those of the cell strains (κ̄, or the conjugate rows' k̃: cell_law.py)."""
     ds = par[P_DS]
     eb = et = ekt = ekr = 0.0
+    kt = np.empty((y.shape[0] - 1, 3))
+    cell_strains(y, par, flags, kt)
     for j in range(y.shape[0] - 1):
-        k1 = 0.5 * (y[j, KAP] + y[j + 1, KAP])
-        k2 = 0.5 * (y[j, KAP + 1] + y[j + 1, KAP + 1])
-        k3 = 0.5 * (y[j, KAP + 2] + y[j + 1, KAP + 2])
+        k1, k2, k3 = kt[j, 0], kt[j, 1], kt[j, 2]
         eb += par[P_EI1] * k1 * k1 + par[P_EI2] * k2 * k2
         et += par[P_GJ] * k3 * k3
         vv = 0.0

@@ -42,8 +42,9 @@ import numpy as np
 from numba import njit
 
 from .banded import band_solve
+from .cell_law import cell_strain_jacobians, cell_strains
 from .discretization import KL, KU, NBC
-from .layout import KAP, NVAR, ROW_OC
+from .layout import FRC, KAP, NVAR, ROW_OC
 from .supports import (SUPPORT_CLAMP, SUPPORT_HINGE, SUPPORT_NONE, SUPPORT_PIN, SUPPORT_SLIDE,
                        cell_jacobians, position_rows, support_error, support_rows)
 
@@ -62,12 +63,13 @@ I_KIND, I_M = 0, 1
 F_Q0, F_R0, F_QS, F_RS, F_DS, F_L, F_EXTRAP, F_T, F_W, F_EI, F_ERROR = (
     0, 4, 7, 11, 14, 15, 16, 17, 18, 21, 22)
 NF = 23
-# arrays: ints, floats, κ where g is evaluated, frames, centerline, ∂g_s/∂κ̄ per cell at the
-# current iterate and (times α_f) at the Jacobian's point, C (the rows' Jacobian, κ columns),
-# Z, (C Z)⁻¹, the support rows' residual, μ, μ at the start of the solve, and Σ_a ∂g_s/∂κ̄ μ
-# (N, 3) of the last accepted step (its t, up to the weights)
+# arrays: ints, floats, y where g is evaluated, frames, centerline, ∂g_s/∂k̃ per cell at the
+# current iterate and (times α_f) at the Jacobian's point, C (the rows' Jacobian, columns as
+# y.ravel()), Z, (C Z)⁻¹, the support rows' residual, μ, μ at the start of the solve,
+# Σ_a ∂g_s/∂k̃ μ (N, 3) of the last accepted step (its t, up to the weights), the cell strains
+# where g is evaluated and their derivatives K_κ, K_f (cell_law.py)
 (B_INTS, B_FLOATS, B_YE, B_QUATS, B_CL, B_D, B_DJ, B_C, B_Z, B_CAPINV, B_RG, B_MU,
- B_MU0, B_TN) = range(14)
+ B_MU0, B_TN, B_KC, B_KK, B_KF) = range(17)
 
 
 def support_block(kind: int, n_nodes: int):
@@ -77,9 +79,10 @@ def support_block(kind: int, n_nodes: int):
     ints = np.array([kind, m], dtype=np.int64)
     nk = n_nodes if m else 2
     return (ints, np.zeros(NF), np.zeros((nk, NVAR)), np.zeros((nk, 4)), np.zeros((nk, 3)),
-            np.zeros((nk - 1, 6, 3)), np.zeros((nk - 1, 6, 3)), np.zeros((6, 3 * nk)),
+            np.zeros((nk - 1, 6, 3)), np.zeros((nk - 1, 6, 3)), np.zeros((6, NVAR * nk)),
             np.zeros((6, NVAR * nk)), np.zeros((6, 6)), np.zeros(6), np.zeros(6), np.zeros(6),
-            np.zeros((nk - 1, 3)))
+            np.zeros((nk - 1, 3)), np.zeros((nk - 1, 3)), np.zeros((nk - 1, 3, 3)),
+            np.zeros((nk - 1, 3, 3)))
 
 
 def no_support(n_nodes: int):
@@ -93,15 +96,18 @@ def _oc_row(j, i):
 
 
 @njit(cache=True)
-def support_residual(y, y_n, coef, sup, res, want_jacobian):
+def support_residual(y, y_n, par, flags, coef, sup, res, want_jacobian):
     """Add the multipliers' terms to the OC rows of ``res``, put the support rows' residual
     into the block and, if asked, the border (B at this point, C) too; ``coef`` the step's
-    coefficients (c_rate = coef[0] sets gscale). Returns the largest |residual| of all rows."""
+    coefficients (c_rate = coef[0] sets gscale); ``par``, ``flags`` the rod's (the cell
+    strains the pose is rebuilt from). Returns the largest |residual| of all rows."""
     ints, fl = sup[B_INTS], sup[B_FLOATS]
     m = ints[I_M]
     rmax = 0.0
     for i in range(res.shape[0]):
-        rmax = max(rmax, abs(res[i]))
+        a = abs(res[i])
+        if not a <= rmax:                 # a NaN row (a cell law without solution) stays NaN
+            rmax = a
     if m == 0:
         return rmax
     kind = ints[I_KIND]
@@ -109,12 +115,16 @@ def support_residual(y, y_n, coef, sup, res, want_jacobian):
     n = y.shape[0] - 1
     ds, L, e = fl[F_DS], fl[F_L], fl[F_EXTRAP]
     for k in range(n + 1):
-        for i in range(3):
+        for i in range(3):         # what the cell strains read: κ, and f for the conjugate rows
             ye[k, KAP + i] = (1.0 + e) * y[k, KAP + i] - e * y_n[k, KAP + i]
+            ye[k, FRC + i] = (1.0 + e) * y[k, FRC + i] - e * y_n[k, FRC + i]
     g = np.zeros(6)
-    support_error(ye, ds, fl[F_Q0:F_Q0 + 4], fl[F_R0:F_R0 + 3], fl[F_QS:F_QS + 4],
+    kc = sup[B_KC]
+    if not cell_strains(ye, par, flags, kc):
+        return np.inf
+    support_error(kc, ds, fl[F_Q0:F_Q0 + 4], fl[F_R0:F_R0 + 3], fl[F_QS:F_QS + 4],
                   fl[F_RS:F_RS + 3], kind, quats, cl, g)
-    cell_jacobians(ye, ds, fl[F_QS:F_QS + 4], kind, quats, cl, D)
+    cell_jacobians(kc, ds, fl[F_QS:F_QS + 4], kind, quats, cl, D)
     npos = position_rows(kind)
     gscale = fl[F_T] * coef[0]
     err = 0.0
@@ -142,13 +152,21 @@ def support_residual(y, y_n, coef, sup, res, want_jacobian):
             for a in range(m):
                 for i in range(3):
                     Dj[j, a, i] = alpha_f * D[j, a, i]
+        Kk, Kf = sup[B_KK], sup[B_KF]
+        cell_strain_jacobians(ye, par, flags, Kk, Kf)
         C[:, :] = 0.0
-        w = 0.5 * gscale * (1.0 + e)                # ∂κ̄_j/∂κ_k = 1/2 for its two nodes
+        w = 0.5 * gscale * (1.0 + e)                # ∂ȳ_j/∂y_k = 1/2 for its two nodes
         for j in range(n):
             for a in range(m):
                 for i in range(3):
-                    C[a, 3 * j + i] += w * D[j, a, i]
-                    C[a, 3 * (j + 1) + i] += w * D[j, a, i]
+                    ck = 0.0
+                    cf = 0.0
+                    for b in range(3):              # through k̃_j(κ̄_j, f̄_j)
+                        ck += D[j, a, b] * Kk[j, b, i]
+                        cf += D[j, a, b] * Kf[j, b, i]
+                    for k in (j, j + 1):
+                        C[a, NVAR * k + KAP + i] += w * ck
+                        C[a, NVAR * k + FRC + i] += w * cf
     return rmax
 
 
@@ -172,9 +190,8 @@ def border_factor(ab, ipiv, ext, sup):
     for a in range(m):
         for b in range(m):
             acc = 0.0
-            for k in range(ncell + 1):
-                for i in range(3):
-                    acc += C[a, 3 * k + i] * Z[b, NVAR * k + KAP + i]
+            for r in range(C.shape[1]):
+                acc += C[a, r] * Z[b, r]
             cap[a, b] = acc
     if not np.all(np.isfinite(cap)) or np.linalg.det(cap) == 0.0:
         return False
@@ -190,13 +207,11 @@ def border_solve(x, sup):
     if m == 0:
         return 0.0
     C, Z, capinv, rg, mu = sup[B_C], sup[B_Z], sup[B_CAPINV], sup[B_RG], sup[B_MU]
-    nnode = C.shape[1] // 3
     w = np.empty(m)
     for a in range(m):
         acc = 0.0
-        for k in range(nnode):
-            for i in range(3):
-                acc += C[a, 3 * k + i] * x[NVAR * k + KAP + i]
+        for r in range(C.shape[1]):
+            acc += C[a, r] * x[r]
         w[a] = acc - rg[a]
     dmu = np.zeros(m)
     big = 0.0

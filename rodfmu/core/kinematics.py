@@ -1,9 +1,10 @@
-"""Frames and centerline of the discrete rod, rebuilt from κ by the box scheme's own cell map.
+"""Frames and centerline of the discrete rod, rebuilt from its cell strains by the box scheme's
+own cell map.
 
 Quaternions are (w, x, y, z), body-to-global. On cell j the box scheme averages
 κ, and its orientation-compatibility and momentum rows are, for a rod at rest,
 exactly the statements that the nodal frames are related by the **Cayley map**
-of ``x = (ds/2) κ̄_j``:
+of ``x = (ds/2) κ̄_j`` (with the conjugate rows, of the cell strain k̃_j instead: cell_law.py):
 
     R_{j+1} = R_j cay(x),    cay(x) = (I − x̂)⁻¹ (I + x̂),    quaternion ∝ (1, x),
 
@@ -79,23 +80,33 @@ def cell_chord(x, out):
 
 
 @njit(cache=True)
-def cell_parameter(y, j, ds, out):
-    """out (3,) = x_j = (ds/2) κ̄_j, the Cayley parameter of cell j."""
+def cell_parameter(kc, j, ds, out):
+    """out (3,) = x_j = (ds/2) k̃_j, the Cayley parameter of cell j (``kc`` (N, 3): the cell
+    strains [1/m], cell_law.cell_strains)."""
     for i in range(3):
-        out[i] = 0.25 * ds * (y[j, i] + y[j + 1, i])
+        out[i] = 0.5 * ds * kc[j, i]
 
 
 @njit(cache=True)
-def reconstruct(y, ds, q0, r0, quats, centerline):
-    """Frames ``quats`` (N+1, 4) and positions ``centerline`` (N+1, 3) [m] from the pose (q0, r0) at s = 0."""
+def mean_curvatures(y, out):
+    """out (N, 3) = κ̄_j [1/m], the cell strains of the box and geometric rows."""
+    for j in range(y.shape[0] - 1):
+        for i in range(3):
+            out[j, i] = 0.5 * (y[j, i] + y[j + 1, i])
+
+
+@njit(cache=True)
+def reconstruct(kc, ds, q0, r0, quats, centerline):
+    """Frames ``quats`` (N+1, 4) and positions ``centerline`` (N+1, 3) [m] from the pose (q0, r0)
+    at s = 0 and the cell strains ``kc`` (N, 3) [1/m] (cell_law.cell_strains)."""
     quats[0, :] = q0
     centerline[0, :] = r0
     x = np.empty(3)
     c = np.empty(3)
     dq = np.empty(4)
     t = np.empty(3)
-    for j in range(y.shape[0] - 1):
-        cell_parameter(y, j, ds, x)
+    for j in range(kc.shape[0]):
+        cell_parameter(kc, j, ds, x)
         cell_chord(x, c)
         rotate(quats[j], c, t)
         for i in range(3):

@@ -44,7 +44,9 @@ S_DRAG = 0       # DRAG_NONE / DRAG_MORISON / DRAG_LINEAR
 S_FOLLOW = 1     # 1: distributed follower force on
 S_ROTARY = 2     # 1: rotary inertia on
 S_EXTERNAL = 3   # 1: an applied body-frame force density per cell is given
-S_COMPAT = 4     # 1: compatibility rows exact derivatives of the geometry (compatibility.py)
+S_COMPAT = 4     # COMPAT_*: the compatibility rows (compatibility.py, cell_law.py)
 NFLAGS = 5
 
 DRAG_NONE, DRAG_MORISON, DRAG_LINEAR = 0, 1, 2
+# box rows; exact derivatives of the geometry; those in the cell strain k̃ with conjugate momentum rows
+COMPAT_BOX, COMPAT_GEOMETRIC, COMPAT_CONJUGATE = 0, 1, 2

@@ -127,7 +127,7 @@ def newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
     for it in range(1, max_iter + 1):
         assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
                  rowscale, varscale, res, ab, True)
-        rnorm = support_residual(y, y_n, coef, sup, res, True)
+        rnorm = support_residual(y, y_n, par, flags, coef, sup, res, True)
         out[0] = it
         out[2] = rnorm
         if not math.isfinite(rnorm):
@@ -201,7 +201,7 @@ def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowsc
         it += 1
         assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
                  rowscale, varscale, res, ab, need)
-        rnorm = support_residual(y, y_n, coef, sup, res, need)
+        rnorm = support_residual(y, y_n, par, flags, coef, sup, res, need)
         out[0] = it
         out[2] = rnorm
         if not math.isfinite(rnorm):
@@ -309,7 +309,7 @@ def simplified_newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, 
         cj = state[NS_COEF:NS_COEF + 4].copy()
         assemble(y_jac, y_n, yd_n, hist, par, flags, fext, cj, bc_idx, bc_val,
                  rowscale, varscale, res, ab, True)
-        support_residual(y_jac, y_n, cj, sup, res, True)
+        support_residual(y_jac, y_n, par, flags, cj, sup, res, True)
         ok = band_lu(ab, KL, KU, ipiv, ext) == 0 and border_factor(ab, ipiv, ext, sup)
         state[NS_FACTOR] = 1.0 if ok else 0.0
     y0 = y.copy()

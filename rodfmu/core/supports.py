@@ -29,7 +29,9 @@ import math
 import numpy as np
 from numba import njit
 
+from .cell_law import cell_strain_jacobians, cell_strains, stiffnesses
 from .kinematics import cell_chord, cell_parameter, reconstruct, rotate
+from .layout import P_DS
 
 SUPPORT_NONE, SUPPORT_CLAMP, SUPPORT_PIN, SUPPORT_SLIDE, SUPPORT_HINGE = 0, 1, 2, 3, 4
 HINGE_AXIS = 1      # the hinge turns about body axis a2 (0-based 1): normal to the e1–e3 plane
@@ -74,13 +76,14 @@ def _matrix(q, out):
 
 
 @njit(cache=True)
-def support_error(y, ds, q0, r0, q_s, r_s, kind, quats, centerline, g):
-    """g[:m] = the far end's pose error (rebuilt from q0, r0 at s = 0) w.r.t. the support (q_s, r_s).
+def support_error(kc, ds, q0, r0, q_s, r_s, kind, quats, centerline, g):
+    """g[:m] = the far end's pose error (rebuilt from q0, r0 at s = 0 and the cell strains
+    ``kc`` (N, 3) [1/m]) w.r.t. the support (q_s, r_s).
 
     Leaves the rebuilt frames and centerline in ``quats``, ``centerline``. Returns m.
     """
-    reconstruct(y, ds, q0, r0, quats, centerline)
-    n = y.shape[0] - 1
+    reconstruct(kc, ds, q0, r0, quats, centerline)
+    n = kc.shape[0]
     m = 0
     dr = np.empty(3)
     for i in range(3):
@@ -125,34 +128,49 @@ def support_error(y, ds, q0, r0, q_s, r_s, kind, quats, centerline, g):
 
 
 @njit(cache=True)
-def support_jacobian(y, ds, q_s, kind, quats, centerline, J):
-    """J[:m] = ∂g/∂κ (m, 3(N+1)) at the frames/centerline left by :func:`support_error`:
-    each cell's ∂g/∂κ̄_j (:func:`cell_jacobians`) shared half and half by its two nodes."""
-    n = y.shape[0] - 1
+def support_jacobian(kc, ds, q_s, kind, quats, centerline, J):
+    """J[:m] = ∂g/∂κ (m, 3(N+1)) at the frames/centerline left by :func:`support_error`, for
+    the box and geometric rows (k̃ = κ̄): each cell's ∂g/∂κ̄_j (:func:`cell_jacobians`) shared
+    half and half by its two nodes."""
+    n = kc.shape[0]
     D = np.empty((n, 6, 3))
-    m = cell_jacobians(y, ds, q_s, kind, quats, centerline, D)
-    J[:, :] = 0.0
+    m = cell_jacobians(kc, ds, q_s, kind, quats, centerline, D)
+    Kk = np.zeros((n, 3, 3))
     for j in range(n):
-        for node in (j, j + 1):
-            for a in range(m):
-                for b in range(3):
-                    J[a, 3 * node + b] += 0.5 * D[j, a, b]
+        for i in range(3):
+            Kk[j, i, i] = 1.0
+    _nodal_jacobian(D, Kk, m, J)
     return m
 
 
 @njit(cache=True)
-def cell_jacobians(y, ds, q_s, kind, quats, centerline, D):
-    """D[j, :m] = ∂g/∂κ̄_j (m, 3) of every cell j (D (N, 6, 3)), at the frames/centerline
-    left by :func:`support_error`.
+def _nodal_jacobian(D, Kk, m, J):
+    """J[:m] (m, 3(N+1)) = ∂g/∂κ: each cell's ∂g/∂k̃_j (``D``) times ∂k̃_j/∂κ̄_j (``Kk``), shared
+    half and half by its two nodes (∂κ̄_j/∂κ_k = 1/2)."""
+    J[:, :] = 0.0
+    for j in range(D.shape[0]):
+        for a in range(m):
+            for i in range(3):
+                acc = 0.0
+                for b in range(3):
+                    acc += D[j, a, b] * Kk[j, b, i]
+                J[a, 3 * j + i] += 0.5 * acc
+                J[a, 3 * (j + 1) + i] += 0.5 * acc
+
+
+@njit(cache=True)
+def cell_jacobians(kc, ds, q_s, kind, quats, centerline, D):
+    """D[j, :m] = ∂g/∂k̃_j (m, 3) of every cell j (D (N, 6, 3)), at the cell strains ``kc`` and
+    the frames/centerline left by :func:`support_error`.
 
     A change δx_j of cell j's Cayley parameter turns every frame past the cell by
     the global angle Φ_j δx_j, Φ_j = R_{j+1} · 2(I − x̂_j)/(1 + |x_j|²), and moves
     the far end by ds R_j C_j δx_j (its own chord, C = ∂chord/∂x) plus that turn
-    about r_{j+1}; and x_j = ds (κ_j + κ_{j+1})/4. The hinge rows a2·s3 and −a2·s1 change
+    about r_{j+1}; and x_j = (ds/2) k̃_j. The hinge rows a2·s3 and −a2·s1 change
     by δθ·(a2 × s3) and δθ·(s1 × a2) under a global turn δθ of the end frame (exact for
     every κ, not only on the support).
     """
-    n = y.shape[0] - 1
+    n = kc.shape[0]
     D[:, :, :] = 0.0
     rs = np.empty((3, 3))
     _matrix(q_s, rs)
@@ -181,7 +199,7 @@ def cell_jacobians(y, ds, q_s, kind, quats, centerline, D):
     for j in range(n):
         ra[:, :] = rb                # R_j: the previous cell's R_{j+1}
         _matrix(quats[j + 1], rb)
-        cell_parameter(y, j, ds, x)
+        cell_parameter(kc, j, ds, x)
         cell_chord(x, c)
         s = 1.0 + x[0] ** 2 + x[1] ** 2 + x[2] ** 2
         # dθ_body = 2 (I − x̂) δx / s
@@ -219,7 +237,7 @@ def cell_jacobians(y, ds, q_s, kind, quats, centerline, D):
                 for k in range(3):
                     acc += ra[a, k] * cj[k, b]
                 jr[a, b] += ds * acc
-        w = 0.5 * ds             # ∂x_j/∂κ̄_j
+        w = 0.5 * ds             # ∂x_j/∂k̃_j
         m = 0
         if kind == SUPPORT_CLAMP or kind == SUPPORT_PIN or kind == SUPPORT_HINGE:
             for a in range(3):
@@ -245,19 +263,29 @@ def cell_jacobians(y, ds, q_s, kind, quats, centerline, D):
 
 
 @njit(cache=True)
-def project_onto_support(y, ds, stiff, q0, r0, q_s, r_s, kind, tol, max_iter, quats, centerline, J,
-                         info):
-    """Move the nodal κ of ``y`` (in place) least in the energy norm so that g(κ) = 0.
+def project_onto_support(y, par, flags, q0, r0, q_s, r_s, kind, tol, max_iter, quats, centerline,
+                         J, info):
+    """Move the nodal κ of ``y`` (in place) least in the energy norm so that g(k̃) = 0, the
+    cell strains k̃ (cell_law.py) at fixed f.
 
-    ``stiff`` (3,) = (EI1, EI2, GJ) [N m²]; ``tol`` bounds the scaled error (position/L,
-    angle). The far node's κ components that its end rows fix (pin: κ; hinge: κ2) are
+    ``par``, ``flags``: the rod's (stiffnesses, ds, the rows); ``tol`` bounds the scaled
+    error (position/L, angle). The far node's κ components that its end rows fix (pin: κ; hinge: κ2) are
     not moved. Returns the scaled error after the last iteration (quats/centerline then
     hold the rebuilt rod); ``info`` (2,) = (scaled error before, iterations).
     """
     n = y.shape[0] - 1
+    ds = par[P_DS]
+    stiff = np.empty(3)
+    stiffnesses(par, stiff)
     L = ds * n
     g = np.zeros(6)
-    m = support_error(y, ds, q0, r0, q_s, r_s, kind, quats, centerline, g)
+    kc = np.empty((n, 3))
+    Kk = np.empty((n, 3, 3))
+    Kf = np.empty((n, 3, 3))
+    D = np.empty((n, 6, 3))
+    if not cell_strains(y, par, flags, kc):
+        return np.inf
+    m = support_error(kc, ds, q0, r0, q_s, r_s, kind, quats, centerline, g)
     info[0] = 0.0
     info[1] = 0.0
     if m == 0:
@@ -287,7 +315,9 @@ def project_onto_support(y, ds, stiff, q0, r0, q_s, r_s, kind, tol, max_iter, qu
     S = np.empty((m, m))
     rhs = np.empty(m)
     while err > tol and it < max_iter:
-        support_jacobian(y, ds, q_s, kind, quats, centerline, J)
+        cell_jacobians(kc, ds, q_s, kind, quats, centerline, D)
+        cell_strain_jacobians(y, par, flags, Kk, Kf)
+        _nodal_jacobian(D, Kk, m, J)
         for a in range(m):
             rhs[a] = g[a] * scale[a]
             for b in range(m):
@@ -301,7 +331,9 @@ def project_onto_support(y, ds, stiff, q0, r0, q_s, r_s, kind, tol, max_iter, qu
             for a in range(m):
                 acc += J[a, c] * scale[a] * lam[a]
             y[c // 3, c % 3] -= winv[c] * acc
-        m = support_error(y, ds, q0, r0, q_s, r_s, kind, quats, centerline, g)
+        if not cell_strains(y, par, flags, kc):
+            return np.inf
+        m = support_error(kc, ds, q0, r0, q_s, r_s, kind, quats, centerline, g)
         err = 0.0
         for a in range(m):
             err = max(err, abs(g[a]) * scale[a])
