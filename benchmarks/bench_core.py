@@ -276,8 +276,9 @@ def profile_step(N, kind, steps, warmup, repeats):
     copy_ab = _best_of(lambda: ab.__setitem__(slice(None), ab0), 200)
     copy_res = _best_of(lambda: res.__setitem__(slice(None), res0), 200)
     kern = {
-        "cell_history": _best_of(lambda: cell_history(sim.y, sim.yd, m.par, m.flags, st.fext_n,
-                                                      coef[2], coef[3], st.hist), 50),
+        "cell_history": _best_of(lambda: cell_history(sim.y, sim.yd, st.strain_rates, m.par,
+                                                      m.flags, st.fext_n, coef[2], coef[3],
+                                                      st.hist), 50),
         "assemble (residual and Jacobian)": _best_of(lambda: do_assemble(True), 20),
         "assemble (residual only)": _best_of(lambda: do_assemble(False), 50),
         "band_lu (with the extents)": _best_of(do_lu, 20) - copy_ab,

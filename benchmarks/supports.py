@@ -11,6 +11,7 @@ the support's work, and a long violent run.
     .venv/bin/python benchmarks/supports.py --controller --theta        # tol·(h/T)^θ
     .venv/bin/python benchmarks/supports.py --controller --swirl        # the swirl, 10 s
     .venv/bin/python benchmarks/supports.py --cost         # CPU per step, step vs projection
+    .venv/bin/python benchmarks/supports.py --conjugate    # box against conjugate rows (≈ 2 min)
 
 Table: FF flapping (slack 0.3, F = 25 N/m, Morison, 10 s) at N = 16, 32 and dt = 0.01,
 0.005 s: the largest scaled pose error left after a step (position/L, angle), the mean scaled
@@ -26,6 +27,12 @@ free motion) the global error — RMS over nodes and the κ, v columns of
 |y − y_ref|/(scale + |y_ref|) at the end, y_ref a fine fixed step — of fixed steps and of
 rtol = atol = 1e-2 … 1e-7, and the adaptive runs' steps and CPU against the fixed curve at
 equal error. ``--theta``: the same for the tolerance's exponent θ ∈ {0, 1/3, 1/2, 1}.
+``--conjugate``: the box and the conjugate rows, both held in the step, on FF flapping from the
+base state (F = 10 N/m, Morison, in-plane kick, 1 s) at N = 12, 24, 48 and dt = 10, 5, 2.5 ms:
+max |E_balance| / max |W_follower| (W_supports included for the box rows, nothing booked for
+the conjugate rows), W_supports, the pose error and the CPU; then the far end's drift with
+nothing holding it (no pose rows, no projection: the far velocity rows only; a sudden
+F = 25 N/m and an out-of-plane kick of 2 N/m, 0.5 s).
 """
 from __future__ import annotations
 
@@ -64,6 +71,55 @@ def table(cases):
         print(f"{supports:<11s} {rows:<10s} {N:<3d} {dt:<7g} {left:.1e}                {np.mean(corr):.2e}"
               f"         {np.abs(r['E_balance']).max():.3g}               {r['W_supports'][-1]:.3g}"
               f"           {r['W_drag'][-1]:.0f}       {sim.n_newton}", flush=True)
+
+
+def conjugate_study(ns=(12, 24, 48), dts=(0.01, 0.005, 0.0025)):
+    from rodfmu.core.held import no_support
+    from rodfmu.core.supports import SUPPORT_NONE
+
+    def kicked(N, dt, rows, F, t_end, plane, amplitude):
+        bs = base_state("FF", 0.3, N=N)
+        scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
+                         numerics=Numerics(N=N, dt=dt, compatibility=rows, supports="step"),
+                         t_end=t_end, perturbation=Perturbation(amplitude=amplitude, plane=plane))
+        return Simulation(scene, state=bs.state, rates=np.zeros_like(bs.state))
+
+    print("| rows | N | max|E_balance|/max|W_follower|, dt = " + " / ".join(f"{1e3 * d:g}" for d in dts)
+          + " ms | observed orders | W_supports [J] (finest dt) | pose error | CPU [s] (finest dt) |")
+    print("|---|---|---|---|---|---|---|")
+    for rows in ("box", "conjugate"):
+        for N in ns:
+            ratios = []
+            for dt in dts:
+                sim = kicked(N, dt, rows, 10.0, 1.0, "in", 0.05)
+                t0 = time.process_time()
+                r = sim.run()
+                cpu = time.process_time() - t0
+                ratios.append(np.abs(r["E_balance"]).max() / np.abs(r["W_follower"]).max())
+            orders = [math.log2(a / b) for a, b in zip(ratios, ratios[1:])]
+            print(f"| {rows} | {N} | " + " / ".join(f"{x:.2e}" for x in ratios)
+                  + " | " + ", ".join(f"{p:.2f}" for p in orders)
+                  + f" | {r['W_supports'][-1]:.3g} | {sim.support_error:.1e} | {cpu:.2f} |",
+                  flush=True)
+    print()
+    print("| rows | N | far-end drift / L with nothing holding it, dt = "
+          + " / ".join(f"{1e3 * d:g}" for d in dts) + " ms | observed orders |")
+    print("|---|---|---|---|")
+    for rows in ("box", "conjugate"):
+        for N in ns[:2]:
+            drifts = []
+            for dt in dts:
+                sim = kicked(N, dt, rows, 25.0, 0.5, "out", 2.0)
+                st = sim.stepper
+                st.sup, st.in_step, st.support = no_support(N + 1), False, SUPPORT_NONE
+                r0, drift = sim.centerline()[-1].copy(), 0.0
+                for _ in range(int(round(0.5 / dt))):
+                    sim.step()
+                    drift = max(drift, np.abs(sim.centerline()[-1] - r0).max() / sim.scene.rod.L)
+                drifts.append(drift)
+            orders = [math.log2(a / b) for a, b in zip(drifts, drifts[1:])]
+            print(f"| {rows} | {N} | " + " / ".join(f"{x:.2e}" for x in drifts) + " | "
+                  + ", ".join(f"{p:.2f}" for p in orders) + " |", flush=True)
 
 
 def hold(N=24, dt=0.01, steps=100_000):
@@ -432,7 +488,12 @@ def main(argv=None):
     ap.add_argument("--theta", action="store_true",
                     help="with --controller: only the tolerance exponent θ study")
     ap.add_argument("--img", help="with --controller: write the work–precision figure here")
+    ap.add_argument("--conjugate", action="store_true",
+                    help="the box against the conjugate rows: energy, W_supports, drift")
     args = ap.parse_args(argv)
+    if args.conjugate:
+        conjugate_study()
+        return
     if args.controller:
         if args.scenes is not None:
             scenes_completion(**({"tols": tuple(args.tols)} if args.tols else {}),
@@ -454,7 +515,8 @@ def main(argv=None):
         cost()
         return
     runs = ((16, 0.01), (16, 0.005), (32, 0.01))
-    cases = [(sup, rows, N, dt) for sup, rows in (("step", "box"), ("projection", "box"),
+    cases = [(sup, rows, N, dt) for sup, rows in (("step", "box"), ("step", "conjugate"),
+                                                  ("projection", "box"),
                                                   ("projection", "geometric"))
              for N, dt in runs]
     table(cases[::3] if args.quick else cases)

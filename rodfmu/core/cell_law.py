@@ -15,7 +15,7 @@ with bending and twist, so the strain energy ½ k̃·Bk̃ changes exactly by the
 is O(ds²). The law is regular while each cell is below its own buckling load, EI + c f̄3 > 0
 and GJ + 2c f̄3 > 0 (f̄3 < 0 is compression): N > L √(|f̄3| / (2 GJ)).
 
-Φ is solved by Newton from k̃ = κ̄ (3 × 3, complex-step Jacobian); its derivatives
+Φ is solved from k̃ = κ̄ (3 × 3: a chord iteration, Newton where it is slow); its derivatives
 K_κ = ∂k̃/∂κ̄ = Φ_k⁻¹ B and K_f = ∂k̃/∂f̄ = −Φ_k⁻¹ Φ_f follow by the implicit function theorem.
 """
 import numpy as np
@@ -26,103 +26,130 @@ from .layout import COMPAT_CONJUGATE, FRC, KAP, P_DS, P_EI1, P_EI2, P_GJ, S_COMP
 COMPLEX_STEP = 1e-30
 CELL_LAW_TOL = 1e-14          # relative Newton update at which k̃ is taken as converged
 CELL_LAW_MAX_ITER = 30
+CHORD_RATE = 0.05             # slowest contraction of the chord iteration kept
+
+
+@njit(cache=True)
+def _phi(k0, k1, k2, f0, f1, f2, b0, b1, b2, c):
+    """Φ(k̃, f̄) [N m] component by component (scalars of any float or complex type: no arrays,
+    so that it costs what its arithmetic costs)."""
+    s = 1.0 + c * (k0 * k0 + k1 * k1 + k2 * k2)
+    kf = k0 * f0 + k1 * f1 + k2 * f2
+    e = 2.0 * c * c * k2 * kf / (s * s)
+    # w = B k − Dᵀ f,  Dᵀ f = −(c/s) k3 f − (c/s)(k·f) e3 + e k
+    w0 = b0 * k0 + (c / s) * k2 * f0 - e * k0
+    w1 = b1 * k1 + (c / s) * k2 * f1 - e * k1
+    w2 = b2 * k2 + (c / s) * k2 * f2 + (c / s) * kf - e * k2
+    kw = k0 * w0 + k1 * w1 + k2 * w2
+    # d = e3 − (c k3/s) k, and p = f × k
+    a = c * k2 / s
+    d0, d1, d2 = -a * k0, -a * k1, 1.0 - a * k2
+    p0 = f1 * k2 - f2 * k1
+    p1 = f2 * k0 - f0 * k2
+    p2 = f0 * k1 - f1 * k0
+    return (w0 + c * kw * k0 - c * (d1 * p2 - d2 * p1),
+            w1 + c * kw * k1 - c * (d2 * p0 - d0 * p2),
+            w2 + c * kw * k2 - c * (d0 * p1 - d1 * p0))
 
 
 @njit(cache=True)
 def cell_moment(k, f, b, c, out):
-    """out (3,) = Φ(k̃ = k, f̄ = f) [N m] for stiffnesses ``b`` (3,) [N m²] (any float or complex
-    dtype in ``k``, ``out``)."""
-    s = 1.0 + c * (k[0] * k[0] + k[1] * k[1] + k[2] * k[2])
-    kf = k[0] * f[0] + k[1] * f[1] + k[2] * f[2]
-    e = 2.0 * c * c * k[2] * kf / (s * s)
-    # w = B k − Dᵀ f,  Dᵀ f = −(c/s) k3 f − (c/s)(k·f) e3 + e k
-    w0 = b[0] * k[0] + (c / s) * k[2] * f[0] - e * k[0]
-    w1 = b[1] * k[1] + (c / s) * k[2] * f[1] - e * k[1]
-    w2 = b[2] * k[2] + (c / s) * k[2] * f[2] + (c / s) * kf - e * k[2]
-    kw = k[0] * w0 + k[1] * w1 + k[2] * w2
-    # d = e3 − (c k3/s) k, and f × k
-    a = c * k[2] / s
-    d0, d1, d2 = -a * k[0], -a * k[1], 1.0 - a * k[2]
-    p0 = f[1] * k[2] - f[2] * k[1]
-    p1 = f[2] * k[0] - f[0] * k[2]
-    p2 = f[0] * k[1] - f[1] * k[0]
-    out[0] = w0 + c * kw * k[0] - c * (d1 * p2 - d2 * p1)
-    out[1] = w1 + c * kw * k[1] - c * (d2 * p0 - d0 * p2)
-    out[2] = w2 + c * kw * k[2] - c * (d0 * p1 - d1 * p0)
+    """out (3,) = Φ(k̃ = k, f̄ = f) [N m] for stiffnesses ``b`` (3,) [N m²]."""
+    out[0], out[1], out[2] = _phi(k[0], k[1], k[2], f[0], f[1], f[2], b[0], b[1], b[2], c)
 
 
 @njit(cache=True)
-def _moment_jacobian(k, f, b, c, jac):
-    """jac (3, 3) = ∂Φ/∂k̃ at (k, f), by the complex step (Φ is rational in k̃)."""
-    z = np.empty(3, dtype=np.complex128)
-    out = np.empty(3, dtype=np.complex128)
-    fz = np.empty(3, dtype=np.complex128)
-    for i in range(3):
-        fz[i] = f[i]
-    for col in range(3):
-        for i in range(3):
-            z[i] = k[i]
-        z[col] += 1j * COMPLEX_STEP
-        cell_moment(z, fz, b, c, out)
-        for i in range(3):
-            jac[i, col] = out[i].imag / COMPLEX_STEP
+def _moment_jacobian(k0, k1, k2, f0, f1, f2, b0, b1, b2, c):
+    """∂Φ/∂k̃ (9 values, row by row) at (k̃, f̄), by the complex step (Φ is rational in k̃)."""
+    h = 1j * COMPLEX_STEP
+    a0, a1, a2 = _phi(k0 + h, k1, k2, f0, f1, f2, b0, b1, b2, c)
+    e0, e1, e2 = _phi(k0, k1 + h, k2, f0, f1, f2, b0, b1, b2, c)
+    g0, g1, g2 = _phi(k0, k1, k2 + h, f0, f1, f2, b0, b1, b2, c)
+    s = 1.0 / COMPLEX_STEP
+    return (a0.imag * s, e0.imag * s, g0.imag * s,
+            a1.imag * s, e1.imag * s, g1.imag * s,
+            a2.imag * s, e2.imag * s, g2.imag * s)
+
+
+@njit(cache=True)
+def _inverse3(m00, m01, m02, m10, m11, m12, m20, m21, m22):
+    """(determinant, m⁻¹ row by row) of a 3 × 3 matrix, by cofactors."""
+    c00 = m11 * m22 - m12 * m21
+    c01 = m12 * m20 - m10 * m22
+    c02 = m10 * m21 - m11 * m20
+    det = m00 * c00 + m01 * c01 + m02 * c02
+    r = 1.0 / det if det != 0.0 else 0.0
+    return (det, c00 * r, (m02 * m21 - m01 * m22) * r, (m01 * m12 - m02 * m11) * r,
+            c01 * r, (m00 * m22 - m02 * m20) * r, (m02 * m10 - m00 * m12) * r,
+            c02 * r, (m01 * m20 - m00 * m21) * r, (m00 * m11 - m01 * m10) * r)
 
 
 @njit(cache=True)
 def solve_cell_law(kb, fb, b, c, kt, Kk, Kf):
     """k̃ (``kt`` (3,)) [1/m] with Φ(k̃, f̄ = ``fb``) = B κ̄ (``kb``), and, if ``Kk`` has rows,
-    K_κ = ∂k̃/∂κ̄ and K_f = ∂k̃/∂f̄ (3, 3) [1, 1/(N m)]. Returns False if Newton did not
-    converge (a cell past its buckling load)."""
-    target = np.empty(3)
-    r = np.empty(3)
-    jac = np.empty((3, 3))
-    for i in range(3):
-        target[i] = b[i] * kb[i]
-        kt[i] = kb[i]
+    K_κ = ∂k̃/∂κ̄ and K_f = ∂k̃/∂f̄ (3, 3) [1, 1/(N m)]. Returns False if the iteration did
+    not converge (a cell past its buckling load)."""
+    b0, b1, b2 = b[0], b[1], b[2]
+    f0, f1, f2 = fb[0], fb[1], fb[2]
+    t0, t1, t2 = b0 * kb[0], b1 * kb[1], b2 * kb[2]
+    k0, k1, k2 = kb[0], kb[1], kb[2]
+    # a chord iteration on Φ's Jacobian to first order in c at k̃ = κ̄,
+    # B + c e3 f̄ᵀ + c f̄3 I + c ((k·Bk) I + 2 k (Bk)ᵀ), which needs no complex steps (off by
+    # O(c² |k|² (|f̄|, EI |k|²)): about 3 digits a step for the rods here); where it contracts
+    # slower than CHORD_RATE (near a cell's buckling load) Newton on the exact, complex-step
+    # Jacobian takes over
+    q0, q1, q2 = b0 * k0, b1 * k1, b2 * k2
+    kq = c * (k0 * q0 + k1 * q1 + k2 * q2)
+    det, i00, i01, i02, i10, i11, i12, i20, i21, i22 = _inverse3(
+        b0 + c * f2 + kq + 2.0 * c * k0 * q0, 2.0 * c * k0 * q1, 2.0 * c * k0 * q2,
+        2.0 * c * k1 * q0, b1 + c * f2 + kq + 2.0 * c * k1 * q1, 2.0 * c * k1 * q2,
+        c * f0 + 2.0 * c * k2 * q0, c * f1 + 2.0 * c * k2 * q1,
+        b2 + 2.0 * c * f2 + kq + 2.0 * c * k2 * q2)
+    if det == 0.0 or not np.isfinite(det):
+        return False
     converged = False
-    for _ in range(CELL_LAW_MAX_ITER):
-        cell_moment(kt, fb, b, c, r)
-        _moment_jacobian(kt, fb, b, c, jac)
-        for i in range(3):
-            r[i] -= target[i]
-        if not np.all(np.isfinite(jac)) or np.linalg.det(jac) == 0.0:
-            return False
-        dk = np.linalg.solve(jac, r)
-        size, scale = 0.0, 0.0
-        for i in range(3):
-            kt[i] -= dk[i]
-            size = max(size, abs(dk[i]))
-            scale = max(scale, abs(kt[i]))
+    newton = False
+    last = np.inf
+    for it in range(CELL_LAW_MAX_ITER):
+        r0, r1, r2 = _phi(k0, k1, k2, f0, f1, f2, b0, b1, b2, c)
+        if newton:
+            det, i00, i01, i02, i10, i11, i12, i20, i21, i22 = _inverse3(
+                *_moment_jacobian(k0, k1, k2, f0, f1, f2, b0, b1, b2, c))
+            if det == 0.0 or not np.isfinite(det):
+                return False
+        r0, r1, r2 = r0 - t0, r1 - t1, r2 - t2
+        d0 = i00 * r0 + i01 * r1 + i02 * r2
+        d1 = i10 * r0 + i11 * r1 + i12 * r2
+        d2 = i20 * r0 + i21 * r1 + i22 * r2
+        k0, k1, k2 = k0 - d0, k1 - d1, k2 - d2
+        size = max(abs(d0), abs(d1), abs(d2))
         if not size <= 1e300:
             return False
-        if size <= CELL_LAW_TOL * scale or size == 0.0:
+        newton = newton or size > CHORD_RATE * last
+        last = size
+        if size <= CELL_LAW_TOL * max(abs(k0), abs(k1), abs(k2)) or size == 0.0:
             converged = True
             break
     if not converged:
         return False
+    kt[0], kt[1], kt[2] = k0, k1, k2
     if Kk.shape[0] == 0:
         return True
-    _moment_jacobian(kt, fb, b, c, jac)
-    inv = np.linalg.inv(jac)
-    phi0 = np.empty(3)
-    phi1 = np.empty(3)
-    unit = np.zeros(3)
-    zero = np.zeros(3)
-    cell_moment(kt, zero, b, c, phi0)
+    det, i00, i01, i02, i10, i11, i12, i20, i21, i22 = _inverse3(
+        *_moment_jacobian(k0, k1, k2, f0, f1, f2, b0, b1, b2, c))
+    if det == 0.0 or not np.isfinite(det):
+        return False
+    inv = ((i00, i01, i02), (i10, i11, i12), (i20, i21, i22))
+    q = _phi(k0, k1, k2, 0.0, 0.0, 0.0, b0, b1, b2, c)
     for col in range(3):          # Φ is linear in f̄: its columns by differences, exactly
-        unit[:] = 0.0
-        unit[col] = 1.0
-        cell_moment(kt, unit, b, c, phi1)
+        p = _phi(k0, k1, k2, 1.0 if col == 0 else 0.0, 1.0 if col == 1 else 0.0,
+                 1.0 if col == 2 else 0.0, b0, b1, b2, c)
         for i in range(3):
-            r[i] = phi1[i] - phi0[i]
-        for i in range(3):
-            acc = 0.0
-            for a in range(3):
-                acc += inv[i, a] * r[a]
-            Kf[i, col] = -acc
+            Kf[i, col] = -(inv[i][0] * (p[0] - q[0]) + inv[i][1] * (p[1] - q[1])
+                           + inv[i][2] * (p[2] - q[2]))
     for i in range(3):
         for a in range(3):
-            Kk[i, a] = inv[i, a] * b[a]
+            Kk[i, a] = inv[i][a] * b[a]
     return True
 
 

@@ -84,8 +84,9 @@ def cell_terms(yb, dy, rb, kt_weight, ktd, par, flags, fext_j, mass, g, want_jac
     stiffnesses(par, b)
     kb = yb[KAP:KAP + 3].copy()
     kt = np.empty(3)
-    Kk = work[1][0:3, 0:3]
-    Kf = work[1][3:6, 0:3]
+    rows_k = 3 if want_jacobian else 0     # K_κ, K_f only for the Jacobian
+    Kk = work[1][0:rows_k, 0:3]
+    Kf = work[1][3:3 + rows_k, 0:3]
     if not solve_cell_law(kb, yb[FRC:FRC + 3].copy(), b, 0.25 * ds * ds, kt, Kk, Kf):
         return False
     yt = yb.copy()

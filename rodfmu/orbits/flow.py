@@ -90,6 +90,11 @@ class StepMap:
         if scene.numerics.scheme != "generalized-alpha":
             raise ParameterError("numerics.scheme", scene.numerics.scheme,
                                  "'generalized-alpha' (the tangent is that scheme's)")
+        if scene.numerics.compatibility == "conjugate":
+            raise ParameterError("numerics.compatibility", scene.numerics.compatibility,
+                                 "'auto', 'box' or 'geometric' (the orbit map projects the far "
+                                 "support after the step, which the conjugate rows do not)",
+                                 choices=("auto", "box", "geometric"))
         # the stepper's own step, with a Newton tolerance far below the orbit tolerances and
         # full Newton: a kept factorization would make the step depend (within the tolerance)
         # on the steps before, and the map must be a function of its argument alone. The far
@@ -114,6 +119,7 @@ class StepMap:
         self.support = self.stepper.support
         self._fext = np.zeros((self.N, 3))
         self._hist = np.empty((self.N, lay.NVAR))
+        self._strain_rates = np.zeros((self.N, 3))    # read by the conjugate rows only
         self._scratch_band = np.empty((self.ny, band_width(KL, KU)))
         self.set("F", scene.loads.F)
 
@@ -195,7 +201,8 @@ class StepMap:
     def _assemble(self, y, y_n, yd_n, coef, jacobian=True):
         """(scaled residual, band Jacobian) of the step; without ``jacobian`` the band is a
         scratch array that assemble leaves untouched (not to be kept)."""
-        cell_history(y_n, yd_n, self.par, self.flags, self._fext, coef[2], coef[3], self._hist)
+        cell_history(y_n, yd_n, self._strain_rates, self.par, self.flags, self._fext, coef[2],
+                     coef[3], self._hist)
         ab = np.empty((self.ny, band_width(KL, KU))) if jacobian else self._scratch_band
         res = np.empty(self.ny)
         assemble(y, y_n, yd_n, self._hist, self.par, self.flags, self._fext, coef, self.bc_idx,
