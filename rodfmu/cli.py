@@ -78,8 +78,11 @@ FIELD_HELP = {
     "numerics.atol": "absolute tolerance of the 'pi' controller, in the rod's characteristic scales",
     "numerics.dt_max": "largest step of the 'pi' controller (0: no limit)",
     "numerics.compatibility": "rows of eqs. (3)-(4): 'box', 'geometric' (exact derivatives of the "
-                              "rebuilt geometry) or 'auto' (geometric for 'pi' or 'midpoint' "
-                              "with a far end held by the projection); docs/supports.md",
+                              "rebuilt geometry), 'conjugate' (geometric rows in a cell strain "
+                              "with conjugate momentum rows: pose and energy exact together; "
+                              "held in the step, generalized-alpha only) or 'auto' (geometric "
+                              "for 'pi' or 'midpoint' with a far end held by the projection); "
+                              "docs/supports.md",
     "numerics.scheme": "time integrator: 'generalized-alpha' (damping by rho_inf) or 'midpoint' "
                        "(energy-conserving, ignores rho_inf, constant steps); docs/hard_cases.md",
     "numerics.newton": "solver of a step: 'simplified' (keeps the factorization while it "

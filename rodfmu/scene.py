@@ -368,7 +368,12 @@ class Numerics:
     default) is 'geometric' for the 'pi' controller with a held far end (its error
     estimate would see the box rows' projected drift as an error no step removes) and for
     the midpoint scheme with a held far end (projecting that drift feeds energy into
-    torsional waves it does not damp), 'box' otherwise; see docs/supports.md. scheme: the
+    torsional waves it does not damp), 'box' otherwise; 'conjugate' (the geometric rows in
+    each cell's strain k̃, found from κ̄ and f̄ by a cell law, with momentum rows conjugate to
+    them: the far pose and the energy identity hold together, nothing is booked to
+    W_supports; held in the step, so not with the projection, the midpoint scheme or a start
+    that is not clamped; a coarse rod under a large compression is refused); see
+    docs/supports.md. scheme: the
     time integrator, 'generalized-alpha' (numerical damping of unresolved waves set by
     rho_inf) or 'midpoint' (the implicit midpoint rule: with the box rows the energy
     balance holds exactly at any dt, for conservative runs and fast waves that must not

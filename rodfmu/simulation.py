@@ -342,12 +342,30 @@ class Simulation:
         return SolverError(
             f"{'Newton' if newton else 'The step'} failed at t = {t1:.6g} s: "
             f"{failure_text(r).removeprefix('Newton failed: ')} with the step already cut to "
-            f"{dt:.3g} s (floor {floor:.3g} s). Try a smaller numerics.dt, a larger numerics.N, "
-            "a smaller numerics.rho_inf (more numerical damping) or a smaller load.",
+            f"{dt:.3g} s (floor {floor:.3g} s). {self._cell_buckling_text()}Try a smaller "
+            "numerics.dt, a larger numerics.N, a smaller numerics.rho_inf (more numerical "
+            "damping) or a smaller load.",
             t=t1, status=r.status, test="newton" if newton else "error",
             residual=r.residual if newton else math.nan,
             update=r.update if newton else math.nan,
             error=math.nan if newton else r.error, iterations=r.iterations)
+
+    def _cell_buckling_text(self) -> str:
+        """With the conjugate rows, how close the last accepted state's cells are to their
+        buckling load, and the N that would keep them 4× away (docs/supports.md); else ''."""
+        if not self.stepper.conjugate:
+            return ""
+        rod = self.scene.rod
+        f3 = 0.5 * (self.y[1:, lay.FRC + 2] + self.y[:-1, lay.FRC + 2])
+        compression = max(0.0, -float(f3.min()))
+        c = 0.25 * self.model.ds ** 2
+        stiff = min(0.5 * rod.GJ, rod.EI)       # GJ + 2c f̄3 > 0 (twist), EI + c f̄3 > 0
+        limit = stiff / c                       # the cells' buckling load [N]
+        need = math.ceil(rod.L * math.sqrt(compression / stiff))     # 4 c |f̄3| ≤ stiff
+        return (f"With numerics.compatibility = 'conjugate' a cell buckles under a compression "
+                f"above {limit:.3g} N at this N; the last accepted state carries "
+                f"{compression:.3g} N (numerics.N ≥ {max(need, self.scene.numerics.N + 1)} "
+                "keeps it 4× below; or the box rows). ")
 
     # --- outputs -----------------------------------------------------------------------------
     def outputs(self) -> dict:

@@ -18,7 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from rodfmu import End, Fluid, Loads, Numerics, Perturbation, Scene, Simulation
+from rodfmu import End, Fluid, Loads, Numerics, Perturbation, Scene, Simulation, SolverError
 from rodfmu.base_state import base_state
 from rodfmu.core import layout as lay
 from rodfmu.core.banded import band_width
@@ -204,3 +204,12 @@ def test_the_settings_that_cannot_hold_are_refused():
         Scene(start=End("pinned"), end=End("clamped"),
               numerics=Numerics(compatibility="conjugate"))
     Scene.with_ends("CF", numerics=Numerics(compatibility="conjugate"))     # nothing held
+
+
+def test_a_cell_past_its_buckling_load_is_named():
+    """N = 8 under F = 25 N/m: the cells' compression passes what the cell law can carry
+    (2c|f̄3| < GJ, docs/supports.md); the run stops with a SolverError that says so, with the
+    compression carried and an N that keeps it 4× below."""
+    sim = _kicked(8, 0.01, F=25.0, t_end=10.0)
+    with pytest.raises(SolverError, match=r"conjugate.*buckles.*numerics\.N ≥ \d+"):
+        sim.run()
