@@ -49,7 +49,7 @@ from work_precision import cost_at_error   # benchmarks/, this script's folder
 
 
 def flapping(N, dt, rows, supports, t_end):
-    bs = base_state("FF", 0.3, N=N)
+    bs = base_state("FF", 0.3, N=N, compatibility="conjugate" if rows == "conjugate" else "box")
     scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=25.0),
                      numerics=Numerics(N=N, dt=dt, compatibility=rows, supports=supports),
                      t_end=t_end, perturbation=Perturbation(amplitude=0.05, plane="in"),
@@ -78,7 +78,7 @@ def conjugate_study(ns=(12, 24, 48), dts=(0.01, 0.005, 0.0025)):
     from rodfmu.core.supports import SUPPORT_NONE
 
     def kicked(N, dt, rows, F, t_end, plane, amplitude):
-        bs = base_state("FF", 0.3, N=N)
+        bs = base_state("FF", 0.3, N=N, compatibility=rows)
         scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
                          numerics=Numerics(N=N, dt=dt, compatibility=rows, supports="step"),
                          t_end=t_end, perturbation=Perturbation(amplitude=amplitude, plane=plane))

@@ -49,13 +49,14 @@ from .core.banded import band_width
 from .core.discretization import KL, KU, assemble
 from .core.kinematics import reconstruct
 from .core.held import SUPPORT_SLOTS
-from .core.supports import (SUPPORT_NONE, position_rows, support_error, support_jacobian,
+from .core.cell_law import cell_strain_jacobians
+from .core.supports import (SUPPORT_NONE, cell_jacobians, position_rows, support_error,
                             support_rows)
 from .io import atomic_h5
 from .core.generalized_alpha import MASS_ONLY, STATIC
 from .ends import END_COMPONENTS, SUPPORT_CODES
 from .errors import ParameterError
-from .model import characteristic_scales, pack_parameters
+from .model import cell_strains, characteristic_scales, pack_parameters
 from .notices import announce_compile, notify
 from .scene import (END_CODES, End, Fluid, Loads, Numerics, Outputs, Rod, Scene,
                     check_base_state_code, check_slack)
@@ -106,21 +107,36 @@ class BaseState:
     stability: dict
     residual: float
     energies: dict = field(default_factory=dict)
+    compatibility: str = "box"      # the rows it is an equilibrium of: 'box' or 'conjugate'
 
     def scene(self, **kwargs) -> Scene:
-        """A :class:`Scene` with this base state's rod, ends and N (other sections from kwargs)."""
-        numerics = kwargs.pop("numerics", Numerics(N=self.N))
+        """A :class:`Scene` with this base state's rod, ends and N (other sections from kwargs).
+        Its numerics must use the rows the base state is an equilibrium of: the conjugate rows
+        for a conjugate base state, other rows otherwise (they share the box rows' statics)."""
+        default = Numerics(N=self.N, compatibility="conjugate") \
+            if self.compatibility == "conjugate" else Numerics(N=self.N)
+        numerics = kwargs.pop("numerics", default)
         if numerics.N != self.N:
             raise ParameterError("numerics.N", numerics.N, f"the base state's N = {self.N}",
                                  "1", low=self.N, high=self.N,
                                  message=f"numerics.N = {numerics.N} differs from the base "
                                          f"state's N = {self.N}")
+        if (numerics.compatibility == "conjugate") != (self.compatibility == "conjugate"):
+            need = "'conjugate'" if self.compatibility == "conjugate" else "not 'conjugate'"
+            raise ParameterError("numerics.compatibility", numerics.compatibility,
+                                 f"{need} (the base state's rows)",
+                                 message=f"numerics.compatibility = {numerics.compatibility!r} "
+                                         f"with a base state of the {self.compatibility} rows: "
+                                         "a base state is an equilibrium of the rows it was "
+                                         "computed with; compute it with base_state(..., "
+                                         f"compatibility={numerics.compatibility!r})")
         return Scene.with_ends(self.ends, rod=self.rod, numerics=numerics, **kwargs)
 
 
 # --- public entry point ------------------------------------------------------------------------
 def base_state(ends: str, slack: float, rod: Rod = Rod(), N: int = 64,
-               cache: Optional[os.PathLike] = "default") -> BaseState:
+               cache: Optional[os.PathLike] = "default",
+               compatibility: str = "box") -> BaseState:
     """Stable buckled equilibrium of an FF or PF rod with ``slack = 1 − L_ee/L``.
 
     Parameters
@@ -131,21 +147,24 @@ def base_state(ends: str, slack: float, rod: Rod = Rod(), N: int = 64,
     N : cells
     cache : folder for the HDF5 cache, 'default' (``rodfmu.io.cache_root()/base_states``:
         ``$RODFMU_CACHE_DIR``, else XDG or ``~/.cache/rodfmu``), or None for no cache.
+    compatibility : the rows it is an equilibrium of, 'box' (also right for the geometric
+        rows: at rest they are the box rows) or 'conjugate' (docs/supports.md)
     """
     check_base_state_code(ends)
     slack = check_slack(slack)                      # the one rule (CLI, sweeps, FMU)
     Numerics(N=N)                                   # validates N
+    _check_rows(compatibility)
     _check_dense_budget(N)
     folder = _cache_folder(cache)
-    key = _cache_key(ends, slack, rod, N)
+    key = _cache_key(ends, slack, rod, N, compatibility)
     if folder is not None:
-        hit = _read_cache(folder / f"{key}.h5", key, ends, slack, rod, N)
+        hit = _read_cache(folder / f"{key}.h5", key, ends, slack, rod, N, compatibility)
         if hit is not None:
             return hit
     announce_compile()
     notify(f"computing the base state {ends}, slack {slack:g}, A {rod.A:g}, N {N} (not cached "
            f"yet; usually 2-10 s{'' if folder is None else ', then cached in ' + str(folder)})")
-    result = _construct(ends, slack, rod, N)
+    result = _construct(ends, slack, rod, N, compatibility)
     if folder is not None:
         try:
             _write_cache(folder / f"{key}.h5", key, result)
@@ -155,6 +174,13 @@ def base_state(ends: str, slack: float, rod: Rod = Rod(), N: int = 64,
 
 
 MAX_DENSE_BYTES = 2 ** 31      # memory budget of the dense stability analysis
+ROWS = ("box", "conjugate")     # the rows a base state can be an equilibrium of
+
+
+def _check_rows(compatibility: str) -> None:
+    if compatibility not in ROWS:
+        raise ParameterError("compatibility", compatibility, "one of 'box', 'conjugate'",
+                             choices=ROWS)
 
 
 def _check_dense_budget(N: int) -> None:
@@ -173,9 +199,12 @@ def _check_dense_budget(N: int) -> None:
                     f"(rodfmu.base_state.MAX_DENSE_BYTES): use N <= {n_max}")
 
 
-def planar_equilibrium(ends: str, slack: float, rod: Rod = Rod(), N: int = 64):
-    """The planar buckled equilibrium (stable or not) and its static residual: stages 1–2."""
-    return polish(ends, rod, N, _compress(ends, slack, rod, N), slack=slack)
+def planar_equilibrium(ends: str, slack: float, rod: Rod = Rod(), N: int = 64,
+                       compatibility: str = "box"):
+    """The planar buckled equilibrium (stable or not) and its static residual: stages 1–2
+    (the compression with the box rows, the polish with ``compatibility``'s)."""
+    return polish(ends, rod, N, _compress(ends, slack, rod, N), slack=slack,
+                  compatibility=compatibility)
 
 
 def secondary_bifurcation_slack(rod: Rod = Rod(), N: int = 32,
@@ -202,19 +231,20 @@ def secondary_bifurcation_slack(rod: Rod = Rod(), N: int = 32,
     return float(brentq(omega2, lo, hi, xtol=xtol))
 
 
-def _construct(ends, slack, rod, N):
-    state, residual = planar_equilibrium(ends, slack, rod, N)
+def _construct(ends, slack, rod, N, compatibility="box"):
+    state, residual = planar_equilibrium(ends, slack, rod, N, compatibility)
     for _ in range(MAX_BRANCH_SWITCHES):
-        stab = stability(ends, rod, state)
+        stab = stability(ends, rod, state, compatibility=compatibility)
         if stab["stable"]:
             break
-        state = _relax(ends, rod, N, state, stab["unstable_mode"])
-        state, residual = polish(ends, rod, N, state, slack=slack)
+        state = _relax(ends, rod, N, state, stab["unstable_mode"], compatibility)
+        state, residual = polish(ends, rod, N, state, slack=slack, compatibility=compatibility)
     else:
         raise RuntimeError(f"no stable {ends} base state found at slack {slack} after "
                            f"{MAX_BRANCH_SWITCHES} branch switches; try a larger N")
     twisted = abs(state[:, lay.KAP + 2]).max() * rod.L > 1e-6
-    return _finish(ends, slack, rod, N, state, "twisted" if twisted else "planar", stab, residual)
+    return _finish(ends, slack, rod, N, state, "twisted" if twisted else "planar", stab, residual,
+                   compatibility)
 
 
 # --- stage 1: compression -----------------------------------------------------------------------
@@ -231,11 +261,13 @@ def _seed_state(ends, rod, N):
     return y
 
 
-def _construction_scene(ends, rod, N, start, dt, rho_inf=0.0, t_end=0.0, F=0.0):
+def _construction_scene(ends, rod, N, start, dt, rho_inf=0.0, t_end=0.0, F=0.0,
+                        compatibility="auto"):
     T = rod.time_scale
     return Scene(rod=rod, start=start, end=End(END_CODES[ends][1]), loads=Loads(F=F),
                  fluid=Fluid(drag="linear", c_n=RELAX_DRAG * rod.m / T, c_t=RELAX_DRAG * rod.m / T),
-                 numerics=Numerics(N=N, dt=dt, rho_inf=rho_inf, newton_tol=1e-11),
+                 numerics=Numerics(N=N, dt=dt, rho_inf=rho_inf, newton_tol=1e-11,
+                                   compatibility=_scene_rows(compatibility)),
                  outputs=Outputs(energies=False, end_loads=False, omega3_mid=False),
                  t_end=t_end)
 
@@ -269,7 +301,13 @@ def far_support(rod: Rod, slack: float):
     return np.array([0.0, 0.0, rod.L * (1.0 - slack)]), np.array([1.0, 0.0, 0.0, 0.0])
 
 
-def polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None, tol=POLISH_TOL):
+def _scene_rows(compatibility):
+    """The scene's numerics.compatibility for a base state's rows ('box' is the scenes' 'auto')."""
+    return "conjugate" if compatibility == "conjugate" else "auto"
+
+
+def polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None, tol=POLISH_TOL,
+           compatibility="box"):
     """The static equilibrium near ``state`` by long implicit ρ∞ = 0 steps (20 bending time
     scales each), then v = ω = 0.
 
@@ -285,13 +323,15 @@ def polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None, tol=PO
         s = 0 clamp, instead of ``slack``
     tol : stop once the scaled static residual [1] is below it (at most POLISH_MAX_STEPS
         steps, fewer if it stalls: no equilibrium nearby, e.g. past a fold)
+    compatibility : the rows, 'box' or 'conjugate' (:func:`base_state`)
 
     Returns (state (N+1, 12), scaled static residual [1]).
     """
     T = rod.time_scale
     if support is None and slack is not None:
         support = far_support(rod, slack)
-    sim = Simulation(_construction_scene(ends, rod, N, End("clamped"), dt=20.0 * T, F=F),
+    sim = Simulation(_construction_scene(ends, rod, N, End("clamped"), dt=20.0 * T, F=F,
+                                         compatibility=compatibility),
                      state=state, far_support=support)
     if support is None:
         support = (sim.centerline()[-1] - sim.centerline()[0], sim.frames()[-1])
@@ -302,7 +342,8 @@ def polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None, tol=PO
         if k + 1 >= steps:
             y = sim.y.copy()
             y[:, lay.VEL:lay.OMG + 3] = 0.0
-            residual = static_residual(ends, rod, y, F, support=support)
+            residual = static_residual(ends, rod, y, F, support=support,
+                                       compatibility=compatibility)
             history.append(residual)
             # done, or no longer converging (no equilibrium nearby, e.g. past a fold)
             if residual <= tol or (len(history) > POLISH_STALL
@@ -318,13 +359,15 @@ def polish(ends, rod, N, state, steps=6, F=0.0, slack=None, support=None, tol=PO
 # physical null space left.
 
 
-def _support_rows(ends, rod, y, support, want_jacobian):
+def _support_rows(ends, rod, y, support, want_jacobian, compatibility="box"):
     """(kind, slots, g scaled (m,), J scaled (m, 12(N+1)) or None) of the far support of ``ends``.
 
     ``support``: (position, quaternion) of the far support relative to the s = 0 clamp, or
-    None (then g = 0: only the Jacobian is wanted)."""
+    None (then g = 0: only the Jacobian is wanted). The pose is rebuilt from the cell strains
+    of ``compatibility``'s rows (κ̄, or the conjugate rows' k̃: then J has f columns too)."""
     N = y.shape[0] - 1
-    scene = Scene.with_ends(ends, rod=rod, numerics=Numerics(N=N))
+    scene = Scene.with_ends(ends, rod=rod, numerics=Numerics(
+        N=N, compatibility=_scene_rows(compatibility)))
     kind = SUPPORT_CODES.get(scene.end.kind, SUPPORT_NONE)
     m = support_rows(kind)
     if m == 0:
@@ -333,7 +376,8 @@ def _support_rows(ends, rod, y, support, want_jacobian):
     q0, r0 = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)
     quats, cl = np.empty((N + 1, 4)), np.empty((N + 1, 3))
     g = np.zeros(6)
-    kc = 0.5 * (y[1:, lay.KAP:lay.KAP + 3] + y[:-1, lay.KAP:lay.KAP + 3])   # the box rows' k̃
+    par, flags = pack_parameters(scene)
+    kc = cell_strains(par, flags, y)
     if support is None:
         reconstruct(kc, ds, q0, r0, quats, cl)
         r_s, q_s = cl[-1].copy(), quats[-1].copy()
@@ -344,12 +388,16 @@ def _support_rows(ends, rod, y, support, want_jacobian):
     scale[:position_rows(kind)] = 1.0 / rod.L
     J = None
     if want_jacobian:
-        Jk = np.zeros((6, 3 * (N + 1)))
-        support_jacobian(kc, ds, q_s, kind, quats, cl, Jk)
-        J = np.zeros((m, lay.NVAR * (N + 1)))
-        for k in range(N + 1):
-            J[:, lay.NVAR * k + lay.KAP:lay.NVAR * k + lay.KAP + 3] = Jk[:m, 3 * k:3 * k + 3]
-        J *= scale[:, None]
+        D = np.zeros((N, 6, 3))                      # ∂g/∂k̃_j
+        cell_jacobians(kc, ds, q_s, kind, quats, cl, D)
+        Kk, Kf = np.empty((N, 3, 3)), np.empty((N, 3, 3))
+        cell_strain_jacobians(y, par, flags, Kk, Kf)
+        J = np.zeros((m, N + 1, lay.NVAR))           # half of each cell to each of its nodes
+        for part, K in ((slice(lay.KAP, lay.KAP + 3), Kk), (slice(lay.FRC, lay.FRC + 3), Kf)):
+            cell = 0.5 * np.einsum("jab,jbi->aji", D[:, :m], K)
+            J[:, :-1, part] += cell
+            J[:, 1:, part] += cell
+        J = J.reshape(m, -1) * scale[:, None]
     return kind, SUPPORT_SLOTS[kind], g[:m] * scale, J
 
 
@@ -371,7 +419,7 @@ def _band_matrix(ab, n, sparse=False):
 
 
 def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none"), support=None,
-                    want_jacobian=True, sparse=False):
+                    want_jacobian=True, sparse=False, compatibility="box"):
     """Static residual r, dense static Jacobian A and mass part B (end rows zero) at state y,
     under follower force F [N/m] and drag ``fluid``. The far support's position-level rows
     (against ``support``, see :func:`_support_rows`) take the place of its velocity rows.
@@ -381,9 +429,10 @@ def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none"), su
     (core/compatibility.py): only with them are the pose rows exactly equivalent to the far
     velocity rows for every mode with λ ≠ 0, so that dropping the velocity rows removes the
     spurious pose modes and nothing else. (At rest both kinds of rows agree; their
-    linearisations differ at O(ds²) for twisted states.)"""
+    linearisations differ at O(ds²) for twisted states.) With ``compatibility`` 'conjugate'
+    both are the conjugate rows, whose far pose is an exact invariant too."""
     N = y.shape[0] - 1
-    rows = "geometric" if want_mass else "box"
+    rows = "conjugate" if compatibility == "conjugate" else "geometric" if want_mass else "box"
     scene = Scene.with_ends(ends, rod=rod, fluid=fluid, loads=Loads(F=F),
                             numerics=Numerics(N=N, compatibility=rows))
     par, flags = pack_parameters(scene)
@@ -395,7 +444,7 @@ def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none"), su
     zero_hist = np.zeros((N, lay.NVAR))
     fext = np.zeros((N, 3))
     zeros = np.zeros_like(y)
-    kind, slots, g, G = _support_rows(ends, rod, y, support, want_jacobian)
+    kind, slots, g, G = _support_rows(ends, rod, y, support, want_jacobian, compatibility)
     far_rows = [n - 6 + k for k in slots]
 
     def system(coef, jac):
@@ -422,27 +471,30 @@ def _jacobian_parts(ends, rod, y, want_mass, F=0.0, fluid=Fluid(drag="none"), su
     return A, rmax, B
 
 
-def static_jacobian(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0) -> np.ndarray:
-    """Dense Jacobian (12(N+1) square) of the static problem at ``y``: the box rows, the s = 0
-    end rows and the far support's position-level rows. Its null space is the equilibrium's
-    physical neutral directions (FF: one, the rotation about e3; see docs/supports.md)."""
-    return _jacobian_parts(ends, rod, y, want_mass=False, F=F)[0]
+def static_jacobian(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0,
+                    compatibility: str = "box") -> np.ndarray:
+    """Dense Jacobian (12(N+1) square) of the static problem at ``y``: the box rows (or the
+    conjugate rows), the s = 0 end rows and the far support's position-level rows. Its null
+    space is the equilibrium's physical neutral directions (FF: one, the rotation about e3;
+    see docs/supports.md)."""
+    return _jacobian_parts(ends, rod, y, want_mass=False, F=F, compatibility=compatibility)[0]
 
 
 def static_residual(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0, slack=None,
-                    support=None) -> float:
+                    support=None, compatibility: str = "box") -> float:
     """Largest scaled residual of the static equations at ``y`` under a follower force density
-    F [N/m]: the box rows K y' + G(y) = 0, the end rows, and — given ``slack`` (or an explicit
-    far ``support`` pose) — the far support's pose error (position/L, angle [rad])."""
+    F [N/m]: the box rows K y' + G(y) = 0 (or the conjugate rows), the end rows, and — given
+    ``slack`` (or an explicit far ``support`` pose) — the far support's pose error
+    (position/L, angle [rad])."""
     if support is None and slack is not None:
         support = far_support(rod, slack)
     return _jacobian_parts(ends, rod, y, want_mass=False, F=F, support=support,
-                           want_jacobian=False)[1]
+                           want_jacobian=False, compatibility=compatibility)[1]
 
 
 def linearized_eigenvalues(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0,
                            fluid: Fluid = Fluid(drag="none"), family: str = "all",
-                           modes: Optional[int] = None):
+                           modes: Optional[int] = None, compatibility: str = "box"):
     """Finite eigenvalues λ [1/s] and eigenvectors (N+1, 12, k) of the dynamics linearised at
     the static state ``y``: ``(A + λ B) x = 0``. Growth where Re λ > 0. Morison drag has a zero
     Jacobian at rest, so it does not damp the linearisation; linear drag does.
@@ -459,7 +511,7 @@ def linearized_eigenvalues(ends: str, rod: Rod, y: np.ndarray, F: float = 0.0,
     if modes is None and N > DENSE_EIG_MAX_N:
         modes = SPARSE_MODES
     A, _, B = _jacobian_parts(ends, rod, y, want_mass=True, F=F, fluid=fluid,
-                              sparse=modes is not None)
+                              sparse=modes is not None, compatibility=compatibility)
     if family != "all":
         if family not in FAMILIES:
             raise ParameterError("family", family, "one of " + ", ".join(map(repr, FAMILIES)),
@@ -502,7 +554,7 @@ def _nearest_eigenvalues(A, B, k, sigma):
 
 # --- stage 3: stability ---------------------------------------------------------------------------
 def stability(ends: str, rod: Rod, y: np.ndarray, count: int = 6,
-              modes: Optional[int] = None) -> dict:
+              modes: Optional[int] = None, compatibility: str = "box") -> dict:
     """Slowest squared frequencies ω² [rad²/s²] of the linearised, undamped dynamics at ``y``.
 
     Returns a dict: ``planar`` and ``out_of_plane`` (sorted lists of ω², each
@@ -518,7 +570,7 @@ def stability(ends: str, rod: Rod, y: np.ndarray, count: int = 6,
     ~1e-4 in slack of a bifurcation. ``modes``: as :func:`linearized_eigenvalues` (above
     N = DENSE_EIG_MAX_N only the slowest SPARSE_MODES eigenvalues are computed).
     """
-    lam, vec = linearized_eigenvalues(ends, rod, y, modes=modes)
+    lam, vec = linearized_eigenvalues(ends, rod, y, modes=modes, compatibility=compatibility)
     omega2 = -(lam ** 2).real
     var = characteristic_scales(Scene(rod=rod, numerics=Numerics(N=y.shape[0] - 1)))[0]
     modes = vec / var[None, :, None]
@@ -544,13 +596,14 @@ def stability(ends: str, rod: Rod, y: np.ndarray, count: int = 6,
             "stable": bool(min(nonneutral) >= -tol), "unstable_mode": unstable}
 
 
-def _relax(ends, rod, N, y, mode):
+def _relax(ends, rod, N, y, mode, compatibility="box"):
     """Push an equilibrium along an unstable mode and follow the damped dynamics until it settles."""
     kick = mode / np.abs(mode[:, lay.KAP:lay.KAP + 3]).max()
     y = y + 0.05 / rod.L * kick
     y[:, lay.VEL:lay.OMG + 3] = 0.0
     T = rod.time_scale
-    scene = _construction_scene(ends, rod, N, End("clamped"), dt=T / 10.0).replace(
+    scene = _construction_scene(ends, rod, N, End("clamped"), dt=T / 10.0,
+                                compatibility=compatibility).replace(
         outputs=Outputs(energies=True, end_loads=False, omega3_mid=False))
     sim = Simulation(scene, state=y)
     while sim.t < RELAX_MAX_PERIODS * T:
@@ -561,8 +614,9 @@ def _relax(ends, rod, N, y, mode):
     return sim.y
 
 
-def _finish(ends, slack, rod, N, y, branch, stab, residual):
-    scene = Scene.with_ends(ends, rod=rod, fluid=Fluid(drag="none"), numerics=Numerics(N=N),
+def _finish(ends, slack, rod, N, y, branch, stab, residual, compatibility="box"):
+    scene = Scene.with_ends(ends, rod=rod, fluid=Fluid(drag="none"),
+                            numerics=Numerics(N=N, compatibility=_scene_rows(compatibility)),
                             outputs=Outputs(shape=True))
     sim = Simulation(scene, state=y, rates=np.zeros_like(y))
     out = sim.outputs()
@@ -571,7 +625,7 @@ def _finish(ends, slack, rod, N, y, branch, stab, residual):
     energies = {"E_bend": out["E_bend"], "E_twist": out["E_twist"]}
     return BaseState(ends=ends, slack=slack, rod=rod, N=N, state=y, centerline=out["centerline"],
                      end_loads=loads, branch=branch, stability=stab, residual=residual,
-                     energies=energies)
+                     energies=energies, compatibility=compatibility)
 
 
 # --- cache -------------------------------------------------------------------------------------
@@ -587,15 +641,17 @@ def _cache_folder(cache):
     return Path(cache) / "base_states"
 
 
-def cache_key(ends: str, slack: float, rod: Rod, N: int) -> str:
+def cache_key(ends: str, slack: float, rod: Rod, N: int, compatibility: str = "box") -> str:
     """The name a base state of these parameters is stored under (32 hex digits): the cache
     here, and the base states the FMU ships (rodfmu.fmu)."""
-    return _cache_key(ends, slack, rod, N)
+    return _cache_key(ends, slack, rod, N, compatibility)
 
 
-def _cache_key(ends, slack, rod, N):
-    ident = json.dumps({"ends": ends, "slack": slack, "rod": asdict(rod), "N": N,
-                        "method": METHOD_VERSION}, sort_keys=True)
+def _cache_key(ends, slack, rod, N, compatibility="box"):
+    ident = {"ends": ends, "slack": slack, "rod": asdict(rod), "N": N, "method": METHOD_VERSION}
+    if compatibility != "box":          # the box rows' keys stay those of before
+        ident["compatibility"] = compatibility
+    ident = json.dumps(ident, sort_keys=True)
     return hashlib.sha256(ident.encode()).hexdigest()[:32]
 
 
@@ -614,9 +670,12 @@ def _served_arrays(bs: BaseState) -> dict:
 
 
 def _write_cache(path, key, bs: BaseState):
-    meta = json.dumps({"ends": bs.ends, "slack": bs.slack, "rod": asdict(bs.rod), "N": bs.N,
-                       "branch": bs.branch, "stability": bs.stability, "residual": bs.residual,
-                       "energies": bs.energies})
+    meta = {"ends": bs.ends, "slack": bs.slack, "rod": asdict(bs.rod), "N": bs.N,
+            "branch": bs.branch, "stability": bs.stability, "residual": bs.residual,
+            "energies": bs.energies}
+    if bs.compatibility != "box":
+        meta["compatibility"] = bs.compatibility
+    meta = json.dumps(meta)
     arrays = _served_arrays(bs)
     if os.path.lexists(path) and not os.path.isfile(path) or os.path.islink(path):
         os.remove(path)          # our own name in our folder: a FIFO or link there is replaced
@@ -632,7 +691,7 @@ def _write_cache(path, key, bs: BaseState):
 _LOAD_NAMES = ("F0", "M0", "FL", "ML")
 
 
-def _read_cache(path, key, ends, slack, rod, N):
+def _read_cache(path, key, ends, slack, rod, N, compatibility="box"):
     """The cached base state, or None if absent, damaged, of another structure or not for
     these parameters (then it is built again and the file replaced). Everything served is
     covered by the checksum."""
@@ -664,13 +723,14 @@ def _read_cache(path, key, ends, slack, rod, N):
             raise ValueError("checksum mismatch")
         meta = json.loads(meta_text)
         if meta["ends"] != ends or meta["slack"] != slack or meta["N"] != N \
-                or meta["rod"] != asdict(rod):
+                or meta["rod"] != asdict(rod) or meta.get("compatibility", "box") != compatibility:
             return None
         result = BaseState(ends=ends, slack=slack, rod=rod, N=N, state=arrays["state"],
                            centerline=arrays["centerline"],
                            end_loads={k: arrays[f"end_loads/{k}"] for k in _LOAD_NAMES},
                            branch=str(meta["branch"]), stability=dict(meta["stability"]),
-                           residual=float(meta["residual"]), energies=dict(meta["energies"]))
+                           residual=float(meta["residual"]), energies=dict(meta["energies"]),
+                           compatibility=compatibility)
     except Exception as err:            # any damage or structure: rebuild, say so once
         warnings.warn(f"base-state cache file {path} is not usable ({type(err).__name__}: "
                       f"{err}); building the base state again", RuntimeWarning)

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from rodfmu import End, Fluid, Loads, Numerics, Perturbation, Scene, Simulation, SolverError
-from rodfmu.base_state import base_state
+from rodfmu.base_state import base_state, static_residual
 from rodfmu.core import layout as lay
 from rodfmu.core.banded import band_width
 from rodfmu.core.cell_law import solve_cell_law
@@ -109,7 +109,7 @@ def test_the_cell_law_and_its_derivatives():
 
 
 def _kicked(N, dt, rows="conjugate", F=10.0, t_end=1.0, plane="in", amplitude=0.05):
-    bs = base_state("FF", SLACK, N=N)
+    bs = base_state("FF", SLACK, N=N, compatibility="conjugate" if rows == "conjugate" else "box")
     scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
                      numerics=Numerics(N=N, dt=dt, compatibility=rows), t_end=t_end,
                      perturbation=Perturbation(amplitude=amplitude, plane=plane))
@@ -213,3 +213,47 @@ def test_a_cell_past_its_buckling_load_is_named():
     sim = _kicked(8, 0.01, F=25.0, t_end=10.0)
     with pytest.raises(SolverError, match=r"conjugate.*buckles.*numerics\.N ≥ \d+"):
         sim.run()
+
+
+@pytest.mark.parametrize("ends, slack", [("FF", 0.3), ("PF", 0.4), ("FF", 0.65)])
+def test_base_states_of_the_conjugate_rows(ends, slack):
+    """base_state(..., compatibility='conjugate') at N = 16: an equilibrium of the conjugate
+    rows (static residual below 1e-11; the box rows' residual of the same state is far
+    larger, above 1e-6: another equilibrium), the far end at its nominal pose to 1e-11 L,
+    and the support reactions balance to 1e-12 of the end load (measured 4e-16 … 8e-15):
+    Newton's third law on the whole rod, exact because the conjugate rows at rest are the
+    box rows in k̃, whose frames and chords the rebuild uses."""
+    bs = base_state(ends, slack, N=16, cache=None, compatibility="conjugate")
+    assert bs.compatibility == "conjugate" and bs.stability["stable"]
+    assert static_residual(ends, bs.rod, bs.state, slack=slack, compatibility="conjugate") < 1e-11
+    assert static_residual(ends, bs.rod, bs.state, slack=slack) > 1e-6
+    r, L = bs.centerline, bs.rod.L
+    assert np.abs(r[-1] - r[0] - [0.0, 0.0, L * (1.0 - slack)]).max() < 1e-11 * L
+    F0, FL, M0, ML = (bs.end_loads[k] for k in ("F0", "FL", "M0", "ML"))
+    assert np.abs(F0 + FL).max() < 1e-12 * np.abs(F0).max()
+    assert np.abs(M0 + ML + np.cross(r[-1] - r[0], FL)).max() < 1e-12 * np.abs(F0).max() * L
+
+
+def test_conjugate_base_states_converge_to_the_box_rows_limit():
+    """The twisted FF state (slack 0.65): its slowest planar ω² with the conjugate rows minus
+    the box rows' falls at order > 1.7 from N = 16 to 32 to 48 (measured 2.44, 2.06): two
+    O(ds²) approximations of the same equilibrium and spectrum."""
+    gaps = []
+    for N in (16, 32, 48):
+        w = [base_state("FF", 0.65, N=N, cache=None, compatibility=rows).stability["planar"][0]
+             for rows in ("box", "conjugate")]
+        gaps.append(abs(w[1] - w[0]))
+    assert np.log2(gaps[0] / gaps[1]) > 1.7, gaps
+    assert np.log(gaps[1] / gaps[2]) / np.log(1.5) > 1.7, gaps
+
+
+def test_a_base_state_runs_only_with_its_own_rows():
+    """A base state of the box rows refuses the conjugate rows and the other way round,
+    naming numerics.compatibility: each is an equilibrium of its own rows only."""
+    box = base_state("FF", SLACK, N=12)
+    with pytest.raises(ParameterError, match="numerics.compatibility"):
+        box.scene(numerics=Numerics(N=12, compatibility="conjugate"))
+    conj = base_state("FF", SLACK, N=12, compatibility="conjugate")
+    assert conj.scene().numerics.compatibility == "conjugate"
+    with pytest.raises(ParameterError, match="numerics.compatibility"):
+        conj.scene(numerics=Numerics(N=12))
