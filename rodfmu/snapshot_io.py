@@ -2,9 +2,9 @@
 
 A state (of a :class:`~rodfmu.Simulation`, or of the FMU) is written as::
 
-    b"RodFMU-state-2\\n"                 15 bytes, the magic and the format version
+    b"RodFMU-state-3\\n"                 15 bytes, the magic and the format version
     uint32 little-endian H               length of the header
-    header: H bytes of UTF-8 JSON        {"format": "rodfmu-state", "version": 2, "kind": ...,
+    header: H bytes of UTF-8 JSON        {"format": "rodfmu-state", "version": 3, "kind": ...,
                                           "fields": {name: number | string | bool | null | {...}},
                                           "arrays": [{"name", "dtype", "shape"}, ...]}
     payload                              the arrays in header order, C order, little-endian
@@ -37,9 +37,9 @@ from typing import Any, Mapping
 
 import numpy as np
 
-MAGIC = b"RodFMU-state-2\n"
+MAGIC = b"RodFMU-state-3\n"
 OLD_MAGICS = (b"RodFMU-state-1\n",)
-VERSION = 2
+VERSION = 3    # 3: the stepper carries the conjugate rows' cell strains and their rates
 MAX_HEADER = 1 << 20                 # bytes of JSON header
 MAX_ARRAYS = 4096
 DTYPES = {"<f8": np.float64, "<i8": np.int64, "|b1": np.bool_}
@@ -105,7 +105,7 @@ def decode(data: bytes, kind: str = None) -> dict:
                              "before format 2): it is refused unread, since loading a pickle "
                              "can run code; save the state again with this version")
     if not data.startswith(MAGIC):
-        raise StateError("these bytes are not a RodFMU state (no 'RodFMU-state-2' header)")
+        raise StateError("these bytes are not a RodFMU state (no 'RodFMU-state-3' header)")
     if len(data) < len(MAGIC) + 4 + _DIGEST:
         raise StateError(f"state truncated: {len(data)} bytes")
     body, digest = data[:-_DIGEST], data[-_DIGEST:]

@@ -80,10 +80,10 @@ def _attacks(package: str, marker: Path, victim: Path) -> dict:
         "format-2 magic, pickle body": sio.MAGIC + touch,
         "bare pickle": touch,
         "object dtype array": _container(
-            {"format": "rodfmu-state", "version": 2, "kind": "fmu", "fields": {},
+            {"format": "rodfmu-state", "version": 3, "kind": "fmu", "fields": {},
              "arrays": [{"name": "y", "dtype": "|O", "shape": [1]}]}, touch[:8]),
         "huge declared shape": _container(
-            {"format": "rodfmu-state", "version": 2, "kind": "fmu", "fields": {},
+            {"format": "rodfmu-state", "version": 3, "kind": "fmu", "fields": {},
              "arrays": [{"name": "y", "dtype": "<f8", "shape": [2 ** 39, 2 ** 39]}]}, b""),
         "controller of another class": sio.encode(
             {"initialized": True, "sim._controller:object": {"class": "Popen", "args": 1}},

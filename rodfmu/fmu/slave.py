@@ -49,7 +49,7 @@ from .protocol import NOTICE
 # What this build is; the runtime fills it before the first instance (the C face passes it).
 BUILD: dict = {"id": "unbuilt", "version": "unbuilt", "seeds": None}
 
-STATE_MAGIC = b"RodFMU-state-2\n"    # first bytes of a serialized FMU state (snapshot_io.MAGIC)
+STATE_MAGIC = b"RodFMU-state-3\n"    # first bytes of a serialized FMU state (snapshot_io.MAGIC)
 _RECORD_NEVER = 10 ** 9              # Outputs.every: the FMU keeps no history in memory
 
 
