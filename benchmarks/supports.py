@@ -11,7 +11,7 @@ the support's work, and a long violent run.
     .venv/bin/python benchmarks/supports.py --controller --theta        # tol·(h/T)^θ
     .venv/bin/python benchmarks/supports.py --controller --swirl        # the swirl, 10 s
     .venv/bin/python benchmarks/supports.py --cost         # CPU per step, step vs projection
-    .venv/bin/python benchmarks/supports.py --conjugate    # box against conjugate rows (≈ 2 min)
+    .venv/bin/python benchmarks/supports.py --conjugate    # box against conjugate rows (≈ 10 s)
 
 Table: FF flapping (slack 0.3, F = 25 N/m, Morison, 10 s) at N = 16, 32 and dt = 0.01,
 0.005 s: the largest scaled pose error left after a step (position/L, angle), the mean scaled
@@ -30,7 +30,9 @@ equal error. ``--theta``: the same for the tolerance's exponent θ ∈ {0, 1/3, 
 ``--conjugate``: the box and the conjugate rows, both held in the step, on FF flapping from the
 base state (F = 10 N/m, Morison, in-plane kick, 1 s) at N = 12, 24, 48 and dt = 10, 5, 2.5 ms:
 max |E_balance| / max |W_follower| (W_supports included for the box rows, nothing booked for
-the conjugate rows), W_supports, the pose error and the CPU; then the far end's drift with
+the conjugate rows), W_supports, the multipliers' work (booked as W_supports for the box rows;
+for the conjugate rows not booked, evaluated here by the box rows' power formula), the pose
+error and the CPU; then the far end's drift with
 nothing holding it (no pose rows, no projection: the far velocity rows only; a sudden
 F = 25 N/m and an out-of-plane kick of 2 N/m, 0.5 s).
 """
@@ -74,7 +76,7 @@ def table(cases):
 
 
 def conjugate_study(ns=(12, 24, 48), dts=(0.01, 0.005, 0.0025)):
-    from rodfmu.core.held import no_support
+    from rodfmu.core.held import multiplier_work, no_support
     from rodfmu.core.supports import SUPPORT_NONE
 
     def kicked(N, dt, rows, F, t_end, plane, amplitude):
@@ -84,23 +86,35 @@ def conjugate_study(ns=(12, 24, 48), dts=(0.01, 0.005, 0.0025)):
                          t_end=t_end, perturbation=Perturbation(amplitude=amplitude, plane=plane))
         return Simulation(scene, state=bs.state, rates=np.zeros_like(bs.state))
 
+    def run(sim):
+        """Run; the multipliers' work by the box rows' power formula, booked or not [J]."""
+        st, work = sim.stepper, [0.0]
+        if st.conjugate:                # nothing is booked: measure what the multipliers did
+            def unbooked(y_n, y_new, dt):
+                work[0] += float(multiplier_work(y_n, y_new, dt, st.sup))
+                return 0.0
+            st.support_work = unbooked
+        t0 = time.process_time()
+        r = sim.run()
+        return r, time.process_time() - t0, work[0] if st.conjugate else r["W_supports"][-1]
+
     print("| rows | N | max|E_balance|/max|W_follower|, dt = " + " / ".join(f"{1e3 * d:g}" for d in dts)
-          + " ms | observed orders | W_supports [J] (finest dt) | pose error | CPU [s] (finest dt) |")
-    print("|---|---|---|---|---|---|---|")
+          + " ms | observed orders | W_supports [J] (finest dt) | multipliers' work [J], dt = "
+          + " / ".join(f"{1e3 * d:g}" for d in dts) + " ms | pose error | CPU [s] (finest dt) |")
+    print("|---|---|---|---|---|---|---|---|")
     for rows in ("box", "conjugate"):
         for N in ns:
-            ratios = []
+            ratios, works = [], []
             for dt in dts:
                 sim = kicked(N, dt, rows, 10.0, 1.0, "in", 0.05)
-                t0 = time.process_time()
-                r = sim.run()
-                cpu = time.process_time() - t0
+                r, cpu, w = run(sim)
                 ratios.append(np.abs(r["E_balance"]).max() / np.abs(r["W_follower"]).max())
+                works.append(w)
             orders = [math.log2(a / b) for a, b in zip(ratios, ratios[1:])]
             print(f"| {rows} | {N} | " + " / ".join(f"{x:.2e}" for x in ratios)
                   + " | " + ", ".join(f"{p:.2f}" for p in orders)
-                  + f" | {r['W_supports'][-1]:.3g} | {sim.support_error:.1e} | {cpu:.2f} |",
-                  flush=True)
+                  + f" | {r['W_supports'][-1]:.3g} | " + " / ".join(f"{x:.2g}" for x in works)
+                  + f" | {sim.support_error:.1e} | {cpu:.2f} |", flush=True)
     print()
     print("| rows | N | far-end drift / L with nothing holding it, dt = "
           + " / ".join(f"{1e3 * d:g}" for d in dts) + " ms | observed orders |")

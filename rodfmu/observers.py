@@ -23,6 +23,7 @@ import numpy as np
 from . import budget
 from .budget import SAMPLE_OVERHEAD, BudgetError
 from .core import layout as lay
+from .core.cell_law import cell_strains
 from .core.diagnostics import end_loads, end_power, energies, follower_moment, load_powers
 from .core.kinematics import advance_pose, reconstruct
 from .model import checked_array
@@ -96,8 +97,8 @@ class Pose:
         self.r0 = np.zeros(3)
         self.quats = np.empty((n + 1, 4))
         self.centerline = np.empty((n + 1, 3))
-        reconstruct(model.cell_strains(y), model.ds, self.q0, self.r0, self.quats,
-                    self.centerline)
+        self._strains = np.empty((n, 3))          # the cell strains rebuilt from, kept
+        reconstruct(self.strains(y), model.ds, self.q0, self.r0, self.quats, self.centerline)
         r_far, q_far = self.centerline[-1].copy(), self.quats[-1].copy()
         if far_support is not None:
             r_far = checked_array("far_support position", far_support[0], (3,))
@@ -117,10 +118,16 @@ class Pose:
                          y_new[0, lay.OMG:lay.OMG + 3], dt)
         self.fresh = False
 
+    def strains(self, y) -> np.ndarray:
+        """The cell strains (N, 3) [1/m] of ``y`` (Model.cell_strains), in a kept array."""
+        if not cell_strains(y, self.model.par, self.model.flags, self._strains):
+            self.model.cell_strains(y)        # raises, naming the cause
+        return self._strains
+
     def update(self, y) -> None:
         """Rebuild frames and centerline from ``y``'s κ unless they are current."""
         if not self.fresh:
-            reconstruct(self.model.cell_strains(y), self.model.ds, self.q0, self.r0, self.quats,
+            reconstruct(self.strains(y), self.model.ds, self.q0, self.r0, self.quats,
                         self.centerline)
             self.fresh = True
 

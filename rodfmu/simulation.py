@@ -351,8 +351,8 @@ class Simulation:
             error=math.nan if newton else r.error, iterations=r.iterations)
 
     def _cell_buckling_text(self) -> str:
-        """With the conjugate rows, how close the last accepted state's cells are to their
-        buckling load, and the N that would keep them 4× away (docs/supports.md); else ''."""
+        """With the conjugate rows and a last accepted state within 4× of its cells' buckling
+        load, that load and the N that would keep them 4× away (docs/supports.md); else ''."""
         if not self.stepper.conjugate:
             return ""
         rod = self.scene.rod
@@ -361,6 +361,8 @@ class Simulation:
         c = 0.25 * self.model.ds ** 2
         stiff = min(0.5 * rod.GJ, rod.EI)       # GJ + 2c f̄3 > 0 (twist), EI + c f̄3 > 0
         limit = stiff / c                       # the cells' buckling load [N]
+        if compression < 0.25 * limit:          # far from it: not why the step failed
+            return ""
         need = math.ceil(rod.L * math.sqrt(compression / stiff))     # 4 c |f̄3| ≤ stiff
         return (f"With numerics.compatibility = 'conjugate' a cell buckles under a compression "
                 f"above {limit:.3g} N at this N; the last accepted state carries "

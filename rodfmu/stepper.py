@@ -37,11 +37,11 @@ import numpy as np
 
 from .core import layout as lay
 from .core.banded import band_width
-from .core.cell_law import cell_strain_jacobians
+from .core.cell_law import cell_strain_jacobians, cell_strains
 from .core.discretization import KL, KU, cell_history, strain_history
 from .core.generalized_alpha import BACKWARD_EULER, generalized_alpha, new_rates, predict
-from .core.held import (B_FLOATS, B_MU, B_TN, F_DS, F_EI, F_ERROR, F_EXTRAP, F_L, F_Q0, F_QS,
-                        F_R0, F_RS, F_T, F_W, commit_multipliers, multiplier_history,
+from .core.held import (B_FLOATS, B_MU, B_TN, F_CONJUGATE, F_DS, F_EI, F_ERROR, F_EXTRAP, F_L,
+                        F_Q0, F_QS, F_R0, F_RS, F_T, F_W, commit_multipliers, multiplier_history,
                         multiplier_work, no_support, support_block, support_residual)
 from .core.newton import (CONVERGED, STATUS_TEXT, forget_factor, newton_solve, newton_state,
                           restored_factor, simplified_newton_solve)
@@ -229,6 +229,7 @@ class Stepper:
         self.conjugate = compatibility_rows(model.scene) == "conjugate"
         self.strains = np.zeros((n, 3))
         self.strain_rates = np.zeros((n, 3))
+        self.strains_new = np.zeros((n, 3))       # of the last converged attempt
         self.support_J = np.empty((6, 3 * (n + 1)) if self.support != SUPPORT_NONE else (0, 0))
         self.support_info = np.zeros(2)
         self.support_error = 0.0                 # scaled pose error left after the last step
@@ -293,9 +294,13 @@ class Stepper:
         coef, external = self.prepare(y, yd, t, dt)
         status = self.solve(y, yd, coef)
         its, upd, res = self.newton_out
+        if status == CONVERGED and self.conjugate and not cell_strains(
+                self.y_new, self.model.par, self.model.flags, self.strains_new):
+            status = -1                   # Newton's answer has a cell past its buckling load
         if status != CONVERGED:
             _, dt_next = self.controller.adapt_step_size(dt, None)
-            return StepResult(False, STATUS_TEXT[status], t, dt, self.y_new, self.yd_new,
+            text = CELL_LAW_FAILED if status == -1 else STATUS_TEXT[status]
+            return StepResult(False, text, t, dt, self.y_new, self.yd_new,
                               int(its), upd, res, None, dt_next, external)
         if self.in_step:        # the pose error Newton left (the rows saw the last iterate)
             self.support_error = self._pose_error(y, coef)
@@ -330,12 +335,11 @@ class Stepper:
 
     def accepted(self, y_n, yd_n, dt) -> None:
         """Book an accepted step (from ``y_n``, ``yd_n``) with the controller and the scheme."""
-        if self.conjugate:             # k̃_{n+1} and k̃̇_{n+1}, with the step's coefficients
+        if self.conjugate:             # k̃_{n+1} (attempt's) and k̃̇_{n+1}, the step's coefficients
             coef = self.scheme.coefficients(dt)
-            new = self.model.cell_strains(self.y_new)
             self.strain_rates *= -coef[1]
-            self.strain_rates += coef[0] * (new - self.strains)
-            self.strains[:] = new
+            self.strain_rates += coef[0] * (self.strains_new - self.strains)
+            self.strains[:] = self.strains_new
         self.controller.accepted(y_n, self.y_new, dt, self.scheme.start_with_euler)
         self.scheme.started()
         if self.in_step:
@@ -363,6 +367,7 @@ class Stepper:
         fl[F_EI] = m.stiffness[0]
         fl[F_W:F_W + 3] = m.stiffness[0] / m.stiffness     # the energy metric, EI B⁻¹
         fl[F_EXTRAP] = 1.0 if self.midpoint else 0.0     # rows at y_{n+1} = 2 y_m − y_n
+        fl[F_CONJUGATE] = 1.0 if self.conjugate else 0.0
 
     def support_work(self, y_n, y_new, dt) -> float:
         """Work [J] the in-step support multipliers did over the accepted step from ``y_n``
@@ -415,6 +420,9 @@ class Stepper:
         self.strains[:], self.strain_rates[:] = st["strains"], st["strain_rates"]
         self.newton_state[:], self.y_jac[:] = st["newton"], st["y_jac"]
         self.factor_restored = True               # rebuilt from y_jac: replays bit for bit
+
+
+CELL_LAW_FAILED = "a cell of the conjugate rows has no cell strain at Newton's answer"
 
 
 def failure_text(result: StepResult) -> str:

@@ -24,7 +24,7 @@ from rodfmu.core import layout as lay
 from rodfmu.core.banded import band_width
 from rodfmu.core.cell_law import solve_cell_law
 from rodfmu.core.discretization import KL, KU, assemble
-from rodfmu.core.held import no_support
+from rodfmu.core.held import multiplier_work, no_support
 from rodfmu.core.supports import SUPPORT_NONE
 from rodfmu.ends import END_COMPONENTS
 from rodfmu.errors import ParameterError
@@ -74,7 +74,8 @@ def test_the_kernel_rows_are_the_models():
 
 def test_the_cell_law_and_its_derivatives():
     """Φ(k̃, f̄) = Bκ̄ written out here (A, d, D of docs/supports.md) holds at the solver's k̃
-    to 1e-13 of |Bκ̄|; K_κ and K_f equal central differences of k̃ to 1e-7."""
+    to 1e-13 of |Bκ̄|; K_κ and K_f equal central differences of k̃ to 1e-7 and 1e-6 of their
+    largest entries (K_f's entries are about 3e-3 1/(N m); the differences' own error 1e-10)."""
     rng = np.random.default_rng(0)
     N, L = 12, 8.0
     ds = L / N
@@ -102,10 +103,10 @@ def test_the_cell_law_and_its_derivatives():
             kp, km = np.empty(3), np.empty(3)
             solve_cell_law(kb + dk, fb, b, c, kp, none, none)
             solve_cell_law(kb - dk, fb, b, c, km, none, none)
-            assert np.abs((kp - km) / (2 * h) - Kk[:, col]).max() < 1e-7
+            assert np.abs((kp - km) / (2 * h) - Kk[:, col]).max() < 1e-7 * np.abs(Kk).max()
             solve_cell_law(kb, fb + dk, b, c, kp, none, none)
             solve_cell_law(kb, fb - dk, b, c, km, none, none)
-            assert np.abs((kp - km) / (2 * h) - Kf[:, col]).max() < 1e-7
+            assert np.abs((kp - km) / (2 * h) - Kf[:, col]).max() < 1e-6 * np.abs(Kf).max()
 
 
 def _kicked(N, dt, rows="conjugate", F=10.0, t_end=1.0, plane="in", amplitude=0.05):
@@ -146,21 +147,31 @@ def test_the_rows_alone_keep_the_far_pose_to_the_time_error(N):
 
 
 def test_energy_balance_with_nothing_booked_falls_as_dt_squared_at_every_cell_size():
-    """FF flapping from the base state (F = 10 N/m, 1 s), held in the step: W_supports is
-    exactly 0 (nothing booked), the far pose is on its support to 1e-12 after the run, and
-    max |E_balance| / max |W_follower| falls with dt at order > 1.7 at N = 12, 24 and 48
-    (measured 1.92, 1.87, 1.90), at sizes that do not grow as ds shrinks (no floor in ds;
-    measured 1.8e-3, 8.7e-4, 7.5e-4 at dt = 5 ms)."""
+    """FF flapping from the base state (F = 10 N/m, 1 s), held in the step: nothing is booked
+    to W_supports (the rows' choice), and that choice is earned: the multipliers' work,
+    evaluated here by the box rows' power formula, falls at order > 1.7 in dt (measured 1.97,
+    2.60, 2.14 at N = 12, 24, 48: they only remove the time integrator's error); the far pose
+    is on its support to 1e-12 after the run; and max |E_balance| / max |W_follower| falls
+    with dt at order > 1.7 at N = 12, 24 and 48 (measured 1.92, 1.87, 1.90), at sizes that do
+    not grow as ds shrinks (no floor in ds; measured 1.8e-3, 8.7e-4, 7.5e-4 at dt = 5 ms)."""
     ratios = {}
     for N in (12, 24, 48):
-        worst = []
+        worst, works = [], []
         for dt in (0.01, 0.005):
             sim = _kicked(N, dt)
+            st, work = sim.stepper, [0.0]
+
+            def unbooked(y_n, y_new, h, st=st, work=work):
+                work[0] += float(multiplier_work(y_n, y_new, h, st.sup))
+                return 0.0
+            st.support_work = unbooked
             r = sim.run()
             assert np.all(r["W_supports"] == 0.0)
             assert sim.support_error < 1e-12
             worst.append(np.abs(r["E_balance"]).max() / np.abs(r["W_follower"]).max())
+            works.append(abs(work[0]))
         assert np.log2(worst[0] / worst[1]) > 1.7, (N, worst)
+        assert np.log2(works[0] / works[1]) > 1.7, (N, works)
         ratios[N] = worst[1]
     assert ratios[48] < 1.5 * ratios[12], ratios
 

@@ -32,7 +32,7 @@ from .balance import balance, balance_jacobian, mass_times, stiffness_times
 from .banded import band_add
 from .cell_law import solve_cell_law, stiffnesses
 from .compatibility import add_compatibility, compatibility_jacobian
-from .layout import (COMPAT_BOX, COMPAT_CONJUGATE, FRC, KAP, NVAR, OMG, P_DS, P_EI1, P_EI2,
+from .layout import (COMPAT_CONJUGATE, COMPAT_GEOMETRIC, FRC, KAP, NVAR, OMG, P_DS, P_EI1, P_EI2,
                      P_GJ, P_J1, P_J2, P_J3, P_M, ROW_AM, ROW_LM, ROW_OC, ROW_PC, S_COMPAT,
                      S_ROTARY, VEL)
 
@@ -53,31 +53,14 @@ def _skew(a, J, r0, c0, sign):
 
 
 @njit(cache=True)
-def cell_terms(yb, dy, rb, kt_weight, ktd, par, flags, fext_j, mass, g, want_jacobian, mm, dgc,
-               jd, work):
-    """One cell's rows without their weights: ``mass`` = M r̄ for the cell-mean rates ``rb``
-    and ``g`` = G̃(ȳ, y') (both (12,)); if ``want_jacobian``, ``mm`` = ∂(M r̄)/∂r̄,
-    ``dgc`` = ∂G̃/∂ȳ and ``jd`` = ∂G̃/∂y' (12, 12) (the constant K y' is the caller's).
-    With the conjugate rows the OC rows' rate is ``kt_weight`` k̃ + ``ktd`` (3,) instead of
-    the mean of the nodal κ rates, and ``mm``'s OC rows are then ∂k̃/∂ȳ (K_κ, K_f).
-    ``work`` (3, 12, 12): scratch. Returns False if the cell law has no solution."""
-    rows = flags[S_COMPAT]
-    if rows != COMPAT_CONJUGATE:
-        mass_times(rb, par, flags, mass)
-        balance(yb, par, flags, fext_j, g)
-        if rows != COMPAT_BOX:
-            add_compatibility(yb, dy, par[P_DS], g)
-        if want_jacobian:
-            _mass_matrix(par, flags, mm)
-            balance_jacobian(yb, par, flags, dgc)
-            if rows != COMPAT_BOX:
-                compatibility_jacobian(yb, dy, par[P_DS], work[0], jd)
-                for i in range(NVAR):
-                    for c in range(NVAR):
-                        dgc[i, c] += work[0][i, c]
-            else:
-                jd[:, :] = 0.0
-        return True
+def conjugate_cell(yb, dy, rb, kt_weight, ktd, par, flags, fext_j, mass, g, want_jacobian, mm,
+                   dgc, jd, work):
+    """One cell's conjugate rows without their weights: ``mass`` = M r̄ for the cell-mean
+    rates ``rb``, with the OC rows' rate ``kt_weight`` k̃ + ``ktd`` (3,) in place of the mean
+    of the nodal κ rates, and ``g`` = G̃(ȳ, y') (both (12,)); if ``want_jacobian``,
+    ``mm`` = ∂(M r̄)/∂r̄ with OC rows ∂k̃/∂ȳ (K_κ, K_f), ``dgc`` = ∂G̃/∂ȳ and ``jd`` = ∂G̃/∂y'
+    (12, 12) (the constant K y' is the caller's). ``work`` (3, 12, 12): scratch. Returns
+    False if the cell law has no solution."""
     # the conjugate rows: k̃ in place of κ̄ in yt (its moment Bκ̄ stays)
     ds = par[P_DS]
     b = np.empty(3)
@@ -148,6 +131,36 @@ def cell_history(y_n, yd_n, ktd_n, par, flags, fext_n, one_minus_alpha_m, one_mi
     1 − α_m (rates) and 1 − α_f (everything else); ``ktd_n`` (N, 3) [1/(m s)]: the conjugate
     rows' cell strain rates k̃̇_n (unread by the other rows). Returns False if a cell law of
     the conjugate rows has no solution at level n."""
+    if flags[S_COMPAT] == COMPAT_CONJUGATE:
+        return _conjugate_history(y_n, yd_n, ktd_n, par, flags, fext_n, one_minus_alpha_m,
+                                  one_minus_alpha_f, out)
+    ncell = y_n.shape[0] - 1
+    ds = par[P_DS]
+    yb = np.empty(NVAR)
+    dy = np.empty(NVAR)
+    tmp = np.empty(NVAR)
+    g = np.empty(NVAR)
+    for j in range(ncell):
+        for c in range(NVAR):
+            yb[c] = 0.5 * (yd_n[j, c] + yd_n[j + 1, c])
+        mass_times(yb, par, flags, tmp)
+        for c in range(NVAR):
+            out[j, c] = one_minus_alpha_m * tmp[c]
+            yb[c] = 0.5 * (y_n[j, c] + y_n[j + 1, c])
+            dy[c] = (y_n[j + 1, c] - y_n[j, c]) / ds
+        stiffness_times(dy, par, tmp)
+        balance(yb, par, flags, fext_n[j], g)
+        if flags[S_COMPAT] == COMPAT_GEOMETRIC:
+            add_compatibility(yb, dy, ds, g)
+        for c in range(NVAR):
+            out[j, c] += one_minus_alpha_f * (tmp[c] + g[c])
+    return True
+
+
+@njit(cache=True)
+def _conjugate_history(y_n, yd_n, ktd_n, par, flags, fext_n, one_minus_alpha_m,
+                       one_minus_alpha_f, out):
+    """cell_history for the conjugate rows: the OC rows' level-n rate is k̃̇_n."""
     ncell = y_n.shape[0] - 1
     ds = par[P_DS]
     yb = np.empty(NVAR)
@@ -164,8 +177,11 @@ def cell_history(y_n, yd_n, ktd_n, par, flags, fext_n, one_minus_alpha_m, one_mi
             rb[c] = 0.5 * (yd_n[j, c] + yd_n[j + 1, c])
             yb[c] = 0.5 * (y_n[j, c] + y_n[j + 1, c])
             dy[c] = (y_n[j + 1, c] - y_n[j, c]) / ds
-        ok &= cell_terms(yb, dy, rb, 0.0, ktd_n[j], par, flags, fext_n[j], tmp, g, False, mat,
-                         mat, mat, work)
+        if not conjugate_cell(yb, dy, rb, 0.0, ktd_n[j], par, flags, fext_n[j], tmp, g, False,
+                              mat, mat, mat, work):
+            ok = False                    # NaN rows: the step's Newton fails, the step is cut
+            out[j, :] = np.nan
+            continue
         stiffness_times(dy, par, k)
         for c in range(NVAR):
             out[j, c] = one_minus_alpha_m * tmp[c] + one_minus_alpha_f * (k[c] + g[c])
@@ -204,13 +220,89 @@ def assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
     """Scaled residual ``res`` (12(N+1),) and, if asked, its Jacobian in ``ab`` (band storage).
 
     ``coef = (c_rate, c_hist, 1 − α_m, 1 − α_f)`` (AlphaCoefficients.newton_coefficients);
-    with the conjugate rows ``hist`` holds the constant part of k̃̇ too (:func:`strain_history`);
     ``bc_idx``/``bc_val`` (2, 6): end
     conditions at s = 0 (row 0) and s = L (row 1); ``rowscale`` (12,) scales
     cell rows, ``varscale`` (12,) the end-condition rows.
-    Returns the largest scaled residual (inf, with NaN rows, where a cell law of the
-    conjugate rows has no solution: Newton then fails and the step is cut).
+    With the conjugate rows ``hist`` holds the constant part of k̃̇ too (:func:`strain_history`).
+    Returns the largest scaled residual (NaN rows and inf where a cell law of the conjugate
+    rows has no solution: Newton then fails and the step is cut).
     """
+    if flags[S_COMPAT] == COMPAT_CONJUGATE:
+        return _assemble_conjugate(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
+                                   rowscale, varscale, res, ab, want_jacobian)
+    nnode = y.shape[0]
+    ncell = nnode - 1
+    ds = par[P_DS]
+    c_rate, c_hist, one_minus_alpha_m, one_minus_alpha_f = coef[0], coef[1], coef[2], coef[3]
+    alpha_m = 1.0 - one_minus_alpha_m        # weight of the level-(n+1) rates
+    alpha_f = 1.0 - one_minus_alpha_f        # weight of the level-(n+1) K y' + G(y)
+    yb = np.empty(NVAR)
+    dy = np.empty(NVAR)
+    rb = np.empty(NVAR)
+    tmp = np.empty(NVAR)
+    g = np.empty(NVAR)
+    if want_jacobian:
+        ab[:, :] = 0.0
+        mm = np.empty((NVAR, NVAR))
+        kk = np.empty((NVAR, NVAR))
+        dg = np.empty((NVAR, NVAR))
+        jb = np.empty((NVAR, NVAR))
+        jd = np.empty((NVAR, NVAR))
+        _mass_matrix(par, flags, mm)
+        _stiffness_matrix(par, kk)
+    # end conditions
+    for e in range(2):
+        node = 0 if e == 0 else ncell
+        row0 = 0 if e == 0 else NBC + NVAR * ncell
+        for k in range(NBC):
+            c = bc_idx[e, k]
+            s = 1.0 / varscale[c]
+            res[row0 + k] = (y[node, c] - bc_val[e, k]) * s
+            if want_jacobian:
+                band_add(ab, KL, KU, row0 + k, NVAR * node + c, s)
+    # cells
+    for j in range(ncell):
+        for c in range(NVAR):
+            r0 = c_rate * (y[j, c] - y_n[j, c]) - c_hist * yd_n[j, c]
+            r1 = c_rate * (y[j + 1, c] - y_n[j + 1, c]) - c_hist * yd_n[j + 1, c]
+            rb[c] = 0.5 * (r0 + r1)
+            yb[c] = 0.5 * (y[j, c] + y[j + 1, c])
+            dy[c] = (y[j + 1, c] - y[j, c]) / ds
+        mass_times(rb, par, flags, tmp)
+        stiffness_times(dy, par, g)
+        for c in range(NVAR):
+            tmp[c] = alpha_m * tmp[c] + alpha_f * g[c]
+        balance(yb, par, flags, fext[j], g)
+        if flags[S_COMPAT] == COMPAT_GEOMETRIC:
+            add_compatibility(yb, dy, ds, g)
+        row0 = NBC + NVAR * j
+        for c in range(NVAR):
+            res[row0 + c] = (tmp[c] + alpha_f * g[c] + hist[j, c]) * rowscale[c]
+        if want_jacobian:
+            balance_jacobian(yb, par, flags, dg)
+            if flags[S_COMPAT] == COMPAT_GEOMETRIC:
+                compatibility_jacobian(yb, dy, ds, jb, jd)
+            else:
+                jb[:, :] = 0.0
+                jd[:, :] = 0.0
+            for i in range(NVAR):
+                s = rowscale[i]
+                for c in range(NVAR):
+                    common = 0.5 * (alpha_m * c_rate * mm[i, c] + alpha_f * (dg[i, c] + jb[i, c]))
+                    step = alpha_f * (kk[i, c] + jd[i, c]) / ds
+                    if common != 0.0 or step != 0.0:
+                        band_add(ab, KL, KU, row0 + i, NVAR * j + c, (common - step) * s)
+                        band_add(ab, KL, KU, row0 + i, NVAR * (j + 1) + c, (common + step) * s)
+    rmax = 0.0
+    for i in range(res.shape[0]):
+        rmax = max(rmax, abs(res[i]))
+    return rmax
+
+
+@njit(cache=True)
+def _assemble_conjugate(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
+                        rowscale, varscale, res, ab, want_jacobian):
+    """:func:`assemble` for the conjugate rows (conjugate_cell per cell)."""
     nnode = y.shape[0]
     ncell = nnode - 1
     ds = par[P_DS]
@@ -252,8 +344,8 @@ def assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
             yb[c] = 0.5 * (y[j, c] + y[j + 1, c])
             dy[c] = (y[j + 1, c] - y[j, c]) / ds
         row0 = NBC + NVAR * j
-        if not cell_terms(yb, dy, rb, c_rate, zero3, par, flags, fext[j], tmp, g, want_jacobian,
-                          mm, dg, jd, work):
+        if not conjugate_cell(yb, dy, rb, c_rate, zero3, par, flags, fext[j], tmp, g,
+                              want_jacobian, mm, dg, jd, work):
             solved = False
             for c in range(NVAR):
                 res[row0 + c] = np.nan

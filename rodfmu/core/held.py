@@ -44,7 +44,7 @@ from numba import njit
 from .banded import band_solve
 from .cell_law import cell_strain_jacobians, cell_strains
 from .discretization import KL, KU, NBC
-from .layout import FRC, KAP, NVAR, ROW_OC
+from .layout import COMPAT_CONJUGATE, FRC, KAP, NVAR, ROW_OC, S_COMPAT
 from .supports import (SUPPORT_CLAMP, SUPPORT_HINGE, SUPPORT_NONE, SUPPORT_PIN, SUPPORT_SLIDE,
                        cell_jacobians, position_rows, support_error, support_rows)
 
@@ -58,11 +58,12 @@ SUPPORT_SLOTS = {SUPPORT_CLAMP: (0, 1, 2, 3, 4, 5), SUPPORT_PIN: (0, 1, 2),
 # --- the tuple of a held support -------------------------------------------------------------
 # ints: kind, m; floats: the pose of the s = 0 section (q0, r0) and of the support (q_s, r_s),
 # ds [m], L [m], extrap, the rod's time scale T [s], the weights W = EI/B (3), the reference
-# stiffness EI [N m²], and the scaled pose error of the last evaluation
+# stiffness EI [N m²], the scaled pose error of the last evaluation, and 1 for the conjugate rows
+# (their C has f columns)
 I_KIND, I_M = 0, 1
-F_Q0, F_R0, F_QS, F_RS, F_DS, F_L, F_EXTRAP, F_T, F_W, F_EI, F_ERROR = (
-    0, 4, 7, 11, 14, 15, 16, 17, 18, 21, 22)
-NF = 23
+F_Q0, F_R0, F_QS, F_RS, F_DS, F_L, F_EXTRAP, F_T, F_W, F_EI, F_ERROR, F_CONJUGATE = (
+    0, 4, 7, 11, 14, 15, 16, 17, 18, 21, 22, 23)
+NF = 24
 # arrays: ints, floats, y where g is evaluated, frames, centerline, ∂g_s/∂k̃ per cell at the
 # current iterate and (times α_f) at the Jacobian's point, C (the rows' Jacobian, columns as
 # y.ravel()), Z, (C Z)⁻¹, the support rows' residual, μ, μ at the start of the solve,
@@ -104,10 +105,12 @@ def support_residual(y, y_n, par, flags, coef, sup, res, want_jacobian):
     ints, fl = sup[B_INTS], sup[B_FLOATS]
     m = ints[I_M]
     rmax = 0.0
+    finite = True
     for i in range(res.shape[0]):
-        a = abs(res[i])
-        if not a <= rmax:                 # a NaN row (a cell law without solution) stays NaN
-            rmax = a
+        rmax = max(rmax, abs(res[i]))
+        finite &= res[i] == res[i]        # NaN rows: a cell law without solution
+    if not finite:
+        return np.nan
     if m == 0:
         return rmax
     kind = ints[I_KIND]
@@ -152,10 +155,17 @@ def support_residual(y, y_n, par, flags, coef, sup, res, want_jacobian):
             for a in range(m):
                 for i in range(3):
                     Dj[j, a, i] = alpha_f * D[j, a, i]
-        Kk, Kf = sup[B_KK], sup[B_KF]
-        cell_strain_jacobians(ye, par, flags, Kk, Kf)
         C[:, :] = 0.0
         w = 0.5 * gscale * (1.0 + e)                # ∂ȳ_j/∂y_k = 1/2 for its two nodes
+        if flags[S_COMPAT] != COMPAT_CONJUGATE:     # k̃ = κ̄
+            for j in range(n):
+                for a in range(m):
+                    for i in range(3):
+                        C[a, NVAR * j + KAP + i] += w * D[j, a, i]
+                        C[a, NVAR * (j + 1) + KAP + i] += w * D[j, a, i]
+            return rmax
+        Kk, Kf = sup[B_KK], sup[B_KF]
+        cell_strain_jacobians(ye, par, flags, Kk, Kf)
         for j in range(n):
             for a in range(m):
                 for i in range(3):
@@ -187,11 +197,16 @@ def border_factor(ab, ipiv, ext, sup):
                 Z[a, _oc_row(j, i)] = fl[F_W + i] * Dj[j, a, i] / ds
         band_solve(ab, KL, KU, ipiv, Z[a], ext)
     cap = np.empty((m, m))
+    conjugate = fl[F_CONJUGATE] != 0.0          # C has f columns too
     for a in range(m):
         for b in range(m):
             acc = 0.0
-            for r in range(C.shape[1]):
-                acc += C[a, r] * Z[b, r]
+            for k in range(ncell + 1):
+                for i in range(3):
+                    acc += C[a, NVAR * k + KAP + i] * Z[b, NVAR * k + KAP + i]
+                if conjugate:
+                    for i in range(3):
+                        acc += C[a, NVAR * k + FRC + i] * Z[b, NVAR * k + FRC + i]
             cap[a, b] = acc
     if not np.all(np.isfinite(cap)) or np.linalg.det(cap) == 0.0:
         return False
@@ -207,11 +222,17 @@ def border_solve(x, sup):
     if m == 0:
         return 0.0
     C, Z, capinv, rg, mu = sup[B_C], sup[B_Z], sup[B_CAPINV], sup[B_RG], sup[B_MU]
+    nnode = C.shape[1] // NVAR
+    conjugate = sup[B_FLOATS][F_CONJUGATE] != 0.0
     w = np.empty(m)
     for a in range(m):
         acc = 0.0
-        for r in range(C.shape[1]):
-            acc += C[a, r] * x[r]
+        for k in range(nnode):
+            for i in range(3):
+                acc += C[a, NVAR * k + KAP + i] * x[NVAR * k + KAP + i]
+            if conjugate:
+                for i in range(3):
+                    acc += C[a, NVAR * k + FRC + i] * x[NVAR * k + FRC + i]
         w[a] = acc - rg[a]
     dmu = np.zeros(m)
     big = 0.0
