@@ -10,6 +10,7 @@ the support's work, and a long violent run.
     .venv/bin/python benchmarks/supports.py --controller --completion   # N = 24, 32, 64
     .venv/bin/python benchmarks/supports.py --controller --theta        # tol·(h/T)^θ
     .venv/bin/python benchmarks/supports.py --controller --swirl        # the swirl, 10 s
+    .venv/bin/python benchmarks/supports.py --controller --filter       # what the estimate sees
     .venv/bin/python benchmarks/supports.py --cost         # CPU per step, step vs projection
 
 Table: FF flapping (slack 0.3, F = 25 N/m, Morison, 10 s) at N = 16, 32 and dt = 0.01,
@@ -35,9 +36,16 @@ import sys
 import time
 
 import numpy as np
+from numba import njit
 
 from rodfmu import Fluid, Loads, Numerics, Outputs, Perturbation, Simulation
 from rodfmu.base_state import base_state
+from rodfmu.core.balance import mass_times
+from rodfmu.core.banded import band_solve
+from rodfmu.core.discretization import KL, KU, NBC
+from rodfmu.core.held import B_C, B_CAPINV, B_INTS, B_Z, I_M
+from rodfmu.core.layout import KAP, NVAR
+from rodfmu.core.newton import NS_COEF, NS_FACTOR
 from work_precision import cost_at_error   # benchmarks/, this script's folder
 
 
@@ -211,6 +219,151 @@ def scenes_completion(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), max_steps=2 * 1
             cells.append(completion_cell(sim, window, max_steps))
             print(f"  {name}, rtol {tol:g}: {cells[-1]}", file=sys.stderr, flush=True)
         print(f"| {name} | {N} | {window:g} s | " + " | ".join(cells) + " |", flush=True)
+
+
+# --- what drives the estimate at tight tolerances (docs/accuracy.md, "What limits the step") --
+@njit(cache=True)
+def filter_error(err, ab, ipiv, ext, fcoef, par, flags, rowscale, sup, work):
+    """A local error ``err`` (N+1, 12) through a step's Newton matrix, in place (Shampine
+    1980; Hairer & Wanner II §IV.8, RADAU5's estimate): err ← J⁻¹ (α_m c_rate M err), J the
+    kept band LU (``ab``, ``ipiv``, ``ext``, coefficients ``fcoef`` = (c_rate [1/s], c_hist,
+    1 − α_m, 1 − α_f)) and the held support's border ``sup`` (constraint rows' right-hand
+    side 0, multipliers untouched). On ẏ = λy a component is multiplied by
+    1/(1 − (α_f γ/α_m) hλ): a resolved mode keeps its estimate, one with |hλ| ≫ 1 is divided
+    by ~|hλ|. M (balance.mass_times, cell means of the box scheme) has no algebraic rows."""
+    ncell = err.shape[0] - 1
+    c_mass = (1.0 - fcoef[2]) * fcoef[0]           # α_m c_rate of the factor [1/s]
+    zb, mz = np.empty(NVAR), np.empty(NVAR)
+    work[:] = 0.0
+    for j in range(ncell):
+        for c in range(NVAR):
+            zb[c] = 0.5 * (err[j, c] + err[j + 1, c])
+        mass_times(zb, par, flags, mz)
+        for c in range(NVAR):
+            work[NBC + NVAR * j + c] = c_mass * mz[c] * rowscale[c]
+    band_solve(ab, KL, KU, ipiv, work, ext)
+    m = sup[B_INTS][I_M]
+    if m > 0:                                       # x −= Z (C Z)⁻¹ C x
+        C, Z, capinv = sup[B_C], sup[B_Z], sup[B_CAPINV]
+        w = np.zeros(m)
+        for a in range(m):
+            for k in range(ncell + 1):
+                for i in range(3):
+                    w[a] += C[a, 3 * k + i] * work[NVAR * k + KAP + i]
+        for a in range(m):
+            d = 0.0
+            for b in range(m):
+                d += capinv[a, b] * w[b]
+            for r in range(work.shape[0]):
+                work[r] -= Z[a, r] * d
+    for k in range(ncell + 1):
+        for c in range(NVAR):
+            err[k, c] = work[NVAR * k + c]
+
+
+def instrument(sim, filtered):
+    """Replace ``sim``'s error norm by the same estimate (controllers.StepController
+    .error_norm: c h³ y‴ from the last four states, per component against
+    (atol·scale + rtol·|y|)(h/T)^θ + noise·scale) that also books, per checked attempt, the
+    local error vector and — through the kept Newton factor, when the step has one — its
+    filtered norm over the raw one; with ``filtered`` the filtered estimate drives the law.
+    Returns the record {"ratio": [...], "none": attempts without a kept factor,
+    "lte": [(t, h, e (N+1, 6) / scale)]}."""
+    from rodfmu.controllers import THETA
+    ctl, st, m = sim.controller, sim.stepper, sim.model
+    law, vs = ctl.law, m.varscale
+    rec = {"ratio": [], "none": 0, "lte": []}
+    work = np.empty(st.res.shape)
+
+    def norm(e, y_new, h):
+        tol = ((law.atol * vs + law.rtol * np.abs(y_new)) * (h / law.time_scale) ** THETA
+               + ctl.noise * vs)[:, :ctl.error_columns]
+        return float(np.sqrt(np.mean((e[:, :ctl.error_columns] / tol) ** 2)))
+
+    def error_norm(yd_n, yd_new, y_new, dt):
+        if ctl.n_hist < 3:
+            return 0.0
+        y0, y1, y2 = ctl.y_hist
+        h1, h2 = ctl.h_hist
+        d3 = (((y_new - y0) / dt - (y0 - y1) / h1) / (dt + h1)
+              - ((y0 - y1) / h1 - (y1 - y2) / h2) / (h1 + h2))
+        e = 6.0 * ctl.c_err * dt ** 3 / (dt + h1 + h2) * d3
+        raw = norm(e, y_new, dt)
+        rec["lte"].append((sim.t + dt, dt, e[:, :6] / vs[:6]))
+        ns = st.newton_state
+        if st.full_newton or ns[NS_FACTOR] != 1.0:
+            rec["none"] += 1
+            return raw
+        filter_error(e, st.ab, st.ipiv, st.ext, ns[NS_COEF:NS_COEF + 4], m.par, m.flags,
+                     m.rowscale, st.sup, work)
+        rec["ratio"].append(norm(e, y_new, dt) / max(raw, 1e-300))
+        return norm(e, y_new, dt) if filtered else raw
+    ctl.error_norm = error_norm
+    return rec
+
+
+def dominant_mode(lte, t_from):
+    """Of the local errors booked after ``t_from`` [s]: the share of Σe² per column (κ, v),
+    and the frequency [Hz] where the spectrum of the largest column at its largest node
+    peaks, with ω h at the median step h."""
+    lte = [r for r in lte if r[0] > t_from]
+    t = np.array([r[0] for r in lte])
+    e = np.array([r[2] for r in lte])
+    cols = np.sum(e ** 2, axis=(0, 1))
+    c = int(np.argmax(cols))
+    k = int(np.argmax(np.sum(e[:, :, c] ** 2, axis=0)))
+    tt = np.linspace(t[0], t[-1], 2 ** 14)
+    z = np.interp(tt, t, e[:, k, c])
+    spec = np.abs(np.fft.rfft((z - z.mean()) * np.hanning(z.size)))
+    f = np.fft.rfftfreq(z.size, tt[1] - tt[0])[int(np.argmax(spec))]
+    h = float(np.median([r[1] for r in lte]))
+    return cols / cols.sum(), c, k, f, 2.0 * math.pi * f * h
+
+
+def filter_study(max_steps=2 * 10 ** 5):
+    """Does the estimate ask to resolve stiff components (|hλ| ≫ 1)? On the flapping start
+    and three of the completion scenes, one run with the unfiltered estimate (the
+    controller's) and one driven by the filtered one: steps (rejected), CPU, the filtered
+    norm over the raw one (5/50/95 % of the attempts that had a kept factor), how many had
+    none; for the flapping start the column and frequency the estimate is made of."""
+    import dataclasses
+    named = {name: (setup, N) for name, setup, N, _ in completion_scenes()}
+    cases = [("flapping start N = 24", None, 24, 1e-4, 0.1),
+             ("flapping start N = 24", None, 24, 1e-6, 0.05),
+             ("hard case coarse-dt-damps-torsion", *named["hard case coarse-dt-damps-torsion"],
+              1e-3, 0.5),
+             ("hard case ff-slack-0.005", *named["hard case ff-slack-0.005"], 1e-5, 0.1),
+             ("swirl", *named["swirl: twisted FF, slack 0.62, A = 0.8, F = 1 N/m"], 1e-4, 2.0)]
+    print("| scene | rtol = atol | window | unfiltered: steps (rejected), CPU s | filtered: "
+          "steps (rejected), CPU s | filtered/raw 5, 50, 95 % | attempts without a factor |")
+    print("|---|---|---|---|---|---|---|")
+    for name, setup, N, tol, window in cases:
+        cells, rec_f = [], None
+        for filtered in (False, True):
+            if setup is None:
+                sim = pi_run(base_state("FF", 0.3, N=N), N, window, tol, None)
+            else:
+                scene, state, rates = setup(N, 1e-3)
+                num = dataclasses.replace(scene.numerics, dt=1e-3, controller="pi", rtol=tol,
+                                          atol=tol)
+                sim = Simulation(scene.replace(numerics=num, t_end=window,
+                                               outputs=Outputs(every=10 ** 6)),
+                                 state=state, rates=rates)
+            rec = instrument(sim, filtered)
+            cpu = time.process_time()
+            cell = completion_cell(sim, window, max_steps)
+            cells.append(f"{cell}, {time.process_time() - cpu:.1f}")
+            if filtered:
+                rec_f = rec
+            elif setup is None and tol <= 1e-6:
+                share, c, k, f, wh = dominant_mode(rec["lte"], window / 2)
+                print(f"  {name}, rtol {tol:g}, t > {window / 2:g} s: Σe² per column κ1..3, "
+                      f"v1..3 {np.round(share, 3)}; column {c} at node {k} peaks at {f:.0f} Hz, "
+                      f"ω h = {wh:.3f}", file=sys.stderr, flush=True)
+        q = np.quantile(rec_f["ratio"], [0.05, 0.5, 0.95])
+        total = len(rec_f["ratio"]) + rec_f["none"]
+        print(f"| {name} | {tol:g} | {window:g} s | {cells[0]} | {cells[1]} | "
+              f"{q[0]:.2f}, {q[1]:.2f}, {q[2]:.2f} | {rec_f['none']} of {total} |", flush=True)
 
 
 def cantilever_scene(numerics, t_end=4.0, amplitude=2.0, duration=1.5):
@@ -432,6 +585,8 @@ def main(argv=None):
     ap.add_argument("--theta", action="store_true",
                     help="with --controller: only the tolerance exponent θ study")
     ap.add_argument("--img", help="with --controller: write the work–precision figure here")
+    ap.add_argument("--filter", action="store_true",
+                    help="with --controller: the estimate filtered through the Newton matrix")
     args = ap.parse_args(argv)
     if args.controller:
         if args.scenes is not None:
@@ -447,6 +602,8 @@ def main(argv=None):
                        **({"starts": tuple(args.rates)} if args.rates else {}))
         elif args.theta:
             theta_study()
+        elif args.filter:
+            filter_study()
         else:
             controller(img=args.img)
         return

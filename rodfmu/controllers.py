@@ -27,7 +27,7 @@ import math
 
 import numpy as np
 
-from .core.generalized_alpha import error_constant, history_error, scaled_error_norm
+from .core.generalized_alpha import error_constant, history_error_norm
 
 THETA = 1.0 / 3.0           # a step's error is held to tol·(h/T)^θ (docs/accuracy.md)
 K = 3.0 - THETA             # so the error norm ∝ h^K
@@ -43,7 +43,6 @@ START_FRACTION = 0.01       # first step ≤ START_FRACTION · √atol · T [s]:
                             # start damps what a load switched on makes ring; with 0.1 that
                             # damping was the error (flapping start, rtol 1e-6: error/rtol 183
                             # at 0.5 s, 16 with 0.01; docs/accuracy.md)
-FILTER = False              # the estimate through the step's Newton matrix (docs/accuracy.md)
 SETTLE = 4                  # unchecked generalized-α steps after a start, while the spurious
                             # root's transient (×(α_m − 1)/α_m = −0.2 per step) decays
 
@@ -136,7 +135,6 @@ class StepController:
         self.varscale = varscale
         self.error_columns = error_columns          # κ, v: the differential unknowns
         self.y_hist = np.zeros((3,) + tuple(shape)) if self.adaptive else np.zeros((3, 0, 0))
-        self.lte = np.zeros(shape if self.adaptive else (0, 0))   # the last local error
         self.h_hist = np.zeros(2)
         self.n_hist = 0
         self.n_checked = 0                          # accepted steps that were estimated
@@ -145,22 +143,16 @@ class StepController:
         self.rates_trusted = False
         self.dt_next = self.law.initial()
 
-    def error_norm(self, yd_n, yd_new, y_new, dt, filter_error=None) -> float:
+    def error_norm(self, yd_n, yd_new, y_new, dt) -> float:
         """Scaled error-per-unit-step norm of a step of ``dt`` [s] to ``y_new`` (0 when the
-        law needs none or the history has fewer than three states; the rates are not read).
-        ``filter_error(e)``: the stepper's filter of a local error e (N+1, 12) through the
-        step's Newton matrix, in place (False when it has no factor: the estimate is then
-        unfiltered)."""
+        law needs none or the history has fewer than three states; the rates are not read)."""
         if not self.adaptive or self.n_hist < 3:
             return 0.0
-        yh, e = self.y_hist, self.lte
-        history_error(y_new, yh[0], yh[1], yh[2], dt, self.h_hist[0], self.h_hist[1],
-                      self.c_err, e)
-        if FILTER and filter_error is not None:
-            filter_error(e)
-        return scaled_error_norm(e, y_new, dt, self.law.time_scale, THETA, self.noise,
-                                 self.varscale, self.law.rtol, self.law.atol,
-                                 self.error_columns)
+        yh = self.y_hist
+        return history_error_norm(y_new, yh[0], yh[1], yh[2], dt, self.h_hist[0],
+                                  self.h_hist[1], self.c_err, self.law.time_scale, THETA,
+                                  self.noise, self.varscale, self.law.rtol, self.law.atol,
+                                  self.error_columns)
 
     def adapt_step_size(self, h, err):
         """(accept, next step [s]) for a step ``h`` [s] of scaled error ``err`` (None: Newton

@@ -38,14 +38,12 @@ import numpy as np
 from .core import layout as lay
 from .core.banded import band_width
 from .core.discretization import KL, KU, cell_history
-from .core.generalized_alpha import (BACKWARD_EULER, filter_error, generalized_alpha,
-                                     new_rates, predict)
+from .core.generalized_alpha import BACKWARD_EULER, generalized_alpha, new_rates, predict
 from .core.held import (B_FLOATS, B_MU, B_TN, F_DS, F_EI, F_ERROR, F_EXTRAP, F_L, F_Q0, F_QS,
                         F_R0, F_RS, F_T, F_W, commit_multipliers, multiplier_history,
                         multiplier_work, no_support, support_block, support_residual)
-from .core.newton import (CONVERGED, NS_COEF, NS_FACTOR, STATUS_TEXT, forget_factor,
-                          newton_solve, newton_state, restored_factor,
-                          simplified_newton_solve)
+from .core.newton import (CONVERGED, STATUS_TEXT, forget_factor, newton_solve, newton_state,
+                          restored_factor, simplified_newton_solve)
 from .core.supports import SUPPORT_NONE, project_onto_support, strain_energy
 from .ends import SUPPORT_CODES
 from .model import support_method
@@ -209,7 +207,6 @@ class Stepper:
         self.ab = np.empty((lay.NVAR * (n + 1), band_width(KL, KU)))
         self.ipiv = np.empty(lay.NVAR * (n + 1), dtype=np.int64)
         self.res = np.empty(lay.NVAR * (n + 1))
-        self.filter_work = np.empty(lay.NVAR * (n + 1))     # the error estimate's filter
         self.newton_out = np.zeros(3)
         # the simplified Newton's kept factorization (rodfmu.core.newton): its state array, the
         # point its Jacobian was taken at (a snapshot carries both) and the factors' extents
@@ -300,24 +297,12 @@ class Stepper:
             return StepResult(True, "converged", t, dt, self.y_new, self.yd_new, int(its), upd,
                               res, 0.0, dt_next, external, self.y_mid)
         self.scheme.rates(self.y_new, y, yd, coef, self.yd_new)
-        err = self.controller.error_norm(yd, self.yd_new, self.y_new, dt, self._filter)
+        err = self.controller.error_norm(yd, self.yd_new, self.y_new, dt)
         accepted, dt_next = self.controller.adapt_step_size(dt, err)
         if not accepted:
             forget_factor(self.newton_state)      # the retry is another problem
         return StepResult(accepted, "converged" if accepted else "error", t, dt, self.y_new,
                           self.yd_new, int(its), upd, res, err, dt_next, external)
-
-    def _filter(self, err) -> bool:
-        """The local error ``err`` (N+1, 12) through the kept Newton matrix, in place
-        (:func:`rodfmu.core.generalized_alpha.filter_error`); False when no kept factor
-        describes this step (full Newton, or a factor dropped for slow contraction)."""
-        st = self.newton_state
-        if self.full_newton or st[NS_FACTOR] != 1.0:
-            return False
-        m = self.model
-        filter_error(err, self.ab, self.ipiv, self.ext, st[NS_COEF:NS_COEF + 4], m.par,
-                     m.flags, m.rowscale, self.sup, self.filter_work)
-        return True
 
     def accepted(self, y_n, yd_n, dt) -> None:
         """Book an accepted step (from ``y_n``, ``yd_n``) with the controller and the scheme."""

@@ -17,12 +17,6 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from .balance import mass_times
-from .banded import band_solve
-from .discretization import KL, KU, NBC
-from .held import B_C, B_CAPINV, B_INTS, B_Z, I_M
-from .layout import KAP, NVAR
-
 
 @dataclass(frozen=True)
 class AlphaCoefficients:
@@ -96,92 +90,29 @@ def error_constant(rho_inf):
 
 
 @njit(cache=True)
-def history_error(y_new, y_n, y_n1, y_n2, h, h1, h2, c_err, out):
-    """out (N+1, 12) = the local error c_err h³ y‴ of the step of ``h`` [s] to ``y_new``, in
-    the units of y, every column, from the states alone (a Milne device on the last four
-    accepted states; the rates are not read).
+def history_error_norm(y_new, y_n, y_n1, y_n2, h, h1, h2, c_err, t_ref, theta, noise,
+                       varscale, rtol, atol, ncols):
+    """Scaled error norm of the step of ``h`` [s] to ``y_new`` from the states alone (a
+    Milne device on the last four accepted states; the rates are not read).
 
     y‴ ≈ 6 D³y, the third divided difference of y_{n+1}, y_n, y_{n−1}, y_{n−2} (steps h,
-    h1, h2 [s] back); the step adds c_err h³ y‴ to the global error (c_err:
-    :func:`error_constant`, times the controller's calibration)."""
-    c = 6.0 * c_err * h ** 3 / (h + h1 + h2)
-    for k in range(y_new.shape[0]):
-        for col in range(y_new.shape[1]):
-            d1a = (y_new[k, col] - y_n[k, col]) / h
-            d1b = (y_n[k, col] - y_n1[k, col]) / h1
-            d1c = (y_n1[k, col] - y_n2[k, col]) / h2
-            out[k, col] = c * ((d1a - d1b) / (h + h1) - (d1b - d1c) / (h1 + h2))
-
-
-@njit(cache=True)
-def scaled_error_norm(err, y_new, h, t_ref, theta, noise, varscale, rtol, atol, ncols):
-    """RMS over nodes and the first ``ncols`` columns of the local error ``err`` (N+1, 12),
-    each component measured against (atol·varscale + rtol·|y_new|)·(h/t_ref)^theta +
-    noise·varscale: theta = 1 is the error per unit step of t_ref [s] (global error ∝
-    tolerance), theta = 0 the error per step; ``noise`` [1] is what four Newton solutions
-    leave in D³ (the Newton tolerance), below which no estimate can see."""
+    h1, h2 [s] back); the step adds LTE = |c_err| h³ |y‴| to the global error (c_err:
+    :func:`error_constant`). Per component it is measured against
+    (atol·varscale + rtol·|y_new|)·(h/t_ref)^theta + noise·varscale: theta = 1 is the error
+    per unit step of t_ref [s] (global error ∝ tolerance), theta = 0 the error per step;
+    ``noise`` [1] is what four Newton solutions leave in D³ (the Newton tolerance), below
+    which no estimate can see. RMS over nodes and the first ``ncols`` columns.
+    """
     acc = 0.0
+    c = 6.0 * abs(c_err) * h ** 3 / (h + h1 + h2)
     w = (h / t_ref) ** theta
     for k in range(y_new.shape[0]):
         for col in range(ncols):
+            d1a = (y_new[k, col] - y_n[k, col]) / h
+            d1b = (y_n[k, col] - y_n1[k, col]) / h1
+            d1c = (y_n1[k, col] - y_n2[k, col]) / h2
+            d3 = (d1a - d1b) / (h + h1) - (d1b - d1c) / (h1 + h2)     # (h + h1 + h2) D³y
             tol = (atol * varscale[col] + rtol * abs(y_new[k, col])) * w + noise * varscale[col]
-            e = err[k, col] / tol
+            e = c * d3 / tol
             acc += e * e
     return (acc / (y_new.shape[0] * ncols)) ** 0.5
-
-
-@njit(cache=True)
-def history_error_norm(y_new, y_n, y_n1, y_n2, h, h1, h2, c_err, t_ref, theta, noise,
-                       varscale, rtol, atol, ncols):
-    """:func:`scaled_error_norm` of :func:`history_error`: the unfiltered estimate."""
-    err = np.empty(y_new.shape)
-    history_error(y_new, y_n, y_n1, y_n2, h, h1, h2, c_err, err)
-    return scaled_error_norm(err, y_new, h, t_ref, theta, noise, varscale, rtol, atol, ncols)
-
-
-@njit(cache=True)
-def filter_error(err, ab, ipiv, ext, fcoef, par, flags, rowscale, sup, work):
-    """The local error through the step's Newton matrix, in place (Shampine 1980; Hairer &
-    Wanner II, §IV.8, RADAU5's estimate):  err ← J⁻¹ (α_m c_rate M err).
-
-    J = α_m c_rate M + α_f ∂Φ/∂y is the Newton matrix of the residual
-    M [α_m ẏ_{n+1} + …] + α_f Φ(y_{n+1}) + … (``fcoef`` = (c_rate [1/s], c_hist, 1 − α_m,
-    1 − α_f) of the factor, c_rate = 1/(γ h)). On ẏ = λ y a component is multiplied by
-    1/(1 − (α_f γ/α_m) h λ): a resolved mode (|hλ| ≪ 1) keeps its estimate, a stiff one
-    (|hλ| ≫ 1, which generalized-α damps, ρ∞ < 1) is divided by ~|hλ|. M has no algebraic
-    rows (f, position compatibility, the end conditions): there the right-hand side is 0, so
-    the filtered error satisfies the linearised constraints. ``ab``, ``ipiv``, ``ext``: the
-    kept band LU of J (rodfmu.core.newton; its scaled rows: ``rowscale`` per cell row, the
-    end-condition rows carry no mass); ``sup``: the held support's border of that factor
-    (rodfmu.core.held; the constraint rows' right-hand side 0, the multipliers untouched);
-    ``work`` (12(N+1),)."""
-    ncell = err.shape[0] - 1
-    c_mass = (1.0 - fcoef[2]) * fcoef[0]           # α_m c_rate of the factor [1/s]
-    zb = np.empty(NVAR)
-    mz = np.empty(NVAR)
-    work[:] = 0.0
-    for j in range(ncell):
-        for c in range(NVAR):
-            zb[c] = 0.5 * (err[j, c] + err[j + 1, c])     # the box scheme's cell mean
-        mass_times(zb, par, flags, mz)
-        row0 = NBC + NVAR * j
-        for c in range(NVAR):
-            work[row0 + c] = c_mass * mz[c] * rowscale[c]
-    band_solve(ab, KL, KU, ipiv, work, ext)
-    m = sup[B_INTS][I_M]
-    if m > 0:                                       # x −= Z (C Z)⁻¹ C x
-        C, Z, capinv = sup[B_C], sup[B_Z], sup[B_CAPINV]
-        w = np.zeros(m)
-        for a in range(m):
-            for k in range(ncell + 1):
-                for i in range(3):
-                    w[a] += C[a, 3 * k + i] * work[NVAR * k + KAP + i]
-        for a in range(m):
-            d = 0.0
-            for b in range(m):
-                d += capinv[a, b] * w[b]
-            for r in range(work.shape[0]):
-                work[r] -= Z[a, r] * d
-    for k in range(ncell + 1):
-        for c in range(NVAR):
-            err[k, c] = work[NVAR * k + c]
