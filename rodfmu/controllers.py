@@ -38,11 +38,6 @@ SAFETY = 0.9                # of the rejection's step
 TARGET = 0.8                # the law aims at err = TARGET, not at the edge of acceptance
 NOISE = 10.0                # the estimate's floor, in Newton tolerances (of varscale): what
                             # the third difference of four Newton answers may hold
-NOISE_UPDATE = 3.0          # ... or in the largest last scaled Newton update of the four
-                            # answers, where that is larger: a solve stalled on round-off is
-                            # accepted within 100 tol (rodfmu.core.newton.STALL) and its answer
-                            # is off by about its update ε; the estimate c_err Δ³y of answers
-                            # off by independent ε (uniform) has an RMS of 2.3 ε
 CALIBRATION = 8.0           # error norm multiplier: error/rtol in [0.2, 6] (docs/accuracy.md)
 START_FRACTION = 0.01       # first step ≤ START_FRACTION · √atol · T [s]: the backward-Euler
                             # start damps what a load switched on makes ring; with 0.1 that
@@ -127,7 +122,6 @@ class StepController:
 
     def __init__(self, numerics, shape, varscale, error_columns: int = 6,
                  time_scale: float = 1.0):
-        self.newton_tol = numerics.newton_tol
         if numerics.controller == "pi":
             self.law = PIController(numerics.rtol, numerics.atol, numerics.dt,
                                     numerics.dt_max if numerics.dt_max > 0 else math.inf,
@@ -142,8 +136,6 @@ class StepController:
         self.error_columns = error_columns          # κ, v: the differential unknowns
         self.y_hist = np.zeros((3,) + tuple(shape)) if self.adaptive else np.zeros((3, 0, 0))
         self.h_hist = np.zeros(2)
-        self.u_hist = np.zeros(3)                   # last scaled Newton updates of y_hist
-        self.update = 0.0                           # ... and of the attempt estimated last
         self.n_hist = 0
         self.n_checked = 0                          # accepted steps that were estimated
         self.n_settle = 0                           # unchecked steps still to take
@@ -151,19 +143,15 @@ class StepController:
         self.rates_trusted = False
         self.dt_next = self.law.initial()
 
-    def error_norm(self, yd_n, yd_new, y_new, dt, update: float = 0.0) -> float:
+    def error_norm(self, yd_n, yd_new, y_new, dt) -> float:
         """Scaled error-per-unit-step norm of a step of ``dt`` [s] to ``y_new`` (0 when the
-        law needs none or the history has fewer than three states; the rates are not read).
-        ``update`` [1]: the step's last scaled Newton update; the estimate's floor is NOISE
-        Newton tolerances or NOISE_UPDATE times the largest update of the four answers."""
-        self.update = update
+        law needs none or the history has fewer than three states; the rates are not read)."""
         if not self.adaptive or self.n_hist < 3:
             return 0.0
         yh = self.y_hist
-        noise = max(self.noise, NOISE_UPDATE * max(update, self.u_hist.max()))
         return history_error_norm(y_new, yh[0], yh[1], yh[2], dt, self.h_hist[0],
                                   self.h_hist[1], self.c_err, self.law.time_scale, THETA,
-                                  noise, self.varscale, self.law.rtol, self.law.atol,
+                                  self.noise, self.varscale, self.law.rtol, self.law.atol,
                                   self.error_columns)
 
     def adapt_step_size(self, h, err):
@@ -196,9 +184,7 @@ class StepController:
         if self.n_hist > 0:
             self.y_hist[2], self.y_hist[1] = self.y_hist[1], self.y_hist[0]
             self.h_hist[1], self.h_hist[0] = self.h_hist[0], dt
-            self.u_hist[2], self.u_hist[1] = self.u_hist[1], self.u_hist[0]
         self.y_hist[0] = y_new
-        self.u_hist[0] = self.update
         self.n_hist = min(self.n_hist + 1, 3)
         self.dt_prev = dt
         self.rates_trusted = self.n_hist == 3
@@ -212,7 +198,6 @@ class StepController:
     def state(self) -> dict:
         law = self.law
         return {"y_hist": self.y_hist.copy(), "h_hist": self.h_hist.copy(),
-                "u_hist": self.u_hist.copy(), "update": self.update,
                 "n_hist": self.n_hist, "n_checked": self.n_checked,
                 "n_settle": self.n_settle, "dt_prev": self.dt_prev,
                 "rates_trusted": self.rates_trusted, "dt_next": self.dt_next,
@@ -222,7 +207,6 @@ class StepController:
 
     def restore(self, st: dict) -> None:
         self.y_hist[:], self.h_hist[:] = st["y_hist"], st["h_hist"]
-        self.u_hist[:], self.update = st["u_hist"], st["update"]
         self.n_hist, self.n_checked = int(st["n_hist"]), int(st["n_checked"])
         self.n_settle = int(st["n_settle"])
         self.dt_prev, self.rates_trusted = st["dt_prev"], st["rates_trusted"]

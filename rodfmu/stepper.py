@@ -297,7 +297,7 @@ class Stepper:
             return StepResult(True, "converged", t, dt, self.y_new, self.yd_new, int(its), upd,
                               res, 0.0, dt_next, external, self.y_mid)
         self.scheme.rates(self.y_new, y, yd, coef, self.yd_new)
-        err = self.controller.error_norm(yd, self.yd_new, self.y_new, dt, upd)
+        err = self.controller.error_norm(yd, self.yd_new, self.y_new, dt)
         accepted, dt_next = self.controller.adapt_step_size(dt, err)
         if not accepted:
             forget_factor(self.newton_state)      # the retry is another problem

@@ -8,8 +8,6 @@ Oracles, none of them the controller's own numbers:
 * a linear oscillator ẍ = −x run by the controller itself (:class:`TimeScheme` steps, the
   residual written here, the controller's estimate and law) against its exact solution:
   the global error against rtol, its observed order (theory: tol^(2/(3 − θ)) = tol^(3/4));
-* the same oscillator with noisy solves (answers off by up to 1e-8, as a solve stalled on
-  round-off is) against the same oscillator without noise;
 * a mode switched on (ż = v, v̇ = −ω² z from rest, ωT = 50) after the start's six unchecked
   steps against its exact solution −cos ωt: within the tolerance;
 * the kicked cantilever of the rod against a fixed step of dt = 5e-4 s (its own error
@@ -71,15 +69,10 @@ def test_error_constant_is_the_growth_of_a_fixed_steps_global_error(rho_inf):
 
 
 # --- the controller on an oscillator with an exact solution ------------------------------------
-def _oscillator_run(tol, t_end=1.0, rho_inf=0.5, noise=0.0, update=None, max_steps=10 ** 6):
+def _oscillator_run(tol, t_end=1.0, rho_inf=0.5):
     """ẋ = v, v̇ = −x from x = 1, v = 0 with zero (inconsistent) initial rates, stepped by the
     controller as Simulation steps the rod (two backward-Euler steps first). Returns (max
-    error at t_end against cos/sin, accepted steps, rejected steps). ``noise``: every solve's
-    answer is off by up to that much (uniform, a fixed seed), as a Newton solve stalled on
-    round-off is; ``update``: the scaled Newton update reported with it (default ``noise``).
-    Stops after ``max_steps`` attempts."""
-    rng = np.random.default_rng(19)
-    update = noise if update is None else update
+    error at t_end against cos/sin, accepted steps, rejected steps)."""
     A = np.array([[0.0, 1.0], [-1.0, 0.0]])
     # numerics.dt caps the first step (the six unchecked start steps): 1e-4 T, or
     # START_FRACTION √tol T where that is shorter (tol < 1e-4)
@@ -93,10 +86,7 @@ def _oscillator_run(tol, t_end=1.0, rho_inf=0.5, noise=0.0, update=None, max_ste
         h = min(ctl.dt_next, t_end - t)
         clipped = h < ctl.dt_next
         y1, yd1 = _linear_step(scheme, A, y, yd, h)
-        y1[0, :2] += noise * rng.uniform(-1.0, 1.0, 2)
-        accept, h_next = ctl.adapt_step_size(h, ctl.error_norm(yd, yd1, y1, h, update))
-        if steps + rejected >= max_steps:
-            break
+        accept, h_next = ctl.adapt_step_size(h, ctl.error_norm(yd, yd1, y1, h))
         if not accept:
             rejected += 1
             ctl.dt_next = h_next
@@ -123,23 +113,6 @@ def test_oscillator_error_is_proportional_to_the_tolerance_as_theory_says():
     assert abs(slope - theory) < 0.1, (errors, slope)
     assert all(0.1 <= e / t <= 10.0 for e, t in zip(errors, tols)), errors
     assert all(r[2] <= 0.05 * r[1] for r in runs), runs          # few rejections
-
-
-def test_noise_in_the_solves_does_not_drive_the_step_down():
-    """Solves whose answers carry noise of 1e-8 (100 Newton tolerances: what a solve stalled
-    on round-off is accepted with, rodfmu.core.newton.STALL) at rtol = atol = 1e-7: the third
-    difference of four such answers is up to 8e-8 over h³, which no step can bring under a
-    per-step tolerance of 1e-7 (h/T)^θ. With the update reported the estimate's floor follows
-    it: the run takes about the steps of a run without noise and ends within 2× its error
-    against cos/sin (measured 403 steps, 1.06e-6; without noise 351, 8.2e-7); reported as
-    converged within the tolerance (update 0) the noise drives the step down, ever more
-    attempts the shorter it gets (the flapping start's refusal at rtol 1e-7)."""
-    clean_error, clean_steps, _ = _oscillator_run(1e-7)
-    error, steps, rejected = _oscillator_run(1e-7, noise=1e-8)
-    assert error < 2.0 * clean_error and steps < 2 * clean_steps, (error, steps, rejected)
-    _, blind_steps, blind_rejected = _oscillator_run(1e-7, noise=1e-8, update=0.0,
-                                                     max_steps=20 * (steps + rejected))
-    assert blind_steps + blind_rejected >= 20 * (steps + rejected)
 
 
 def _start_error(omega, tol):
