@@ -7,6 +7,7 @@ Richardson extrapolation dt → 0 of dt = 1.25 and 0.625 ms, and per run what an
 
     PYTHONPATH=. nice .venv/bin/python benchmarks/controller_cost.py            # ≈ 3 min
     PYTHONPATH=. nice .venv/bin/python benchmarks/controller_cost.py --tols 1e-2 1e-3
+    PYTHONPATH=. nice .venv/bin/python benchmarks/controller_cost.py --filter   # a study
     PYTHONPATH=. nice .venv/bin/python benchmarks/controller_cost.py --dts 0.01 0.005 0.0025 \
         --tols 1e-2 1e-3 --target 0.6                    # the law aimed lower (or --theta 0)
 
@@ -36,6 +37,7 @@ from rodfmu.core.newton import MAX_RATE_CHANGE, NS_FACTORIZATIONS  # noqa: E402
 N = 32
 SPEC = wp.FLAPPING
 START, CYCLE = (0.0, 1.0), (5.0, SPEC.t_end)     # [s] windows of the step statistics
+FILTERED = False      # --filter: benchmarks/supports.py's filtered estimate drives the law
 
 
 def run(dt, rtol):
@@ -47,6 +49,9 @@ def run(dt, rtol):
                      numerics=wp._numerics(N, dt if rtol is None else 1e-3, 0.5, rtol),
                      outputs=Outputs(end_loads=True), t_end=SPEC.t_end)
     sim = Simulation(scene, state=bs.state, rates=None)
+    if FILTERED and rtol is not None:      # the estimate through the Newton matrix (a study)
+        import supports
+        supports.instrument(sim, True)
     rejected_at = []
     attempt = sim._attempt
 
@@ -84,7 +89,11 @@ def main(argv=None):
     ap.add_argument("--tols", type=float, nargs="+", default=[1e-2, 3e-3, 1e-3, 1e-4])
     ap.add_argument("--target", type=float, help="the law's aim (controllers.TARGET)")
     ap.add_argument("--theta", type=float, help="the tolerance's exponent (controllers.THETA)")
+    ap.add_argument("--filter", action="store_true", help="the estimate filtered through the "
+                    "Newton matrix (benchmarks/supports.py filter_error)")
     args = ap.parse_args(argv)
+    global FILTERED
+    FILTERED = args.filter
     from rodfmu import controllers
     if args.target is not None:
         controllers.TARGET = args.target

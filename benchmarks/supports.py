@@ -11,6 +11,8 @@ the support's work, and a long violent run.
     .venv/bin/python benchmarks/supports.py --controller --theta        # tol·(h/T)^θ
     .venv/bin/python benchmarks/supports.py --controller --swirl        # the swirl, 10 s
     .venv/bin/python benchmarks/supports.py --controller --filter       # what the estimate sees
+    .venv/bin/python benchmarks/supports.py --controller --flapping-start --ns 24 32
+    .venv/bin/python benchmarks/supports.py --controller --refusal flapping 1e-7
     .venv/bin/python benchmarks/supports.py --cost         # CPU per step, step vs projection
 
 Table: FF flapping (slack 0.3, F = 25 N/m, Morison, 10 s) at N = 16, 32 and dt = 0.01,
@@ -197,13 +199,22 @@ def completion_scenes():
     return out
 
 
+def scene_pi_run(setup, N, tol, window):
+    """An adaptive run (rtol = atol = ``tol``, first step 1e-3 s at most) of a completion
+    scene's ``setup`` at ``N`` to ``window`` [s], its own ρ∞ and rates."""
+    import dataclasses
+    scene, state, rates = setup(N, 1e-3)
+    num = dataclasses.replace(scene.numerics, dt=1e-3, controller="pi", rtol=tol, atol=tol)
+    return Simulation(scene.replace(numerics=num, t_end=window, outputs=Outputs(every=10 ** 6)),
+                      state=state, rates=rates)
+
+
 def scenes_completion(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), max_steps=2 * 10 ** 5,
                       only=None):
     """Does the controller complete each of :func:`completion_scenes` over its window at
     every rtol = atol (first step 1e-3 s, the scene's own ρ∞ and rates), within
     ``max_steps``? A markdown row per scene: accepted (rejected) steps or why not.
     ``only``: substrings of the scene names to run."""
-    import dataclasses
     print("| scene | N | window | " + " | ".join(f"rtol {t:g}" for t in tols) + " |")
     print("|---|---|---|" + "---|" * len(tols))
     for name, setup, N, window in completion_scenes():
@@ -211,11 +222,7 @@ def scenes_completion(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), max_steps=2 * 1
             continue
         cells = []
         for tol in tols:
-            scene, state, rates = setup(N, 1e-3)
-            num = dataclasses.replace(scene.numerics, dt=1e-3, controller="pi", rtol=tol,
-                                      atol=tol)
-            scene = scene.replace(numerics=num, t_end=window, outputs=Outputs(every=10 ** 6))
-            sim = Simulation(scene, state=state, rates=rates)
+            sim = scene_pi_run(setup, N, tol, window)
             cells.append(completion_cell(sim, window, max_steps))
             print(f"  {name}, rtol {tol:g}: {cells[-1]}", file=sys.stderr, flush=True)
         print(f"| {name} | {N} | {window:g} s | " + " | ".join(cells) + " |", flush=True)
@@ -326,7 +333,6 @@ def filter_study(max_steps=2 * 10 ** 5):
     controller's) and one driven by the filtered one: steps (rejected), CPU, the filtered
     norm over the raw one (5/50/95 % of the attempts that had a kept factor), how many had
     none; for the flapping start the column and frequency the estimate is made of."""
-    import dataclasses
     named = {name: (setup, N) for name, setup, N, _ in completion_scenes()}
     cases = [("flapping start N = 24", None, 24, 1e-4, 0.1),
              ("flapping start N = 24", None, 24, 1e-6, 0.05),
@@ -343,12 +349,7 @@ def filter_study(max_steps=2 * 10 ** 5):
             if setup is None:
                 sim = pi_run(base_state("FF", 0.3, N=N), N, window, tol, None)
             else:
-                scene, state, rates = setup(N, 1e-3)
-                num = dataclasses.replace(scene.numerics, dt=1e-3, controller="pi", rtol=tol,
-                                          atol=tol)
-                sim = Simulation(scene.replace(numerics=num, t_end=window,
-                                               outputs=Outputs(every=10 ** 6)),
-                                 state=state, rates=rates)
+                sim = scene_pi_run(setup, N, tol, window)
             rec = instrument(sim, filtered)
             cpu = time.process_time()
             cell = completion_cell(sim, window, max_steps)
@@ -405,7 +406,7 @@ def timed(make, t_end, max_steps=10 ** 7, checkpoints=()):
     return sim, time.process_time() - cpu, states
 
 
-def reference(make, t_end, dt_ref, checkpoints=()):
+def reference(make, t_end, dt_ref, checkpoints=(), n=None):
     """The reference states at ``checkpoints`` and ``t_end`` [s]: Richardson's extrapolation
     dt → 0 of fixed steps 4, 2, 1 × ``dt_ref`` [s] at the order observed on them (rounded to
     an integer ≥ 1: a start from zero rates under a load switched on is first order, from
@@ -413,8 +414,9 @@ def reference(make, t_end, dt_ref, checkpoints=()):
     order and the reference's error bound at t_end, the difference between the extrapolations
     from (4, 2) and (2, 1) × dt_ref."""
     runs = []
+    n = n or NC
     for k in (4, 2, 1):
-        sim, _, states = timed(lambda: make(Numerics(N=NC, dt=k * dt_ref)), t_end,
+        sim, _, states = timed(lambda: make(Numerics(N=n, dt=k * dt_ref)), t_end,
                                checkpoints=checkpoints)
         runs.append(states)
     d_coarse = state_error(sim, runs[1][t_end], y=runs[0][t_end])
@@ -429,16 +431,17 @@ def reference(make, t_end, dt_ref, checkpoints=()):
                   f"{t_end:g} s ≤ {bound:.2g} (its finest run's own error: {d_fine:.2g})")
 
 
-def sweep(name, make, t_end, refs, dts, tols, checkpoints=()):
+def sweep(name, make, t_end, refs, dts, tols, checkpoints=(), n=None, max_steps=10 ** 7):
     """Fixed steps ``dts`` and rtol = atol ``tols`` on one scene (``make(numerics)``) against
     the reference states ``refs`` ({t: y}): rows (kind, dt or rtol, steps, rejected, CPU s,
     error at t_end); for the adaptive runs also error/rtol at each checkpoint."""
     rows = []
+    n = n or NC
     for kind, values in (("fixed", dts), ("adaptive", tols)):
         for x in values:
-            num = (Numerics(N=NC, dt=x) if kind == "fixed" else
-                   Numerics(N=NC, dt=1e-3, controller="pi", rtol=x, atol=x))
-            sim, cpu, states = timed(lambda: make(num), t_end, checkpoints=checkpoints)
+            num = (Numerics(N=n, dt=x) if kind == "fixed" else
+                   Numerics(N=n, dt=1e-3, controller="pi", rtol=x, atol=x))
+            sim, cpu, states = timed(lambda: make(num), t_end, max_steps, checkpoints)
             if sim is None:
                 print(f"{name} {kind} {x:g}: {cpu}", flush=True)
                 continue
@@ -471,10 +474,10 @@ def equal_error_ratio(rows):
 NC = 16            # N of the error study
 
 
-def scenes():
-    """The three scenes of the error study: (name, make(numerics), t_end [s], finest reference
-    dt [s], checkpoints [s] where the error is also read)."""
-    bs = base_state("FF", 0.3, N=NC)
+def scenes(n=NC):
+    """The three scenes of the error study at N = ``n``: (name, make(numerics), t_end [s],
+    finest reference dt [s], checkpoints [s] where the error is also read)."""
+    bs = base_state("FF", 0.3, N=n)
 
     def flap(num):
         scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=25.0), numerics=num,
@@ -502,6 +505,48 @@ def controller(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), img=None):
         curves[name] = rows
     if img:
         plot_controller(curves, img)
+
+
+def flapping_start(ns=(24, 32), tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7),
+                   max_steps=10 ** 5):
+    """The error study's flapping start (2 s from zero rates) at other N: per rtol = atol
+    the steps (rejected) and CPU of the adaptive run within ``max_steps``, and error/rtol
+    at 0.5, 1 and 2 s against the Richardson reference at the same N."""
+    for n in ns:
+        name, make, t_end, dt_ref, checkpoints = scenes(n)[1]
+        refs, report = reference(make, t_end, dt_ref, checkpoints, n)
+        print(f"\n{name}, N = {n}, {t_end} s: reference {report}", flush=True)
+        sweep(f"{name} N = {n}", make, t_end, refs, (), tols, checkpoints, n, max_steps)
+
+
+def refusal(scene, tol, window=None, last=12):
+    """Why a run stops: the flapping start of the error study (``scene`` 'flapping', N = 16,
+    2 s) or a completion scene whose name contains ``scene``, at rtol = atol = ``tol``; the
+    last attempts (t [s], h [s], status, Newton iterations, last scaled Newton update in
+    Newton tolerances, scaled error) and the quantiles of the updates of converged attempts."""
+    if scene == "flapping":
+        _, make, t_end, _, _ = scenes()[1]
+        sim = make(Numerics(N=NC, dt=1e-3, controller="pi", rtol=tol, atol=tol))
+    else:
+        name, setup, n, t_end = next(c for c in completion_scenes() if scene in c[0])
+        sim = scene_pi_run(setup, n, tol, window or t_end)
+    t_end = window or t_end
+    tol_newton = sim.scene.numerics.newton_tol
+    log, attempt = [], sim.stepper.attempt
+
+    def logged(y, yd, t, dt):
+        r = attempt(y, yd, t, dt)
+        log.append((t, dt, r.status, r.iterations, r.update / tol_newton, r.error))
+        return r
+    sim.stepper.attempt = logged
+    print(f"{scene}, rtol {tol:g}, {t_end:g} s: {completion_cell(sim, t_end, 10 ** 7, True)}")
+    for t, h, status, its, upd, err in log[-last:]:
+        e = "—" if err is None else f"{err:.3g}"
+        print(f"  t = {t:.7g} s, h = {h:.3g} s, {status}, {its} iterations, update "
+              f"{upd:.3g} tol, error {e}")
+    ups = [r[4] for r in log if r[2] in ("converged", "error")]
+    print("  last updates of the converged attempts, 50/90/99/100 %: "
+          + ", ".join(f"{q:.3g}" for q in np.quantile(ups, [0.5, 0.9, 0.99, 1.0])) + " tol")
 
 
 def plot_controller(curves, img):
@@ -585,11 +630,26 @@ def main(argv=None):
     ap.add_argument("--theta", action="store_true",
                     help="with --controller: only the tolerance exponent θ study")
     ap.add_argument("--img", help="with --controller: write the work–precision figure here")
+    ap.add_argument("--flapping-start", action="store_true",
+                    help="with --controller: the error study's flapping start at --ns "
+                    "(default 24, 32) within --max-steps (default 1e5)")
+    ap.add_argument("--settle", type=int,
+                    help="with --controller: unchecked steps after the start "
+                    "(controllers.SETTLE, default 4)")
+    ap.add_argument("--refusal", nargs=2, metavar=("SCENE", "RTOL"),
+                    help="with --controller: the last attempts of a run that stops "
+                    "('flapping' or part of a completion scene's name)")
+    ap.add_argument("--window", type=float, help="with --refusal: the run's end [s]")
     ap.add_argument("--filter", action="store_true",
                     help="with --controller: the estimate filtered through the Newton matrix")
     args = ap.parse_args(argv)
     if args.controller:
-        if args.scenes is not None:
+        if args.settle is not None:
+            from rodfmu import controllers
+            controllers.SETTLE = args.settle
+        if args.refusal:
+            refusal(args.refusal[0], float(args.refusal[1]), args.window)
+        elif args.scenes is not None:
             scenes_completion(**({"tols": tuple(args.tols)} if args.tols else {}),
                               **({"max_steps": args.max_steps} if args.max_steps else {}),
                               only=args.scenes)
@@ -604,6 +664,10 @@ def main(argv=None):
             theta_study()
         elif args.filter:
             filter_study()
+        elif args.flapping_start:
+            flapping_start(**({"ns": tuple(args.ns)} if args.ns else {}),
+                           **({"tols": tuple(args.tols)} if args.tols else {}),
+                           **({"max_steps": args.max_steps} if args.max_steps else {}))
         else:
             controller(img=args.img)
         return
