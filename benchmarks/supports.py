@@ -13,6 +13,8 @@ the support's work, and a long violent run.
     .venv/bin/python benchmarks/supports.py --controller --filter       # what the estimate sees
     .venv/bin/python benchmarks/supports.py --controller --flapping-start --ns 24 32
     .venv/bin/python benchmarks/supports.py --controller --refusal flapping 1e-7
+    .venv/bin/python benchmarks/supports.py --controller --flapping-start --ns 16 --settle 300
+    .venv/bin/python benchmarks/supports.py --controller --flapping-start --ns 16 24 --smooth
     .venv/bin/python benchmarks/supports.py --cost         # CPU per step, step vs projection
 
 Table: FF flapping (slack 0.3, F = 25 N/m, Morison, 10 s) at N = 16, 32 and dt = 0.01,
@@ -268,13 +270,23 @@ def filter_error(err, ab, ipiv, ext, fcoef, par, flags, rowscale, sup, work):
             err[k, c] = work[NVAR * k + c]
 
 
-def instrument(sim, filtered):
+def spatial_mean(e):
+    """The local error ``e`` (N+1, 12) averaged over neighbouring nodes, (1, 2, 1)/4 inside and
+    (1, 1)/2 at the ends: the grid's shortest wave (a node-to-node alternation) is removed,
+    a wave of k ds radians per cell is weighted by cos²(k ds/2)."""
+    out = np.empty_like(e)
+    out[1:-1] = 0.25 * (e[:-2] + 2.0 * e[1:-1] + e[2:])
+    out[0], out[-1] = 0.5 * (e[0] + e[1]), 0.5 * (e[-1] + e[-2])
+    return out
+
+
+def instrument(sim, filtered, smooth=False):
     """Replace ``sim``'s error norm by the same estimate (controllers.StepController
     .error_norm: c h³ y‴ from the last four states, per component against
     (atol·scale + rtol·|y|)(h/T)^θ + noise·scale) that also books, per checked attempt, the
     local error vector and — through the kept Newton factor, when the step has one — its
-    filtered norm over the raw one; with ``filtered`` the filtered estimate drives the law.
-    Returns the record {"ratio": [...], "none": attempts without a kept factor,
+    filtered norm over the raw one; with ``filtered`` the filtered estimate drives the law,
+    with ``smooth`` :func:`spatial_mean` of the raw one (nothing is booked then). Returns the record {"ratio": [...], "none": attempts without a kept factor,
     "lte": [(t, h, e (N+1, 6) / scale)]}."""
     from rodfmu.controllers import THETA
     ctl, st, m = sim.controller, sim.stepper, sim.model
@@ -295,6 +307,8 @@ def instrument(sim, filtered):
         d3 = (((y_new - y0) / dt - (y0 - y1) / h1) / (dt + h1)
               - ((y0 - y1) / h1 - (y1 - y2) / h2) / (h1 + h2))
         e = 6.0 * ctl.c_err * dt ** 3 / (dt + h1 + h2) * d3
+        if smooth:
+            return norm(spatial_mean(e), y_new, dt)
         raw = norm(e, y_new, dt)
         rec["lte"].append((sim.t + dt, dt, e[:, :6] / vs[:6]))
         ns = st.newton_state
@@ -508,12 +522,19 @@ def controller(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), img=None):
 
 
 def flapping_start(ns=(24, 32), tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7),
-                   max_steps=10 ** 5):
+                   max_steps=10 ** 5, smooth=False):
     """The error study's flapping start (2 s from zero rates) at other N: per rtol = atol
     the steps (rejected) and CPU of the adaptive run within ``max_steps``, and error/rtol
-    at 0.5, 1 and 2 s against the Richardson reference at the same N."""
+    at 0.5, 1 and 2 s against the Richardson reference at the same N. ``smooth``: the
+    adaptive runs' estimate through :func:`spatial_mean` (a study)."""
     for n in ns:
-        name, make, t_end, dt_ref, checkpoints = scenes(n)[1]
+        name, make_run, t_end, dt_ref, checkpoints = scenes(n)[1]
+
+        def make(num, make_run=make_run):
+            sim = make_run(num)
+            if smooth and num.controller == "pi":
+                instrument(sim, False, smooth=True)
+            return sim
         refs, report = reference(make, t_end, dt_ref, checkpoints, n)
         print(f"\n{name}, N = {n}, {t_end} s: reference {report}", flush=True)
         sweep(f"{name} N = {n}", make, t_end, refs, (), tols, checkpoints, n, max_steps)
@@ -640,6 +661,8 @@ def main(argv=None):
                     help="with --controller: the last attempts of a run that stops "
                     "('flapping' or part of a completion scene's name)")
     ap.add_argument("--window", type=float, help="with --refusal: the run's end [s]")
+    ap.add_argument("--smooth", action="store_true", help="with --flapping-start: the "
+                    "estimate averaged over neighbouring nodes (a study)")
     ap.add_argument("--filter", action="store_true",
                     help="with --controller: the estimate filtered through the Newton matrix")
     args = ap.parse_args(argv)
@@ -667,7 +690,8 @@ def main(argv=None):
         elif args.flapping_start:
             flapping_start(**({"ns": tuple(args.ns)} if args.ns else {}),
                            **({"tols": tuple(args.tols)} if args.tols else {}),
-                           **({"max_steps": args.max_steps} if args.max_steps else {}))
+                           **({"max_steps": args.max_steps} if args.max_steps else {}),
+                           smooth=args.smooth)
         else:
             controller(img=args.img)
         return
