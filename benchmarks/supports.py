@@ -10,6 +10,11 @@ the support's work, and a long violent run.
     .venv/bin/python benchmarks/supports.py --controller --completion   # N = 24, 32, 64
     .venv/bin/python benchmarks/supports.py --controller --theta        # tol·(h/T)^θ
     .venv/bin/python benchmarks/supports.py --controller --swirl        # the swirl, 10 s
+    .venv/bin/python benchmarks/supports.py --controller --filter       # what the estimate sees
+    .venv/bin/python benchmarks/supports.py --controller --flapping-start --ns 24 32
+    .venv/bin/python benchmarks/supports.py --controller --refusal flapping 1e-7
+    .venv/bin/python benchmarks/supports.py --controller --flapping-start --ns 16 --settle 300
+    .venv/bin/python benchmarks/supports.py --controller --flapping-start --ns 16 24 --smooth
     .venv/bin/python benchmarks/supports.py --cost         # CPU per step, step vs projection
     .venv/bin/python benchmarks/supports.py --conjugate    # box against conjugate rows (≈ 10 s)
 
@@ -44,9 +49,16 @@ import sys
 import time
 
 import numpy as np
+from numba import njit
 
 from rodfmu import Fluid, Loads, Numerics, Outputs, Perturbation, Simulation
 from rodfmu.base_state import base_state
+from rodfmu.core.balance import mass_times
+from rodfmu.core.banded import band_solve
+from rodfmu.core.discretization import KL, KU, NBC
+from rodfmu.core.held import B_C, B_CAPINV, B_INTS, B_Z, I_M
+from rodfmu.core.layout import KAP, NVAR
+from rodfmu.core.newton import NS_COEF, NS_FACTOR
 from work_precision import cost_at_error   # benchmarks/, this script's folder
 
 
@@ -259,13 +271,22 @@ def completion_scenes():
     return out
 
 
+def scene_pi_run(setup, N, tol, window):
+    """An adaptive run (rtol = atol = ``tol``, first step 1e-3 s at most) of a completion
+    scene's ``setup`` at ``N`` to ``window`` [s], its own ρ∞ and rates."""
+    import dataclasses
+    scene, state, rates = setup(N, 1e-3)
+    num = dataclasses.replace(scene.numerics, dt=1e-3, controller="pi", rtol=tol, atol=tol)
+    return Simulation(scene.replace(numerics=num, t_end=window, outputs=Outputs(every=10 ** 6)),
+                      state=state, rates=rates)
+
+
 def scenes_completion(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), max_steps=2 * 10 ** 5,
                       only=None):
     """Does the controller complete each of :func:`completion_scenes` over its window at
     every rtol = atol (first step 1e-3 s, the scene's own ρ∞ and rates), within
     ``max_steps``? A markdown row per scene: accepted (rejected) steps or why not.
     ``only``: substrings of the scene names to run."""
-    import dataclasses
     print("| scene | N | window | " + " | ".join(f"rtol {t:g}" for t in tols) + " |")
     print("|---|---|---|" + "---|" * len(tols))
     for name, setup, N, window in completion_scenes():
@@ -273,14 +294,161 @@ def scenes_completion(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), max_steps=2 * 1
             continue
         cells = []
         for tol in tols:
-            scene, state, rates = setup(N, 1e-3)
-            num = dataclasses.replace(scene.numerics, dt=1e-3, controller="pi", rtol=tol,
-                                      atol=tol)
-            scene = scene.replace(numerics=num, t_end=window, outputs=Outputs(every=10 ** 6))
-            sim = Simulation(scene, state=state, rates=rates)
+            sim = scene_pi_run(setup, N, tol, window)
             cells.append(completion_cell(sim, window, max_steps))
             print(f"  {name}, rtol {tol:g}: {cells[-1]}", file=sys.stderr, flush=True)
         print(f"| {name} | {N} | {window:g} s | " + " | ".join(cells) + " |", flush=True)
+
+
+# --- what drives the estimate at tight tolerances (docs/accuracy.md, "What limits the step") --
+@njit(cache=True)
+def filter_error(err, ab, ipiv, ext, fcoef, par, flags, rowscale, sup, work):
+    """A local error ``err`` (N+1, 12) through a step's Newton matrix, in place (Shampine
+    1980; Hairer & Wanner II §IV.8, RADAU5's estimate): err ← J⁻¹ (α_m c_rate M err), J the
+    kept band LU (``ab``, ``ipiv``, ``ext``, coefficients ``fcoef`` = (c_rate [1/s], c_hist,
+    1 − α_m, 1 − α_f)) and the held support's border ``sup`` (constraint rows' right-hand
+    side 0, multipliers untouched). On ẏ = λy a component is multiplied by
+    1/(1 − (α_f γ/α_m) hλ): a resolved mode keeps its estimate, one with |hλ| ≫ 1 is divided
+    by ~|hλ|. M (balance.mass_times, cell means of the box scheme) has no algebraic rows."""
+    ncell = err.shape[0] - 1
+    c_mass = (1.0 - fcoef[2]) * fcoef[0]           # α_m c_rate of the factor [1/s]
+    zb, mz = np.empty(NVAR), np.empty(NVAR)
+    work[:] = 0.0
+    for j in range(ncell):
+        for c in range(NVAR):
+            zb[c] = 0.5 * (err[j, c] + err[j + 1, c])
+        mass_times(zb, par, flags, mz)
+        for c in range(NVAR):
+            work[NBC + NVAR * j + c] = c_mass * mz[c] * rowscale[c]
+    band_solve(ab, KL, KU, ipiv, work, ext)
+    m = sup[B_INTS][I_M]
+    if m > 0:                                       # x −= Z (C Z)⁻¹ C x
+        C, Z, capinv = sup[B_C], sup[B_Z], sup[B_CAPINV]
+        w = np.zeros(m)
+        for a in range(m):
+            for k in range(ncell + 1):
+                for i in range(3):
+                    w[a] += C[a, 3 * k + i] * work[NVAR * k + KAP + i]
+        for a in range(m):
+            d = 0.0
+            for b in range(m):
+                d += capinv[a, b] * w[b]
+            for r in range(work.shape[0]):
+                work[r] -= Z[a, r] * d
+    for k in range(ncell + 1):
+        for c in range(NVAR):
+            err[k, c] = work[NVAR * k + c]
+
+
+def spatial_mean(e):
+    """The local error ``e`` (N+1, 12) averaged over neighbouring nodes, (1, 2, 1)/4 inside and
+    (1, 1)/2 at the ends: the grid's shortest wave (a node-to-node alternation) is removed,
+    a wave of k ds radians per cell is weighted by cos²(k ds/2)."""
+    out = np.empty_like(e)
+    out[1:-1] = 0.25 * (e[:-2] + 2.0 * e[1:-1] + e[2:])
+    out[0], out[-1] = 0.5 * (e[0] + e[1]), 0.5 * (e[-1] + e[-2])
+    return out
+
+
+def instrument(sim, filtered, smooth=False):
+    """Replace ``sim``'s error norm by the same estimate (controllers.StepController
+    .error_norm: c h³ y‴ from the last four states, per component against
+    (atol·scale + rtol·|y|)(h/T)^θ + noise·scale) that also books, per checked attempt, the
+    local error vector and — through the kept Newton factor, when the step has one — its
+    filtered norm over the raw one; with ``filtered`` the filtered estimate drives the law,
+    with ``smooth`` :func:`spatial_mean` of the raw one (nothing is booked then). Returns the record {"ratio": [...], "none": attempts without a kept factor,
+    "lte": [(t, h, e (N+1, 6) / scale)]}."""
+    from rodfmu.controllers import THETA
+    ctl, st, m = sim.controller, sim.stepper, sim.model
+    law, vs = ctl.law, m.varscale
+    rec = {"ratio": [], "none": 0, "lte": []}
+    work = np.empty(st.res.shape)
+
+    def norm(e, y_new, h):
+        tol = ((law.atol * vs + law.rtol * np.abs(y_new)) * (h / law.time_scale) ** THETA
+               + ctl.noise * vs)[:, :ctl.error_columns]
+        return float(np.sqrt(np.mean((e[:, :ctl.error_columns] / tol) ** 2)))
+
+    def error_norm(yd_n, yd_new, y_new, dt):
+        if ctl.n_hist < 3:
+            return 0.0
+        y0, y1, y2 = ctl.y_hist
+        h1, h2 = ctl.h_hist
+        d3 = (((y_new - y0) / dt - (y0 - y1) / h1) / (dt + h1)
+              - ((y0 - y1) / h1 - (y1 - y2) / h2) / (h1 + h2))
+        e = 6.0 * ctl.c_err * dt ** 3 / (dt + h1 + h2) * d3
+        if smooth:
+            return norm(spatial_mean(e), y_new, dt)
+        raw = norm(e, y_new, dt)
+        rec["lte"].append((sim.t + dt, dt, e[:, :6] / vs[:6]))
+        ns = st.newton_state
+        if st.full_newton or ns[NS_FACTOR] != 1.0:
+            rec["none"] += 1
+            return raw
+        filter_error(e, st.ab, st.ipiv, st.ext, ns[NS_COEF:NS_COEF + 4], m.par, m.flags,
+                     m.rowscale, st.sup, work)
+        rec["ratio"].append(norm(e, y_new, dt) / max(raw, 1e-300))
+        return norm(e, y_new, dt) if filtered else raw
+    ctl.error_norm = error_norm
+    return rec
+
+
+def dominant_mode(lte, t_from):
+    """Of the local errors booked after ``t_from`` [s]: the share of Σe² per column (κ, v),
+    and the frequency [Hz] where the spectrum of the largest column at its largest node
+    peaks, with ω h at the median step h."""
+    lte = [r for r in lte if r[0] > t_from]
+    t = np.array([r[0] for r in lte])
+    e = np.array([r[2] for r in lte])
+    cols = np.sum(e ** 2, axis=(0, 1))
+    c = int(np.argmax(cols))
+    k = int(np.argmax(np.sum(e[:, :, c] ** 2, axis=0)))
+    tt = np.linspace(t[0], t[-1], 2 ** 14)
+    z = np.interp(tt, t, e[:, k, c])
+    spec = np.abs(np.fft.rfft((z - z.mean()) * np.hanning(z.size)))
+    f = np.fft.rfftfreq(z.size, tt[1] - tt[0])[int(np.argmax(spec))]
+    h = float(np.median([r[1] for r in lte]))
+    return cols / cols.sum(), c, k, f, 2.0 * math.pi * f * h
+
+
+def filter_study(max_steps=2 * 10 ** 5):
+    """Does the estimate ask to resolve stiff components (|hλ| ≫ 1)? On the flapping start
+    and three of the completion scenes, one run with the unfiltered estimate (the
+    controller's) and one driven by the filtered one: steps (rejected), CPU, the filtered
+    norm over the raw one (5/50/95 % of the attempts that had a kept factor), how many had
+    none; for the flapping start the column and frequency the estimate is made of."""
+    named = {name: (setup, N) for name, setup, N, _ in completion_scenes()}
+    cases = [("flapping start N = 24", None, 24, 1e-4, 0.1),
+             ("flapping start N = 24", None, 24, 1e-6, 0.05),
+             ("hard case coarse-dt-damps-torsion", *named["hard case coarse-dt-damps-torsion"],
+              1e-3, 0.5),
+             ("hard case ff-slack-0.005", *named["hard case ff-slack-0.005"], 1e-5, 0.1),
+             ("swirl", *named["swirl: twisted FF, slack 0.62, A = 0.8, F = 1 N/m"], 1e-4, 2.0)]
+    print("| scene | rtol = atol | window | unfiltered: steps (rejected), CPU s | filtered: "
+          "steps (rejected), CPU s | filtered/raw 5, 50, 95 % | attempts without a factor |")
+    print("|---|---|---|---|---|---|---|")
+    for name, setup, N, tol, window in cases:
+        cells, rec_f = [], None
+        for filtered in (False, True):
+            if setup is None:
+                sim = pi_run(base_state("FF", 0.3, N=N), N, window, tol, None)
+            else:
+                sim = scene_pi_run(setup, N, tol, window)
+            rec = instrument(sim, filtered)
+            cpu = time.process_time()
+            cell = completion_cell(sim, window, max_steps)
+            cells.append(f"{cell}, {time.process_time() - cpu:.1f}")
+            if filtered:
+                rec_f = rec
+            elif setup is None and tol <= 1e-6:
+                share, c, k, f, wh = dominant_mode(rec["lte"], window / 2)
+                print(f"  {name}, rtol {tol:g}, t > {window / 2:g} s: Σe² per column κ1..3, "
+                      f"v1..3 {np.round(share, 3)}; column {c} at node {k} peaks at {f:.0f} Hz, "
+                      f"ω h = {wh:.3f}", file=sys.stderr, flush=True)
+        q = np.quantile(rec_f["ratio"], [0.05, 0.5, 0.95])
+        total = len(rec_f["ratio"]) + rec_f["none"]
+        print(f"| {name} | {tol:g} | {window:g} s | {cells[0]} | {cells[1]} | "
+              f"{q[0]:.2f}, {q[1]:.2f}, {q[2]:.2f} | {rec_f['none']} of {total} |", flush=True)
 
 
 def cantilever_scene(numerics, t_end=4.0, amplitude=2.0, duration=1.5):
@@ -322,7 +490,7 @@ def timed(make, t_end, max_steps=10 ** 7, checkpoints=()):
     return sim, time.process_time() - cpu, states
 
 
-def reference(make, t_end, dt_ref, checkpoints=()):
+def reference(make, t_end, dt_ref, checkpoints=(), n=None):
     """The reference states at ``checkpoints`` and ``t_end`` [s]: Richardson's extrapolation
     dt → 0 of fixed steps 4, 2, 1 × ``dt_ref`` [s] at the order observed on them (rounded to
     an integer ≥ 1: a start from zero rates under a load switched on is first order, from
@@ -330,8 +498,9 @@ def reference(make, t_end, dt_ref, checkpoints=()):
     order and the reference's error bound at t_end, the difference between the extrapolations
     from (4, 2) and (2, 1) × dt_ref."""
     runs = []
+    n = n or NC
     for k in (4, 2, 1):
-        sim, _, states = timed(lambda: make(Numerics(N=NC, dt=k * dt_ref)), t_end,
+        sim, _, states = timed(lambda: make(Numerics(N=n, dt=k * dt_ref)), t_end,
                                checkpoints=checkpoints)
         runs.append(states)
     d_coarse = state_error(sim, runs[1][t_end], y=runs[0][t_end])
@@ -346,16 +515,17 @@ def reference(make, t_end, dt_ref, checkpoints=()):
                   f"{t_end:g} s ≤ {bound:.2g} (its finest run's own error: {d_fine:.2g})")
 
 
-def sweep(name, make, t_end, refs, dts, tols, checkpoints=()):
+def sweep(name, make, t_end, refs, dts, tols, checkpoints=(), n=None, max_steps=10 ** 7):
     """Fixed steps ``dts`` and rtol = atol ``tols`` on one scene (``make(numerics)``) against
     the reference states ``refs`` ({t: y}): rows (kind, dt or rtol, steps, rejected, CPU s,
     error at t_end); for the adaptive runs also error/rtol at each checkpoint."""
     rows = []
+    n = n or NC
     for kind, values in (("fixed", dts), ("adaptive", tols)):
         for x in values:
-            num = (Numerics(N=NC, dt=x) if kind == "fixed" else
-                   Numerics(N=NC, dt=1e-3, controller="pi", rtol=x, atol=x))
-            sim, cpu, states = timed(lambda: make(num), t_end, checkpoints=checkpoints)
+            num = (Numerics(N=n, dt=x) if kind == "fixed" else
+                   Numerics(N=n, dt=1e-3, controller="pi", rtol=x, atol=x))
+            sim, cpu, states = timed(lambda: make(num), t_end, max_steps, checkpoints)
             if sim is None:
                 print(f"{name} {kind} {x:g}: {cpu}", flush=True)
                 continue
@@ -388,10 +558,10 @@ def equal_error_ratio(rows):
 NC = 16            # N of the error study
 
 
-def scenes():
-    """The three scenes of the error study: (name, make(numerics), t_end [s], finest reference
-    dt [s], checkpoints [s] where the error is also read)."""
-    bs = base_state("FF", 0.3, N=NC)
+def scenes(n=NC):
+    """The three scenes of the error study at N = ``n``: (name, make(numerics), t_end [s],
+    finest reference dt [s], checkpoints [s] where the error is also read)."""
+    bs = base_state("FF", 0.3, N=n)
 
     def flap(num):
         scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=25.0), numerics=num,
@@ -419,6 +589,55 @@ def controller(tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7), img=None):
         curves[name] = rows
     if img:
         plot_controller(curves, img)
+
+
+def flapping_start(ns=(24, 32), tols=(1e-2, 1e-3, 1e-4, 1e-5, 1e-6, 1e-7),
+                   max_steps=10 ** 5, smooth=False):
+    """The error study's flapping start (2 s from zero rates) at other N: per rtol = atol
+    the steps (rejected) and CPU of the adaptive run within ``max_steps``, and error/rtol
+    at 0.5, 1 and 2 s against the Richardson reference at the same N. ``smooth``: the
+    adaptive runs' estimate through :func:`spatial_mean` (a study)."""
+    for n in ns:
+        name, make_run, t_end, dt_ref, checkpoints = scenes(n)[1]
+
+        def make(num, make_run=make_run):
+            sim = make_run(num)
+            if smooth and num.controller == "pi":
+                instrument(sim, False, smooth=True)
+            return sim
+        refs, report = reference(make, t_end, dt_ref, checkpoints, n)
+        print(f"\n{name}, N = {n}, {t_end} s: reference {report}", flush=True)
+        sweep(f"{name} N = {n}", make, t_end, refs, (), tols, checkpoints, n, max_steps)
+
+
+def refusal(scene, tol, window=None, last=12):
+    """Why a run stops: the flapping start of the error study (``scene`` 'flapping', N = 16,
+    2 s) or a completion scene whose name contains ``scene``, at rtol = atol = ``tol``; the
+    last attempts (t [s], h [s], status, Newton iterations, last scaled Newton update in
+    Newton tolerances, scaled error) and the quantiles of the updates of converged attempts."""
+    if scene == "flapping":
+        _, make, t_end, _, _ = scenes()[1]
+        sim = make(Numerics(N=NC, dt=1e-3, controller="pi", rtol=tol, atol=tol))
+    else:
+        name, setup, n, t_end = next(c for c in completion_scenes() if scene in c[0])
+        sim = scene_pi_run(setup, n, tol, window or t_end)
+    t_end = window or t_end
+    tol_newton = sim.scene.numerics.newton_tol
+    log, attempt = [], sim.stepper.attempt
+
+    def logged(y, yd, t, dt):
+        r = attempt(y, yd, t, dt)
+        log.append((t, dt, r.status, r.iterations, r.update / tol_newton, r.error))
+        return r
+    sim.stepper.attempt = logged
+    print(f"{scene}, rtol {tol:g}, {t_end:g} s: {completion_cell(sim, t_end, 10 ** 7, True)}")
+    for t, h, status, its, upd, err in log[-last:]:
+        e = "—" if err is None else f"{err:.3g}"
+        print(f"  t = {t:.7g} s, h = {h:.3g} s, {status}, {its} iterations, update "
+              f"{upd:.3g} tol, error {e}")
+    ups = [r[4] for r in log if r[2] in ("converged", "error")]
+    print("  last updates of the converged attempts, 50/90/99/100 %: "
+          + ", ".join(f"{q:.3g}" for q in np.quantile(ups, [0.5, 0.9, 0.99, 1.0])) + " tol")
 
 
 def plot_controller(curves, img):
@@ -504,12 +723,31 @@ def main(argv=None):
     ap.add_argument("--img", help="with --controller: write the work–precision figure here")
     ap.add_argument("--conjugate", action="store_true",
                     help="the box against the conjugate rows: energy, W_supports, drift")
+    ap.add_argument("--flapping-start", action="store_true",
+                    help="with --controller: the error study's flapping start at --ns "
+                    "(default 24, 32) within --max-steps (default 1e5)")
+    ap.add_argument("--settle", type=int,
+                    help="with --controller: unchecked steps after the start "
+                    "(controllers.SETTLE, default 4)")
+    ap.add_argument("--refusal", nargs=2, metavar=("SCENE", "RTOL"),
+                    help="with --controller: the last attempts of a run that stops "
+                    "('flapping' or part of a completion scene's name)")
+    ap.add_argument("--window", type=float, help="with --refusal: the run's end [s]")
+    ap.add_argument("--smooth", action="store_true", help="with --flapping-start: the "
+                    "estimate averaged over neighbouring nodes (a study)")
+    ap.add_argument("--filter", action="store_true",
+                    help="with --controller: the estimate filtered through the Newton matrix")
     args = ap.parse_args(argv)
     if args.conjugate:
         conjugate_study()
         return
     if args.controller:
-        if args.scenes is not None:
+        if args.settle is not None:
+            from rodfmu import controllers
+            controllers.SETTLE = args.settle
+        if args.refusal:
+            refusal(args.refusal[0], float(args.refusal[1]), args.window)
+        elif args.scenes is not None:
             scenes_completion(**({"tols": tuple(args.tols)} if args.tols else {}),
                               **({"max_steps": args.max_steps} if args.max_steps else {}),
                               only=args.scenes)
@@ -522,6 +760,13 @@ def main(argv=None):
                        **({"starts": tuple(args.rates)} if args.rates else {}))
         elif args.theta:
             theta_study()
+        elif args.filter:
+            filter_study()
+        elif args.flapping_start:
+            flapping_start(**({"ns": tuple(args.ns)} if args.ns else {}),
+                           **({"tols": tuple(args.tols)} if args.tols else {}),
+                           **({"max_steps": args.max_steps} if args.max_steps else {}),
+                           smooth=args.smooth)
         else:
             controller(img=args.img)
         return
