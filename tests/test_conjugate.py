@@ -289,3 +289,21 @@ def test_a_restored_state_replays_bit_for_bit():
         for _ in range(30):
             sim.step()
         assert np.array_equal(sim.y, first)
+
+
+@pytest.mark.parametrize("newton", ["simplified", "full"])
+def test_a_buckled_cell_is_named_with_nothing_held_too(newton):
+    """A cantilever (nothing held at s = L, so no support rows see the cell law fail first),
+    N = 6, under a tip force 3× what its cells carry and an out-of-plane kick: the step whose
+    Newton meets a cell past its buckling load is cut like any failed step (a NaN row is NaN to
+    Newton), and the run stops with the SolverError that names the buckling — not a state made
+    non-finite by a step taken as converged."""
+    rod = Scene.with_ends("CF").rod
+    c = 0.25 * (rod.L / 6) ** 2
+    scene = Scene.with_ends("CF", fluid=Fluid(drag="morison"),
+                            loads=Loads(F=0.0, P_tip=3.0 * min(rod.EI, 0.5 * rod.GJ) / c),
+                            perturbation=Perturbation(amplitude=0.5, plane="out"), t_end=0.5,
+                            numerics=Numerics(N=6, dt=0.01, compatibility="conjugate",
+                                              newton=newton))
+    with pytest.raises(SolverError, match=r"conjugate.*buckles"):
+        Simulation(scene).run()
