@@ -29,6 +29,7 @@ from rodfmu.core.supports import SUPPORT_NONE
 from rodfmu.ends import END_COMPONENTS
 from rodfmu.errors import ParameterError
 from rodfmu.model import pack_parameters
+from test_convergence_order import _quantities       # the kicked cantilever, tests/
 
 _spec = importlib.util.spec_from_file_location(
     "conjugate_rows", Path(__file__).resolve().parents[1] / "benchmarks" / "conjugate_rows.py")
@@ -176,25 +177,13 @@ def test_energy_balance_with_nothing_booked_falls_as_dt_squared_at_every_cell_si
     assert ratios[48] < 1.5 * ratios[12], ratios
 
 
-def _cantilever(N, rows):
-    """tests/test_convergence_order.py's kicked cantilever (Morison, F = 1 N/m, a 2 N/m pulse
-    out of plane, 2 s, dt = 1 ms): mid-span position (2), strain and kinetic energy."""
-    scene = Scene.with_ends("CF", fluid=Fluid(drag="morison"), loads=Loads(F=1.0),
-                            numerics=Numerics(N=N, dt=0.001, compatibility=rows),
-                            perturbation=Perturbation(amplitude=2.0, plane="out", duration=1.5),
-                            t_end=2.0)
-    sim = Simulation(scene)
-    sim.run()
-    out = sim.outputs()
-    return np.array([out["r_mid"][1], out["r_mid"][2], out["E_strain"], out["E_kin"]])
-
-
 def test_order_two_in_space_and_the_box_rows_rod_in_the_limit():
-    """The kicked cantilever at N = 16, 32, 64: observed orders 1.8–2.3 for every quantity
+    """The kicked cantilever of tests/test_convergence_order.py (mid-span position, strain
+    and kinetic energy after 2 s, dt = 1 ms) at N = 16, 32, 64: observed orders 1.8–2.3 for every quantity
     with the conjugate rows (measured 1.98, 1.87, 2.02, 2.00), and conjugate minus box rows at
     the same N falls at order > 1.5 (both O(ds²) from the same continuum rod; measured
     1.95–2.00)."""
-    q = {rows: np.array([_cantilever(N, rows) for N in (16, 32, 64)])
+    q = {rows: np.array([_quantities(N, 0.001, 0.5, rows) for N in (16, 32, 64)])
          for rows in ("conjugate", "box")}
     d = np.abs(np.diff(q["conjugate"], axis=0))
     orders = np.log2(d[0] / d[1])

@@ -12,9 +12,10 @@ import pytest
 from rodfmu import Fluid, Loads, Numerics, Perturbation, Scene, Simulation
 
 
-def _quantities(N, dt, rho_inf):
+def _quantities(N, dt, rho_inf, compatibility="auto"):
     scene = Scene.with_ends("CF", fluid=Fluid(drag="morison"), loads=Loads(F=1.0),
-                            numerics=Numerics(N=N, dt=dt, rho_inf=rho_inf),
+                            numerics=Numerics(N=N, dt=dt, rho_inf=rho_inf,
+                                              compatibility=compatibility),
                             perturbation=Perturbation(amplitude=2.0, plane="out", duration=1.5),
                             t_end=2.0)
     sim = Simulation(scene)

@@ -162,10 +162,8 @@ def stiffnesses(par, out):
 
 
 @njit(cache=True)
-def cell_strains(y, par, flags, out):
-    """out (N, 3) = every cell's strain k̃ [1/m]: κ̄ for the box and geometric rows, the cell
-    law's for the conjugate rows. Returns False if a cell law has no solution (out then holds
-    κ̄ there)."""
+def _solve_cells(y, par, flags, out, Kk, Kf, jacobians):
+    """out (N, 3) = every cell's k̃ and, with ``jacobians``, Kk, Kf (N, 3, 3) its derivatives."""
     ds = par[P_DS]
     conjugate = flags[S_COMPAT] == COMPAT_CONJUGATE
     b = np.empty(3)
@@ -180,33 +178,33 @@ def cell_strains(y, par, flags, out):
             kb[i] = 0.5 * (y[j, KAP + i] + y[j + 1, KAP + i])
             fb[i] = 0.5 * (y[j, FRC + i] + y[j + 1, FRC + i])
             out[j, i] = kb[i]
-        if conjugate:
-            if solve_cell_law(kb, fb, b, 0.25 * ds * ds, kt, none, none):
-                out[j, :] = kt
-            else:
-                ok = False
+        if jacobians:
+            Kk[j, :, :] = 0.0
+            Kf[j, :, :] = 0.0
+            for i in range(3):
+                Kk[j, i, i] = 1.0
+        if not conjugate:
+            continue
+        if solve_cell_law(kb, fb, b, 0.25 * ds * ds, kt, Kk[j] if jacobians else none,
+                          Kf[j] if jacobians else none):
+            out[j, :] = kt
+        else:
+            ok = False
     return ok
+
+
+@njit(cache=True)
+def cell_strains(y, par, flags, out):
+    """out (N, 3) = every cell's strain k̃ [1/m]: κ̄ for the box and geometric rows, the cell
+    law's for the conjugate rows. Returns False if a cell law has no solution (out then holds
+    κ̄ there)."""
+    none = np.empty((0, 3, 3))
+    return _solve_cells(y, par, flags, out, none, none, False)
 
 
 @njit(cache=True)
 def cell_strain_jacobians(y, par, flags, Kk, Kf):
     """Kk, Kf (N, 3, 3) = ∂k̃_j/∂κ̄_j [1] and ∂k̃_j/∂f̄_j [1/(N m)] of every cell (I and 0 for
     the box and geometric rows). Returns False if a cell law has no solution."""
-    ds = par[P_DS]
-    conjugate = flags[S_COMPAT] == COMPAT_CONJUGATE
-    b = np.empty(3)
-    stiffnesses(par, b)
-    kb = np.empty(3)
-    fb = np.empty(3)
-    kt = np.empty(3)
-    ok = True
-    for j in range(y.shape[0] - 1):
-        Kk[j, :, :] = 0.0
-        Kf[j, :, :] = 0.0
-        for i in range(3):
-            Kk[j, i, i] = 1.0
-            kb[i] = 0.5 * (y[j, KAP + i] + y[j + 1, KAP + i])
-            fb[i] = 0.5 * (y[j, FRC + i] + y[j + 1, FRC + i])
-        if conjugate:
-            ok &= solve_cell_law(kb, fb, b, 0.25 * ds * ds, kt, Kk[j], Kf[j])
-    return ok
+    out = np.empty((y.shape[0] - 1, 3))
+    return _solve_cells(y, par, flags, out, Kk, Kf, True)

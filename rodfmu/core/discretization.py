@@ -28,7 +28,7 @@ each balance law so that partial pivoting compares like with like.
 import numpy as np
 from numba import njit
 
-from .balance import balance, balance_jacobian, mass_times, stiffness_times
+from .balance import _skew_into, balance, balance_jacobian, mass_times, stiffness_times
 from .banded import band_add
 from .cell_law import solve_cell_law, stiffnesses
 from .compatibility import add_compatibility, compatibility_jacobian
@@ -39,17 +39,6 @@ from .layout import (COMPAT_CONJUGATE, COMPAT_GEOMETRIC, FRC, KAP, NVAR, OMG, P_
 NBC = 6                       # end conditions per end
 KL = NVAR + NBC - 1           # sub-diagonals
 KU = NVAR + NBC - 1           # super-diagonals
-
-
-@njit(cache=True)
-def _skew(a, J, r0, c0, sign):
-    """J[r0:r0+3, c0:c0+3] += sign · [a]× (a × b = [a]× b)."""
-    J[r0 + 0, c0 + 1] -= sign * a[2]
-    J[r0 + 0, c0 + 2] += sign * a[1]
-    J[r0 + 1, c0 + 0] += sign * a[2]
-    J[r0 + 1, c0 + 2] -= sign * a[0]
-    J[r0 + 2, c0 + 0] -= sign * a[1]
-    J[r0 + 2, c0 + 1] += sign * a[0]
 
 
 @njit(cache=True)
@@ -101,7 +90,7 @@ def conjugate_cell(yb, dy, rb, kt_weight, ktd, par, flags, fext_j, mass, g, want
     for i in range(NVAR):
         for c in range(NVAR):
             gt[i, c] += work[0][i, c]
-    _skew(u, gt, ROW_AM, KAP, 1.0)        # ∂(−k̃ × u)/∂k̃ = [u]×, and u's own k̃: [k̃]× B
+    _skew_into(u, gt, ROW_AM, KAP, 1.0)        # ∂(−k̃ × u)/∂k̃ = [u]×, and u's own k̃: [k̃]× B
     for a in range(3):                    # column a of [k̃]× B is b_a k̃ × e_a
         gt[ROW_AM + 0, KAP + a] += (kt[1] * (a == 2) - kt[2] * (a == 1)) * b[a]
         gt[ROW_AM + 1, KAP + a] += (kt[2] * (a == 0) - kt[0] * (a == 2)) * b[a]
@@ -215,6 +204,55 @@ def _stiffness_matrix(par, out):
 
 
 @njit(cache=True)
+def _end_rows(y, bc_idx, bc_val, varscale, res, ab, want_jacobian):
+    """The six end-condition rows at each end, scaled, into ``res`` (and ``ab``)."""
+    ncell = y.shape[0] - 1
+    for e in range(2):
+        node = 0 if e == 0 else ncell
+        row0 = 0 if e == 0 else NBC + NVAR * ncell
+        for k in range(NBC):
+            c = bc_idx[e, k]
+            s = 1.0 / varscale[c]
+            res[row0 + k] = (y[node, c] - bc_val[e, k]) * s
+            if want_jacobian:
+                band_add(ab, KL, KU, row0 + k, NVAR * node + c, s)
+
+
+@njit(cache=True)
+def _cell_means(y, y_n, yd_n, j, c_rate, c_hist, ds, rb, yb, dy):
+    """Cell j's mean rate r̄ (level n+1), mean ȳ and difference y'."""
+    for c in range(NVAR):
+        r0 = c_rate * (y[j, c] - y_n[j, c]) - c_hist * yd_n[j, c]
+        r1 = c_rate * (y[j + 1, c] - y_n[j + 1, c]) - c_hist * yd_n[j + 1, c]
+        rb[c] = 0.5 * (r0 + r1)
+        yb[c] = 0.5 * (y[j, c] + y[j + 1, c])
+        dy[c] = (y[j + 1, c] - y[j, c]) / ds
+
+
+@njit(cache=True)
+def _band_cell(ab, rowscale, j, alpha_m, c_rate, alpha_f, ds, mm, dg, jb, kk, jd):
+    """Cell j's rows of the Jacobian into ``ab``: ∂/∂ȳ (mass mm, G's dg + jb) shared by its
+    two nodes, ∂/∂y' (kk + jd) with the difference's signs."""
+    row0 = NBC + NVAR * j
+    for i in range(NVAR):
+        s = rowscale[i]
+        for c in range(NVAR):
+            common = 0.5 * (alpha_m * c_rate * mm[i, c] + alpha_f * (dg[i, c] + jb[i, c]))
+            step = alpha_f * (kk[i, c] + jd[i, c]) / ds
+            if common != 0.0 or step != 0.0:
+                band_add(ab, KL, KU, row0 + i, NVAR * j + c, (common - step) * s)
+                band_add(ab, KL, KU, row0 + i, NVAR * (j + 1) + c, (common + step) * s)
+
+
+@njit(cache=True)
+def _largest(res):
+    rmax = 0.0
+    for i in range(res.shape[0]):
+        rmax = max(rmax, abs(res[i]))
+    return rmax
+
+
+@njit(cache=True)
 def assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
              rowscale, varscale, res, ab, want_jacobian):
     """Scaled residual ``res`` (12(N+1),) and, if asked, its Jacobian in ``ab`` (band storage).
@@ -250,24 +288,9 @@ def assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
         jd = np.empty((NVAR, NVAR))
         _mass_matrix(par, flags, mm)
         _stiffness_matrix(par, kk)
-    # end conditions
-    for e in range(2):
-        node = 0 if e == 0 else ncell
-        row0 = 0 if e == 0 else NBC + NVAR * ncell
-        for k in range(NBC):
-            c = bc_idx[e, k]
-            s = 1.0 / varscale[c]
-            res[row0 + k] = (y[node, c] - bc_val[e, k]) * s
-            if want_jacobian:
-                band_add(ab, KL, KU, row0 + k, NVAR * node + c, s)
-    # cells
+    _end_rows(y, bc_idx, bc_val, varscale, res, ab, want_jacobian)
     for j in range(ncell):
-        for c in range(NVAR):
-            r0 = c_rate * (y[j, c] - y_n[j, c]) - c_hist * yd_n[j, c]
-            r1 = c_rate * (y[j + 1, c] - y_n[j + 1, c]) - c_hist * yd_n[j + 1, c]
-            rb[c] = 0.5 * (r0 + r1)
-            yb[c] = 0.5 * (y[j, c] + y[j + 1, c])
-            dy[c] = (y[j + 1, c] - y[j, c]) / ds
+        _cell_means(y, y_n, yd_n, j, c_rate, c_hist, ds, rb, yb, dy)
         mass_times(rb, par, flags, tmp)
         stiffness_times(dy, par, g)
         for c in range(NVAR):
@@ -285,18 +308,8 @@ def assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
             else:
                 jb[:, :] = 0.0
                 jd[:, :] = 0.0
-            for i in range(NVAR):
-                s = rowscale[i]
-                for c in range(NVAR):
-                    common = 0.5 * (alpha_m * c_rate * mm[i, c] + alpha_f * (dg[i, c] + jb[i, c]))
-                    step = alpha_f * (kk[i, c] + jd[i, c]) / ds
-                    if common != 0.0 or step != 0.0:
-                        band_add(ab, KL, KU, row0 + i, NVAR * j + c, (common - step) * s)
-                        band_add(ab, KL, KU, row0 + i, NVAR * (j + 1) + c, (common + step) * s)
-    rmax = 0.0
-    for i in range(res.shape[0]):
-        rmax = max(rmax, abs(res[i]))
-    return rmax
+            _band_cell(ab, rowscale, j, alpha_m, c_rate, alpha_f, ds, mm, dg, jb, kk, jd)
+    return _largest(res)
 
 
 @njit(cache=True)
@@ -319,30 +332,16 @@ def _assemble_conjugate(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_v
     kk = np.empty((NVAR, NVAR))
     dg = np.empty((NVAR, NVAR))
     jd = np.empty((NVAR, NVAR))
+    zero = np.zeros((NVAR, NVAR))         # conjugate_cell's dg has the corrections in it
     work = np.empty((3, NVAR, NVAR))
     zero3 = np.zeros(3)
     if want_jacobian:
         ab[:, :] = 0.0
         _stiffness_matrix(par, kk)
-    # end conditions
-    for e in range(2):
-        node = 0 if e == 0 else ncell
-        row0 = 0 if e == 0 else NBC + NVAR * ncell
-        for kc in range(NBC):
-            c = bc_idx[e, kc]
-            s = 1.0 / varscale[c]
-            res[row0 + kc] = (y[node, c] - bc_val[e, kc]) * s
-            if want_jacobian:
-                band_add(ab, KL, KU, row0 + kc, NVAR * node + c, s)
-    # cells
+    _end_rows(y, bc_idx, bc_val, varscale, res, ab, want_jacobian)
     solved = True
     for j in range(ncell):
-        for c in range(NVAR):
-            r0 = c_rate * (y[j, c] - y_n[j, c]) - c_hist * yd_n[j, c]
-            r1 = c_rate * (y[j + 1, c] - y_n[j + 1, c]) - c_hist * yd_n[j + 1, c]
-            rb[c] = 0.5 * (r0 + r1)
-            yb[c] = 0.5 * (y[j, c] + y[j + 1, c])
-            dy[c] = (y[j + 1, c] - y[j, c]) / ds
+        _cell_means(y, y_n, yd_n, j, c_rate, c_hist, ds, rb, yb, dy)
         row0 = NBC + NVAR * j
         if not conjugate_cell(yb, dy, rb, c_rate, zero3, par, flags, fext[j], tmp, g,
                               want_jacobian, mm, dg, jd, work):
@@ -354,20 +353,8 @@ def _assemble_conjugate(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_v
         for c in range(NVAR):
             res[row0 + c] = (alpha_m * tmp[c] + alpha_f * (k[c] + g[c]) + hist[j, c]) * rowscale[c]
         if want_jacobian:
-            for i in range(NVAR):
-                s = rowscale[i]
-                for c in range(NVAR):
-                    common = 0.5 * (alpha_m * c_rate * mm[i, c] + alpha_f * dg[i, c])
-                    step = alpha_f * (kk[i, c] + jd[i, c]) / ds
-                    if common != 0.0 or step != 0.0:
-                        band_add(ab, KL, KU, row0 + i, NVAR * j + c, (common - step) * s)
-                        band_add(ab, KL, KU, row0 + i, NVAR * (j + 1) + c, (common + step) * s)
-    if not solved:
-        return np.inf
-    rmax = 0.0
-    for i in range(res.shape[0]):
-        rmax = max(rmax, abs(res[i]))
-    return rmax
+            _band_cell(ab, rowscale, j, alpha_m, c_rate, alpha_f, ds, mm, dg, zero, kk, jd)
+    return _largest(res) if solved else np.inf
 
 
 @njit(cache=True)
