@@ -48,27 +48,30 @@ def conjugate_cell(yb, dy, rb, kt_weight, ktd, par, flags, fext_j, mass, g, want
     rates ``rb``, with the OC rows' rate ``kt_weight`` k̃ + ``ktd`` (3,) in place of the mean
     of the nodal κ rates, and ``g`` = G̃(ȳ, y') (both (12,)); if ``want_jacobian``,
     ``mm`` = ∂(M r̄)/∂r̄ with OC rows ∂k̃/∂ȳ (K_κ, K_f), ``dgc`` = ∂G̃/∂ȳ and ``jd`` = ∂G̃/∂y'
-    (12, 12) (the constant K y' is the caller's). ``work`` (3, 12, 12): scratch. Returns
+    (12, 12) (the constant K y' is the caller's). ``work`` (4, 12, 12): scratch. Returns
     False if the cell law has no solution."""
     # the conjugate rows: k̃ in place of κ̄ in yt (its moment Bκ̄ stays)
     ds = par[P_DS]
-    b = np.empty(3)
+    scratch = work[3]                     # views, no allocation: this runs per cell and iteration
+    b, kb, kt = scratch[0, :3], scratch[1, :3], scratch[2, :3]
+    fb, u = scratch[3, :3], scratch[4, :3]
+    yt, rt = scratch[5], scratch[6]
     stiffnesses(par, b)
-    kb = yb[KAP:KAP + 3].copy()
-    kt = np.empty(3)
     rows_k = 3 if want_jacobian else 0     # K_κ, K_f only for the Jacobian
     Kk = work[1][0:rows_k, 0:3]
     Kf = work[1][3:3 + rows_k, 0:3]
-    if not solve_cell_law(kb, yb[FRC:FRC + 3].copy(), b, 0.25 * ds * ds, kt, Kk, Kf):
+    for i in range(3):
+        kb[i] = yb[KAP + i]
+        fb[i] = yb[FRC + i]
+    if not solve_cell_law(kb, fb, b, 0.25 * ds * ds, kt, Kk, Kf):
         return False
-    yt = yb.copy()
-    rt = rb.copy()
+    yt[:] = yb
+    rt[:] = rb
     for i in range(3):
         yt[KAP + i] = kt[i]
         rt[KAP + i] = kt_weight * kt[i] + ktd[i]       # k̃̇ (its constant part: the caller's)
     mass_times(rt, par, flags, mass)
     balance(yt, par, flags, fext_j, g)
-    u = np.empty(3)
     for i in range(3):
         u[i] = b[i] * (kb[i] - kt[i])
     # −k̃ × Bk̃ (balance's) + (−k̃ × B(κ̄ − k̃)) = −k̃ × Bκ̄
@@ -159,7 +162,7 @@ def _conjugate_history(y_n, yd_n, ktd_n, par, flags, fext_n, one_minus_alpha_m,
     g = np.empty(NVAR)
     k = np.empty(NVAR)
     mat = np.empty((NVAR, NVAR))
-    work = np.empty((3, NVAR, NVAR))
+    work = np.empty((4, NVAR, NVAR))
     ok = True
     for j in range(ncell):
         for c in range(NVAR):
@@ -333,7 +336,7 @@ def _assemble_conjugate(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_v
     dg = np.empty((NVAR, NVAR))
     jd = np.empty((NVAR, NVAR))
     zero = np.zeros((NVAR, NVAR))         # conjugate_cell's dg has the corrections in it
-    work = np.empty((3, NVAR, NVAR))
+    work = np.empty((4, NVAR, NVAR))
     zero3 = np.zeros(3)
     if want_jacobian:
         ab[:, :] = 0.0
