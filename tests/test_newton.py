@@ -10,7 +10,7 @@ import pytest
 
 from rodfmu import Fluid, Loads, Numerics, Perturbation, Scene, Simulation
 from rodfmu.core.banded import band_lu, band_solve
-from rodfmu.core.discretization import KL, KU
+from rodfmu.core.discretization import KL, KU, assemble
 from test_banded import staircase, to_band        # the rod Jacobian's pattern, band storage
 from rodfmu.core.newton import (CONVERGED, NS_COEF, NS_FACTOR, NS_FACTORIZATIONS,
                                 NS_FALLBACKS, newton_solve)
@@ -157,3 +157,33 @@ def test_numerics_newton_chooses_the_solver(scheme, newton, full):
         sim.step()
     assert sim.stepper.full_newton == full
     assert (sim.stepper.newton_state[NS_FACTORIZATIONS] == 0) == full
+
+
+def test_a_step_converged_at_its_first_residual_keeps_no_unfactored_jacobian():
+    """A step whose predictor already solves it (a rod at rest), with coefficients the kept
+    factor does not fit, has assembled a Jacobian into the factor's storage without factoring
+    it: it must not pass for a factor. Oracle: the next step, back at the old coefficients
+    from a perturbed start, lands on the rest state (its residual assembled independently),
+    without a fallback to full Newton (was: a ZeroDivisionError in the solve with that
+    matrix)."""
+    scene = Scene.with_ends("CF", fluid=Fluid(drag="linear"), loads=Loads(F=0.0),
+                            numerics=Numerics(N=16, dt=0.01), t_end=1.0)
+    sim = Simulation(scene)
+    st, m = sim.stepper, sim.model
+    y, yd = sim.y.copy(), np.zeros_like(sim.yd)
+    rng = np.random.default_rng(1)
+    perturbed = y + 1e-3 * rng.standard_normal(y.shape) * np.maximum(np.abs(y).max(0), 1e-2)
+
+    def solve(dt, start):
+        coef, _ = st.prepare(y, yd, 0.0, dt)
+        st.y_new[:] = start
+        return st.solve(y, yd, coef), coef
+    assert solve(0.01, perturbed)[0] == CONVERGED and st.newton_state[NS_FACTOR] == 1.0
+    assert solve(0.03, y)[0] == CONVERGED and st.newton_out[0] == 1    # its first residual
+    status, coef = solve(0.01, perturbed)
+    assert status == CONVERGED and st.newton_state[NS_FALLBACKS] == 0
+    res, ab = np.empty_like(st.res), np.empty_like(st.ab)
+    largest = assemble(st.y_new, y, yd, st.hist, m.par, m.flags, st.fext_new, coef, m.bc_idx,
+                       m.bc_val, m.rowscale, m.varscale, res, ab, False)
+    assert largest <= scene.numerics.newton_tol
+    assert np.abs(st.y_new - y).max() <= 1e-6 * np.abs(perturbed - y).max()

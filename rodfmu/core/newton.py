@@ -215,6 +215,8 @@ def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowsc
         if rnorm <= RESIDUAL_FLOOR * tol:
             out[1] = 0.0
             converged = True
+            if need:                         # ab and the border now hold an unfactored
+                state[NS_FACTOR] = 0.0       # Jacobian: no factor to keep
             break
         if need:                             # assemble wrote the Jacobian at y into ab
             y_jac[:, :] = y
