@@ -6,6 +6,11 @@ continuation (:func:`rodfmu.continuation.continue_branch`), through its folds. T
 are the in-plane half of the nodal (κ, v, ω, f) (in- and out-of-plane decouple exactly at a
 planar state); the equations are the box rows, the s = 0 end rows and, for a held far end,
 its position-level pose rows (docs/supports.md), the same static problem as the base states'.
+With ``compatibility="conjugate"`` (every public function here takes it) they are the
+conjugate rows instead (docs/supports.md, "Conjugate rows"): the static rows in the cell
+strains k̃ of the cell law, the far pose rebuilt from k̃ (so its rows' Jacobian has f columns,
+through K_f), the pencil the conjugate rows' linearised dynamics and the start a conjugate
+base state; the box rows' results are unchanged.
 
 At every point the dynamics linearised there, ``(A + λ B) x = 0`` (B singular: f and the
 end rows are algebraic), give the eigenvalues λ near the imaginary axis, in-plane and
@@ -35,13 +40,15 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from .base_state import (OUT_OF_PLANE, OUT_OF_PLANE_ROWS, PLANAR, PLANAR_ROWS, SUPPORT_SLOTS,
-                         far_support, planar_equilibrium, polish)
+                         _check_rows, far_support, planar_equilibrium, polish)
 from .continuation import Branch, ContinuationPoint, continue_branch
 from .core import layout as lay
 from .core.banded import band_width
 from .core.discretization import KL, KU, assemble
+from .core.cell_law import cell_strain_jacobians, cell_strains as _cell_strains
 from .core.kinematics import reconstruct
-from .core.supports import position_rows, support_error, support_jacobian, support_rows
+from .core.supports import (cell_jacobians, position_rows, support_error, support_jacobian,
+                            support_rows)
 from .ends import END_COMPONENTS, SUPPORT_CODES
 from .scene import Fluid, Numerics, Rod, Scene
 from .model import characteristic_scales, pack_parameters
@@ -69,14 +76,22 @@ class StaticProblem:
     'P_tip' (tip follower force [N], CF). The other load is fixed (``F``, ``P_tip``).
     ``support``: the far support's pose (position [m], quaternion), for FF and PF.
 
+    ``compatibility``: the rows, 'box' (default) or 'conjugate' (docs/supports.md): with
+    'conjugate' the static rows, the far pose rows (rebuilt from the cell strains k̃, their
+    Jacobian with κ columns through K_κ and f columns through K_f) and the pencil are the
+    conjugate rows'.
+
     residual(z, p): scaled residual (6(N+1),), rows as in base_state.static_residual (the far
     velocity rows replaced by the pose rows); jacobian(z, p): dense (n, n + 1) [∂G/∂z | ∂G/∂p].
     """
 
     def __init__(self, ends: str, rod: Rod = Rod(), N: int = 32, support=None, load: str = "F",
-                 F: float = 0.0, P_tip: float = 0.0, rotary_inertia: bool = True):
+                 F: float = 0.0, P_tip: float = 0.0, rotary_inertia: bool = True,
+                 compatibility: str = "box"):
         if load not in ("F", "P_tip"):
             raise ValueError(f"load must be 'F' or 'P_tip', got {load!r}")
+        _check_rows(compatibility)
+        self.compatibility = compatibility
         self.ends, self.rod, self.N, self.load = ends, rod, N, load
         self.loads = {"F": float(F), "P_tip": float(P_tip)}
         self.rotary_inertia = rotary_inertia
@@ -141,7 +156,8 @@ class StaticProblem:
         J = _dense(ab, n) if want_jac else None
         if self.kind is not None:
             far = [n - 6 + k for k in SUPPORT_SLOTS[self.kind]]
-            g, G = self._pose_rows(y, want_jac)
+            g, G = (self._pose_rows_conjugate(y, want_jac, par, flags)
+                    if compatibility == "conjugate" else self._pose_rows(y, want_jac))
             res[far] = g
             if want_jac:
                 J[far] = G
@@ -167,32 +183,73 @@ class StaticProblem:
             G[:, lay.NVAR * k + lay.KAP:lay.NVAR * k + lay.KAP + 3] = Jk[:m, 3 * k:3 * k + 3]
         return g[:m] * s, G * s[:, None]
 
+    def _pose_rows_conjugate(self, y, want_jac, par, flags):
+        """:meth:`_pose_rows` of the conjugate rows: the far pose rebuilt from the cell strains
+        k̃ (cell law), its Jacobian ∂g/∂k̃_j (K_κ, K_f) per cell, half to each of the cell's
+        nodes (as base_state._support_rows). A cell law without solution: g NaN."""
+        N, ds = self.N, self.rod.L / self.N
+        m = support_rows(self.kind)
+        quats, cl, g = np.empty((N + 1, 4)), np.empty((N + 1, 3)), np.zeros(6)
+        r_s, q_s = (np.asarray(a, float) for a in self.support)
+        kc = np.empty((N, 3))
+        if not _cell_strains(y, par, flags, kc):
+            return np.full(m, np.nan), (np.full((m, self.n), np.nan) if want_jac else None)
+        support_error(kc, ds, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), q_s, r_s, self.kind,
+                      quats, cl, g)
+        s = np.ones(m)
+        s[:position_rows(self.kind)] = 1.0 / self.rod.L        # positions in L, angles in rad
+        if not want_jac:
+            return g[:m] * s, None
+        D = np.zeros((N, 6, 3))                                  # ∂g/∂k̃_j
+        cell_jacobians(kc, ds, q_s, self.kind, quats, cl, D)
+        Kk, Kf = np.empty((N, 3, 3)), np.empty((N, 3, 3))
+        cell_strain_jacobians(y, par, flags, Kk, Kf)
+        G = np.zeros((m, N + 1, lay.NVAR))
+        for part, K in ((slice(lay.KAP, lay.KAP + 3), Kk), (slice(lay.FRC, lay.FRC + 3), Kf)):
+            cell = 0.5 * np.einsum("jab,jbi->aji", D[:, :m], K)
+            G[:, :-1, part] += cell
+            G[:, 1:, part] += cell
+        return g[:m] * s, G.reshape(m, -1) * s[:, None]
+
+    def cell_strains(self, y) -> np.ndarray:
+        """The cell strains (N, 3) [1/m] the shape of ``y`` is rebuilt from: κ̄ for the box
+        rows, the cell law's k̃ for the conjugate rows (a ValueError where a cell is past its
+        buckling load)."""
+        if self.compatibility != "conjugate":
+            return _mean_curvatures(y)
+        from .model import cell_strains
+        return cell_strains(*pack_parameters(self._scene("conjugate")), y)
+
     def _loads(self, p):
         loads = dict(self.loads)
         loads[self.load] = float(p)
         return loads
 
     def residual(self, z, p) -> np.ndarray:
-        res, _ = self._system(self.state(z), self._loads(p), "box", _STATIC, False)
+        res, _ = self._system(self.state(z), self._loads(p), self.compatibility, _STATIC, False)
         return res[self.rows["planar"]]
 
     def jacobian(self, z, p) -> np.ndarray:
         y = self.state(z)
-        res, J = self._system(y, self._loads(p), "box", _STATIC, True)
-        # G is affine in either load (a body-frame force density; an end value), so a unit
-        # difference is its exact derivative
-        res1, _ = self._system(y, self._loads(p + 1.0), "box", _STATIC, False)
+        rows = self.compatibility
+        res, J = self._system(y, self._loads(p), rows, _STATIC, True)
+        # G is affine in either load (a body-frame force density; an end value; the cell law
+        # does not see the load), so a unit difference is its exact derivative
+        res1, _ = self._system(y, self._loads(p + 1.0), rows, _STATIC, False)
         r, c = self.rows["planar"], self.cols["planar"]
         return np.hstack([J[np.ix_(r, c)], (res1 - res)[r, None]])
 
     def pencil(self, z, p, family: str = "planar"):
         """Sparse (A, B) of the linearised undamped dynamics ``(A + λ B) x = 0`` at the planar
         state z, restricted to one family ('planar' or 'out_of_plane'). As in
-        base_state.linearized_eigenvalues, the compatibility rows are the geometric ones (only
-        with them are the pose rows equivalent to the far velocity rows for λ ≠ 0)."""
+        base_state.linearized_eigenvalues, the compatibility rows are the geometric ones for
+        the box rows' problem and the conjugate rows for the conjugate one: only with these is
+        the far pose an exact invariant, so that the pose rows are equivalent to the far
+        velocity rows for λ ≠ 0 (tests/test_onset_conjugate.py checks it for both)."""
         y, loads = self.state(z), self._loads(p)
-        _, A = self._system(y, loads, "geometric", _STATIC, True)
-        _, B = self._system(y, loads, "geometric", _MASS, True)
+        rows = "conjugate" if self.compatibility == "conjugate" else "geometric"
+        _, A = self._system(y, loads, rows, _STATIC, True)
+        _, B = self._system(y, loads, rows, _MASS, True)
         B[:6] = 0.0
         B[-6:] = 0.0
         r, c = self.rows[family], self.cols[family]
@@ -349,7 +406,7 @@ def _collision(osc) -> float:
 
 
 def _mean_curvatures(y):
-    """κ̄ (N, 3) [1/m]: the cell strains of the box and geometric rows, the only ones here."""
+    """κ̄ (N, 3) [1/m]: the cell strains of the box and geometric rows."""
     return 0.5 * (y[1:, lay.KAP:lay.KAP + 3] + y[:-1, lay.KAP:lay.KAP + 3])
 
 
@@ -357,7 +414,7 @@ def _shape_measures(problem, z):
     y = problem.state(z)
     N = problem.N
     quats, cl = np.empty((N + 1, 4)), np.empty((N + 1, 3))
-    reconstruct(_mean_curvatures(y), problem.rod.L / N, np.array([1.0, 0.0, 0.0, 0.0]),
+    reconstruct(problem.cell_strains(y), problem.rod.L / N, np.array([1.0, 0.0, 0.0, 0.0]),
                 np.zeros(3), quats, cl)
     return {"x_mid": float(cl[N // 2, 0]), "M0": float(problem.rod.EI * y[0, lay.KAP + 1])}
 
@@ -401,32 +458,36 @@ class Onset:
     continuation: Optional[Branch] = field(default=None, repr=False)
 
 
-def _problem(ends, slack, rod, N, load="F", rotary_inertia=True):
+def _problem(ends, slack, rod, N, load="F", rotary_inertia=True, compatibility="box"):
     support = None if ends == "CF" else far_support(rod, slack)
-    return StaticProblem(ends, rod, N, support=support, load=load, rotary_inertia=rotary_inertia)
+    return StaticProblem(ends, rod, N, support=support, load=load, rotary_inertia=rotary_inertia,
+                         compatibility=compatibility)
 
 
-def _start(ends, slack, rod, N):
-    """The planar F = 0 state: the straight cantilever, or the polished planar base state."""
+def _start(ends, slack, rod, N, compatibility="box"):
+    """The planar F = 0 state: the straight cantilever, or the polished planar base state
+    (of the ``compatibility`` rows)."""
     if ends == "CF":
         return np.zeros((N + 1, lay.NVAR))
-    return planar_equilibrium(ends, slack, rod, N)[0]
+    return planar_equilibrium(ends, slack, rod, N, compatibility=compatibility)[0]
 
 
 def static_branch(ends: str, slack: float, rod: Rod = Rod(), N: int = 32, p_end: float = 40.0,
                   p_ref: Optional[float] = None, load: str = "F", max_points: int = 200,
                   rotary_inertia: bool = True, progress: bool = False,
                   p_start: float = 0.0, out_of_plane: bool = True,
-                  stop_at: Sequence[str] = ()) -> Branch:
+                  stop_at: Sequence[str] = (), compatibility: str = "box") -> Branch:
     """The planar static branch of ``ends`` at ``slack`` from load 0 toward ``p_end`` (F [N/m]
     or, with load='P_tip', the cantilever's tip follower force [N]), through its folds, with
     :func:`spectrum` on every point and the events fold, hopf, divergence, hopf_out_of_plane,
     divergence_out_of_plane located on it. p_ref: the load step's scale (default p_end/20:
     no step exceeds it). p_start: the first load (the F = 0 state is corrected there first).
-    Stops at p_end, after max_points, or where the step collapses."""
-    problem = _problem(ends, slack, rod, N, load, rotary_inertia)
+    Stops at p_end, after max_points, or where the step collapses. compatibility: the rows,
+    'box' or 'conjugate' (:class:`StaticProblem`; the start is then the conjugate rows'
+    planar base state)."""
+    problem = _problem(ends, slack, rod, N, load, rotary_inertia, compatibility)
     p_ref = p_end / 20.0 if p_ref is None else p_ref
-    z0 = problem.unknowns(_start(ends, slack, rod, N))
+    z0 = problem.unknowns(_start(ends, slack, rod, N, compatibility))
     events = _events(rod.time_scale)
     out_of_plane = out_of_plane and ends != "CF"    # the straight cantilever: out = in plane
     monitor = lambda z, p: spectrum(problem, z, p, out_of_plane=out_of_plane)
@@ -459,7 +520,7 @@ def first_loss(branch: Branch, families=LOSSES) -> Optional[dict]:
 def flapping_onset(ends: str, slack: float, rod: Rod = Rod(), N: int = 32, F_max: float = 40.0,
                    n_scan: int = 20, rtol: float = 1e-3, load: str = "F",
                    rotary_inertia: bool = True, F_min: float = 0.0,
-                   out_of_plane: bool = False) -> Onset:
+                   out_of_plane: bool = False, compatibility: str = "box") -> Onset:
     """Smallest load at which the planar static state loses in-plane stability, and how.
 
     The branch is continued from load 0 with steps of at most F_max/n_scan in the load; the
@@ -467,12 +528,15 @@ def flapping_onset(ends: str, slack: float, rod: Rod = Rod(), N: int = 32, F_max
     event location (to about 1e-9 of the step in arclength: far below ``rtol``, which is
     kept for callers). F_min: where the search starts (the state below it is taken as
     stable). out_of_plane: compute the out-of-plane spectrum too (BranchPoint's
-    leading_out_of_plane; NaN without). The continuation stops at the first loss. Raises
+    leading_out_of_plane; NaN without). The continuation stops at the first loss.
+    compatibility: the rows, 'box' or 'conjugate' (:func:`static_branch`). Raises
     ValueError if the static state is stable up to F_max."""
+    _check_rows(compatibility)
     br = static_branch(ends, slack, rod, N, p_end=F_max, p_ref=(F_max - F_min) / n_scan,
                        load=load, max_points=20 * n_scan, rotary_inertia=rotary_inertia,
-                       p_start=F_min, out_of_plane=out_of_plane, stop_at=LOSSES)
-    problem = _problem(ends, slack, rod, N, load, rotary_inertia)
+                       p_start=F_min, out_of_plane=out_of_plane, stop_at=LOSSES,
+                       compatibility=compatibility)
+    problem = _problem(ends, slack, rod, N, load, rotary_inertia, compatibility)
     hit = first_loss(br)
     if hit is None:
         raise ValueError(f"no loss of stability of the {ends} static state up to F_max = {F_max} "
@@ -484,12 +548,13 @@ def flapping_onset(ends: str, slack: float, rod: Rod = Rod(), N: int = 32, F_max
 
 
 def follower_branch(ends: str, slack: float, F_values: Sequence[float], rod: Rod = Rod(),
-                    N: int = 32) -> list:
+                    N: int = 32, compatibility: str = "box") -> list:
     """Equilibria and leading eigenvalues (BranchPoint) at F_values (increasing) on the planar
     branch from F = 0 (CF: the straight cantilever). Stops early, with what it has, where the
-    branch turns back at a fold before the next value."""
-    problem = _problem(ends, slack, rod, N)
-    z = problem.unknowns(_start(ends, slack, rod, N))
+    branch turns back at a fold before the next value. compatibility: the rows, 'box' or
+    'conjugate' (:class:`StaticProblem`)."""
+    problem = _problem(ends, slack, rod, N, compatibility=compatibility)
+    z = problem.unknowns(_start(ends, slack, rod, N, compatibility))
     F0, points = 0.0, []
     p_ref = max(max(F_values, default=1.0), 1.0) / 20.0
     for F in F_values:
@@ -505,38 +570,48 @@ def follower_branch(ends: str, slack: float, F_values: Sequence[float], rod: Rod
     return points
 
 
-def branch_point(ends: str, rod: Rod, y: np.ndarray, F: float, slack: Optional[float] = None
-                 ) -> BranchPoint:
+def branch_point(ends: str, rod: Rod, y: np.ndarray, F: float, slack: Optional[float] = None,
+                 compatibility: str = "box") -> BranchPoint:
     """Polish ``y`` to the equilibrium at follower force F (far support where ``y`` puts it, or
-    at ``slack``) and analyse its stability."""
+    at ``slack``) and analyse its stability. compatibility: the rows, 'box' or 'conjugate'
+    (the polish's and :class:`StaticProblem`'s; the far pose then rebuilt from k̃)."""
+    _check_rows(compatibility)
     N = y.shape[0] - 1
-    y, residual = polish(ends, rod, N, y, F=F, slack=slack)
+    y, residual = polish(ends, rod, N, y, F=F, slack=slack, compatibility=compatibility)
     support = None if ends == "CF" else (far_support(rod, slack) if slack is not None
-                                         else _far_pose(rod, y))
-    problem = StaticProblem(ends, rod, N, support=support)
+                                         else _far_pose(rod, y, ends, compatibility))
+    problem = StaticProblem(ends, rod, N, support=support, compatibility=compatibility)
     z = problem.unknowns(y)
     pt = ContinuationPoint(z=z, p=float(F), tangent=np.zeros(z.size + 1),
                            data=spectrum(problem, z, F))
     return _branch_point(problem, pt)
 
 
-def _far_pose(rod, y):
+def _far_pose(rod, y, ends="FF", compatibility="box"):
     N = y.shape[0] - 1
     quats, cl = np.empty((N + 1, 4)), np.empty((N + 1, 3))
-    reconstruct(_mean_curvatures(y), rod.L / N, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3),
+    if compatibility == "conjugate":
+        from .model import cell_strains
+        scene = Scene.with_ends(ends, rod=rod, numerics=Numerics(N=N, compatibility="conjugate"))
+        kc = cell_strains(*pack_parameters(scene), y)
+    else:
+        kc = _mean_curvatures(y)
+    reconstruct(kc, rod.L / N, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3),
                 quats, cl)
     return cl[-1].copy(), quats[-1].copy()
 
 
 def flutter_load(load: str = "P_tip", rod: Rod = Rod(), N: int = 32,
                  p_range: Optional[tuple[float, float]] = None,
-                 n_scan: int = 10, rotary_inertia: bool = False) -> Onset:
+                 n_scan: int = 10, rotary_inertia: bool = False,
+                 compatibility: str = "box") -> Onset:
     """Beck's (load='P_tip': tip follower force [N]) or Leipholz's (load='F': distributed
     follower force [N/m]) flutter load of the straight cantilever, as the Hopf point of its
     (straight, hence trivially continued) static branch. Classical columns: no rotary inertia
     by default. p_range: (start, end) of the search [N or N/m] (default 0 to 30 EI/L² or
-    60 EI/L³), in n_scan steps."""
+    60 EI/L³), in n_scan steps. compatibility: the rows, 'box' or 'conjugate'."""
     if p_range is None:
         p_range = (0.0, 30.0 * rod.EI / rod.L ** 2 if load == "P_tip" else 60.0 * rod.EI / rod.L ** 3)
     return flapping_onset("CF", 0.0, rod, N, F_max=p_range[1], n_scan=n_scan, load=load,
-                          rotary_inertia=rotary_inertia, F_min=p_range[0])
+                          rotary_inertia=rotary_inertia, F_min=p_range[0],
+                          compatibility=compatibility)
