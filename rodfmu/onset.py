@@ -51,7 +51,7 @@ from .core.supports import (cell_jacobians, position_rows, support_error, suppor
                             support_rows)
 from .ends import END_COMPONENTS, SUPPORT_CODES
 from .scene import Fluid, Numerics, Rod, Scene
-from .model import characteristic_scales, pack_parameters
+from .model import cell_strains as _model_cell_strains, characteristic_scales, pack_parameters
 
 NEUTRAL_LAMBDA = 0.7      # Im λ T above this: an oscillatory eigenvalue
 NEUTRAL_BAND = 1e-3       # |λ| T below this: the neutral rotation about e3, a defective double
@@ -217,8 +217,7 @@ class StaticProblem:
         buckling load)."""
         if self.compatibility != "conjugate":
             return _mean_curvatures(y)
-        from .model import cell_strains
-        return cell_strains(*pack_parameters(self._scene("conjugate")), y)
+        return _model_cell_strains(*pack_parameters(self._scene("conjugate")), y)
 
     def _loads(self, p):
         loads = dict(self.loads)
@@ -591,9 +590,8 @@ def _far_pose(rod, y, ends="FF", compatibility="box"):
     N = y.shape[0] - 1
     quats, cl = np.empty((N + 1, 4)), np.empty((N + 1, 3))
     if compatibility == "conjugate":
-        from .model import cell_strains
         scene = Scene.with_ends(ends, rod=rod, numerics=Numerics(N=N, compatibility="conjugate"))
-        kc = cell_strains(*pack_parameters(scene), y)
+        kc = _model_cell_strains(*pack_parameters(scene), y)
     else:
         kc = _mean_curvatures(y)
     reconstruct(kc, rod.L / N, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3),
