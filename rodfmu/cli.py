@@ -205,12 +205,14 @@ def _base_state_ends(scene: Scene, path) -> str:
         raise CliError(f"{path}: [base_state]: {exc}") from None
 
 
-def compute_base_state(ends: str, slack: float, rod, N: int, where: str = ""):
+def compute_base_state(ends: str, slack: float, rod, N: int, where: str = "",
+                       compatibility: str = "box"):
     """The one place the CLI calls :func:`rodfmu.base_state.base_state` (imported here, when
-    a command needs it: it brings scipy). ``where`` prefixes its errors (e.g. the file)."""
+    a command needs it: it brings scipy). ``where`` prefixes its errors (e.g. the file);
+    ``compatibility`` the rows it is an equilibrium of (a scene's Numerics.base_state_rows)."""
     from .base_state import base_state
     try:
-        return base_state(ends, slack, rod=rod, N=N)
+        return base_state(ends, slack, rod=rod, N=N, compatibility=compatibility)
     except ValueError as exc:
         raise CliError(f"{where}{exc}") from None
 
@@ -319,7 +321,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     state = rates = None
     if slack is not None:
         base = compute_base_state(_base_state_ends(scene, args.scene), slack, scene.rod,
-                                  scene.numerics.N, where=f"{args.scene}: [base_state]: ")
+                                  scene.numerics.N, where=f"{args.scene}: [base_state]: ",
+                                  compatibility=scene.numerics.base_state_rows)
         state, rates = base.state, np.zeros_like(base.state)   # the base state is at rest
     sim = Simulation(scene, state=state, rates=rates)
     start = time.perf_counter()
@@ -425,7 +428,7 @@ def cmd_base_state(args: argparse.Namespace) -> int:
         rod = Rod(A=args.A)
     except ValueError as exc:
         raise CliError(f"--A: {exc}") from None
-    base = compute_base_state(args.ends, slack, rod, args.N)
+    base = compute_base_state(args.ends, slack, rod, args.N, compatibility=args.compatibility)
     print(base_state_table(base, args.ends, slack, rod, args.N))
     return 0
 
@@ -586,6 +589,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--A", type=float, default=0.8, help="GJ/EI (default 0.8); other rod "
                    "parameters are the paper's Table 1")
     p.add_argument("--N", type=int, default=64, help="number of cells (default 64)")
+    p.add_argument("--compatibility", choices=("box", "conjugate"), default="box",
+                   help="the rows it is an equilibrium of (default box; conjugate for scenes "
+                        "with numerics.compatibility = 'conjugate', docs/supports.md)")
 
     p = _subparser(sub, "sweep", cmd_sweep, "run a parameter sweep file (rodfmu.sweep)",
                    "  rodfmu sweep sweep.toml                            local processes\n"

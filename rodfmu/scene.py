@@ -443,6 +443,13 @@ class Numerics:
                                          " = 'constant': the 'pi' controller's error estimate "
                                          "is generalized-alpha's")
 
+    @property
+    def base_state_rows(self) -> str:
+        """The rows a base state for these numerics must be an equilibrium of
+        (``rodfmu.base_state.base_state(..., compatibility=)``): 'conjugate' with the conjugate
+        rows, else 'box' (the box and geometric rows share their equilibria)."""
+        return "conjugate" if self.compatibility == "conjugate" else "box"
+
 
 @dataclass(frozen=True)
 class Outputs:

@@ -269,14 +269,15 @@ def _run_with_timeout(sim, timeout: Optional[float]) -> None:
 
 def initial_state(scene, base: Mapping[str, Any]) -> Optional[np.ndarray]:
     """Initial state of a point: None (straight rod at rest) for slack 0, else the base state
-    of :func:`rodfmu.base_state.base_state` for the scene's ends, rod and N."""
+    of :func:`rodfmu.base_state.base_state` for the scene's ends, rod, N and rows."""
     slack = base.get("slack", 0.0) if base else 0.0
     if slack == 0.0 and not isinstance(slack, bool):
         return None
     slack = check_slack(slack, "base_state.slack")     # the one rule (CLI, API, FMU)
     code = check_base_state_ends(scene.start.kind, scene.end.kind)
     from .base_state import base_state                 # here: it brings scipy
-    return base_state(code, slack, rod=scene.rod, N=scene.numerics.N).state
+    return base_state(code, slack, rod=scene.rod, N=scene.numerics.N,
+                      compatibility=scene.numerics.base_state_rows).state
 
 
 def _summarise(sim, request: Mapping[str, Any], rec: dict) -> None:

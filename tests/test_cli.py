@@ -143,14 +143,15 @@ class FakeBaseStates:
     """Stand-in for rodfmu.base_state: records calls, returns a fixed state."""
 
     def __init__(self, N):
-        self.calls = []
+        self.calls, self.rows = [], []
         self.state = np.zeros((N + 1, 12))
         self.state[:, 1] = 0.25          # some curvature κ2 [1/m], recognisable in the output
         self.module = types.ModuleType("rodfmu.base_state")
         self.module.base_state = self.base_state
 
-    def base_state(self, ends, slack, rod=None, N=64):
+    def base_state(self, ends, slack, rod=None, N=64, compatibility="box"):
         self.calls.append((ends, slack, rod, N))
+        self.rows.append(compatibility)
         if slack > 0.7:
             raise ValueError(f"slack must be in (0, 0.7], got {slack!r}")
         loads = {"F0": np.array([0.0, 0.0, -20.0]), "M0": np.zeros(3),
@@ -176,6 +177,20 @@ def test_run_starts_from_the_base_state(tmp_path, fake_base):
     with h5py.File(out, "r") as fh:
         np.testing.assert_array_equal(fh["state"][:], fake_base.state)
         np.testing.assert_array_equal(fh["rates"][:], 0.0)   # at rest
+
+
+@pytest.mark.parametrize("compatibility, rows", [("box", "box"), ("geometric", "box"),
+                                                 ("conjugate", "conjugate")])
+def test_run_asks_for_the_base_state_of_the_scenes_rows(tmp_path, fake_base, compatibility,
+                                                        rows):
+    path = tmp_path / "ff.toml"
+    path.write_text(f'ends = "FF"\nt_end = 0.0\n[numerics]\nN = 8\ncompatibility = '
+                    f'"{compatibility}"\n[base_state]\nslack = 0.3\n')
+    assert main(["run", str(path), "-o", str(tmp_path / "ff.h5"), "-q"]) == 0
+    assert fake_base.rows == [rows]
+    assert main(["base-state", "--ends", "FF", "--slack", "0.3", "--N", "8",
+                 "--compatibility", rows]) == 0
+    assert fake_base.rows == [rows, rows]
 
 
 def test_run_base_state_error_is_one_line(tmp_path, fake_base, capsys):
@@ -220,6 +235,20 @@ def test_run_with_the_real_base_state_module(tmp_path, monkeypatch):
     expected = module.base_state("PF", 0.2, rod=Rod(), N=8).state
     with h5py.File(out, "r") as fh:
         np.testing.assert_array_equal(fh["state"][:], expected)
+
+
+def test_a_conjugate_scene_starts_from_its_own_equilibrium(tmp_path, monkeypatch):
+    # Oracle: a base state with no load and no kick stays at rest. The box rows' equilibrium
+    # is off the conjugate rows' by O(ds^2) and would start to move (|v| ~ 3e-3 m/s at N = 16).
+    monkeypatch.setenv("RODFMU_CACHE_DIR", str(tmp_path / "cache"))
+    path = tmp_path / "ff.toml"
+    path.write_text('ends = "FF"\nt_end = 0.2\n[numerics]\nN = 8\ncompatibility = '
+                    '"conjugate"\n[base_state]\nslack = 0.2\n')
+    out = tmp_path / "ff.h5"
+    assert main(["run", str(path), "-o", str(out), "-q"]) == 0
+    with h5py.File(out, "r") as fh:
+        E_kin, E_bend = fh["results/E_kin"][:], fh["results/E_bend"][:]
+    assert E_kin.max() <= 1e-20 * E_bend[0]
 
 
 # --- sweep: delegated to rodfmu.sweep ----------------------------------------------------------

@@ -190,3 +190,18 @@ def test_example_sweep_files_are_valid(path):
     assert points
     for p in points:
         Scene.from_dict(p["scene"])
+
+
+@pytest.mark.parametrize("compatibility", ["auto", "conjugate"])
+def test_a_point_starts_from_the_base_state_of_its_rows(compatibility, tmp_path, monkeypatch):
+    # the base state a point starts from is an equilibrium of the rows its scene steps with
+    from rodfmu.base_state import base_state
+    from rodfmu.sweep import initial_state
+    monkeypatch.setenv("RODFMU_CACHE_DIR", str(tmp_path / "cache"))
+    scene = Scene.from_dict({"ends": "FF", "numerics": {"N": 8, "compatibility": compatibility}})
+    rows = "conjugate" if compatibility == "conjugate" else "box"
+    expected = base_state("FF", 0.2, N=8, compatibility=rows).state
+    np.testing.assert_array_equal(initial_state(scene, {"slack": 0.2}), expected)
+    other = base_state("FF", 0.2, N=8, compatibility="box" if rows == "conjugate" else
+                       "conjugate").state
+    assert np.abs(other - expected).max() > 1e-6 * np.abs(expected).max()   # O(ds²) apart
