@@ -27,6 +27,8 @@ Run from the repository root (the FMU is built first if missing or stale)::
 
     .venv/bin/python benchmarks/bench_fmu.py               # ≈ 2 min
     .venv/bin/python benchmarks/bench_fmu.py --quick       # smoke run
+    .venv/bin/python benchmarks/bench_fmu.py --spin        # the socket watched or not
+    .venv/bin/python benchmarks/bench_fmu.py --kernels     # host's kernels vs x86-64-v3
 
 Writes ``results/benchmarks/bench_fmu.md`` and ``bench_fmu.json``.
 """
@@ -256,6 +258,91 @@ def breakdown(fmu_path, dt=1e-3, n=2000, repeats=3) -> dict:
     return best
 
 
+# --- 1c. two suspects of the boundary's cost, each against its alternative in one run -------------
+KERNEL_PROBE = r"""
+import sys, time
+sys.path.insert(0, sys.argv[1])
+import bench_fmu as B
+from pathlib import Path
+sim = B.python_api(Path(sys.argv[2]), B.ROWS[0][0])
+start, h = sim.get_state(), B.ROWS[0][0] * B.ROWS[0][1]
+def run():
+    sim.set_state(start)
+    for k in range(1, 101):
+        sim.advance_to(k * h)
+        sim.outputs()
+run()
+print(min(B._timed(run) for _ in range(int(sys.argv[3]))) / 100)
+"""
+
+
+def kernel_costs(rounds=3, repeats=20) -> dict:
+    """{cpu: [ms per doStep of the API at the default numerics, one per round]}: the API with
+    the host's own kernels against the API with kernels compiled for x86-64-v3 (the FMU's set),
+    each in a fresh process, alternated. The v3 cache is compiled once into a temporary folder
+    (about a minute, not timed)."""
+    cache = Path(tempfile.gettempdir()) / "rodfmu-bench-bs"
+    v3 = Path(tempfile.mkdtemp(prefix="rodfmu-bench-v3-"))
+    atexit.register(shutil.rmtree, v3, ignore_errors=True)
+    envs = {"host": {}, "x86-64-v3": {"NUMBA_CPU_NAME": "x86-64-v3", "NUMBA_CACHE_DIR": str(v3)}}
+    out = {cpu: [] for cpu in envs}
+    for r in range(rounds + 1):                 # round 0 compiles (and is not kept)
+        for cpu, extra in envs.items():
+            done = subprocess.run([sys.executable, "-c", KERNEL_PROBE, str(HERE), str(cache),
+                                   str(1 if r == 0 else repeats)], env={**os.environ, **extra},
+                                  capture_output=True, text=True, check=True)
+            if r:
+                out[cpu].append(float(done.stdout.split()[-1]) * 1e3)
+    return out
+
+
+def spin_costs(fmu_path, repeats=20) -> dict:
+    """{RODFMU_SPIN_US: (API+outputs ms, FMU+getReal ms)} per doStep at the default numerics,
+    minimum over interleaved repetitions: the face and the model process blocking at once
+    (0) against watching the socket first (200 µs, what the default does on a machine with a
+    core to spare). Each setting has an instance of its own (the model process reads the
+    variable when it starts, the face at every call)."""
+    dt, block = ROWS[0]
+    h, n = dt * block, round(SPAN / (dt * block))
+    sim = python_api(Path(tempfile.gettempdir()) / "rodfmu-bench-bs", dt)
+    start = sim.get_state()
+    old = os.environ.get("RODFMU_SPIN_US")
+    pairs = {}
+    for us in ("0", "200"):
+        os.environ["RODFMU_SPIN_US"] = us
+        fmu, reals = fmu_slave(fmu_path, dt)
+        pairs[us] = (fmu, reals, fmu.getFMUstate())
+    best = {us: [np.inf, np.inf] for us in pairs}
+
+    def api():
+        sim.set_state(start)
+        for k in range(1, n + 1):
+            sim.advance_to(k * h)
+            sim.outputs()
+    try:
+        for _ in range(repeats):
+            for us, (fmu, reals, state) in pairs.items():
+                os.environ["RODFMU_SPIN_US"] = us
+
+                def through_fmu():
+                    fmu.setFMUstate(state)
+                    for k in range(n):
+                        fmu.doStep(currentCommunicationPoint=k * h, communicationStepSize=h)
+                        fmu.getReal(reals)
+                best[us][0] = min(best[us][0], _timed(api) / n * 1e3)
+                best[us][1] = min(best[us][1], _timed(through_fmu) / n * 1e3)
+    finally:
+        for fmu, _, state in pairs.values():
+            fmu.freeFMUstate(state)
+            fmu.terminate()
+            fmu.freeInstance()
+        if old is None:
+            os.environ.pop("RODFMU_SPIN_US", None)
+        else:
+            os.environ["RODFMU_SPIN_US"] = old
+    return {us: tuple(v) for us, v in best.items()}
+
+
 # --- 2. time to initialise -----------------------------------------------------------------------
 INIT_CASES = {"defaults (base state shipped)": {}, "slack 0.25 (base state computed)":
               {"base_state.slack": 0.25}}
@@ -428,11 +515,33 @@ def main(argv=None) -> int:
     p.add_argument("--defaults", action="store_true",
                    help="also measure the accuracy and cost of the FMU's default numerics "
                         "(about 2 min more)")
+    p.add_argument("--kernels", action="store_true",
+                   help="only: the API at the default numerics with the host's kernels against "
+                        "the FMU's x86-64-v3 set (fresh processes, alternated; a minute to "
+                        "compile the v3 set first)")
+    p.add_argument("--spin", action="store_true",
+                   help="only: the default row with the socket watched (RODFMU_SPIN_US=200) "
+                        "against blocking at once (0), interleaved")
     argv = sys.argv[1:] if argv is None else argv
     args = p.parse_args(argv)
     if args.quick:
         args.repeats = args.init_repeats = 1
+    if args.kernels:
+        rows = kernel_costs()
+        print("| kernels | API + outputs(), ms per doStep at the default numerics (one per "
+              "round, min of 20) |\n|---|---|")
+        for cpu, ms in rows.items():
+            print(f"| {cpu} | {', '.join(f'{v:.4f}' for v in ms)} |")
+        return 0
     fmu_path = ensure_fmu(args.fmu, cache_dir=BUILD_CACHE)
+    if args.spin:
+        rows = spin_costs(fmu_path, repeats=max(args.repeats, 5))
+        print(f"| RODFMU_SPIN_US | API + outputs() [ms] | FMU + getReal [ms] | ratio |  "
+              f"(default numerics, min of {max(args.repeats, 5)}, load {os.getloadavg()[0]:.2f})"
+              "\n|---:|---:|---:|---:|")
+        for us, (a, f) in rows.items():
+            print(f"| {us} | {a:.4f} | {f:.4f} | {f / a:.3f} |")
+        return 0
     if args.breakdown:
         rows = breakdown(fmu_path, repeats=args.repeats)
         print("| ms per doStep of one internal step (dt = 1 ms, N = 32; minimum of "

@@ -163,25 +163,33 @@ class StaticProblem:
                 J[far] = G
         return res, J
 
-    def _pose_rows(self, y, want_jac):
-        """Scaled pose error g (m,) of the far end w.r.t. the support and its Jacobian (m, n)."""
+    def _far_error(self, kc):
+        """(scaled pose error g (m,), its scales (m,), quats, centerline, q_s) of the far end
+        rebuilt from the cell strains ``kc`` (N, 3), w.r.t. the support."""
         N, ds = self.N, self.rod.L / self.N
         m = support_rows(self.kind)
         quats, cl, g = np.empty((N + 1, 4)), np.empty((N + 1, 3)), np.zeros(6)
         r_s, q_s = (np.asarray(a, float) for a in self.support)
-        kc = _mean_curvatures(y)
         support_error(kc, ds, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), q_s, r_s, self.kind,
                       quats, cl, g)
         s = np.ones(m)
         s[:position_rows(self.kind)] = 1.0 / self.rod.L        # positions in L, angles in rad
+        return g[:m] * s, s, quats, cl, q_s
+
+    def _pose_rows(self, y, want_jac):
+        """Scaled pose error g (m,) of the far end w.r.t. the support and its Jacobian (m, n)."""
+        N, ds = self.N, self.rod.L / self.N
+        kc = _mean_curvatures(y)
+        g, s, quats, cl, q_s = self._far_error(kc)
         if not want_jac:
-            return g[:m] * s, None
+            return g, None
+        m = g.shape[0]
         Jk = np.zeros((6, 3 * (N + 1)))
         support_jacobian(kc, ds, q_s, self.kind, quats, cl, Jk)
         G = np.zeros((m, self.n))
         for k in range(N + 1):
             G[:, lay.NVAR * k + lay.KAP:lay.NVAR * k + lay.KAP + 3] = Jk[:m, 3 * k:3 * k + 3]
-        return g[:m] * s, G * s[:, None]
+        return g, G * s[:, None]
 
     def _pose_rows_conjugate(self, y, want_jac, par, flags):
         """:meth:`_pose_rows` of the conjugate rows: the far pose rebuilt from the cell strains
@@ -189,17 +197,12 @@ class StaticProblem:
         nodes (as base_state._support_rows). A cell law without solution: g NaN."""
         N, ds = self.N, self.rod.L / self.N
         m = support_rows(self.kind)
-        quats, cl, g = np.empty((N + 1, 4)), np.empty((N + 1, 3)), np.zeros(6)
-        r_s, q_s = (np.asarray(a, float) for a in self.support)
         kc = np.empty((N, 3))
         if not _cell_strains(y, par, flags, kc):
             return np.full(m, np.nan), (np.full((m, self.n), np.nan) if want_jac else None)
-        support_error(kc, ds, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), q_s, r_s, self.kind,
-                      quats, cl, g)
-        s = np.ones(m)
-        s[:position_rows(self.kind)] = 1.0 / self.rod.L        # positions in L, angles in rad
+        g, s, quats, cl, q_s = self._far_error(kc)
         if not want_jac:
-            return g[:m] * s, None
+            return g, None
         D = np.zeros((N, 6, 3))                                  # ∂g/∂k̃_j
         cell_jacobians(kc, ds, q_s, self.kind, quats, cl, D)
         Kk, Kf = np.empty((N, 3, 3)), np.empty((N, 3, 3))
@@ -209,7 +212,7 @@ class StaticProblem:
             cell = 0.5 * np.einsum("jab,jbi->aji", D[:, :m], K)
             G[:, :-1, part] += cell
             G[:, 1:, part] += cell
-        return g[:m] * s, G.reshape(m, -1) * s[:, None]
+        return g, G.reshape(m, -1) * s[:, None]
 
     def cell_strains(self, y) -> np.ndarray:
         """The cell strains (N, 3) [1/m] the shape of ``y`` is rebuilt from: κ̄ for the box
