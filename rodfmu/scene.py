@@ -346,6 +346,10 @@ class Perturbation:
 
 CONTROLLERS = ("constant", "pi")
 COMPATIBILITY = ("auto", "box", "geometric", "conjugate")     # see docs/supports.md
+# the conjugate rows' fast mode of f needs generalized-α's damping: measured (FF, slack 0.3,
+# F = 10 N/m, out-of-plane kick, dt 10/5/2.5 ms) ρ∞ = 0.95 runs at N = 12 and 24, 0.97 at
+# N = 12, 0.99 and 1 fail at every dt
+CONJUGATE_RHO_INF_MAX = 0.95
 SCHEMES = ("generalized-alpha", "midpoint")       # time integrators, see Numerics
 NEWTON_SOLVERS = ("auto", "simplified", "full")   # the step's Newton, see Numerics
 SUPPORTS = ("auto", "step", "projection")        # how a held far end is held, see Numerics
@@ -430,6 +434,15 @@ class Numerics:
                                          "scheme = 'generalized-alpha': the cell law gives the "
                                          "internal force a fast mode that the midpoint rule "
                                          "does not damp (docs/supports.md)")
+        if self.compatibility == "conjugate" and self.rho_inf > CONJUGATE_RHO_INF_MAX:
+            raise ParameterError("numerics.rho_inf", self.rho_inf, f"in [0, "
+                                 f"{CONJUGATE_RHO_INF_MAX}] with numerics.compatibility "
+                                 "'conjugate'",
+                                 message=f"numerics.rho_inf must be in [0, {CONJUGATE_RHO_INF_MAX}]"
+                                         f" with numerics.compatibility = 'conjugate', got "
+                                         f"{self.rho_inf!r}: the cell law gives the internal "
+                                         "force a fast mode that generalized-alpha must damp "
+                                         "(docs/supports.md)")
         if self.compatibility == "conjugate" and self.supports == "projection":
             raise ParameterError("numerics.supports", self.supports, "'auto' or 'step' with "
                                  "numerics.compatibility 'conjugate'", choices=("auto", "step"),

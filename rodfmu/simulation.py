@@ -351,23 +351,24 @@ class Simulation:
             error=math.nan if newton else r.error, iterations=r.iterations)
 
     def _cell_buckling_text(self) -> str:
-        """With the conjugate rows and a last accepted state within 4× of its cells' buckling
-        load, that load and the N that would keep them 4× away (docs/supports.md); else ''."""
-        if not self.stepper.conjugate:
+        """If the failed attempt ended on a cell past its buckling load (the conjugate rows: its
+        cell law has no stable root there), that load and the N that would keep the cells 4×
+        below it (docs/supports.md); else ''."""
+        if not self.stepper.cell_law_failed:
             return ""
         rod = self.scene.rod
-        f3 = 0.5 * (self.y[1:, lay.FRC + 2] + self.y[:-1, lay.FRC + 2])
+        y = self.stepper.y_new                  # where the failed attempt ended
+        f3 = 0.5 * (y[1:, lay.FRC + 2] + y[:-1, lay.FRC + 2])
         compression = max(0.0, -float(f3.min()))
         c = 0.25 * self.model.ds ** 2
         stiff = min(0.5 * rod.GJ, rod.EI)       # GJ + 2c f̄3 > 0 (twist), EI + c f̄3 > 0
-        limit = stiff / c                       # the cells' buckling load [N]
-        if compression < 0.25 * limit:          # far from it: not why the step failed
-            return ""
+        limit = stiff / c                       # a straight cell's buckling load [N]
         need = math.ceil(rod.L * math.sqrt(compression / stiff))     # 4 c |f̄3| ≤ stiff
-        return (f"With numerics.compatibility = 'conjugate' a cell buckles under a compression "
-                f"above {limit:.3g} N at this N; the last accepted state carries "
-                f"{compression:.3g} N (numerics.N ≥ {max(need, self.scene.numerics.N + 1)} "
-                "keeps it 4× below; or the box rows). ")
+        return (f"With numerics.compatibility = 'conjugate' a cell of this N buckles under about "
+                f"{limit:.3g} N of compression (a straight cell); the failed step ended on a "
+                f"buckled cell, with {compression:.3g} N on the most compressed one (numerics.N "
+                f"≥ {max(need, self.scene.numerics.N + 1)} keeps it 4× below; or the box "
+                "rows). ")
 
     # --- outputs -----------------------------------------------------------------------------
     def outputs(self) -> dict:

@@ -39,6 +39,7 @@ import numpy as np
 
 MAGIC = b"RodFMU-state-3\n"
 OLD_MAGICS = (b"RodFMU-state-1\n",)
+FORMAT_2 = b"RodFMU-state-2\n"      # data-only like format 3, without the cell strains
 VERSION = 3    # 3: the stepper carries the conjugate rows' cell strains and their rates
 MAX_HEADER = 1 << 20                 # bytes of JSON header
 MAX_ARRAYS = 4096
@@ -104,6 +105,11 @@ def decode(data: bytes, kind: str = None) -> dict:
             raise StateError("this state is in format 1 (a Python pickle, written by RodFMU "
                              "before format 2): it is refused unread, since loading a pickle "
                              "can run code; save the state again with this version")
+    if data.startswith(FORMAT_2):
+        raise StateError(f"this state is in format 2, written by a RodFMU before format "
+                         f"{VERSION} (whose stepper carries the conjugate rows' cell strains): "
+                         "it cannot be resumed by this version; run the scene again from its "
+                         "start, or with the version that saved it")
     if not data.startswith(MAGIC):
         raise StateError("these bytes are not a RodFMU state (no 'RodFMU-state-3' header)")
     if len(data) < len(MAGIC) + 4 + _DIGEST:

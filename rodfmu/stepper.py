@@ -37,7 +37,7 @@ import numpy as np
 
 from .core import layout as lay
 from .core.banded import band_width
-from .core.cell_law import cell_strain_jacobians, cell_strains
+from .core.cell_law import cell_strain_jacobians, stable_cell_strains
 from .core.discretization import KL, KU, cell_history, strain_history
 from .core.generalized_alpha import BACKWARD_EULER, generalized_alpha, new_rates, predict
 from .core.held import (B_FLOATS, B_MU, B_TN, F_CONJUGATE, F_DS, F_EI, F_ERROR, F_EXTRAP, F_L,
@@ -233,6 +233,7 @@ class Stepper:
         self.support_J = np.empty((6, 3 * (n + 1)) if self.support != SUPPORT_NONE else (0, 0))
         self.support_info = np.zeros(2)
         self.support_error = 0.0                 # scaled pose error left after the last step
+        self.cell_law_failed = False             # the last attempt ended on a buckled cell
         self.support_correction = 0.0            # ... and the one it removed
 
     # --- one step ---------------------------------------------------------------------------
@@ -294,8 +295,11 @@ class Stepper:
         coef, external = self.prepare(y, yd, t, dt)
         status = self.solve(y, yd, coef)
         its, upd, res = self.newton_out
-        if status == CONVERGED and self.conjugate and not cell_strains(
-                self.y_new, self.model.par, self.model.flags, self.strains_new):
+        # the evidence a failure message may name a cell's buckling by: Newton stopped at a
+        # state where a cell's law has no stable root (docs/supports.md)
+        self.cell_law_failed = self.conjugate and bool(np.isfinite(self.y_new).all()) and not \
+            stable_cell_strains(self.y_new, self.model.par, self.model.flags, self.strains_new)
+        if status == CONVERGED and self.cell_law_failed:
             status = -1                   # Newton's answer has a cell past its buckling load
         if status != CONVERGED:
             _, dt_next = self.controller.adapt_step_size(dt, None)
@@ -422,7 +426,8 @@ class Stepper:
         self.factor_restored = True               # rebuilt from y_jac: replays bit for bit
 
 
-CELL_LAW_FAILED = "a cell of the conjugate rows has no cell strain at Newton's answer"
+CELL_LAW_FAILED = ("a cell of the conjugate rows is past its buckling load at Newton's answer "
+                   "(its cell law has no stable root there)")
 
 
 def failure_text(result: StepResult) -> str:

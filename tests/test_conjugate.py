@@ -22,7 +22,7 @@ from rodfmu import End, Fluid, Loads, Numerics, Perturbation, Scene, Simulation,
 from rodfmu.base_state import base_state, static_residual
 from rodfmu.core import layout as lay
 from rodfmu.core.banded import band_width
-from rodfmu.core.cell_law import solve_cell_law
+from rodfmu.core.cell_law import cell_moment, solve_cell_law
 from rodfmu.core.discretization import KL, KU, assemble
 from rodfmu.core.held import multiplier_work, no_support
 from rodfmu.core.supports import SUPPORT_NONE
@@ -194,12 +194,16 @@ def test_order_two_in_space_and_the_box_rows_rod_in_the_limit():
 
 
 def test_the_settings_that_cannot_hold_are_refused():
-    """The midpoint rule (no damping for the fast mode the cell law gives f), the projection
-    and a start that is not clamped with a held far end: each refused, naming the field."""
+    """The midpoint rule and ρ∞ near 1 (no damping for the fast mode the cell law gives f; at
+    ρ∞ = 0.99 and 1 every run of a review's scan failed, 0.97 ran), the projection and a start
+    that is not clamped with a held far end: each refused, naming the field."""
     with pytest.raises(ParameterError, match="numerics.compatibility"):
         Numerics(compatibility="conjugate", scheme="midpoint")
     with pytest.raises(ParameterError, match="numerics.supports"):
         Numerics(compatibility="conjugate", supports="projection")
+    with pytest.raises(ParameterError, match=r"numerics.rho_inf must be in \[0, 0.95\]"):
+        Numerics(compatibility="conjugate", rho_inf=1.0)        # no damping either
+    Numerics(compatibility="box", rho_inf=1.0)
     with pytest.raises(ParameterError, match="clamped start"):
         Scene(start=End("pinned"), end=End("clamped"),
               numerics=Numerics(compatibility="conjugate"))
@@ -213,6 +217,45 @@ def test_a_cell_past_its_buckling_load_is_named():
     sim = _kicked(8, 0.01, F=25.0, t_end=10.0)
     with pytest.raises(SolverError, match=r"conjugate.*buckles.*numerics\.N ≥ \d+"):
         sim.run()
+
+
+def _cell_law_eigenvalues(sim, y):
+    """Eigenvalues (N, 3) of every cell's ∂Φ/∂k̃ at its strain in ``y``, by central
+    differences of the cell law (cell_moment) and numpy."""
+    b = np.array([sim.scene.rod.EI, sim.scene.rod.EI, sim.scene.rod.GJ])
+    c = 0.25 * sim.model.ds ** 2
+    kt = sim.model.cell_strains(y)
+    fb = 0.5 * (y[1:, 9:12] + y[:-1, 9:12])
+    out = []
+    for k, f in zip(kt, fb):
+        J, lo, hi = np.empty((3, 3)), np.empty(3), np.empty(3)
+        for a in range(3):
+            h = 1e-6 * max(1.0, abs(k[a]))
+            e = np.eye(3)[a] * h
+            cell_moment(k + e, f, b, c, hi)
+            cell_moment(k - e, f, b, c, lo)
+            J[:, a] = (hi - lo) / (2 * h)
+        out.append(np.linalg.eigvals(J))
+    return np.array(out)
+
+
+def test_no_accepted_state_has_a_cell_bent_against_its_moment():
+    """N = 10 under F = 25 N/m: some cells are pushed past what they carry (N ≥ 13 keeps them
+    4× below). Past it a cell law has another root, where the cell bends against its moment;
+    the run went on on such roots for 10 s (926 of 1000 steps). Oracle: every accepted state's
+    cells have a cell-law Jacobian whose eigenvalues (central differences, numpy) have positive
+    real parts, the stable root; the run stops with the SolverError that names the buckling.
+    At N = 12 (all cells stable, smallest real part above 0) the same run goes on."""
+    sim = _kicked(10, 0.01, F=25.0, t_end=3.0)
+    with pytest.raises(SolverError, match=r"conjugate.*buckles") as failure:
+        while True:
+            sim.step()
+            assert _cell_law_eigenvalues(sim, sim.y).real.min() > 0.0
+    assert failure.value.t < 0.5
+    ok = _kicked(12, 0.01, F=25.0, t_end=0.3)
+    while ok.t < 0.3 - 1e-9:
+        ok.step()
+        assert _cell_law_eigenvalues(ok, ok.y).real.min() > 0.0
 
 
 @pytest.mark.parametrize("ends, slack", [("FF", 0.3), ("PF", 0.4), ("FF", 0.65)])

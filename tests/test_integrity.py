@@ -108,6 +108,17 @@ def test_a_crafted_value_out_of_its_range_is_refused_and_changes_nothing(part, k
     assert _same(_fields(sim), before)
 
 
+def test_a_state_of_the_previous_format_is_refused_by_its_version():
+    # format 2 had no cell strains; its bytes (with a valid checksum) are named as such,
+    # not as "not a RodFMU state"
+    import hashlib
+    sim = Simulation(_cantilever())
+    data = sio.dumps_simulation(sim)
+    body = b"RodFMU-state-2\n" + data[len(sio.MAGIC):-32]
+    with pytest.raises(sio.StateError, match="format 2.*cannot be resumed"):
+        sio.loads_simulation(sim, body + hashlib.sha256(body).digest())
+
+
 def test_a_time_that_cannot_resolve_the_step_is_refused_in_a_state():
     sim = Simulation(_cantilever())
     snap = sim.get_state()

@@ -27,6 +27,10 @@ COMPLEX_STEP = 1e-30
 CELL_LAW_TOL = 1e-14          # relative Newton update at which k̃ is taken as converged
 CELL_LAW_MAX_ITER = 30
 CHORD_RATE = 0.05             # slowest contraction of the chord iteration kept
+# the first-order Jacobian's smallest pivot, as a fraction of the smallest stiffness, above
+# which the root is taken as the stable one without the exact (complex-step) Jacobian: its
+# error, O(c² |k|² ...), is far below this for any cell that the cell law can be solved on
+SPD_SURE = 0.1
 
 
 @njit(cache=True)
@@ -72,6 +76,47 @@ def _moment_jacobian(k0, k1, k2, f0, f1, f2, b0, b1, b2, c):
 
 
 @njit(cache=True)
+def _first_order_jacobian(k0, k1, k2, f0, f1, f2, b0, b1, b2, c):
+    """∂Φ/∂k̃ to first order in c (9 values, row by row): B + c e3 f̄ᵀ + c f̄3 I
+    + c ((k·Bk) I + 2 k (Bk)ᵀ); off by O(c² |k|² (|f̄|, EI |k|²))."""
+    q0, q1, q2 = b0 * k0, b1 * k1, b2 * k2
+    kq = c * (k0 * q0 + k1 * q1 + k2 * q2)
+    return (b0 + c * f2 + kq + 2.0 * c * k0 * q0, 2.0 * c * k0 * q1, 2.0 * c * k0 * q2,
+            2.0 * c * k1 * q0, b1 + c * f2 + kq + 2.0 * c * k1 * q1, 2.0 * c * k1 * q2,
+            c * f0 + 2.0 * c * k2 * q0, c * f1 + 2.0 * c * k2 * q1,
+            b2 + 2.0 * c * f2 + kq + 2.0 * c * k2 * q2)
+
+
+@njit(cache=True)
+def _spd_margin(m00, m01, m02, m10, m11, m12, m20, m21, m22):
+    """The smallest pivot of the LDLᵀ of the symmetric part of a 3 × 3 matrix [its units]:
+    > 0 exactly when that part is positive definite (Sylvester)."""
+    s01, s02, s12 = 0.5 * (m01 + m10), 0.5 * (m02 + m20), 0.5 * (m12 + m21)
+    p0 = m00
+    if not p0 > 0.0:
+        return p0 if p0 == p0 else -1.0
+    p1 = m11 - s01 * s01 / p0
+    if not p1 > 0.0:
+        return p1 if p1 == p1 else -1.0
+    t = s12 - s01 * s02 / p0
+    p2 = m22 - s02 * s02 / p0 - t * t / p1
+    if not p2 == p2:
+        return -1.0
+    return min(p0, p1, p2)
+
+
+@njit(cache=True)
+def _stable(m00, m01, m02, m10, m11, m12, m20, m21, m22):
+    """Whether every eigenvalue of a 3 × 3 matrix has a positive real part (Routh–Hurwitz on
+    its characteristic polynomial λ³ − t λ² + s λ − d: t, s, d > 0 and t s > d)."""
+    t = m00 + m11 + m22
+    s = (m00 * m11 - m01 * m10) + (m00 * m22 - m02 * m20) + (m11 * m22 - m12 * m21)
+    d = (m00 * (m11 * m22 - m12 * m21) - m01 * (m10 * m22 - m12 * m20)
+         + m02 * (m10 * m21 - m11 * m20))
+    return t > 0.0 and s > 0.0 and d > 0.0 and t * s > d
+
+
+@njit(cache=True)
 def _inverse3(m00, m01, m02, m10, m11, m12, m20, m21, m22):
     """(determinant, m⁻¹ row by row) of a 3 × 3 matrix, by cofactors."""
     c00 = m11 * m22 - m12 * m21
@@ -85,10 +130,11 @@ def _inverse3(m00, m01, m02, m10, m11, m12, m20, m21, m22):
 
 
 @njit(cache=True)
-def solve_cell_law(kb, fb, b, c, kt, Kk, Kf):
+def solve_cell_law(kb, fb, b, c, kt, Kk, Kf, stable=False):
     """k̃ (``kt`` (3,)) [1/m] with Φ(k̃, f̄ = ``fb``) = B κ̄ (``kb``), and, if ``Kk`` has rows,
     K_κ = ∂k̃/∂κ̄ and K_f = ∂k̃/∂f̄ (3, 3) [1, 1/(N m)]. Returns False if the iteration did
-    not converge (a cell past its buckling load)."""
+    not converge (a cell past its buckling load) or, with ``stable``, if the root it found is
+    not the stable one."""
     b0, b1, b2 = b[0], b[1], b[2]
     f0, f1, f2 = fb[0], fb[1], fb[2]
     t0, t1, t2 = b0 * kb[0], b1 * kb[1], b2 * kb[2]
@@ -98,13 +144,8 @@ def solve_cell_law(kb, fb, b, c, kt, Kk, Kf):
     # O(c² |k|² (|f̄|, EI |k|²)): about 3 digits a step for the rods here); where it contracts
     # slower than CHORD_RATE (near a cell's buckling load) Newton on the exact, complex-step
     # Jacobian takes over
-    q0, q1, q2 = b0 * k0, b1 * k1, b2 * k2
-    kq = c * (k0 * q0 + k1 * q1 + k2 * q2)
     det, i00, i01, i02, i10, i11, i12, i20, i21, i22 = _inverse3(
-        b0 + c * f2 + kq + 2.0 * c * k0 * q0, 2.0 * c * k0 * q1, 2.0 * c * k0 * q2,
-        2.0 * c * k1 * q0, b1 + c * f2 + kq + 2.0 * c * k1 * q1, 2.0 * c * k1 * q2,
-        c * f0 + 2.0 * c * k2 * q0, c * f1 + 2.0 * c * k2 * q1,
-        b2 + 2.0 * c * f2 + kq + 2.0 * c * k2 * q2)
+        *_first_order_jacobian(k0, k1, k2, f0, f1, f2, b0, b1, b2, c))
     if det == 0.0 or not np.isfinite(det):
         return False
     converged = False
@@ -133,6 +174,16 @@ def solve_cell_law(kb, fb, b, c, kt, Kk, Kf):
     if not converged:
         return False
     kt[0], kt[1], kt[2] = k0, k1, k2
+    # past its buckling load a cell's law can have other roots, where Φ_k is regular again but
+    # has eigenvalues of negative real part (the cell bends against its moment): only the
+    # stable root, the one continued from B at f̄ = 0, is the cell's. A positive definite
+    # symmetric part of the first-order Φ_k with a margin settles it cheaply; else the exact
+    # Φ_k's eigenvalues decide
+    # (Newton's iterates may pass through such roots: it is its answer that is checked)
+    if stable and not _spd_margin(*_first_order_jacobian(
+            k0, k1, k2, f0, f1, f2, b0, b1, b2, c)) > SPD_SURE * min(b0, b1, b2):
+        if not _stable(*_moment_jacobian(k0, k1, k2, f0, f1, f2, b0, b1, b2, c)):
+            return False
     if Kk.shape[0] == 0:
         return True
     det, i00, i01, i02, i10, i11, i12, i20, i21, i22 = _inverse3(
@@ -162,7 +213,7 @@ def stiffnesses(par, out):
 
 
 @njit(cache=True)
-def _solve_cells(y, par, flags, out, Kk, Kf, jacobians):
+def _solve_cells(y, par, flags, out, Kk, Kf, jacobians, stable):
     """out (N, 3) = every cell's k̃ and, with ``jacobians``, Kk, Kf (N, 3, 3) its derivatives."""
     ds = par[P_DS]
     conjugate = flags[S_COMPAT] == COMPAT_CONJUGATE
@@ -186,7 +237,7 @@ def _solve_cells(y, par, flags, out, Kk, Kf, jacobians):
         if not conjugate:
             continue
         if solve_cell_law(kb, fb, b, 0.25 * ds * ds, kt, Kk[j] if jacobians else none,
-                          Kf[j] if jacobians else none):
+                          Kf[j] if jacobians else none, stable):
             out[j, :] = kt
         else:
             ok = False
@@ -199,7 +250,15 @@ def cell_strains(y, par, flags, out):
     law's for the conjugate rows. Returns False if a cell law has no solution (out then holds
     κ̄ there)."""
     none = np.empty((0, 3, 3))
-    return _solve_cells(y, par, flags, out, none, none, False)
+    return _solve_cells(y, par, flags, out, none, none, False, False)
+
+
+@njit(cache=True)
+def stable_cell_strains(y, par, flags, out):
+    """:func:`cell_strains`, False also where a cell law's root is not the stable one (a cell
+    past its buckling load): the test of a state that is to be accepted."""
+    none = np.empty((0, 3, 3))
+    return _solve_cells(y, par, flags, out, none, none, False, True)
 
 
 @njit(cache=True)
@@ -207,4 +266,4 @@ def cell_strain_jacobians(y, par, flags, Kk, Kf):
     """Kk, Kf (N, 3, 3) = ∂k̃_j/∂κ̄_j [1] and ∂k̃_j/∂f̄_j [1/(N m)] of every cell (I and 0 for
     the box and geometric rows). Returns False if a cell law has no solution."""
     out = np.empty((y.shape[0] - 1, 3))
-    return _solve_cells(y, par, flags, out, Kk, Kf, True)
+    return _solve_cells(y, par, flags, out, Kk, Kf, True, False)
