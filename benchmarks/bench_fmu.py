@@ -290,7 +290,9 @@ def kernel_costs(rounds=3, repeats=20) -> dict:
         for cpu, extra in envs.items():
             done = subprocess.run([sys.executable, "-c", KERNEL_PROBE, str(HERE), str(cache),
                                    str(1 if r == 0 else repeats)], env={**os.environ, **extra},
-                                  capture_output=True, text=True, check=True)
+                                  capture_output=True, text=True)
+            if done.returncode:
+                raise RuntimeError(f"the {cpu} probe failed:\n{done.stderr[-2000:]}")
             if r:
                 out[cpu].append(float(done.stdout.split()[-1]) * 1e3)
     return out
