@@ -62,7 +62,8 @@ from .scene import (END_CODES, End, Fluid, Loads, Numerics, Outputs, Rod, Scene,
                     check_base_state_code, check_slack)
 from .simulation import Simulation
 
-METHOD_VERSION = "3"          # bump when the construction changes: old cache entries are ignored
+METHOD_VERSION = "4"          # bump when the construction changes: old cache entries are ignored
+# 4: the mirror image of a state that breaks the plane is chosen by its handedness
 SEED_AMPLITUDE = 1e-3         # initial Euler-mode rotation amplitude [rad]
 COMPRESSION_PERIODS = 8.0     # compression time in bending time scales √(mL⁴/EI)
 RELAX_DRAG = 2.0              # linear drag during construction, times m/T [N s/m²]
@@ -597,7 +598,30 @@ def stability(ends: str, rod: Rod, y: np.ndarray, count: int = 6,
 
 
 def _relax(ends, rod, N, y, mode, compatibility="box"):
-    """Push an equilibrium along an unstable mode and follow the damped dynamics until it settles."""
+    """Push an equilibrium along an unstable mode and follow the damped dynamics until it
+    settles. The mode's sign is an eigensolver's arbitrary choice (it differs between machines
+    with their round-off), and the two signs settle into mirror images (y → −y) when the mode
+    breaks the plane: of those, the state is the one whose total twist is ≥ 0
+    (:func:`_handedness`), so that a base state is the same on every machine."""
+    settled = _settle(ends, rod, N, y, mode, compatibility)
+    if _handedness(settled, rod) < 0.0:
+        mirror = _settle(ends, rod, N, y, -mode, compatibility)
+        if _handedness(mirror, rod) > 0.0:
+            settled = mirror
+    return settled.y
+
+
+def _handedness(sim, rod) -> float:
+    """The rod's total twist ∫κ3 ds [rad] (the nodes' trapezoidal rule): its sign flips with the
+    mirror image, and a swirl's Ω has that sign; 0 within round-off (1e-9 rad) for a planar
+    state."""
+    k3 = sim.y[:, lay.KAP + 2]
+    total = float(np.sum(k3) - 0.5 * (k3[0] + k3[-1])) * rod.L / (k3.shape[0] - 1)
+    return 0.0 if abs(total) <= 1e-9 else total
+
+
+def _settle(ends, rod, N, y, mode, compatibility):
+    """The Simulation of ``y`` pushed along ``mode`` once its damped dynamics have settled."""
     kick = mode / np.abs(mode[:, lay.KAP:lay.KAP + 3]).max()
     y = y + 0.05 / rod.L * kick
     y[:, lay.VEL:lay.OMG + 3] = 0.0
@@ -611,7 +635,7 @@ def _relax(ends, rod, N, y, mode, compatibility="box"):
         out = sim.outputs()
         if out["E_kin"] < RELAX_KINETIC * out["E_strain"]:
             break
-    return sim.y
+    return sim
 
 
 def _finish(ends, slack, rod, N, y, branch, stab, residual, compatibility="box"):

@@ -234,3 +234,25 @@ def test_sparse_stability_finds_the_slowest_modes_of_the_dense_one(ends, slack):
     for family in ("planar", "out_of_plane"):
         assert np.allclose(sparse[family], dense[family], rtol=1e-6, atol=0.0), family
     assert (sparse["neutral"], sparse["stable"]) == (dense["neutral"], dense["stable"])
+
+
+def test_a_twisted_base_state_is_the_same_whichever_sign_its_eigensolver_gives(monkeypatch):
+    """The twisted state is reached by pushing the unstable planar state along its unstable
+    mode, an eigenvector whose sign is the eigensolver's (it differs between machines), and
+    the two signs settle into mirror images. Oracle: with the mode's sign flipped the base
+    state is the same to 1e-9, and it is the mirror image of total twist ∫κ3 ds ≥ 0."""
+    import rodfmu.base_state as module
+    first = module.base_state("FF", 0.65, N=12, cache=None)
+    real = module.stability
+
+    def flipped(*args, **kwargs):
+        out = real(*args, **kwargs)
+        if out.get("unstable_mode") is not None:
+            out["unstable_mode"] = -out["unstable_mode"]
+        return out
+    monkeypatch.setattr(module, "stability", flipped)
+    second = module.base_state("FF", 0.65, N=12, cache=None)
+    assert first.branch == second.branch != "planar"
+    assert np.abs(first.state - second.state).max() <= 1e-9 * np.abs(first.state).max()
+    k3 = first.state[:, 2]
+    assert (k3.sum() - 0.5 * (k3[0] + k3[-1])) * first.rod.L / 12 > 1.0      # rad
