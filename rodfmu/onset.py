@@ -40,15 +40,12 @@ import scipy.sparse
 import scipy.sparse.linalg
 
 from .base_state import (OUT_OF_PLANE, OUT_OF_PLANE_ROWS, PLANAR, PLANAR_ROWS, SUPPORT_SLOTS,
-                         _check_rows, far_support, planar_equilibrium, polish)
+                         _check_rows, _support_rows, far_support, planar_equilibrium, polish)
 from .continuation import Branch, ContinuationPoint, continue_branch
 from .core import layout as lay
 from .core.banded import band_width
 from .core.discretization import KL, KU, assemble
-from .core.cell_law import cell_strain_jacobians, cell_strains as _cell_strains
 from .core.kinematics import reconstruct
-from .core.supports import (cell_jacobians, position_rows, support_error, support_jacobian,
-                            support_rows)
 from .ends import END_COMPONENTS, SUPPORT_CODES
 from .scene import Fluid, Numerics, Rod, Scene
 from .model import cell_strains as _model_cell_strains, characteristic_scales, pack_parameters
@@ -156,71 +153,21 @@ class StaticProblem:
         J = _dense(ab, n) if want_jac else None
         if self.kind is not None:
             far = [n - 6 + k for k in SUPPORT_SLOTS[self.kind]]
-            g, G = (self._pose_rows_conjugate(y, want_jac, par, flags)
-                    if compatibility == "conjugate" else self._pose_rows(y, want_jac))
+            try:
+                _, _, g, G = _support_rows(self.ends, self.rod, y, self.support, want_jac,
+                                           compatibility)
+            except ValueError:           # a cell law without solution: NaN rows, a shorter step
+                g, G = np.full(len(far), np.nan), np.full((len(far), n), np.nan)
             res[far] = g
             if want_jac:
                 J[far] = G
         return res, J
 
-    def _far_error(self, kc):
-        """(scaled pose error g (m,), its scales (m,), quats, centerline, q_s) of the far end
-        rebuilt from the cell strains ``kc`` (N, 3), w.r.t. the support."""
-        N, ds = self.N, self.rod.L / self.N
-        m = support_rows(self.kind)
-        quats, cl, g = np.empty((N + 1, 4)), np.empty((N + 1, 3)), np.zeros(6)
-        r_s, q_s = (np.asarray(a, float) for a in self.support)
-        support_error(kc, ds, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), q_s, r_s, self.kind,
-                      quats, cl, g)
-        s = np.ones(m)
-        s[:position_rows(self.kind)] = 1.0 / self.rod.L        # positions in L, angles in rad
-        return g[:m] * s, s, quats, cl, q_s
-
-    def _pose_rows(self, y, want_jac):
-        """Scaled pose error g (m,) of the far end w.r.t. the support and its Jacobian (m, n)."""
-        N, ds = self.N, self.rod.L / self.N
-        kc = _mean_curvatures(y)
-        g, s, quats, cl, q_s = self._far_error(kc)
-        if not want_jac:
-            return g, None
-        m = g.shape[0]
-        Jk = np.zeros((6, 3 * (N + 1)))
-        support_jacobian(kc, ds, q_s, self.kind, quats, cl, Jk)
-        G = np.zeros((m, self.n))
-        for k in range(N + 1):
-            G[:, lay.NVAR * k + lay.KAP:lay.NVAR * k + lay.KAP + 3] = Jk[:m, 3 * k:3 * k + 3]
-        return g, G * s[:, None]
-
-    def _pose_rows_conjugate(self, y, want_jac, par, flags):
-        """:meth:`_pose_rows` of the conjugate rows: the far pose rebuilt from the cell strains
-        k̃ (cell law), its Jacobian ∂g/∂k̃_j (K_κ, K_f) per cell, half to each of the cell's
-        nodes (as base_state._support_rows). A cell law without solution: g NaN."""
-        N, ds = self.N, self.rod.L / self.N
-        m = support_rows(self.kind)
-        kc = np.empty((N, 3))
-        if not _cell_strains(y, par, flags, kc):
-            return np.full(m, np.nan), (np.full((m, self.n), np.nan) if want_jac else None)
-        g, s, quats, cl, q_s = self._far_error(kc)
-        if not want_jac:
-            return g, None
-        D = np.zeros((N, 6, 3))                                  # ∂g/∂k̃_j
-        cell_jacobians(kc, ds, q_s, self.kind, quats, cl, D)
-        Kk, Kf = np.empty((N, 3, 3)), np.empty((N, 3, 3))
-        cell_strain_jacobians(y, par, flags, Kk, Kf)
-        G = np.zeros((m, N + 1, lay.NVAR))
-        for part, K in ((slice(lay.KAP, lay.KAP + 3), Kk), (slice(lay.FRC, lay.FRC + 3), Kf)):
-            cell = 0.5 * np.einsum("jab,jbi->aji", D[:, :m], K)
-            G[:, :-1, part] += cell
-            G[:, 1:, part] += cell
-        return g, G.reshape(m, -1) * s[:, None]
-
     def cell_strains(self, y) -> np.ndarray:
         """The cell strains (N, 3) [1/m] the shape of ``y`` is rebuilt from: κ̄ for the box
         rows, the cell law's k̃ for the conjugate rows (a ValueError where a cell is past its
         buckling load)."""
-        if self.compatibility != "conjugate":
-            return _mean_curvatures(y)
-        return _model_cell_strains(*pack_parameters(self._scene("conjugate")), y)
+        return _model_cell_strains(*pack_parameters(self._scene(self.compatibility)), y)
 
     def _loads(self, p):
         loads = dict(self.loads)
@@ -407,11 +354,6 @@ def _collision(osc) -> float:
     return float(rel[~np.eye(mu.size, dtype=bool)].min())
 
 
-def _mean_curvatures(y):
-    """κ̄ (N, 3) [1/m]: the cell strains of the box and geometric rows."""
-    return 0.5 * (y[1:, lay.KAP:lay.KAP + 3] + y[:-1, lay.KAP:lay.KAP + 3])
-
-
 def _shape_measures(problem, z):
     y = problem.state(z)
     N = problem.N
@@ -592,11 +534,8 @@ def branch_point(ends: str, rod: Rod, y: np.ndarray, F: float, slack: Optional[f
 def _far_pose(rod, y, ends="FF", compatibility="box"):
     N = y.shape[0] - 1
     quats, cl = np.empty((N + 1, 4)), np.empty((N + 1, 3))
-    if compatibility == "conjugate":
-        scene = Scene.with_ends(ends, rod=rod, numerics=Numerics(N=N, compatibility="conjugate"))
-        kc = _model_cell_strains(*pack_parameters(scene), y)
-    else:
-        kc = _mean_curvatures(y)
+    scene = Scene.with_ends(ends, rod=rod, numerics=Numerics(N=N, compatibility=compatibility))
+    kc = _model_cell_strains(*pack_parameters(scene), y)
     reconstruct(kc, rod.L / N, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3),
                 quats, cl)
     return cl[-1].copy(), quats[-1].copy()
