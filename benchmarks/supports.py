@@ -17,6 +17,7 @@ the support's work, and a long violent run.
     .venv/bin/python benchmarks/supports.py --controller --flapping-start --ns 16 24 --smooth
     .venv/bin/python benchmarks/supports.py --cost         # CPU per step, step vs projection
     .venv/bin/python benchmarks/supports.py --conjugate    # box against conjugate rows (≈ 10 s)
+    .venv/bin/python benchmarks/supports.py --rows         # their cost and accuracy (≈ 3 min)
 
 Table: FF flapping (slack 0.3, F = 25 N/m, Morison, 10 s) at N = 16, 32 and dt = 0.01,
 0.005 s: the largest scaled pose error left after a step (position/L, angle), the mean scaled
@@ -40,6 +41,13 @@ for the conjugate rows not booked, evaluated here by the box rows' power formula
 error and the CPU; then the far end's drift with
 nothing holding it (no pose rows, no projection: the far velocity rows only; a sudden
 F = 25 N/m and an out-of-plane kick of 2 N/m, 0.5 s).
+``--rows``: what the two rows cost and what they buy. CPU per step (FF from the base state,
+F = 10 N/m, Morison, out-of-plane kick, 1000 steps of 2 ms at N = 16, 32, 64; best of three
+interleaved runs, Newton iterations per step beside it), then the flapping limit cycle of
+docs/accuracy.md (A = 0.8, F = 25 N/m, in-plane kick, 25 s from the base state, dt = 2.5 ms,
+read over 15–25 s) at N = 16 … 128: the frequency, the RMS clamp moment and the mean clamp
+force, each row's error against its own Richardson extrapolation of N = 64 and 128 (the two
+limits are printed: they should agree), and the CPU of each run.
 """
 from __future__ import annotations
 
@@ -47,6 +55,7 @@ import argparse
 import math
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from numba import njit
@@ -681,6 +690,73 @@ def theta_study(thetas=(0.0, 1.0 / 3.0, 0.5, 1.0), tols=(1e-2, 1e-4, 1e-6)):
         controllers.THETA, controllers.K = 1.0 / 3.0, 3.0 - 1.0 / 3.0
 
 
+def rows_cost(ns=(16, 32, 64), repeats=3, steps=1000, dt=2e-3):
+    """CPU µs per step of the box and the conjugate rows (both held in the step)."""
+    print("| N | box: µs/step (Newton/step) | conjugate: µs/step (Newton/step) | conjugate ÷ box |")
+    print("|---|---|---|---|")
+    for N in ns:
+        best = {}
+        for _ in range(repeats):
+            for rows in ("box", "conjugate"):
+                bs = base_state("FF", 0.3, N=N, compatibility=rows)
+                sim = Simulation(bs.scene(
+                    fluid=Fluid(drag="morison"), loads=Loads(F=10.0),
+                    perturbation=Perturbation(amplitude=0.05, plane="out"),
+                    numerics=Numerics(N=N, dt=dt, compatibility=rows)),
+                    state=bs.state, rates=np.zeros_like(bs.state))
+                sim.step()                               # compiled, first factorization
+                cpu = time.process_time()
+                sim.advance_to(steps * dt)
+                per_step = 1e6 * (time.process_time() - cpu) / (sim.n_steps - 1)
+                best[rows] = min(best.get(rows, (math.inf, 0.0)),
+                                 (per_step, sim.n_newton / sim.n_steps))
+        (b, bn), (c, cn) = best["box"], best["conjugate"]
+        print(f"| {N} | {b:.0f} ({bn:.2f}) | {c:.0f} ({cn:.2f}) | {c / b:.2f} |", flush=True)
+
+
+def rows_accuracy(ns=(16, 24, 32, 48, 64, 128), dt=2.5e-3):
+    """The flapping limit cycle's frequency, RMS clamp moment and mean clamp force with each
+    row at each N, against each row's Richardson extrapolation of its two finest N."""
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    import work_precision as W
+    from rodfmu import Rod
+    spec = W.FLAPPING
+    keys = ("omega", "M0y_rms", "F0z")
+    got = {}
+    for rows in ("box", "conjugate"):
+        for N in ns:
+            bs = base_state("FF", spec.slack, rod=Rod(A=0.8), N=N, compatibility=rows)
+            sim = Simulation(bs.scene(
+                fluid=Fluid(drag="morison"), loads=Loads(F=spec.F),
+                perturbation=Perturbation(amplitude=spec.kick, plane="in"),
+                numerics=Numerics(N=N, dt=dt, compatibility=rows),
+                outputs=Outputs(energies=True, end_loads=True), t_end=spec.t_end),
+                state=bs.state, rates=None)
+            cpu = time.process_time()
+            sim.advance_to(spec.t_end)
+            values = W.flapping_values(sim.results, spec)
+            got[rows, N] = ({k: values[k] for k in keys}, time.process_time() - cpu)
+            print(f"  {rows} N = {N}: " + ", ".join(f"{k} {values[k]:.7g}" for k in keys)
+                  + f", CPU {got[rows, N][1]:.1f} s", file=sys.stderr, flush=True)
+    coarse, fine = ns[-2], ns[-1]
+    ratio = (fine / coarse) ** 2
+    limit = {rows: {k: got[rows, fine][0][k] + (got[rows, fine][0][k] - got[rows, coarse][0][k])
+                    / (ratio - 1.0) for k in keys} for rows in ("box", "conjugate")}
+    for rows in ("box", "conjugate"):
+        print(f"{rows} rows' limit (Richardson, N = {coarse}, {fine}): "
+              + ", ".join(f"{k} {limit[rows][k]:.7g}" for k in keys))
+    print("\n| N | frequency error: box / conjugate | clamp moment RMS error | mean clamp "
+          "force error | CPU s: box / conjugate |")
+    print("|---|---|---|---|---|")
+    for N in ns[:-1]:
+        cells = []
+        for k in keys:
+            e = [abs(got[rows, N][0][k] / limit[rows][k] - 1.0) for rows in ("box", "conjugate")]
+            cells.append(f"{e[0]:.2e} / {e[1]:.2e}")
+        print(f"| {N} | " + " | ".join(cells)
+              + f" | {got['box', N][1]:.1f} / {got['conjugate', N][1]:.1f} |", flush=True)
+
+
 def cost(ns=(16, 64), repeats=3, t_end=5.0):
     """CPU µs per step and Newton iterations per step of the flapping scene (dt = 0.01 s),
     the support held in the step against projected, interleaved, best of ``repeats``."""
@@ -721,6 +797,8 @@ def main(argv=None):
     ap.add_argument("--theta", action="store_true",
                     help="with --controller: only the tolerance exponent θ study")
     ap.add_argument("--img", help="with --controller: write the work–precision figure here")
+    ap.add_argument("--rows", action="store_true",
+                    help="the box and the conjugate rows' cost per step and accuracy")
     ap.add_argument("--conjugate", action="store_true",
                     help="the box against the conjugate rows: energy, W_supports, drift")
     ap.add_argument("--flapping-start", action="store_true",
@@ -740,6 +818,10 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.conjugate:
         conjugate_study()
+        return
+    if args.rows:
+        rows_cost()
+        rows_accuracy()
         return
     if args.controller:
         if args.settle is not None:

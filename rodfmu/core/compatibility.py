@@ -18,8 +18,9 @@ semi-discrete dynamics, and the projection of supports.py only removes the
 time integrator's O(dt³) per step. Linearised about a straight rod the
 corrections vanish: the linear beam is unchanged.
 
-The Jacobian is taken by the complex step (the corrections are rational in
-their nine inputs), exact to round-off and free of hand-derivation slips.
+The Jacobian is taken by the complex step in κ̄ (the corrections are rational in it) and
+exactly in ω̄, ω' (they are linear in those): exact to round-off and free of
+hand-derivation slips.
 """
 import numpy as np
 from numba import njit
@@ -82,7 +83,11 @@ def add_compatibility(yb, dy, ds, out):
 
 @njit(cache=True)
 def compatibility_jacobian(yb, dy, ds, jb, jd):
-    """jb, jd (12, 12) = ∂(corrections)/∂ȳ, ∂/∂y' (overwritten; only PC/OC rows, κ/ω columns)."""
+    """jb, jd (12, 12) = ∂(corrections)/∂ȳ, ∂/∂y' (overwritten; only PC/OC rows, κ/ω columns).
+
+    The corrections are linear in (ω̄, ω') at fixed κ̄ and vanish at ω̄ = ω' = 0, so those six
+    columns are the corrections at unit vectors, in real arithmetic; only the κ̄ columns need
+    the complex step."""
     jb[:, :] = 0.0
     jd[:, :] = 0.0
     c = 0.25 * ds * ds
@@ -92,16 +97,22 @@ def compatibility_jacobian(yb, dy, ds, jb, jd):
         z[3 + i] = yb[OMG + i]
         z[6 + i] = dy[OMG + i]
     corr = np.empty(6, dtype=np.complex128)
-    for col in range(9):
+    for col in range(3):
         z[col] += 1j * COMPLEX_STEP
         _corrections(z[0:3], z[3:6], z[6:9], c, corr)
         z[col] -= 1j * COMPLEX_STEP
         for r in range(6):
+            jb[(ROW_PC if r < 3 else ROW_OC) + r % 3, KAP + col] = corr[r].imag / COMPLEX_STEP
+    k = yb[KAP:KAP + 3]
+    unit = np.zeros(6)                    # (ω̄, ω') = a unit vector
+    lin = np.empty(6)
+    for col in range(6):
+        unit[col] = 1.0
+        _corrections(k, unit[0:3], unit[3:6], c, lin)
+        unit[col] = 0.0
+        for r in range(6):
             row = (ROW_PC if r < 3 else ROW_OC) + r % 3
-            val = corr[r].imag / COMPLEX_STEP
             if col < 3:
-                jb[row, KAP + col] = val
-            elif col < 6:
-                jb[row, OMG + col - 3] = val
+                jb[row, OMG + col] = lin[r]
             else:
-                jd[row, OMG + col - 6] = val
+                jd[row, OMG + col - 3] = lin[r]

@@ -269,8 +269,11 @@ def assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
     rows has no solution: Newton then fails and the step is cut).
     """
     if flags[S_COMPAT] == COMPAT_CONJUGATE:
+        none = np.empty((0, 3))
+        none3 = np.empty((0, 3, 3))
         return _assemble_conjugate(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
-                                   rowscale, varscale, res, ab, want_jacobian)
+                                   rowscale, varscale, res, ab, want_jacobian, none, none3,
+                                   none3)
     nnode = y.shape[0]
     ncell = nnode - 1
     ds = par[P_DS]
@@ -316,11 +319,29 @@ def assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
 
 
 @njit(cache=True)
+def assemble_keeping_strains(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
+                             rowscale, varscale, res, ab, want_jacobian, kc, Kk, Kf):
+    """:func:`assemble`, which with the conjugate rows also leaves the cell strains k̃ of
+    ``y`` in ``kc`` (N, 3) [1/m] and, with the Jacobian, K_κ, K_f in ``Kk``, ``Kf`` (N, 3, 3)
+    (cell_law.cell_strain_jacobians): the cell laws it solved anyway, for the far support's
+    rows at the same point (held.support_residual's ``known_strains``). Arrays of another
+    length are left alone."""
+    if flags[S_COMPAT] == COMPAT_CONJUGATE:
+        return _assemble_conjugate(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
+                                   rowscale, varscale, res, ab, want_jacobian, kc, Kk, Kf)
+    return assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowscale,
+                    varscale, res, ab, want_jacobian)
+
+
+@njit(cache=True)
 def _assemble_conjugate(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
-                        rowscale, varscale, res, ab, want_jacobian):
-    """:func:`assemble` for the conjugate rows (conjugate_cell per cell)."""
+                        rowscale, varscale, res, ab, want_jacobian, kc, Kk, Kf):
+    """:func:`assemble` for the conjugate rows (conjugate_cell per cell); the cell strains
+    into ``kc``, ``Kk``, ``Kf`` if they have a row per cell (assemble_keeping_strains)."""
     nnode = y.shape[0]
     ncell = nnode - 1
+    keep = kc.shape[0] == ncell
+    keep_jacobians = keep and want_jacobian and Kk.shape[0] == ncell and Kf.shape[0] == ncell
     ds = par[P_DS]
     c_rate, c_hist, one_minus_alpha_m, one_minus_alpha_f = coef[0], coef[1], coef[2], coef[3]
     alpha_m = 1.0 - one_minus_alpha_m        # weight of the level-(n+1) rates
@@ -352,6 +373,13 @@ def _assemble_conjugate(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_v
             for c in range(NVAR):
                 res[row0 + c] = np.nan
             continue
+        if keep:                          # conjugate_cell's k̃ and K_κ, K_f (its scratch)
+            for i in range(3):
+                kc[j, i] = work[3][2, i]
+                if keep_jacobians:
+                    for a in range(3):
+                        Kk[j, i, a] = work[1][i, a]
+                        Kf[j, i, a] = work[1][3 + i, a]
         stiffness_times(dy, par, k)
         for c in range(NVAR):
             res[row0 + c] = (alpha_m * tmp[c] + alpha_f * (k[c] + g[c]) + hist[j, c]) * rowscale[c]

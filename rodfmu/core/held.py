@@ -97,11 +97,14 @@ def _oc_row(j, i):
 
 
 @njit(cache=True)
-def support_residual(y, y_n, par, flags, coef, sup, res, want_jacobian):
+def support_residual(y, y_n, par, flags, coef, sup, res, want_jacobian, known_strains=False):
     """Add the multipliers' terms to the OC rows of ``res``, put the support rows' residual
     into the block and, if asked, the border (B at this point, C) too; ``coef`` the step's
     coefficients (c_rate = coef[0] sets gscale); ``par``, ``flags`` the rod's (the cell
-    strains the pose is rebuilt from). Returns the largest |residual| of all rows."""
+    strains the pose is rebuilt from). ``known_strains``: the block's cell strains (and, with
+    the Jacobian, K_κ, K_f) are already those of ``y``, left by
+    discretization.assemble_keeping_strains (conjugate rows without extrapolation only; the
+    cell laws are not solved again). Returns the largest |residual| of all rows."""
     ints, fl = sup[B_INTS], sup[B_FLOATS]
     m = ints[I_M]
     rmax = 0.0
@@ -123,7 +126,8 @@ def support_residual(y, y_n, par, flags, coef, sup, res, want_jacobian):
             ye[k, FRC + i] = (1.0 + e) * y[k, FRC + i] - e * y_n[k, FRC + i]
     g = np.zeros(6)
     kc = sup[B_KC]
-    if not cell_strains(ye, par, flags, kc):
+    reuse = known_strains and e == 0.0 and flags[S_COMPAT] == COMPAT_CONJUGATE
+    if not reuse and not cell_strains(ye, par, flags, kc):
         return np.inf
     support_error(kc, ds, fl[F_Q0:F_Q0 + 4], fl[F_R0:F_R0 + 3], fl[F_QS:F_QS + 4],
                   fl[F_RS:F_RS + 3], kind, quats, cl, g)
@@ -165,7 +169,8 @@ def support_residual(y, y_n, par, flags, coef, sup, res, want_jacobian):
                         C[a, NVAR * (j + 1) + KAP + i] += w * D[j, a, i]
             return rmax
         Kk, Kf = sup[B_KK], sup[B_KF]
-        cell_strain_jacobians(ye, par, flags, Kk, Kf)
+        if not reuse:
+            cell_strain_jacobians(ye, par, flags, Kk, Kf)
         for j in range(n):
             for a in range(m):
                 for i in range(3):

@@ -54,9 +54,9 @@ import numpy as np
 from numba import njit
 
 from .banded import band_lu, band_solve
-from .discretization import KL, KU, assemble
-from .held import (border_factor, border_solve, keep_multipliers, restart_multipliers,
-                   support_residual)
+from .discretization import KL, KU, assemble_keeping_strains
+from .held import (B_KC, B_KF, B_KK, border_factor, border_solve, keep_multipliers,
+                   restart_multipliers, support_residual)
 from .layout import NVAR
 
 RESIDUAL_FLOOR = 1e-3
@@ -114,6 +114,16 @@ def restored_factor(state) -> None:
 
 
 @njit(cache=True)
+def _residual(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowscale, varscale,
+              res, ab, want_jacobian, sup):
+    """The step's rows at ``y`` (and their Jacobian if asked), leaving the cell strains that
+    the conjugate rows solved for in the support block, whose rows are evaluated next."""
+    assemble_keeping_strains(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
+                             rowscale, varscale, res, ab, want_jacobian, sup[B_KC], sup[B_KK],
+                             sup[B_KF])
+
+
+@njit(cache=True)
 def newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
                  rowscale, varscale, tol, max_iter, ab, ipiv, res, out, sup):
     """Solve the step's residual for ``y`` (N+1, 12) in place, starting from its content.
@@ -125,9 +135,9 @@ def newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
     nnode = y.shape[0]
     prev = np.inf
     for it in range(1, max_iter + 1):
-        assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
-                 rowscale, varscale, res, ab, True)
-        rnorm = support_residual(y, y_n, par, flags, coef, sup, res, True)
+        _residual(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowscale,
+                  varscale, res, ab, True, sup)
+        rnorm = support_residual(y, y_n, par, flags, coef, sup, res, True, True)
         out[0] = it
         out[2] = rnorm
         if not math.isfinite(rnorm):
@@ -199,9 +209,9 @@ def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowsc
     converged = False
     while it < max_iter:
         it += 1
-        assemble(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
-                 rowscale, varscale, res, ab, need)
-        rnorm = support_residual(y, y_n, par, flags, coef, sup, res, need)
+        _residual(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowscale,
+                  varscale, res, ab, need, sup)
+        rnorm = support_residual(y, y_n, par, flags, coef, sup, res, need, True)
         out[0] = it
         out[2] = rnorm
         if not math.isfinite(rnorm):
@@ -309,9 +319,9 @@ def simplified_newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, 
     """
     if state[NS_FACTOR] == 2.0:              # the factor a restored snapshot describes
         cj = state[NS_COEF:NS_COEF + 4].copy()
-        assemble(y_jac, y_n, yd_n, hist, par, flags, fext, cj, bc_idx, bc_val,
-                 rowscale, varscale, res, ab, True)
-        support_residual(y_jac, y_n, par, flags, cj, sup, res, True)
+        _residual(y_jac, y_n, yd_n, hist, par, flags, fext, cj, bc_idx, bc_val, rowscale,
+                  varscale, res, ab, True, sup)
+        support_residual(y_jac, y_n, par, flags, cj, sup, res, True, True)
         ok = band_lu(ab, KL, KU, ipiv, ext) == 0 and border_factor(ab, ipiv, ext, sup)
         state[NS_FACTOR] = 1.0 if ok else 0.0
     y0 = y.copy()
