@@ -29,6 +29,7 @@ Run from the repository root (the FMU is built first if missing or stale)::
     .venv/bin/python benchmarks/bench_fmu.py --quick       # smoke run
     .venv/bin/python benchmarks/bench_fmu.py --spin        # the socket watched or not
     .venv/bin/python benchmarks/bench_fmu.py --kernels     # host's kernels vs x86-64-v3
+    .venv/bin/python benchmarks/bench_fmu.py --steady OLD.fmu   # a running co-simulation
 
 Writes ``results/benchmarks/bench_fmu.md`` and ``bench_fmu.json``.
 """
@@ -345,6 +346,65 @@ def spin_costs(fmu_path, repeats=20) -> dict:
     return {us: tuple(v) for us, v in best.items()}
 
 
+def steady_costs(fmu_paths, repeats=9, n=200) -> dict:
+    """ms per doStep at the default numerics on a co-simulation that goes on (no rollback
+    between repetitions: the flapping after its start), minimum over ``repeats`` interleaved
+    blocks of ``n`` doSteps: the API (advance_to + outputs()), the model process's request
+    handler run in this process (the API plus the slave's Python), and doStep + getReal through
+    each FMU of ``fmu_paths`` (each with a process of its own, the default watching rule)."""
+    from rodfmu.fmu import protocol as P, runtime as R
+    dt, block = ROWS[0]
+    h = dt * block
+    sim = python_api(Path(tempfile.gettempdir()) / "rodfmu-bench-bs", dt)
+    server = R.Server([])
+    server.handle(P.NEW, P.Reader(P.Writer().str("").str("bench").u8(0).bytes()))
+    slave = server.slave
+    slave.setup_experiment(0.0)
+    setters = {v.name: v.setter for v in slave.vars.values()}
+    for k, v in fmu_values({**SCENE, "numerics.dt": dt}).items():
+        setters[k](v)
+    slave.enter_initialization_mode()
+    slave.exit_initialization_mode()
+    fmus = {str(path): fmu_slave(path, dt) for path in fmu_paths}
+    clock = {"handler": 0.0, **{name: 0.0 for name in fmus}}
+
+    def api():
+        for _ in range(n):
+            sim.advance_to(sim.t + h)
+            sim.outputs()
+
+    def handler():
+        t = clock["handler"]
+        for _ in range(n):
+            server.handle(P.STEP, P.Reader(struct.pack("<dd", t, h)))
+            t += h
+        clock["handler"] = t
+
+    def through(name):
+        fmu, reals = fmus[name]
+
+        def run():
+            t = clock[name]
+            for _ in range(n):
+                fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+                fmu.getReal(reals)
+                t += h
+            clock[name] = t
+        return run
+    runs = {"API + outputs()": api, "request handler in this process": handler,
+            **{f"FMU + getReal: {name}": through(name) for name in fmus}}
+    best = {}
+    try:
+        for _ in range(repeats):
+            for what, run in runs.items():
+                best[what] = min(best.get(what, np.inf), _timed(run) / n * 1e3)
+    finally:
+        for fmu, _ in fmus.values():
+            fmu.terminate()
+            fmu.freeInstance()
+    return best
+
+
 # --- 2. time to initialise -----------------------------------------------------------------------
 INIT_CASES = {"defaults (base state shipped)": {}, "slack 0.25 (base state computed)":
               {"base_state.slack": 0.25}}
@@ -524,6 +584,10 @@ def main(argv=None) -> int:
     p.add_argument("--spin", action="store_true",
                    help="only: the default row with the socket watched (RODFMU_SPIN_US=200) "
                         "against blocking at once (0), interleaved")
+    p.add_argument("--steady", nargs="*", type=Path, metavar="OTHER_FMU",
+                   help="only: doStep + getReal on a co-simulation that goes on, against the "
+                        "API and the slave's handler in this process, for --fmu and each "
+                        "OTHER_FMU (e.g. one built from an earlier commit), interleaved")
     argv = sys.argv[1:] if argv is None else argv
     args = p.parse_args(argv)
     if args.quick:
@@ -543,6 +607,15 @@ def main(argv=None) -> int:
               "\n|---:|---:|---:|---:|")
         for us, (a, f) in rows.items():
             print(f"| {us} | {a:.4f} | {f:.4f} | {f / a:.3f} |")
+        return 0
+    if args.steady is not None:
+        repeats = max(args.repeats, 9)
+        rows = steady_costs([fmu_path, *args.steady], repeats=repeats)
+        api = rows["API + outputs()"]
+        print(f"| ms per doStep at the default numerics, a run that goes on (min of {repeats} "
+              f"blocks of 200) | ms | ÷ API |\n|---|---:|---:|")
+        for what, ms in rows.items():
+            print(f"| {what} | {ms:.4f} | {ms / api:.3f} |")
         return 0
     if args.breakdown:
         rows = breakdown(fmu_path, repeats=args.repeats)

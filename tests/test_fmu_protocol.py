@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from rodfmu.fmu import protocol as P
-from rodfmu.fmu.runtime import Channel
+from rodfmu.fmu.runtime import Channel, spare_core
 
 C_FACE = Path(__file__).resolve().parents[1] / "rodfmu" / "fmu" / "native" / "rodfmu_fmi2.c"
 
@@ -80,3 +80,16 @@ def test_rodfmu_spin_us_sets_the_watching_bound(text, seconds):
     """What a user sets wins, bounded to 1 s; what cannot be read means no watching."""
     a, b = socket.socketpair()
     assert Channel(b, environ={"RODFMU_SPIN_US": text})._spin() == pytest.approx(seconds)
+
+
+@pytest.mark.parametrize("reads, cpus, spare", [
+    (["0.98 0.97 0.95 2/115 8000"] * 3, 2, True),        # the pair alone: its two tasks
+    (["1.90 1.20 0.90 3/117 8001"] * 3, 2, False),       # and another job running
+    (["0.10 0.20 0.30 3/117 1", "0.10 0.20 0.30 2/117 2", "0.10 0.20 0.30 4/117 3"], 2, True),
+    (["0.10 0.20 0.30 5/200 1"] * 3, 4, False),
+    (["garbled"], 2, False)])
+def test_a_core_is_spare_by_the_tasks_running_now_not_the_load_average(reads, cpus, spare):
+    """The watching rule counts runnable tasks now, the least of three reads (a task that
+    passes does not count), so that the pair's own load never turns it off; what cannot be
+    read means no watching."""
+    assert spare_core(reads, cpus) is spare

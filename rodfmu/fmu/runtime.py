@@ -399,7 +399,7 @@ class Channel:
 
     def _spin(self) -> float:
         """RODFMU_SPIN_US as seconds if set (0: block at once); unset, DEFAULT_SPIN_US while
-        the machine has a core to spare (looked at once a second): on a busy machine the
+        a core is spare (:func:`spare_core`, looked at once a second): on a busy machine the
         watching would take a core from the host and cost more than it saves."""
         text = self.environ.get("RODFMU_SPIN_US")
         if text is not None:
@@ -415,13 +415,22 @@ class Channel:
         return self.spin
 
 
-def spare_core() -> bool:
-    """The 1-minute load average is below this process's CPUs less one and a half (the
-    host and its model process take turns: their own load is about one, and the watcher
-    needs a core that nothing else wants)."""
+def spare_core(reads=None, cpus: int = None) -> bool:
+    """Whether a core is idle for watching the socket: no more runnable tasks than this
+    process's CPUs, counting this process and the C face it has just answered (the fourth
+    field of /proc/loadavg counts them now; the least of three ``reads`` of it, so that a task
+    that just passes does not count). The 1-minute load average would count this pair's own
+    work too: on 2 CPUs a co-simulation alone pushed it to 1 and switched the watching off
+    after a minute. Unreadable: no."""
     try:
-        return os.getloadavg()[0] < len(os.sched_getaffinity(0)) - 1.5
-    except OSError:
+        if reads is None:
+            reads = []
+            for _ in range(3):
+                with open("/proc/loadavg") as f:
+                    reads.append(f.read())
+        running = min(int(text.split()[3].split("/")[0]) for text in reads)
+        return running <= (cpus if cpus is not None else len(os.sched_getaffinity(0)))
+    except (OSError, ValueError, IndexError):
         return False
 
 

@@ -237,23 +237,34 @@ static double call_timeout(void) {
     return t > 0 && isfinite(t) ? t : DEFAULT_TIMEOUT;
 }
 
-/* Whether the machine has cores to spare for watching a socket: the 1-minute load average
- * is below the CPUs this process may run on less one and a half (the host and its model
- * process take turns, so their own load is about one, and the watcher needs a core that
- * nothing else wants). */
+/* Whether a core is idle for watching a socket: no more runnable tasks than the CPUs this
+ * process may run on, counting the caller and the model process it has just woken (the fourth
+ * field of /proc/loadavg counts them now; the least of three reads, so that a task that just
+ * passes does not count). The 1-minute load average would count this pair's own work too: on
+ * 2 CPUs a co-simulation alone pushed it to 1 and switched the watching off after a minute.
+ * Unreadable: no. */
 static int spare_core(void) {
-    double load;
     cpu_set_t set;
-    if (getloadavg(&load, 1) != 1 || sched_getaffinity(0, sizeof set, &set) != 0) return 0;
-    return load < CPU_COUNT(&set) - 1.5;
+    if (sched_getaffinity(0, sizeof set, &set) != 0) return 0;
+    int least = -1;
+    for (int i = 0; i < 3; i++) {
+        FILE *f = fopen("/proc/loadavg", "r");
+        if (f == NULL) return 0;
+        double l1, l5, l15;
+        int running = 0, total = 0;
+        int n = fscanf(f, "%lf %lf %lf %d/%d", &l1, &l5, &l15, &running, &total);
+        fclose(f);
+        if (n != 5) return 0;
+        if (least < 0 || running < least) least = running;
+    }
+    return least <= CPU_COUNT(&set);
 }
 
 /* How long to watch the socket for a reply without blocking [s]. RODFMU_SPIN_US set: that
  * many microseconds (0: always block at once). Unset: DEFAULT_SPIN_US while a core is spare,
  * else 0, looked at once a second: on a busy machine the watching takes a core from the
  * model process or the host and costs more than the wake-up it saves (measured at load 5 on
- * 2 cores: 1.55x the Python API per doStep with it, 1.24x without; at load 0.6 on 2 cores
- * still 1.39x against 1.23x). */
+ * 2 cores: 1.55x the Python API per doStep with it, 1.24x without). */
 static double spin_seconds(component *c) {
     const char *text = getenv("RODFMU_SPIN_US");
     if (text != NULL) {
