@@ -214,14 +214,11 @@ def _model_process() -> int:
     raise RuntimeError("no model process of this benchmark found")
 
 
-def breakdown(fmu_path, dt=1e-3, n=2000, repeats=3) -> dict:
-    """ms per doStep of one internal step: the API's CPU time (advance_to + outputs), the
-    slave's do_step in this process (the model process's Python around the step, without
-    the socket), and the model process's CPU time and the host's wall time through the FMU.
-    The differences say which part of the FMU's extra cost is the process boundary itself."""
+def request_handler(dt):
+    """The model process's request handler (``runtime.Server``) in this process, its slave
+    initialised with SCENE at internal step ``dt`` [s]: what the model process runs, without
+    the socket."""
     from rodfmu.fmu import protocol as P, runtime as R
-    cache = Path(tempfile.gettempdir()) / "rodfmu-bench-bs"
-    sim = python_api(cache, dt)
     server = R.Server([])
     server.handle(P.NEW, P.Reader(P.Writer().str("").str("bench").u8(0).bytes()))
     slave = server.slave
@@ -231,6 +228,18 @@ def breakdown(fmu_path, dt=1e-3, n=2000, repeats=3) -> dict:
         setters[k](v)
     slave.enter_initialization_mode()
     slave.exit_initialization_mode()
+    return server
+
+
+def breakdown(fmu_path, dt=1e-3, n=2000, repeats=3) -> dict:
+    """ms per doStep of one internal step: the API's CPU time (advance_to + outputs), the
+    slave's do_step in this process (the model process's Python around the step, without
+    the socket), and the model process's CPU time and the host's wall time through the FMU.
+    The differences say which part of the FMU's extra cost is the process boundary itself."""
+    from rodfmu.fmu import protocol as P
+    cache = Path(tempfile.gettempdir()) / "rodfmu-bench-bs"
+    sim = python_api(cache, dt)
+    server = request_handler(dt)
     fmu, _ = fmu_slave(fmu_path, dt)
     child = _model_process()
     best, t_fmu = {}, 0.0
@@ -243,7 +252,7 @@ def breakdown(fmu_path, dt=1e-3, n=2000, repeats=3) -> dict:
             sim.advance_to(t + k * dt)
             sim.outputs()
         keep("API, CPU", time.process_time() - c0)
-        c0, t = time.process_time(), slave._sim.t
+        c0, t = time.process_time(), server.slave._sim.t
         for _ in range(n):
             server.handle(P.STEP, P.Reader(struct.pack("<dd", t, dt)))
             t += dt
@@ -352,19 +361,11 @@ def steady_costs(fmu_paths, repeats=9, n=200) -> dict:
     blocks of ``n`` doSteps: the API (advance_to + outputs()), the model process's request
     handler run in this process (the API plus the slave's Python), and doStep + getReal through
     each FMU of ``fmu_paths`` (each with a process of its own, the default watching rule)."""
-    from rodfmu.fmu import protocol as P, runtime as R
+    from rodfmu.fmu import protocol as P
     dt, block = ROWS[0]
     h = dt * block
     sim = python_api(Path(tempfile.gettempdir()) / "rodfmu-bench-bs", dt)
-    server = R.Server([])
-    server.handle(P.NEW, P.Reader(P.Writer().str("").str("bench").u8(0).bytes()))
-    slave = server.slave
-    slave.setup_experiment(0.0)
-    setters = {v.name: v.setter for v in slave.vars.values()}
-    for k, v in fmu_values({**SCENE, "numerics.dt": dt}).items():
-        setters[k](v)
-    slave.enter_initialization_mode()
-    slave.exit_initialization_mode()
+    server = request_handler(dt)
     fmus = {str(path): fmu_slave(path, dt) for path in fmu_paths}
     clock = {"handler": 0.0, **{name: 0.0 for name in fmus}}
 
