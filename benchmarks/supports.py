@@ -18,6 +18,7 @@ the support's work, and a long violent run.
     .venv/bin/python benchmarks/supports.py --cost         # CPU per step, step vs projection
     .venv/bin/python benchmarks/supports.py --conjugate    # box against conjugate rows (≈ 10 s)
     .venv/bin/python benchmarks/supports.py --rows         # their cost and accuracy (≈ 3 min)
+    .venv/bin/python benchmarks/supports.py --undamped     # 'pi' without drag, both rows (≈ 1 min)
 
 Table: FF flapping (slack 0.3, F = 25 N/m, Morison, 10 s) at N = 16, 32 and dt = 0.01,
 0.005 s: the largest scaled pose error left after a step (position/L, angle), the mean scaled
@@ -47,7 +48,10 @@ interleaved runs, Newton iterations per step beside it), then the flapping limit
 docs/accuracy.md (A = 0.8, F = 25 N/m, in-plane kick, 25 s from the base state, dt = 2.5 ms,
 read over 15–25 s) at N = 16 … 128: the frequency, the RMS clamp moment and the mean clamp
 force, each row's error against its own Richardson extrapolation of N = 64 and 128 (the two
-limits are printed: they should agree), and the CPU of each run.
+limits are printed: they should agree), and the CPU of each run. ``--undamped``: the 'pi'
+controller (rtol = atol = 1e-4) on a scene without drag, PF at slack 0.4, F = 10 N/m, N = 12,
+an out-of-plane kick of 0.5, 1 s, with both rows at ρ∞ = 0.5, 0.3 and 0: completed or where
+it stopped, accepted (rejected) steps.
 """
 from __future__ import annotations
 
@@ -757,6 +761,30 @@ def rows_accuracy(ns=(16, 24, 32, 48, 64, 128), dt=2.5e-3):
               + f" | {got['box', N][1]:.1f} / {got['conjugate', N][1]:.1f} |", flush=True)
 
 
+def undamped(rho_infs=(0.5, 0.3, 0.0), tol=1e-4, t_end=1.0, N=12):
+    """The 'pi' controller without drag (docs/supports.md, "What remains", item 4)."""
+    from rodfmu import SolverError
+    print("| rows | ρ∞ | 'pi', rtol = atol = 1e-4: outcome | steps (rejected) | CPU s |")
+    print("|---|---|---|---|---|")
+    for rows in ("box", "conjugate"):
+        bs = base_state("PF", 0.4, N=N, compatibility=rows)
+        for rho_inf in rho_infs:
+            sim = Simulation(bs.scene(
+                loads=Loads(F=10.0), fluid=Fluid(drag="none"),
+                perturbation=Perturbation(amplitude=0.5, plane="out"),
+                numerics=Numerics(N=N, dt=0.01, compatibility=rows, controller="pi", rtol=tol,
+                                  atol=tol, rho_inf=rho_inf), t_end=t_end),
+                state=bs.state, rates=None)
+            cpu = time.process_time()
+            try:
+                sim.advance_to(t_end)
+                outcome = f"completed {t_end:g} s"
+            except SolverError:
+                outcome = f"stopped at t = {sim.t:.3f} s, step at its floor"
+            print(f"| {rows} | {rho_inf:g} | {outcome} | {sim.n_steps} ({sim.n_rejected}) | "
+                  f"{time.process_time() - cpu:.1f} |", flush=True)
+
+
 def cost(ns=(16, 64), repeats=3, t_end=5.0):
     """CPU µs per step and Newton iterations per step of the flapping scene (dt = 0.01 s),
     the support held in the step against projected, interleaved, best of ``repeats``."""
@@ -797,6 +825,8 @@ def main(argv=None):
     ap.add_argument("--theta", action="store_true",
                     help="with --controller: only the tolerance exponent θ study")
     ap.add_argument("--img", help="with --controller: write the work–precision figure here")
+    ap.add_argument("--undamped", action="store_true",
+                    help="the 'pi' controller on a scene without drag, both rows, three ρ∞")
     ap.add_argument("--rows", action="store_true",
                     help="the box and the conjugate rows' cost per step and accuracy")
     ap.add_argument("--conjugate", action="store_true",
@@ -818,6 +848,9 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.conjugate:
         conjugate_study()
+        return
+    if args.undamped:
+        undamped()
         return
     if args.rows:
         rows_cost()
