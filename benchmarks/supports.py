@@ -51,7 +51,7 @@ force, each row's error against its own Richardson extrapolation of N = 64 and 1
 limits are printed: they should agree), and the CPU of each run. ``--undamped``: the 'pi'
 controller (rtol = atol = 1e-4) on a scene without drag, PF at slack 0.4, F = 10 N/m, N = 12,
 an out-of-plane kick of 0.5, 1 s, with both rows at ρ∞ = 0.5, 0.3 and 0: completed or where
-it stopped, accepted (rejected) steps.
+it stopped, accepted (rejected) steps; then what the estimate holds near each run's end.
 """
 from __future__ import annotations
 
@@ -762,27 +762,49 @@ def rows_accuracy(ns=(16, 24, 32, 48, 64, 128), dt=2.5e-3):
 
 
 def undamped(rho_infs=(0.5, 0.3, 0.0), tol=1e-4, t_end=1.0, N=12):
-    """The 'pi' controller without drag (docs/supports.md, "What remains", item 4)."""
+    """The 'pi' controller without drag (docs/supports.md, "What remains", item 4); then, in
+    one more run of each rows at ρ∞ = 0.5 through :func:`instrument`, what its estimate holds
+    over the last 0.05 s."""
     from rodfmu import SolverError
+
+    def run(rows, rho_inf, record=False):
+        bs = base_state("PF", 0.4, N=N, compatibility=rows)
+        sim = Simulation(bs.scene(
+            loads=Loads(F=10.0), fluid=Fluid(drag="none"),
+            perturbation=Perturbation(amplitude=0.5, plane="out"),
+            numerics=Numerics(N=N, dt=0.01, compatibility=rows, controller="pi", rtol=tol,
+                              atol=tol, rho_inf=rho_inf), t_end=t_end),
+            state=bs.state, rates=None)
+        rec = instrument(sim, False) if record else None
+        cpu = time.process_time()
+        try:
+            sim.advance_to(t_end)
+            outcome = f"completed {t_end:g} s"
+        except SolverError:
+            outcome = f"stopped at t = {sim.t:.3f} s, step at its floor"
+        return sim, outcome, time.process_time() - cpu, rec
     print("| rows | ρ∞ | 'pi', rtol = atol = 1e-4: outcome | steps (rejected) | CPU s |")
     print("|---|---|---|---|---|")
     for rows in ("box", "conjugate"):
-        bs = base_state("PF", 0.4, N=N, compatibility=rows)
         for rho_inf in rho_infs:
-            sim = Simulation(bs.scene(
-                loads=Loads(F=10.0), fluid=Fluid(drag="none"),
-                perturbation=Perturbation(amplitude=0.5, plane="out"),
-                numerics=Numerics(N=N, dt=0.01, compatibility=rows, controller="pi", rtol=tol,
-                                  atol=tol, rho_inf=rho_inf), t_end=t_end),
-                state=bs.state, rates=None)
-            cpu = time.process_time()
-            try:
-                sim.advance_to(t_end)
-                outcome = f"completed {t_end:g} s"
-            except SolverError:
-                outcome = f"stopped at t = {sim.t:.3f} s, step at its floor"
+            sim, outcome, cpu, _ = run(rows, rho_inf)
             print(f"| {rows} | {rho_inf:g} | {outcome} | {sim.n_steps} ({sim.n_rejected}) | "
-                  f"{time.process_time() - cpu:.1f} |", flush=True)
+                  f"{cpu:.1f} |", flush=True)
+    print(f"\nThe estimate at ρ∞ = {rho_infs[0]:g} over the last 0.05 s of an instrumented run "
+          "(its numpy copy of the estimate: the run ends a little differently), shares of "
+          "κ1 κ2 κ3 v1 v2 v3, and the sign changes of κ2 at its largest node as a frequency:")
+    for rows in ("box", "conjugate"):
+        sim, outcome, _, rec = run(rows, rho_infs[0], record=True)
+        t = np.array([a for a, _, _ in rec["lte"]])
+        sel = t > sim.t - 0.05
+        e = np.array([x for (_, _, x), keep in zip(rec["lte"], sel) if keep])  # (k, N+1, 6)
+        share = (e ** 2).sum(axis=(0, 1))
+        node = int(np.argmax((e ** 2).sum(axis=(0, 2))))
+        flips = int(np.sum(np.diff(np.sign(e[:, node, 1])) != 0))
+        h = np.median([b for (_, b, _), keep in zip(rec["lte"], sel) if keep])
+        print(f"  {rows} ({outcome}): shares " + " ".join(f"{v:.3f}" for v in share / share.sum())
+              + f"; node {node}: about {flips / 2 / (t[sel][-1] - t[sel][0]):.0f} Hz; median "
+              f"step {h:.2e} s", flush=True)
 
 
 def cost(ns=(16, 64), repeats=3, t_end=5.0):
