@@ -767,7 +767,7 @@ def undamped(rho_infs=(0.5, 0.3, 0.0), tol=1e-4, t_end=1.0, N=12):
     over the last 0.05 s."""
     from rodfmu import SolverError
 
-    def run(rows, rho_inf, record=False):
+    def run(rows, rho_inf, record=False, N=N):
         bs = base_state("PF", 0.4, N=N, compatibility=rows)
         sim = Simulation(bs.scene(
             loads=Loads(F=10.0), fluid=Fluid(drag="none"),
@@ -790,6 +790,10 @@ def undamped(rho_infs=(0.5, 0.3, 0.0), tol=1e-4, t_end=1.0, N=12):
             sim, outcome, cpu, _ = run(rows, rho_inf)
             print(f"| {rows} | {rho_inf:g} | {outcome} | {sim.n_steps} ({sim.n_rejected}) | "
                   f"{cpu:.1f} |", flush=True)
+    for n in (16, 24):
+        sim, outcome, cpu, _ = run("conjugate", rho_infs[0], N=n)
+        print(f"| conjugate, N = {n} | {rho_infs[0]:g} | {outcome} | {sim.n_steps} "
+              f"({sim.n_rejected}) | {cpu:.1f} |", flush=True)
     print(f"\nThe estimate at ρ∞ = {rho_infs[0]:g} over the last 0.05 s of an instrumented run "
           "(its numpy copy of the estimate: the run ends a little differently), shares of "
           "κ1 κ2 κ3 v1 v2 v3, and the sign changes of κ2 at its largest node as a frequency:")
@@ -805,6 +809,22 @@ def undamped(rho_infs=(0.5, 0.3, 0.0), tol=1e-4, t_end=1.0, N=12):
         print(f"  {rows} ({outcome}): shares " + " ".join(f"{v:.3f}" for v in share / share.sum())
               + f"; node {node}: about {flips / 2 / (t[sel][-1] - t[sel][0]):.0f} Hz; median "
               f"step {h:.2e} s", flush=True)
+    print("\nThe same scene with a constant fine step (ρ∞ = 0.5), κ2 at 3/4 of the span: RMS of "
+          "its second difference in time (what rings at kHz) per 0.05 s, 0.05 … 0.35 s:")
+    for rows, n, dt in (("box", N, 2e-5), ("conjugate", N, 2e-5), ("conjugate", 24, 1e-5)):
+        bs = base_state("PF", 0.4, N=n, compatibility=rows)
+        sim = Simulation(bs.scene(
+            loads=Loads(F=10.0), fluid=Fluid(drag="none"),
+            perturbation=Perturbation(amplitude=0.5, plane="out"),
+            numerics=Numerics(N=n, dt=dt, compatibility=rows),
+            outputs=Outputs(state=True), t_end=0.35), state=bs.state, rates=None)
+        r = sim.run()
+        k2 = r["state"][:, int(0.75 * n), 1]
+        cells = []
+        for a in np.arange(0.05, 0.35 - 1e-9, 0.05):
+            x = k2[(r["t"] >= a) & (r["t"] < a + 0.05)]
+            cells.append(f"{np.sqrt(np.mean((x[2:] - 2 * x[1:-1] + x[:-2]) ** 2)):.2g}")
+        print(f"  {rows}, N = {n}, dt = {dt:g} s: " + ", ".join(cells), flush=True)
 
 
 def cost(ns=(16, 64), repeats=3, t_end=5.0):
