@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from rodfmu.fmu import protocol as P
-from rodfmu.fmu.runtime import Channel, spare_core
+from rodfmu.fmu.runtime import Channel, spare_core, usable_cpus
 
 C_FACE = Path(__file__).resolve().parents[1] / "rodfmu" / "fmu" / "native" / "rodfmu_fmi2.c"
 
@@ -87,9 +87,24 @@ def test_rodfmu_spin_us_sets_the_watching_bound(text, seconds):
     (["1.90 1.20 0.90 3/117 8001"] * 3, 2, False),       # and another job running
     (["0.10 0.20 0.30 3/117 1", "0.10 0.20 0.30 2/117 2", "0.10 0.20 0.30 4/117 3"], 2, True),
     (["0.10 0.20 0.30 5/200 1"] * 3, 4, False),
+    (["0 0 0 1/100 1"] * 3, 1, False),                  # one CPU: never (the peer needs it)
     (["garbled"], 2, False)])
 def test_a_core_is_spare_by_the_tasks_running_now_not_the_load_average(reads, cpus, spare):
     """The watching rule counts runnable tasks now, the least of three reads (a task that
     passes does not count), so that the pair's own load never turns it off; what cannot be
     read means no watching."""
     assert spare_core(reads, cpus) is spare
+
+
+@pytest.mark.parametrize("cpu_max, cpus", [("max 100000\n", 8), ("150000 100000\n", 2),
+                                           ("100000 100000", 1), ("", 8), ("garbled", 8)])
+def test_usable_cpus_are_capped_by_the_cgroup_quota(cpu_max, cpus):
+    """A container's CPU quota (cgroup v2 cpu.max, rounded up) caps the affinity mask's
+    count; no quota ("max") or an unreadable file leaves it."""
+    assert usable_cpus(affinity=8, cpu_max=cpu_max) == cpus
+
+
+def test_the_rule_reads_this_machine():
+    """Read from the system, the rule gives an answer (a bool) and a positive CPU count."""
+    assert isinstance(spare_core(), bool)
+    assert usable_cpus() >= 1

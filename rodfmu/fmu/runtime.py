@@ -38,6 +38,7 @@ import tempfile
 import threading
 import time
 import traceback
+from typing import Optional
 
 from . import protocol as P
 
@@ -415,21 +416,57 @@ class Channel:
         return self.spin
 
 
-def spare_core(reads=None, cpus: int = None) -> bool:
-    """Whether a core is idle for watching the socket: no more runnable tasks than this
-    process's CPUs, counting this process and the C face it has just answered (the fourth
-    field of /proc/loadavg counts them now; the least of three ``reads`` of it, so that a task
-    that just passes does not count). The 1-minute load average would count this pair's own
-    work too: on 2 CPUs a co-simulation alone pushed it to 1 and switched the watching off
-    after a minute. Unreadable: no."""
+def usable_cpus(affinity: Optional[int] = None, cgroup: Optional[str] = None,
+                cpu_max: Optional[str] = None) -> int:
+    """The CPUs this process may use: its affinity mask, capped by its cgroup's CPU quota
+    (cgroup v2 ``cpu.max``, "quota period", rounded up; "max" or unreadable: no cap). A
+    container given one CPU's worth of time on a large machine would otherwise spin on a
+    quota. ``affinity``, ``cgroup`` (/proc/self/cgroup's text) and ``cpu_max`` (the file's
+    text) are read from the system where not given."""
+    cpus = affinity if affinity is not None else len(os.sched_getaffinity(0))
+    if cpu_max is None:
+        try:
+            if cgroup is None:
+                with open("/proc/self/cgroup") as f:
+                    cgroup = f.read()
+            path = next((line[3:].strip() for line in cgroup.splitlines()
+                         if line.startswith("0::")), "")
+            for candidate in (f"/sys/fs/cgroup{path}/cpu.max", "/sys/fs/cgroup/cpu.max"):
+                try:
+                    with open(candidate) as f:
+                        cpu_max = f.read()
+                    break
+                except OSError:
+                    continue
+        except OSError:
+            pass
     try:
+        quota, period = (int(v) for v in (cpu_max or "").split()[:2])
+    except ValueError:                   # "max 100000", nothing, or garbled: no cap
+        return cpus
+    return min(cpus, -(-quota // period)) if quota > 0 and period > 0 else cpus
+
+
+def spare_core(reads=None, cpus: Optional[int] = None) -> bool:
+    """Whether a core is idle for watching the socket: at least two usable CPUs
+    (:func:`usable_cpus`), and no more runnable tasks than those, counting this process and
+    the C face it has just answered (the fourth field of /proc/loadavg counts the machine's
+    runnable tasks now; the least of three ``reads`` a few microseconds apart, which leaves
+    out a task runnable for an instant and leans the rule toward watching). The 1-minute
+    load average would count this pair's own work too: on 2 CPUs a co-simulation alone
+    pushed it to 1 and switched the watching off after a minute. In a container the count is
+    the whole machine's (a busy host stops the watching). The C face applies the same rule
+    (rodfmu_fmi2.c). Unreadable: no."""
+    try:
+        cpus = cpus if cpus is not None else usable_cpus()
+        if cpus < 2:
+            return False
         if reads is None:
             reads = []
             for _ in range(3):
                 with open("/proc/loadavg") as f:
                     reads.append(f.read())
-        running = min(int(text.split()[3].split("/")[0]) for text in reads)
-        return running <= (cpus if cpus is not None else len(os.sched_getaffinity(0)))
+        return min(int(text.split()[3].split("/")[0]) for text in reads) <= cpus
     except (OSError, ValueError, IndexError):
         return False
 

@@ -237,34 +237,68 @@ static double call_timeout(void) {
     return t > 0 && isfinite(t) ? t : DEFAULT_TIMEOUT;
 }
 
-/* Whether a core is idle for watching a socket: no more runnable tasks than the CPUs this
- * process may run on, counting the caller and the model process it has just woken (the fourth
- * field of /proc/loadavg counts them now; the least of three reads, so that a task that just
- * passes does not count). The 1-minute load average would count this pair's own work too: on
- * 2 CPUs a co-simulation alone pushed it to 1 and switched the watching off after a minute.
- * Unreadable: no. */
-static int spare_core(void) {
+/* The CPUs this process may use: its affinity mask, capped by its cgroup's CPU quota
+ * (cgroup v2 cpu.max "quota period", rounded up; "max" or unreadable: no cap). A container
+ * given one CPU's worth of time on a large machine would otherwise spin on a quota. */
+static int usable_cpus(void) {
     cpu_set_t set;
     if (sched_getaffinity(0, sizeof set, &set) != 0) return 0;
-    int least = -1;
+    int cpus = CPU_COUNT(&set);
+    char path[600] = "/sys/fs/cgroup/cpu.max", line[512];
+    FILE *f = fopen("/proc/self/cgroup", "r");
+    if (f != NULL) {
+        while (fgets(line, sizeof line, f) != NULL)
+            if (strncmp(line, "0::", 3) == 0) {
+                line[strcspn(line, "\n")] = 0;
+                snprintf(path, sizeof path, "/sys/fs/cgroup%s/cpu.max", line + 3);
+            }
+        fclose(f);
+    }
+    f = fopen(path, "r");
+    if (f == NULL) f = fopen("/sys/fs/cgroup/cpu.max", "r");
+    if (f != NULL) {
+        long quota = 0, period = 0;
+        if (fscanf(f, "%ld %ld", &quota, &period) == 2 && quota > 0 && period > 0) {
+            long cap = (quota + period - 1) / period;
+            if (cap < cpus) cpus = (int)cap;
+        }
+        fclose(f);
+    }
+    return cpus;
+}
+
+/* Whether a core is idle for watching a socket: at least two usable CPUs, and no more
+ * runnable tasks than those, counting the caller and the model process it has just woken
+ * (the fourth field of /proc/loadavg counts the machine's runnable tasks now; read as
+ * integers only, whatever the host's locale; the least of three reads a few microseconds
+ * apart, which leaves out a task runnable for an instant and leans the rule toward
+ * watching). The 1-minute load average would count this pair's own work too: on 2 CPUs a
+ * co-simulation alone pushed it to 1 and switched the watching off after a minute. In a
+ * container the count is the whole machine's (a busy host stops the watching). The model
+ * process applies the same rule (runtime.py). Unreadable: no. */
+static int spare_core(void) {
+    int cpus = usable_cpus(), least = -1;
+    if (cpus < 2) return 0;
     for (int i = 0; i < 3; i++) {
         FILE *f = fopen("/proc/loadavg", "r");
         if (f == NULL) return 0;
-        double l1, l5, l15;
-        int running = 0, total = 0;
-        int n = fscanf(f, "%lf %lf %lf %d/%d", &l1, &l5, &l15, &running, &total);
+        int running = 0;
+        int n = fscanf(f, "%*s %*s %*s %d", &running);
         fclose(f);
-        if (n != 5) return 0;
+        if (n != 1) return 0;
         if (least < 0 || running < least) least = running;
     }
-    return least <= CPU_COUNT(&set);
+    return least <= cpus;
 }
 
 /* How long to watch the socket for a reply without blocking [s]. RODFMU_SPIN_US set: that
  * many microseconds (0: always block at once). Unset: DEFAULT_SPIN_US while a core is spare,
  * else 0, looked at once a second: on a busy machine the watching takes a core from the
  * model process or the host and costs more than the wake-up it saves (measured at load 5 on
- * 2 cores: 1.55x the Python API per doStep with it, 1.24x without). */
+ * 2 cores: 1.55x the Python API per doStep with it, 1.24x without). With the pair alone on 2
+ * cores watching pays (bench_fmu.py --steady: 1.10x against 1.13-1.15x blocking), which an
+ * earlier measurement at load 0.6 (1.39x against 1.23x) did not show; its conditions are not
+ * known any more. */
 static double spin_seconds(component *c) {
     const char *text = getenv("RODFMU_SPIN_US");
     if (text != NULL) {
