@@ -825,6 +825,31 @@ def undamped(rho_infs=(0.5, 0.3, 0.0), tol=1e-4, t_end=1.0, N=12):
             x = k2[(r["t"] >= a) & (r["t"] < a + 0.05)]
             cells.append(f"{np.sqrt(np.mean((x[2:] - 2 * x[1:-1] + x[:-2]) ** 2)):.2g}")
         print(f"  {rows}, N = {n}, dt = {dt:g} s: " + ", ".join(cells), flush=True)
+        if rows == "conjugate":
+            softest = [softest_cell(y, sim.model.par, sim.model.ds) for y in r["state"][::50]]
+            ratio, f3 = np.array(softest).T
+            print(f"    the softest cell's law, least eigenvalue of sym ∂Φ/∂k̃ over min(EI, GJ): "
+                  f"{ratio.max():.2f} … {ratio.min():.2f}; the most compressed cell's f̄3: "
+                  f"{f3.max():.0f} … {f3.min():.0f} N", flush=True)
+
+
+def softest_cell(y, par, ds):
+    """(least eigenvalue of the symmetric part of ∂Φ/∂k̃ over min(EI, GJ), least f̄3 [N]) over
+    the cells of state ``y``: how far the conjugate rows' cell laws are softened by compression."""
+    from rodfmu.core.cell_law import _moment_jacobian, solve_cell_law, stiffnesses
+    from rodfmu.core.layout import FRC
+    b = np.empty(3)
+    stiffnesses(par, b)
+    kt, none, c = np.empty(3), np.empty((0, 3)), 0.25 * ds * ds
+    ratio, f3 = math.inf, math.inf
+    for j in range(y.shape[0] - 1):
+        kb = 0.5 * (y[j, KAP:KAP + 3] + y[j + 1, KAP:KAP + 3])
+        fb = 0.5 * (y[j, FRC:FRC + 3] + y[j + 1, FRC:FRC + 3])
+        solve_cell_law(kb, fb, b, c, kt, none, none)
+        J = np.array(_moment_jacobian(*kt, *fb, *b, c)).reshape(3, 3)
+        ratio = min(ratio, float(np.linalg.eigvalsh(0.5 * (J + J.T)).min()) / b.min())
+        f3 = min(f3, float(fb[2]))
+    return ratio, f3
 
 
 def cost(ns=(16, 64), repeats=3, t_end=5.0):
