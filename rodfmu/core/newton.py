@@ -116,11 +116,14 @@ def restored_factor(state) -> None:
 @njit(cache=True)
 def _residual(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowscale, varscale,
               res, ab, want_jacobian, sup):
-    """The step's rows at ``y`` (and their Jacobian if asked), leaving the cell strains that
-    the conjugate rows solved for in the support block, whose rows are evaluated next."""
+    """The step's rows at ``y`` and the far support's (with their Jacobian and border if
+    asked); returns the largest scaled residual. The support rows read the cell strains that
+    the assembly of the conjugate rows has just solved for at this ``y``: the two calls belong
+    together, here only."""
     assemble_keeping_strains(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
                              rowscale, varscale, res, ab, want_jacobian, sup[B_KC], sup[B_KK],
                              sup[B_KF])
+    return support_residual(y, y_n, par, flags, coef, sup, res, want_jacobian, True)
 
 
 @njit(cache=True)
@@ -135,9 +138,8 @@ def newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
     nnode = y.shape[0]
     prev = np.inf
     for it in range(1, max_iter + 1):
-        _residual(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowscale,
-                  varscale, res, ab, True, sup)
-        rnorm = support_residual(y, y_n, par, flags, coef, sup, res, True, True)
+        rnorm = _residual(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
+                          rowscale, varscale, res, ab, True, sup)
         out[0] = it
         out[2] = rnorm
         if not math.isfinite(rnorm):
@@ -209,9 +211,8 @@ def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowsc
     converged = False
     while it < max_iter:
         it += 1
-        _residual(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowscale,
-                  varscale, res, ab, need, sup)
-        rnorm = support_residual(y, y_n, par, flags, coef, sup, res, need, True)
+        rnorm = _residual(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
+                          rowscale, varscale, res, ab, need, sup)
         out[0] = it
         out[2] = rnorm
         if not math.isfinite(rnorm):
@@ -321,7 +322,6 @@ def simplified_newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, 
         cj = state[NS_COEF:NS_COEF + 4].copy()
         _residual(y_jac, y_n, yd_n, hist, par, flags, fext, cj, bc_idx, bc_val, rowscale,
                   varscale, res, ab, True, sup)
-        support_residual(y_jac, y_n, par, flags, cj, sup, res, True, True)
         ok = band_lu(ab, KL, KU, ipiv, ext) == 0 and border_factor(ab, ipiv, ext, sup)
         state[NS_FACTOR] = 1.0 if ok else 0.0
     y0 = y.copy()
