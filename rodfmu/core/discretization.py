@@ -48,8 +48,10 @@ def conjugate_cell(yb, dy, rb, kt_weight, ktd, par, flags, fext_j, mass, g, want
     rates ``rb``, with the OC rows' rate ``kt_weight`` k̃ + ``ktd`` (3,) in place of the mean
     of the nodal κ rates, and ``g`` = G̃(ȳ, y') (both (12,)); if ``want_jacobian``,
     ``mm`` = ∂(M r̄)/∂r̄ with OC rows ∂k̃/∂ȳ (K_κ, K_f), ``dgc`` = ∂G̃/∂ȳ and ``jd`` = ∂G̃/∂y'
-    (12, 12) (the constant K y' is the caller's). ``work`` (4, 12, 12): scratch. Returns
-    False if the cell law has no solution."""
+    (12, 12) (the constant K y' is the caller's). ``work`` (4, 12, 12): scratch, which after
+    a successful call holds the cell strain k̃ in ``work[3][2, :3]`` and, with the Jacobian,
+    K_κ, K_f in ``work[1][0:3, 0:3]``, ``work[1][3:6, 0:3]`` (what _assemble_conjugate keeps).
+    Returns False if the cell law has no solution."""
     # the conjugate rows: k̃ in place of κ̄ in yt (its moment Bκ̄ stays)
     ds = par[P_DS]
     scratch = work[3]                     # views, no allocation: this runs per cell and iteration
@@ -373,7 +375,7 @@ def _assemble_conjugate(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_v
             for c in range(NVAR):
                 res[row0 + c] = np.nan
             continue
-        if keep:                          # conjugate_cell's k̃ and K_κ, K_f (its scratch)
+        if keep:                          # conjugate_cell's k̃ and K_κ, K_f (in work: its doc)
             for i in range(3):
                 kc[j, i] = work[3][2, i]
                 if keep_jacobians:
