@@ -767,14 +767,18 @@ def undamped(rho_infs=(0.5, 0.3, 0.0), tol=1e-4, t_end=1.0, N=12):
     over the last 0.05 s."""
     from rodfmu import SolverError
 
-    def run(rows, rho_inf, record=False, N=N):
+    def scene(rows, N, t_end, outputs=Outputs(), **numerics):
+        """The PF scene without drag from its base state, with these numerics."""
         bs = base_state("PF", 0.4, N=N, compatibility=rows)
-        sim = Simulation(bs.scene(
+        return Simulation(bs.scene(
             loads=Loads(F=10.0), fluid=Fluid(drag="none"),
             perturbation=Perturbation(amplitude=0.5, plane="out"),
-            numerics=Numerics(N=N, dt=0.01, compatibility=rows, controller="pi", rtol=tol,
-                              atol=tol, rho_inf=rho_inf), t_end=t_end),
-            state=bs.state, rates=None)
+            numerics=Numerics(N=N, compatibility=rows, **numerics), outputs=outputs,
+            t_end=t_end), state=bs.state, rates=None)
+
+    def run(rows, rho_inf, record=False, N=N):
+        sim = scene(rows, N, t_end, dt=0.01, controller="pi", rtol=tol, atol=tol,
+                    rho_inf=rho_inf)
         rec = instrument(sim, False) if record else None
         cpu = time.process_time()
         try:
@@ -812,12 +816,7 @@ def undamped(rho_infs=(0.5, 0.3, 0.0), tol=1e-4, t_end=1.0, N=12):
     print("\nThe same scene with a constant fine step (ρ∞ = 0.5), κ2 at 3/4 of the span: RMS of "
           "its second difference in time (what rings at kHz) per 0.05 s, 0.05 … 0.35 s:")
     for rows, n, dt in (("box", N, 2e-5), ("conjugate", N, 2e-5), ("conjugate", 24, 1e-5)):
-        bs = base_state("PF", 0.4, N=n, compatibility=rows)
-        sim = Simulation(bs.scene(
-            loads=Loads(F=10.0), fluid=Fluid(drag="none"),
-            perturbation=Perturbation(amplitude=0.5, plane="out"),
-            numerics=Numerics(N=n, dt=dt, compatibility=rows),
-            outputs=Outputs(state=True), t_end=0.35), state=bs.state, rates=None)
+        sim = scene(rows, n, 0.35, outputs=Outputs(state=True), dt=dt)
         r = sim.run()
         k2 = r["state"][:, int(0.75 * n), 1]
         cells = []
