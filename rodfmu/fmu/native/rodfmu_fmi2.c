@@ -296,9 +296,9 @@ static int spare_core(void) {
  * else 0, looked at once a second: on a busy machine the watching takes a core from the
  * model process or the host and costs more than the wake-up it saves (measured at load 5 on
  * 2 cores: 1.55x the Python API per doStep with it, 1.24x without). With the pair alone on 2
- * cores watching pays (bench_fmu.py --steady: 1.10x against 1.13-1.15x blocking), which an
- * earlier measurement at load 0.6 (1.39x against 1.23x) did not show; its conditions are not
- * known any more. */
+ * cores watching pays (bench_fmu.py --steady, four runs: 1.09-1.15x against 1.13-1.18x for a
+ * face that blocked), which an earlier measurement at load 0.6 (1.39x against 1.23x) did not
+ * show; its conditions are not known any more. */
 static double spin_seconds(component *c) {
     const char *text = getenv("RODFMU_SPIN_US");
     if (text != NULL) {
