@@ -367,7 +367,7 @@ def steady_costs(fmu_paths, repeats=9, n=200) -> dict:
     sim = python_api(Path(tempfile.gettempdir()) / "rodfmu-bench-bs", dt)
     server = request_handler(dt)
     fmus = {str(path): fmu_slave(path, dt) for path in fmu_paths}
-    clock = {"handler": 0.0, **{name: 0.0 for name in fmus}}
+    clock = {name: 0.0 for name in fmus}      # each FMU's communication point [s]
 
     def api():
         for _ in range(n):
@@ -375,11 +375,8 @@ def steady_costs(fmu_paths, repeats=9, n=200) -> dict:
             sim.outputs()
 
     def handler():
-        t = clock["handler"]
         for _ in range(n):
-            server.handle(P.STEP, P.Reader(struct.pack("<dd", t, h)))
-            t += h
-        clock["handler"] = t
+            server.handle(P.STEP, P.Reader(struct.pack("<dd", server.slave._sim.t, h)))
 
     def through(name):
         fmu, reals = fmus[name]
