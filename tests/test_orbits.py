@@ -15,6 +15,8 @@ from rodfmu import Fluid, Loads, Numerics, Outputs, Simulation
 from rodfmu.base_state import base_state
 from rodfmu.core import layout as lay
 from rodfmu.orbits import StepMap
+from rodfmu.budget import BudgetError
+from rodfmu.orbits.krylov import Period
 from rodfmu.orbits.periodic import find_periodic_orbit, guess_from_run, monodromy
 from rodfmu.orbits.newton_log import ROUND_OFF_FACTOR, not_converged, round_off_level, stop_test
 from rodfmu.orbits.rotating import find_rotating_wave, omega_guess
@@ -32,13 +34,19 @@ def _flapping_map():
 
 
 @pytest.fixture(scope="module")
-def flapping():
+def flapping_guess():
     bs, m = _flapping_map()
     y = bs.state.copy()
     y[:, lay.VEL] = 1e-2 * np.sin(np.pi * np.arange(N_FLAP + 1) / N_FLAP)
     x_guess, T = guess_from_run(m, m.pack(y, np.zeros_like(y)), DT, 60.0,
                                 lambda x: m.unpack(x)[0][N_FLAP // 2, lay.VEL])
-    orbit = find_periodic_orbit(m, x_guess, T, int(round(T / DT)), tol=1e-10)
+    return bs, m, x_guess, T
+
+
+@pytest.fixture(scope="module")
+def flapping(flapping_guess):
+    bs, m, x_guess, T = flapping_guess
+    orbit = find_periodic_orbit(m, x_guess, T, int(round(T / DT)), tol=1e-10, method="dense")
     return bs, m, orbit
 
 
@@ -120,6 +128,50 @@ def test_stepper_decays_onto_the_orbit_at_the_leading_multiplier(flapping):
     ratios = np.array(c[1:]) / np.array(c[:-1])
     assert abs(orbit.leading) < 1.0
     assert np.abs(ratios - orbit.leading).max() < 1e-4, (ratios, orbit.leading)
+
+
+def test_monodromy_products_are_the_dense_monodromys(flapping):
+    """One pass of the matrix-free tangent (a directional difference of the support
+    projection per step) gives M v of the dense monodromy (its whole Jacobian per step).
+
+    Both differences of the projection carry a round-off of about ε/h ≈ 2e-10 of κ's scale
+    (h = 1e-6/L), and they differ in where it lands: one step agrees to 1e-11, a period of
+    35 steps, through transients 2000× the direction's size, to 1e-6 of the largest entry."""
+    _, m, orbit = flapping
+    dt = orbit.T / orbit.steps
+    _, dense = m.step(orbit.x0, dt, keep=True)
+    _, products = m.step(orbit.x0, dt, keep="products")
+    rng = np.random.default_rng(3)
+    V = rng.standard_normal((m.n, 2)) * m.scales()[:, None]
+    a, b = m.tangent(dense, V), m.tangent(products, V)
+    assert np.abs(a - b).max() < 1e-11 * np.abs(a).max()
+    _, M, _ = monodromy(m, orbit.x0, orbit.T, orbit.steps)
+    period = Period(m, orbit.x0, orbit.T, orbit.steps)
+    for v in rng.standard_normal((3, m.n)):
+        Mv = M @ v
+        assert np.abs(period.apply(v) - Mv).max() < 1e-6 * np.abs(Mv).max()
+
+
+def test_newton_krylov_finds_the_dense_solvers_orbit_and_multipliers(flapping_guess, flapping):
+    """From the same guess, Newton–Krylov with Arnoldi (no monodromy matrix) lands on the
+    orbit of the dense solver, and its leading multipliers are the dense eigenvalues'."""
+    _, m, x_guess, T = flapping_guess
+    _, _, dense = flapping
+    orbit = find_periodic_orbit(m, x_guess, T, int(round(T / DT)), tol=1e-10, method="krylov")
+    assert abs(orbit.T / dense.T - 1.0) < 1e-10
+    assert orbit.residual < 1e-10 and all("krylov" in h for h in orbit.history)
+    assert abs(orbit.neutral - 1.0) < 1e-8 and abs(orbit.trivial - dense.trivial) < 1e-7
+    for lead, full in ((orbit.in_plane, dense.in_plane), (orbit.out_of_plane, dense.out_of_plane)):
+        for mu in full[:4]:   # well inside the Arnoldi window: its tail may be less converged
+            assert np.abs(lead - mu).min() < 1e-7, (mu, lead)
+
+
+def test_a_period_too_large_to_record_is_refused_with_its_numbers(flapping):
+    _, m, orbit = flapping
+    with pytest.raises(BudgetError, match=r"GiB at N = 8 \(step 1 of"):
+        Period(m, orbit.x0, orbit.T, orbit.steps, max_bytes=1000)
+    with pytest.raises(ValueError, match="method"):
+        find_periodic_orbit(m, orbit.x0, orbit.T, orbit.steps, method="sparse")
 
 
 def test_rotating_wave_turns_at_the_time_steppers_swirl_rate():

@@ -14,9 +14,11 @@ rotated Φ; both need DΦ, which is exact and cheap here:
   and δy₁ = −(∂R/∂y₁)⁻¹ (∂R/∂y₀ δy₀ + ∂R/∂ẏ₀ δẏ₀): one banded solve per column
   with the factors of the converged step.
 * The projection onto the support enters through its derivative on κ, by
-  central differences of the projection itself (3(N+1) directions per step; the
-  tangent projector of the constraint manifold is not enough: see
-  :meth:`StepMap._projection_jacobian`).
+  central differences of the projection itself: its whole Jacobian (3(N+1)
+  directions per step; the tangent projector of the constraint manifold is not
+  enough: see :meth:`StepMap._projection_jacobian`) for a dense monodromy, or one
+  directional difference per product for the matrix-free solvers
+  (``step(..., keep="products")``, :mod:`.krylov`).
 * R is affine in the step size's rate coefficient and in the follower loads, so
   their derivatives are exact one-sided differences of R.
 
@@ -63,6 +65,15 @@ class StepRecord:
     history: sparse.csr_matrix  # [∂R/∂y₀ | ∂R/∂ẏ₀] (12(N+1), 24(N+1))
     proj: sparse.csr_matrix     # ∂y_projected/∂y (κ rows: the projection's derivative), or None
     coef: np.ndarray          # the step's (c_rate, c_hist, a_m, a_k)
+    directional: bool = False   # the projection's derivative by one difference per product
+
+    @property
+    def nbytes(self) -> int:
+        """Memory [bytes] the record holds."""
+        h = self.history
+        return (self.lu.nbytes + self.piv.nbytes + h.data.nbytes + h.indices.nbytes
+                + h.indptr.nbytes + self.x0.nbytes + self.x1.nbytes + self.y_raw.nbytes
+                + (0 if self.proj is None else self.proj.data.nbytes + self.proj.indices.nbytes))
 
 
 class StepMap:
@@ -159,9 +170,14 @@ class StepMap:
         return self.stepper.scheme.coefficients(dt)
 
     def step(self, x0: np.ndarray, dt: float,
-             keep: bool = False) -> np.ndarray | tuple[np.ndarray, StepRecord]:
+             keep: bool | str = False) -> np.ndarray | tuple[np.ndarray, StepRecord]:
         """x₁ = Φ(x₀; dt): the stepper's step (rodfmu.stepper); with ``keep`` also the
-        :class:`StepRecord` its tangent needs."""
+        :class:`StepRecord` its tangent needs: ``True`` (or ``"dense"``) with the support
+        projection's whole Jacobian, for tangents of many columns; ``"products"`` without it
+        (each tangent column differences the projection once: for the matrix-free solvers,
+        O(N) per step instead of O(N²))."""
+        if keep not in (False, True, "dense", "products"):
+            raise ParameterError("keep", keep, "False, True, 'dense' or 'products'")
         y0, yd0 = self.unpack(np.asarray(x0, float))
         y0, yd0 = y0.copy(), yd0.copy()
         st = self.stepper
@@ -179,7 +195,7 @@ class StepMap:
         x1 = self.pack(y1, yd1)
         if not keep:
             return x1
-        return x1, self._record(y0, yd0, y_raw, x1, coef)
+        return x1, self._record(y0, yd0, y_raw, x1, coef, keep == "products")
 
     def flow(self, x0: np.ndarray, dt: float, steps: int) -> np.ndarray:
         """x after ``steps`` steps of ``dt`` [s]."""
@@ -189,14 +205,15 @@ class StepMap:
         return x
 
     # --- the tangent -------------------------------------------------------------------------
-    def _record(self, y0, yd0, y_raw, x1, coef):
+    def _record(self, y0, yd0, y_raw, x1, coef, directional=False):
         lu, piv = self._factor(y_raw, y0, yd0, coef)
         dy0, dyd0 = self._history_jacobians(y0, yd0, coef)
         history = sparse.hstack([_band_to_sparse(dy0), _band_to_sparse(dyd0)]).tocsr()
         proj = None
-        if self.support != SUPPORT_NONE:
+        if self.support != SUPPORT_NONE and not directional:
             proj = _embed_kappa(self._projection_jacobian(y_raw), self.N, self.ny)
-        return StepRecord(self.pack(y0, yd0), x1, y_raw, lu, piv, history, proj, coef)
+        return StepRecord(self.pack(y0, yd0), x1, y_raw, lu, piv, history, proj, coef,
+                          directional and self.support != SUPPORT_NONE)
 
     def _assemble(self, y, y_n, yd_n, coef, jacobian=True):
         """(scaled residual, band Jacobian) of the step; without ``jacobian`` the band is a
@@ -276,8 +293,30 @@ class StepMap:
         return np.concatenate([dy1, dyd1])
 
     def _through_projection(self, rec, dy1):
+        """dy1 (ny,) or (ny, k) of the unprojected step, through the support projection."""
         if rec.proj is not None:
             dy1[:] = rec.proj @ dy1
+        elif rec.directional:
+            cols = dy1.reshape(self.ny, -1)
+            for c in range(cols.shape[1]):
+                cols[_kappa_rows(self.N), c] = self._projection_derivative(
+                    rec.y_raw, cols[_kappa_rows(self.N), c])
+
+    def _projection_derivative(self, y_raw, d_kappa):
+        """(∂κ_projected/∂κ) d_kappa at the unprojected y, by one central difference along
+        d_kappa (the difference of :meth:`_projection_jacobian`, along one direction: the
+        step is h = 1e-6/L per unit of the direction's largest entry)."""
+        size = np.abs(d_kappa).max()
+        if size == 0.0:
+            return d_kappa
+        h = 1e-6 / (self.scene.rod.L * size)
+        kap = (slice(None), slice(0, 3))
+        yp, ym = np.array(y_raw), np.array(y_raw)
+        yp[kap] += h * d_kappa.reshape(-1, 3)
+        ym[kap] -= h * d_kappa.reshape(-1, 3)
+        self._project(yp)
+        self._project(ym)
+        return (yp[kap] - ym[kap]).ravel() / (2.0 * h)
 
     def dstep(self, rec: StepRecord, dt: float, name: str = "dt") -> np.ndarray:
         """∂Φ/∂dt [per s] or ∂Φ/∂p (p = 'F' [per N/m], 'P_tip' [per N]) at a recorded step.

@@ -25,6 +25,7 @@ from typing import Callable, Optional
 
 import numpy as np
 
+from ..errors import ParameterError
 from .flow import StepMap
 from .newton_log import not_converged, round_off_level, stop_test
 from .symmetry import generator, plane_split, rotate
@@ -32,6 +33,7 @@ from .symmetry import generator, plane_split, rotate
 SYMMETRY_TOL = 1e-8        # relative equivariance defect below which the rotation symmetry holds
 MAX_PERIOD_CHANGE = 0.1    # largest relative change of T in one Newton step
 MAX_STATE_CHANGE = 0.5     # largest scaled change of x₀ (relative to max |x₀|) in one step
+DENSE_MAX_N = 32           # find_periodic_orbit's "auto": the dense monodromy up to this N
 
 
 @dataclass
@@ -102,13 +104,24 @@ def monodromy(stepmap: StepMap, x0, T, steps, parameter=None):
 
 def find_periodic_orbit(stepmap: StepMap, x_guess: np.ndarray, T_guess: float, steps: int,
                         tol: float = 1e-10, max_iter: int = 15,
-                        progress: bool = False) -> PeriodicOrbit:
+                        progress: bool = False, method: str = "auto") -> PeriodicOrbit:
     """Newton on Φ^M(x₀; T/M) = x₀ from a guess (e.g. :func:`guess_from_run`).
 
     ``tol`` bounds the scaled residual ‖Φ^M(x₀) − x₀‖∞/‖x₀‖∞ and the scaled update; when the
     residual is within ``tol`` and at its round-off level, Newton stops with the update above
     ``tol`` (:mod:`.newton_log`).
+
+    ``method``: "dense" (the whole monodromy, all multipliers; O(N²) memory and more than
+    O(N²) work per step), "krylov" (matrix-free Newton–Krylov and Arnoldi, the leading
+    multipliers only: :mod:`.krylov`) or "auto" (dense up to N = :data:`DENSE_MAX_N`).
     """
+    if method not in ("auto", "dense", "krylov"):
+        raise ParameterError("method", method, "one of 'auto', 'dense', 'krylov'",
+                             choices=("auto", "dense", "krylov"))
+    if method == "krylov" or (method == "auto" and stepmap.N > DENSE_MAX_N):
+        from .krylov import find_periodic_orbit_krylov
+        return find_periodic_orbit_krylov(stepmap, x_guess, T_guess, steps, tol, max_iter,
+                                          progress)
     s = stepmap.scales()
     x = np.asarray(x_guess, float).copy()
     T = float(T_guess)
@@ -180,7 +193,8 @@ def floquet(stepmap: StepMap, x0, T, steps, sym=None, residual=np.nan, iteration
             if sym else (_without_nearest(np.linalg.eigvals(M[np.ix_(o, o)]), np.inf)[0], None)
         rest = np.concatenate([in_plane, out_plane])
     else:
-        trivial, neutral, rest = _special_by_eigenvector(stepmap, M, x0, dt, sym)
+        mu, vec = np.linalg.eig(M)
+        trivial, neutral, rest = _special_by_eigenvector(stepmap, mu, vec, x0, dt, sym)
     rest = rest[np.argsort(-np.abs(rest))]
     if np.isnan(residual) and xT is not None:
         residual = np.abs((xT - x0) / s).max() / np.abs(x0 / s).max()
@@ -198,11 +212,11 @@ def _without_nearest(mu, value):
     return rest[np.argsort(-np.abs(rest))], complex(mu[k])
 
 
-def _special_by_eigenvector(stepmap, M, x0, dt, sym):
-    """(trivial, neutral, the others) of a non-planar orbit: the eigenvectors of the
-    multipliers nearest 1 best aligned with the flow f₀ and with the rotation G x₀."""
+def _special_by_eigenvector(stepmap, mu, vec, x0, dt, sym):
+    """(trivial, neutral, the others) of a non-planar orbit from the multipliers ``mu`` and
+    eigenvectors ``vec`` (scaled) of its monodromy: the eigenvectors of the multipliers
+    nearest 1 best aligned with the flow f₀ and with the rotation G x₀."""
     s = stepmap.scales()
-    mu, vec = np.linalg.eig(M)
     special = [(stepmap.step(x0, dt) - x0) / s]
     if sym:
         special.append(generator(x0, stepmap.N + 1) / s)
