@@ -322,6 +322,25 @@ class Stepper:
         return StepResult(accepted, "converged" if accepted else "error", t, dt, self.y_new,
                           self.yd_new, int(its), upd, res, err, dt_next, external)
 
+    def solve_from(self, y, yd, t, dt):
+        """Newton for one step of ``dt`` [s] from (``y``, ``yd``) at ``t`` [s] into ``y_new``
+        and its rates into ``yd_new``, with no error test and nothing booked (the step map of
+        :mod:`rodfmu.orbits`). Returns (the step's coefficients, None) or (coefficients, the
+        text of Newton's failure)."""
+        coef, _ = self.prepare(y, yd, t, dt)
+        status = self.solve(y, yd, coef)
+        if status != CONVERGED:
+            return coef, (f"{STATUS_TEXT[status]} (scaled residual "
+                          f"{self.newton_out[2]:.3g})")
+        self.scheme.rates(self.y_new, y, yd, coef, self.yd_new)
+        return coef, None
+
+    def step_rows(self):
+        """The step's residual and its exact tangent as vectors and matrices
+        (:class:`rodfmu.step_tangent.StepRows`), for this stepper's model."""
+        from .step_tangent import StepRows
+        return StepRows(self.model)
+
     def start_strains(self, y, yd) -> None:
         """The conjugate rows' k̃ and k̃̇ of a start from (``y``, ``yd``): k̃̇ = K_κ κ̄̇ + K_f f̄̇
         (a start from unknown rates takes backward-Euler steps, which do not read it)."""

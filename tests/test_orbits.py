@@ -299,3 +299,19 @@ def test_rotating_wave_solver_names_residual_and_update_when_it_fails():
     with pytest.raises(RuntimeError, match=r"rotating wave: Newton did not converge in 2 "
                                            r"iterations \(residual [0-9.e+-]+, update [0-9.e+-]+\)"):
         find_rotating_wave(m, x, 0.0, DT, max_iter=2)
+
+
+def test_orbits_stand_on_the_steppers_public_face():
+    """rodfmu.orbits reaches the core only for the state layout (the meaning of the columns);
+    the band layout, the Newton status codes and the support codes stay behind the stepper
+    (rodfmu.stepper, rodfmu.step_tangent), so the core can change without touching orbits."""
+    import ast
+    from pathlib import Path
+    import rodfmu.orbits
+    reached = set()
+    for path in Path(rodfmu.orbits.__file__).parent.glob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(encoding="utf-8"))):
+            if isinstance(node, ast.ImportFrom) and node.module and (
+                    node.module.startswith("core") or ".core" in f".{node.module}"):
+                reached |= {f"{node.module}.{a.name}" for a in node.names}
+    assert reached <= {"core.layout"}, reached

@@ -37,6 +37,9 @@ API = {
                       ["StepMap"]),
     "rodfmu.orbits.periodic": ("Periodic orbits by shooting, with Floquet multipliers.",
                                ["find_periodic_orbit", "guess_from_run", "PeriodicOrbit"]),
+    "rodfmu.orbits.krylov": ("Matrix-free shooting: monodromy products over a recorded period, "
+                             "Arnoldi for the leading multipliers.",
+                             ["Period", "floquet_arnoldi"]),
     "rodfmu.orbits.rotating": ("Rotating waves (steady swirls and whirls) and their exponents.",
                                ["find_rotating_wave", "omega_guess", "RotatingWave"]),
     "rodfmu.orbits.branches": ("Orbits and waves followed in a load.",

@@ -10,7 +10,8 @@ rotated Φ; both need DΦ, which is exact and cheap here:
 * R is affine in ẏ₀ and in y₀'s rate term, and its dependence on y₀ through the
   level-n history is the same box-scheme Jacobian that ``assemble`` builds for
   y₁, evaluated at y₀ with other weights. So ∂R/∂y₀ and ∂R/∂ẏ₀ are banded
-  matrices assembled by the kernels the stepper uses (:func:`_history_jacobians`),
+  matrices assembled by the kernels the stepper uses (the stepper's own tangent,
+  :mod:`rodfmu.step_tangent`, which holds the knowledge of the core's band layout),
   and δy₁ = −(∂R/∂y₁)⁻¹ (∂R/∂y₀ δy₀ + ∂R/∂ẏ₀ δẏ₀): one banded solve per column
   with the factors of the converged step.
 * The projection onto the support enters through its derivative on κ, by
@@ -32,18 +33,14 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import sparse
-from scipy.linalg import lapack
 
 from ..controllers import StepController
 from ..core import layout as lay
-from ..core.banded import band_width
-from ..core.discretization import KL, KU, NBC, assemble, cell_history
-from ..core.newton import CONVERGED, STATUS_TEXT
-from ..core.supports import SUPPORT_NONE
 from ..errors import ParameterError
 from ..model import Model
 from ..observers import Pose
 from ..scene import Scene
+from ..step_tangent import StepTangent
 from ..stepper import Stepper
 
 NEWTON_TOL = 1e-12        # scaled Newton update of one step: far below the orbit tolerances
@@ -56,13 +53,11 @@ class StepFailed(RuntimeError):
 
 @dataclass
 class StepRecord:
-    """What one step leaves for its tangent: the states and the factored ∂R/∂y₁."""
+    """What one step leaves for its tangent: the states and the step's own tangent."""
     x0: np.ndarray
     x1: np.ndarray
     y_raw: np.ndarray         # y₁ before the support projection
-    lu: np.ndarray            # LAPACK band LU of ∂R/∂y₁ at the converged y₁
-    piv: np.ndarray
-    history: sparse.csr_matrix  # [∂R/∂y₀ | ∂R/∂ẏ₀] (12(N+1), 24(N+1))
+    step: StepTangent         # factored ∂R/∂y₁ at the converged y₁, [∂R/∂y₀ | ∂R/∂ẏ₀]
     proj: sparse.csr_matrix     # ∂y_projected/∂y (κ rows: the projection's derivative), or None
     coef: np.ndarray          # the step's (c_rate, c_hist, a_m, a_k)
     directional: bool = False   # the projection's derivative by one difference per product
@@ -70,9 +65,7 @@ class StepRecord:
     @property
     def nbytes(self) -> int:
         """Memory [bytes] the record holds."""
-        h = self.history
-        return (self.lu.nbytes + self.piv.nbytes + h.data.nbytes + h.indices.nbytes
-                + h.indptr.nbytes + self.x0.nbytes + self.x1.nbytes + self.y_raw.nbytes
+        return (self.step.nbytes + self.x0.nbytes + self.x1.nbytes + self.y_raw.nbytes
                 + (0 if self.proj is None else self.proj.data.nbytes + self.proj.indices.nbytes))
 
 
@@ -124,14 +117,9 @@ class StepMap:
         self.pose = Pose(self.model, y, far_support)
         controller = StepController(num, self.shape, self.model.varscale, 9)
         self.stepper = Stepper(self.model, controller)
-        self.par, self.flags = self.model.par, self.model.flags
-        self.varscale, self.rowscale = self.model.varscale, self.model.rowscale
-        self.bc_idx, self.bc_val = self.model.bc_idx, self.model.bc_val
-        self.support = self.stepper.support
-        self._fext = np.zeros((self.N, 3))
-        self._hist = np.empty((self.N, lay.NVAR))
-        self._strain_rates = np.zeros((self.N, 3))    # read by the conjugate rows only
-        self._scratch_band = np.empty((self.ny, band_width(KL, KU)))
+        self.rows = self.stepper.step_rows()
+        self.varscale = self.model.varscale
+        self.holds_support = self.stepper.holds_support
         self.set("F", scene.loads.F)
 
     # --- parameters ----------------------------------------------------------------------
@@ -146,7 +134,7 @@ class StepMap:
         if name not in PARAMETERS:
             raise ParameterError("parameter", name, f"one of {PARAMETERS}")
         self.model.set_loads(**{name: float(value)})
-        self.flags[lay.S_FOLLOW] = 1          # F is a parameter here: keep its term in R
+        self.model.flags[lay.S_FOLLOW] = 1    # F is a parameter here: keep its term in R
         self.model.set_end_values(0.0)
 
     # --- states ------------------------------------------------------------------------------
@@ -181,16 +169,12 @@ class StepMap:
         y0, yd0 = self.unpack(np.asarray(x0, float))
         y0, yd0 = y0.copy(), yd0.copy()
         st = self.stepper
-        coef, _ = st.prepare(y0, yd0, 0.0, dt)
-        status = st.solve(y0, yd0, coef)
-        if status != CONVERGED:
-            raise StepFailed(f"step of {dt:.4g} s: {STATUS_TEXT[status]} (scaled residual "
-                             f"{st.newton_out[2]:.3g})")
-        y1 = st.y_new.copy()
-        yd1 = np.empty(self.shape)
-        st.scheme.rates(y1, y0, yd0, coef, yd1)
+        coef, failure = st.solve_from(y0, yd0, 0.0, dt)
+        if failure:
+            raise StepFailed(f"step of {dt:.4g} s: {failure}")
+        y1, yd1 = st.y_new.copy(), st.yd_new.copy()
         y_raw = y1.copy() if keep else None
-        if self.support != SUPPORT_NONE:
+        if self.holds_support:
             self._project(y1)
         x1 = self.pack(y1, yd1)
         if not keep:
@@ -206,52 +190,15 @@ class StepMap:
 
     # --- the tangent -------------------------------------------------------------------------
     def _record(self, y0, yd0, y_raw, x1, coef, directional=False):
-        lu, piv = self._factor(y_raw, y0, yd0, coef)
-        dy0, dyd0 = self._history_jacobians(y0, yd0, coef)
-        history = sparse.hstack([_band_to_sparse(dy0), _band_to_sparse(dyd0)]).tocsr()
+        try:
+            step = self.rows.tangent(y_raw, y0, yd0, coef)
+        except np.linalg.LinAlgError as err:
+            raise StepFailed(str(err)) from None
         proj = None
-        if self.support != SUPPORT_NONE and not directional:
+        if self.holds_support and not directional:
             proj = _embed_kappa(self._projection_jacobian(y_raw), self.N, self.ny)
-        return StepRecord(self.pack(y0, yd0), x1, y_raw, lu, piv, history, proj, coef,
-                          directional and self.support != SUPPORT_NONE)
-
-    def _assemble(self, y, y_n, yd_n, coef, jacobian=True):
-        """(scaled residual, band Jacobian) of the step; without ``jacobian`` the band is a
-        scratch array that assemble leaves untouched (not to be kept)."""
-        cell_history(y_n, yd_n, self._strain_rates, self.par, self.flags, self._fext, coef[2],
-                     coef[3], self._hist)
-        ab = np.empty((self.ny, band_width(KL, KU))) if jacobian else self._scratch_band
-        res = np.empty(self.ny)
-        assemble(y, y_n, yd_n, self._hist, self.par, self.flags, self._fext, coef, self.bc_idx,
-                 self.bc_val, self.rowscale, self.varscale, res, ab, jacobian)
-        return res, ab
-
-    def _factor(self, y1, y0, yd0, coef):
-        """LAPACK band LU of ∂R/∂y₁ at the converged y₁ (fresh: Newton's last factors are one
-        update behind)."""
-        _, ab = self._assemble(y1, y0, yd0, coef)
-        lu, piv, info = lapack.dgbtrf(np.ascontiguousarray(ab.T), KL, KU)
-        if info != 0:
-            raise StepFailed(f"the step Jacobian is singular (dgbtrf info {info})")
-        return lu, piv
-
-    def _history_jacobians(self, y0, yd0, coef):
-        """∂R/∂y₀ and ∂R/∂ẏ₀ (cell rows; the end rows do not depend on level n).
-
-        ``assemble`` at a state z with coefficients (c, c_h, a_m', a_k') differentiates to
-        ½[(1 − a_m') c M + (1 − a_k') G'] ± (1 − a_k') K/ds per cell. R's level-n part is
-        −(1 − a_m) c_rate M ȳ₀ + a_k [K Δy₀ + G(ȳ₀)] + [a_m − (1 − a_m) c_hist] M ẏ̄₀, so
-        the same kernel at y₀ with c = −c_rate, a_k' = 1 − a_k gives ∂R/∂y₀, and with
-        c = [a_m − (1 − a_m) c_hist]/(1 − a_m), a_k' = 1 (no stiffness) gives ∂R/∂ẏ₀.
-        """
-        c_rate, c_hist, a_m, a_k = coef
-        wm = 1.0 - a_m
-        _, dy0 = self._assemble(y0, y0, yd0, np.array([-c_rate, 0.0, a_m, 1.0 - a_k]))
-        _, dyd0 = self._assemble(y0, y0, yd0,
-                                 np.array([(a_m - wm * c_hist) / wm, 0.0, a_m, 1.0]))
-        for ab in (dy0, dyd0):
-            _clear_end_rows(ab, self.ny)
-        return dy0, dyd0
+        return StepRecord(self.pack(y0, yd0), x1, y_raw, step, proj, coef,
+                          directional and self.holds_support)
 
     def _project(self, y):
         """Project ``y``'s κ onto the far support in place (the stepper's projection)."""
@@ -286,8 +233,7 @@ class StepMap:
         V = np.atleast_2d(V.T).T
         dy, dyd = V[:self.ny], V[self.ny:]
         coef = rec.coef
-        rhs = rec.history @ V
-        dy1 = -lapack.dgbtrs(rec.lu, KL, KU, rhs, rec.piv)[0]
+        dy1 = rec.step.apply(V)
         dyd1 = coef[0] * (dy1 - dy) - coef[1] * dyd
         self._through_projection(rec, dy1)
         return np.concatenate([dy1, dyd1])
@@ -327,21 +273,21 @@ class StepMap:
         y0, yd0 = self.unpack(rec.x0)
         y1 = rec.y_raw.copy()
         coef = self.coefficients(dt)
-        base, _ = self._assemble(y1, y0.copy(), yd0.copy(), coef, jacobian=False)
+        base = self.rows.residual(y1, y0.copy(), yd0.copy(), coef)
         if name == "dt":
             # R is affine in c_rate = 1/(γ dt): differentiate in c_rate, exactly, then chain
             h = 1e-6 * coef[0]
             coef_h = coef.copy()
             coef_h[0] += h
-            moved, _ = self._assemble(y1, y0.copy(), yd0.copy(), coef_h, jacobian=False)
+            moved = self.rows.residual(y1, y0.copy(), yd0.copy(), coef_h)
         else:
             old = self.get(name)
             h = 1e-6 * max(abs(old), 1.0)
             self.set(name, old + h)
-            moved, _ = self._assemble(y1, y0.copy(), yd0.copy(), coef, jacobian=False)
+            moved = self.rows.residual(y1, y0.copy(), yd0.copy(), coef)
             self.set(name, old)
         dR = (moved - base) / h
-        dy1 = -lapack.dgbtrs(rec.lu, KL, KU, dR, rec.piv)[0]
+        dy1 = rec.step.solve(dR)
         dyd1 = coef[0] * dy1
         if name == "dt":          # ẏ₁ = c_rate (y₁ − y₀) − c_hist ẏ₀ moves with c_rate too
             dyd1 = dyd1 + (y1 - y0).ravel()
@@ -355,23 +301,6 @@ class StepMap:
 def _kappa_rows(N):
     """Indices of κ in a flattened y (the rows the support projection moves)."""
     return (lay.NVAR * np.arange(N + 1)[:, None] + np.arange(3)[None, :]).ravel()
-
-
-def _clear_end_rows(ab, n):
-    """Zero the end-condition rows (first and last NBC) of a band matrix in this layout."""
-    d = KL + KU
-    for i in list(range(NBC)) + list(range(n - NBC, n)):
-        for j in range(max(0, i - KL), min(n, i + KU + 1)):
-            ab[j, d + i - j] = 0.0
-
-
-def _band_to_sparse(ab):
-    """A in scipy's DIA format from this module's band layout (ab[j, kl + ku + i − j] = A[i, j]:
-    the column of ab for offset j − i is exactly DIA's data row of that offset)."""
-    d = KL + KU
-    offsets = np.arange(-KL, KU + 1)
-    n = ab.shape[0]
-    return sparse.dia_matrix((ab[:, d - offsets].T, offsets), shape=(n, n))
 
 
 def _embed_kappa(D, N, ny):

@@ -27,10 +27,15 @@ from __future__ import annotations
 import numpy as np
 from scipy.sparse.linalg import LinearOperator, eigs, gmres
 
+from typing import TYPE_CHECKING
+
 from ..budget import BudgetError
 from .flow import StepMap
 from .newton_log import not_converged, round_off_level, stop_test
 from .symmetry import generator, plane_split
+
+if TYPE_CHECKING:
+    from .periodic import PeriodicOrbit
 
 MAX_RECORD_BYTES = 4 * 2 ** 30   # the recorded steps of one period (factors, Jacobians)
 MAX_KRYLOV = 400                 # GMRES iterations (no restart) per Newton step
@@ -46,8 +51,8 @@ class Period:
     ``products`` counts the passes over the period (each one tangent solve per step).
     """
 
-    def __init__(self, stepmap: StepMap, x0, T: float, steps: int,
-                 max_bytes: int = MAX_RECORD_BYTES):
+    def __init__(self, stepmap: StepMap, x0: np.ndarray, T: float, steps: int,
+                 max_bytes: int = MAX_RECORD_BYTES) -> None:
         self.map, self.T, self.steps = stepmap, float(T), int(steps)
         self.dt = self.T / self.steps
         self.s = stepmap.scales()
@@ -85,9 +90,9 @@ class Period:
         return w[:, 0] / self.s
 
 
-def find_periodic_orbit_krylov(stepmap: StepMap, x_guess, T_guess: float, steps: int,
-                               tol: float = 1e-10, max_iter: int = 15, progress: bool = False,
-                               multipliers: int = MULTIPLIERS):
+def find_periodic_orbit_krylov(stepmap: StepMap, x_guess: np.ndarray, T_guess: float,
+                               steps: int, tol: float = 1e-10, max_iter: int = 15,
+                               progress: bool = False, multipliers: int = MULTIPLIERS):
     """Newton–Krylov on Φ^M(x₀; T/M) = x₀: :func:`.periodic.find_periodic_orbit` without a
     dense monodromy (same tolerance, damping, phase conditions and stop rule). The
     :class:`~.periodic.PeriodicOrbit` it returns carries the ``multipliers`` leading
@@ -166,9 +171,10 @@ class _Counter:
         self.calls += 1
 
 
-def floquet_arnoldi(stepmap: StepMap, x0, T: float, steps: int, sym=None,
-                    residual=np.nan, iterations=0, history=(), period: Period | None = None,
-                    multipliers: int = MULTIPLIERS):
+def floquet_arnoldi(stepmap: StepMap, x0: np.ndarray, T: float, steps: int,
+                    sym: bool | None = None, residual: float = np.nan, iterations: int = 0,
+                    history: tuple | list = (), period: Period | None = None,
+                    multipliers: int = MULTIPLIERS) -> "PeriodicOrbit":
     """The leading Floquet multipliers of the orbit through ``x0`` (period ``T`` [s]) by
     Arnoldi on monodromy products: :func:`.periodic.floquet`'s result with only the
     ``multipliers`` of largest modulus (per plane for a planar orbit), the trivial and the
@@ -213,7 +219,8 @@ def _leading(period: Period, idx, k: int):
             v[idx] = z
             return period.apply(v)[idx]
     k = min(k, dim - 2)
+    start = np.random.default_rng(0).standard_normal(dim)   # ARPACK's own start is random
     mu, vec = eigs(LinearOperator((dim, dim), matvec=matvec, dtype=float), k=k, which="LM",
-                   tol=ARNOLDI_TOL)
+                   tol=ARNOLDI_TOL, v0=start)
     order = np.argsort(-np.abs(mu))
     return mu[order], vec[:, order]
