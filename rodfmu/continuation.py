@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 from typing import Callable, Optional
 
 import numpy as np
+from scipy.sparse.linalg import LinearOperator
 
 EASY_NEWTON = 3          # corrections done in at most this many iterations let the step grow
 GROW = 1.3               # step growth after an easy correction
@@ -30,6 +31,8 @@ EVENT_ITERATIONS = 40    # secant iterations to locate an event
 EVENT_RTOL = 1e-10       # ... until |fn| ≤ EVENT_RTOL · max |fn| at the bracket, or
 EVENT_STOL = 1e-9        # ... the bracket in arclength is below EVENT_STOL · ds
 PLANE_TOL = 1e-12        # |t · (w − w_target)| of a converged pseudo-arclength correction
+KRYLOV_RTOL = 1e-9       # a matrix-free problem's GMRES: relative residual of each solve
+KRYLOV_MAX = 400         # ... and its iterations (no restart)
 
 
 @dataclass
@@ -72,12 +75,22 @@ class _Problem:
 
     def jac(self, w):
         z, p = self.split(w)
-        return np.asarray(self.jacobian(z, p), float) * self.scale[None, :]
+        J = self.jacobian(z, p)
+        if isinstance(J, LinearOperator):
+            return _ScaledOperator(J, self.scale)
+        return np.asarray(J, float) * self.scale[None, :]
 
     def tangent(self, w, previous=None, direction=1):
         """Unit null vector of the scaled Jacobian, oriented like ``previous`` (or with the
         sign of ``direction`` in its p-component)."""
         J = self.jac(w)
+        if isinstance(J, _ScaledOperator):
+            # matrix-free: the bordered solve with the previous tangent, or at the start with
+            # the p direction (a start at a fold is not supported)
+            row = previous if previous is not None else np.eye(J.shape[1])[-1]
+            t = J.bordered_solve(row, np.r_[np.zeros(J.shape[0]), 1.0])
+            t /= np.linalg.norm(t)
+            return t if previous is not None else t * np.sign(t[-1]) * direction
         if previous is None:
             t = np.linalg.svd(J)[2][-1]
             sign = np.sign(t[-1]) if abs(t[-1]) > 1e-12 else 1.0
@@ -110,6 +123,11 @@ class _Problem:
             if it == self.max_newton:
                 break
             J = self.jac(w)
+            if isinstance(J, _ScaledOperator):
+                dw = J.bordered_solve(t, -np.r_[g, t @ (w - target)]) if t is not None \
+                    else np.r_[J.square_solve(-g), 0.0]
+                w = w + dw
+                continue
             try:
                 if t is None:
                     dw = np.r_[np.linalg.solve(J[:, :-1], -g), 0.0]
@@ -122,6 +140,36 @@ class _Problem:
         return None, f"residual {np.abs(g).max():.3g} after {self.max_newton} iterations"
 
 
+class _ScaledOperator:
+    """A matrix-free Jacobian [∂G/∂z | ∂G/∂p] (n, n + 1) times diag(scale), and the two
+    square systems continuation solves with it, by GMRES (no restart) to ``KRYLOV_RTOL``."""
+
+    def __init__(self, J, scale):
+        self.J, self.scale = J, scale
+        self.shape = J.shape
+
+    def matvec(self, v):
+        return self.J.matvec(v * self.scale)
+
+    def bordered_solve(self, row, rhs):
+        """[J; row] x = rhs."""
+        n = self.shape[1]
+        op = LinearOperator((n, n), matvec=lambda v: np.r_[self.matvec(v), row @ v])
+        return _gmres(op, rhs)
+
+    def square_solve(self, rhs):
+        """J[:, :-1] x = rhs (at fixed p)."""
+        n = self.shape[0]
+        op = LinearOperator((n, n), matvec=lambda v: self.matvec(np.r_[v, 0.0]))
+        return _gmres(op, rhs)
+
+
+def _gmres(op, rhs):
+    from scipy.sparse.linalg import gmres
+    x, _ = gmres(op, rhs, rtol=KRYLOV_RTOL, restart=KRYLOV_MAX, maxiter=1)
+    return x
+
+
 def continue_branch(residual: Callable, jacobian: Callable, z0, p0: float, *, p_end: float,
                     ds: float, ds_min: float, ds_max: float, tol: float = 1e-10,
                     max_points: int = 200, max_newton: int = 8, scale=None,
@@ -129,7 +177,9 @@ def continue_branch(residual: Callable, jacobian: Callable, z0, p0: float, *, p_
                     direction: int = +1, progress: bool = False, stop_at=()) -> Branch:
     """Follow G(z, p) = 0 from (z0, p0) by pseudo-arclength continuation.
 
-    residual(z, p) -> (n,); jacobian(z, p) -> (n, n + 1) dense [∂G/∂z | ∂G/∂p]. z0 need not
+    residual(z, p) -> (n,); jacobian(z, p) -> (n, n + 1) [∂G/∂z | ∂G/∂p], dense, or a
+    ``scipy.sparse.linalg.LinearOperator`` for a matrix-free problem (its systems are then
+    solved by GMRES, and the first tangent is found along p, not by an SVD). z0 need not
     be converged (it is corrected first at fixed p0). scale: (n + 1,) typical sizes of
     (z, p) for the arclength norm (default ones); ds, ds_min, ds_max are arclengths in that
     scaled space. monitor(z, p) -> dict stored on each point. events: {name: fn(point) ->

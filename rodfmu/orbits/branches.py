@@ -21,9 +21,13 @@ from __future__ import annotations
 
 import numpy as np
 
+from scipy.sparse.linalg import LinearOperator
+
 from ..continuation import Branch, continue_branch
+from ..errors import ParameterError
 from .flow import StepFailed, StepMap
-from .periodic import PeriodicOrbit, floquet, monodromy
+from .krylov import Period, floquet_arnoldi
+from .periodic import DENSE_MAX_N, PeriodicOrbit, floquet, monodromy
 from .rotating import RotatingWave, spectrum, tangent_matrix
 from .symmetry import generator, rotate
 
@@ -46,14 +50,26 @@ class _Cache:
 
 def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: float, *,
                  ds: float = 0.05, ds_min: float = 1e-4, ds_max: float = 0.3,
-                 max_points: int = 40, tol: float = 1e-9, progress: bool = False) -> Branch:
+                 max_points: int = 40, tol: float = 1e-9, progress: bool = False,
+                 method: str = "auto", stop_at: tuple = ()) -> Branch:
     """Follow ``orbit`` (found at the stepmap's current ``parameter``) to ``p_end``.
 
     Returns the :class:`rodfmu.continuation.Branch`; each point's data: T [s], amplitude
     (the largest speed over the orbit, :func:`velocity_amplitude` [m/s]), the leading
     nontrivial multiplier and its modulus, and for planar orbits the leading in-plane and
-    out-of-plane ones.
+    out-of-plane ones. ``method`` as :func:`~.periodic.find_periodic_orbit`'s: "krylov"
+    (the default above N = 32) solves the continuation's systems by GMRES on monodromy
+    products and takes the multipliers from Arnoldi (the leading ones only). ``stop_at``:
+    event kinds after whose first occurrence it stops (:func:`~rodfmu.continuation.
+    continue_branch`), e.g. ("fold",).
     """
+    if method not in ("auto", "dense", "krylov"):
+        raise ParameterError("method", method, "one of 'auto', 'dense', 'krylov'",
+                             choices=("auto", "dense", "krylov"))
+    if method == "krylov" or (method == "auto" and stepmap.N > DENSE_MAX_N):
+        return _orbit_branch_krylov(stepmap, orbit, parameter, p_end, ds=ds, ds_min=ds_min,
+                                    ds_max=ds_max, max_points=max_points, tol=tol,
+                                    progress=progress, stop_at=stop_at)
     s = stepmap.scales()
     n, M = stepmap.n, orbit.steps
     nodes = stepmap.N + 1
@@ -114,6 +130,16 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
             out["out_of_plane"] = complex(po.out_of_plane[0])
         return out
 
+    return _follow_orbit(stepmap, orbit, parameter, p_end, residual, jacobian, monitor, sym,
+                         ds=ds, ds_min=ds_min, ds_max=ds_max, max_points=max_points, tol=tol,
+                         progress=progress, stop_at=stop_at)
+
+
+def _follow_orbit(stepmap, orbit, parameter, p_end, residual, jacobian, monitor, sym, *, ds,
+                  ds_min, ds_max, max_points, tol, progress, stop_at):
+    """The continuation of an orbit's system (scales, events, their classification)."""
+    s = stepmap.scales()
+    n = stepmap.n
     z0 = np.concatenate([orbit.x0 / s, [orbit.T], [0.0] if sym else []])
     # the state counts by its RMS change, so that the load moves along the branch
     size = np.sqrt(n) * np.abs(orbit.x0 / s).max()
@@ -126,13 +152,81 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
     p0 = stepmap.get(parameter)
     branch = continue_branch(residual, jacobian, z0, p0, p_end=p_end, ds=ds, ds_min=ds_min,
                              ds_max=ds_max, tol=tol, max_points=max_points, scale=scale,
-                             monitor=monitor, events=events,
+                             monitor=monitor, events=events, stop_at=stop_at,
                              direction=1 if p_end > p0 else -1, progress=progress)
     for ev in branch.events:
         if ev["kind"] != "fold":
             ev["type"] = classify_multiplier(ev["data"]["leading"] if ev["kind"] == "multiplier"
                                              else ev["data"][ev["kind"]])
     return branch
+
+
+def _orbit_branch_krylov(stepmap, orbit, parameter, p_end, *, ds, ds_min, ds_max, max_points,
+                         tol, progress, stop_at):
+    """:func:`orbit_branch` on monodromy products (:mod:`.krylov`): the same system, its
+    Jacobian a LinearOperator."""
+    s = stepmap.scales()
+    n, M = stepmap.n, orbit.steps
+    nodes = stepmap.N + 1
+    sym = orbit.neutral is not None
+    x_ref = orbit.x0.copy()
+    f_ref = (stepmap.step(x_ref, orbit.T / M) - x_ref) / s
+    f_ref /= np.linalg.norm(f_ref)
+    g_ref = generator(x_ref, nodes) / s
+    g_ref /= np.linalg.norm(g_ref)
+    cache = _Cache()
+    extra = 2 if sym else 1                 # T[, ε]
+
+    def solve_parts(z, p):
+        def make():
+            stepmap.set(parameter, p)
+            try:
+                period = Period(stepmap, z[:n] * s, z[n], M)
+            except StepFailed:          # the corrector sees NaN and halves its step
+                return None
+            return period, period.period_derivative(), period.period_derivative(parameter)
+        return cache.get(z, p, make)
+
+    def residual(z, p):
+        parts = solve_parts(z, p)
+        if parts is None:
+            return np.full(n + extra, np.nan)
+        r = (parts[0].xT - z[:n] * s) / s
+        if sym:
+            r = r + z[n + 1] * generator(z[:n], nodes)
+        rows = [f_ref @ (z[:n] - x_ref / s)]
+        if sym:
+            rows.append(g_ref @ (z[:n] - x_ref / s))
+        return np.concatenate([r, rows])
+
+    def jacobian(z, p):
+        period, dT, dp = solve_parts(z, p)
+        m = n + extra
+        gz = generator(z[:n], nodes)
+
+        def matvec(v):
+            dx = v[:n]
+            top = period.apply(dx) - dx + dT * v[n] + dp * v[m]
+            rows = [f_ref @ dx]
+            if sym:
+                top += z[n + 1] * generator(dx, nodes) + gz * v[n + 1]
+                rows.append(g_ref @ dx)
+            return np.concatenate([top, rows])
+        return LinearOperator((m, m + 1), matvec=matvec, dtype=float)
+
+    def monitor(z, p):
+        period = solve_parts(z, p)[0]
+        po = floquet_arnoldi(stepmap, z[:n] * s, z[n], M, sym, residual=0.0, period=period)
+        out = {"T": float(z[n]), "amplitude": velocity_amplitude(stepmap, po),
+               "leading": po.leading, "modulus": abs(po.leading), "orbit": po}
+        if po.in_plane is not None:
+            out["in_plane"] = complex(po.in_plane[0])
+            out["out_of_plane"] = complex(po.out_of_plane[0])
+        return out
+
+    return _follow_orbit(stepmap, orbit, parameter, p_end, residual, jacobian, monitor, sym,
+                         ds=ds, ds_min=ds_min, ds_max=ds_max, max_points=max_points, tol=tol,
+                         progress=progress, stop_at=stop_at)
 
 
 def wave_branch(stepmap: StepMap, wave: RotatingWave, parameter: str, p_end: float, *,

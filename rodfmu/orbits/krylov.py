@@ -80,12 +80,14 @@ class Period:
         self.products += 1
         return w[:, 0] / self.s
 
-    def period_derivative(self) -> np.ndarray:
-        """∂x(T)/∂T, scaled [per s]: every step's dt = T/steps moves with T."""
+    def period_derivative(self, parameter: str = "T") -> np.ndarray:
+        """∂x(T)/∂T, scaled [per s] (every step's dt = T/steps moves with T), or ∂x(T)/∂p
+        for a parameter of :data:`~.flow.PARAMETERS` (``"F"`` [per N/m], ``"P_tip"``)."""
+        name, weight = ("dt", 1.0 / self.steps) if parameter == "T" else (parameter, 1.0)
         w = np.zeros((self.s.size, 1))
         for rec in self.records:
             w = self.map.tangent(rec, w)
-            w[:, 0] += self.map.dstep(rec, self.dt, "dt") / self.steps
+            w[:, 0] += weight * self.map.dstep(rec, self.dt, name)
         self.products += 1
         return w[:, 0] / self.s
 
