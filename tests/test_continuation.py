@@ -36,6 +36,23 @@ def test_fold_is_passed_located_and_the_branch_comes_back():
     assert np.all(np.diff(br.p()[folds[0]["index"] + 1:]) < 0)      # ... and fell after it
 
 
+def test_a_matrix_free_jacobian_passes_and_locates_the_fold_as_the_dense_one():
+    """The same fold problem, in 3 unknowns (two decoupled linear rows), with the Jacobian
+    given only as a LinearOperator: GMRES solves the bordered systems."""
+    from scipy.sparse.linalg import LinearOperator
+    residual = lambda z, p: np.array([z[0] ** 2 + p, 2.0 * z[1] - z[0], z[2] + 3.0 * p])
+    dense = lambda z, p: np.array([[2.0 * z[0], 0.0, 0.0, 1.0], [-1.0, 2.0, 0.0, 0.0],
+                                   [0.0, 0.0, 1.0, 3.0]])
+    operator = lambda z, p: LinearOperator((3, 4), matvec=lambda v: dense(z, p) @ v)
+    runs = [continue_branch(residual, jac, np.array([-1.2, 0.0, 0.0]), -1.0, p_end=-1.0,
+                            ds=0.1, ds_min=1e-6, ds_max=0.2) for jac in (dense, operator)]
+    for br in runs:
+        assert br.stopped == "reached p_end" and br.points[-1].z[0] == pytest.approx(1.0, abs=1e-9)
+        folds = [e for e in br.events if e["kind"] == "fold"]
+        assert len(folds) == 1 and abs(folds[0]["z"][0]) < 1e-7 and abs(folds[0]["p"]) < 1e-9
+    assert np.allclose(runs[0].p(), runs[1].p(), rtol=0, atol=1e-9)
+
+
 def test_branch_point_of_the_pitchfork_is_found_by_an_event():
     residual = lambda z, p: np.array([z[0] * (p - z[0] ** 2)])
     jacobian = lambda z, p: np.array([[p - 3.0 * z[0] ** 2, z[0]]])

@@ -16,6 +16,7 @@ from rodfmu.base_state import base_state
 from rodfmu.core import layout as lay
 from rodfmu.orbits import StepMap
 from rodfmu.budget import BudgetError
+from rodfmu.orbits.branches import orbit_branch
 from rodfmu.orbits.krylov import Period
 from rodfmu.orbits.periodic import find_periodic_orbit, guess_from_run, monodromy
 from rodfmu.orbits.newton_log import ROUND_OFF_FACTOR, not_converged, round_off_level, stop_test
@@ -164,6 +165,25 @@ def test_newton_krylov_finds_the_dense_solvers_orbit_and_multipliers(flapping_gu
     for lead, full in ((orbit.in_plane, dense.in_plane), (orbit.out_of_plane, dense.out_of_plane)):
         for mu in full[:4]:   # well inside the Arnoldi window: its tail may be less converged
             assert np.abs(lead - mu).min() < 1e-7, (mu, lead)
+
+
+def test_orbit_branch_on_monodromy_products_follows_the_dense_branch(flapping):
+    """Continued in F on monodromy products (GMRES, Arnoldi), the branch has the points, the
+    periods and the leading multipliers of the continuation on the dense monodromy."""
+    _, m, orbit = flapping
+    runs = []
+    for method in ("dense", "krylov"):
+        m.set("F", F_FLAP)
+        runs.append(orbit_branch(m, orbit, "F", 8.0, ds=0.05, ds_max=0.4, max_points=4,
+                                 method=method))
+    m.set("F", F_FLAP)
+    dense, krylov = runs
+    assert len(dense.points) == len(krylov.points) == 4
+    assert np.abs(krylov.p() - dense.p()).max() < 1e-7
+    assert np.abs(krylov.values("T") / dense.values("T") - 1.0).max() < 1e-9
+    lead_k, lead_d = krylov.values("leading"), dense.values("leading")   # either of a pair
+    assert np.abs(lead_k.real - lead_d.real).max() < 1e-6
+    assert np.abs(np.abs(lead_k.imag) - np.abs(lead_d.imag)).max() < 1e-6
 
 
 def test_a_period_too_large_to_record_is_refused_with_its_numbers(flapping):
