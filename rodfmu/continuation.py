@@ -31,7 +31,8 @@ EVENT_ITERATIONS = 40    # secant iterations to locate an event
 EVENT_RTOL = 1e-10       # ... until |fn| ≤ EVENT_RTOL · max |fn| at the bracket, or
 EVENT_STOL = 1e-9        # ... the bracket in arclength is below EVENT_STOL · ds
 PLANE_TOL = 1e-12        # |t · (w − w_target)| of a converged pseudo-arclength correction
-KRYLOV_RTOL = 1e-9       # a matrix-free problem's GMRES: relative residual of each solve
+KRYLOV_RTOL = 1e-7       # a matrix-free problem's GMRES: relative residual of each solve (the
+                         # orbits' products are accurate to ~1e-8)
 KRYLOV_MAX = 400         # ... and its iterations (no restart)
 
 
@@ -88,7 +89,10 @@ class _Problem:
             # matrix-free: the bordered solve with the previous tangent, or at the start with
             # the p direction (a start at a fold is not supported)
             row = previous if previous is not None else np.eye(J.shape[1])[-1]
-            t = J.bordered_solve(row, np.r_[np.zeros(J.shape[0]), 1.0])
+            try:
+                t = J.bordered_solve(row, np.r_[np.zeros(J.shape[0]), 1.0])
+            except np.linalg.LinAlgError:
+                return np.full(J.shape[1], np.nan)       # the step is cut (continue_branch)
             t /= np.linalg.norm(t)
             return t if previous is not None else t * np.sign(t[-1]) * direction
         if previous is None:
@@ -123,13 +127,11 @@ class _Problem:
             if it == self.max_newton:
                 break
             J = self.jac(w)
-            if isinstance(J, _ScaledOperator):
-                dw = J.bordered_solve(t, -np.r_[g, t @ (w - target)]) if t is not None \
-                    else np.r_[J.square_solve(-g), 0.0]
-                w = w + dw
-                continue
             try:
-                if t is None:
+                if isinstance(J, _ScaledOperator):     # an inexact Newton step (GMRES)
+                    dw = J.bordered_solve(t, -np.r_[g, t @ (w - target)]) if t is not None \
+                        else np.r_[J.square_solve(-g), 0.0]
+                elif t is None:
                     dw = np.r_[np.linalg.solve(J[:, :-1], -g), 0.0]
                 else:
                     M = np.vstack([J, t])
@@ -165,8 +167,12 @@ class _ScaledOperator:
 
 
 def _gmres(op, rhs):
+    """GMRES's best x: a corrector step need not be exact (Newton's residual test decides),
+    nor a tangent (a direction); one that is not finite is a failure."""
     from scipy.sparse.linalg import gmres
     x, _ = gmres(op, rhs, rtol=KRYLOV_RTOL, restart=KRYLOV_MAX, maxiter=1)
+    if not np.all(np.isfinite(x)):
+        raise np.linalg.LinAlgError("GMRES: not finite")
     return x
 
 
@@ -214,7 +220,7 @@ def continue_branch(residual: Callable, jacobian: Callable, z0, p0: float, *, p_
         wl = _w(last, scale)
         w_new, it = prob.correct(wl + ds * last.tangent, last.tangent, wl + ds * last.tangent)
         t_new = None if w_new is None else prob.tangent(w_new, last.tangent)
-        if w_new is None or t_new @ last.tangent < MAX_TURN:
+        if w_new is None or not t_new @ last.tangent >= MAX_TURN:     # NaN: a failed tangent
             ds *= 0.5
             continue
         p_new = prob.split(w_new)[1]

@@ -212,10 +212,17 @@ class Model:
         active = False
         for k, (weight, start) in enumerate(zip(p.direction, (0.0, p.lag))):   # a1, a2
             if weight != 0.0 and start <= t <= start + p.duration:
-                shape = p.amplitude * np.sin(np.pi * self.s_mid / self.scene.rod.L)
-                out[:, k] = weight * shape * np.sin(np.pi * (t - start) / p.duration) ** 2
+                out[:, k] = weight * self._kick_shape(p.amplitude) * \
+                    np.sin(np.pi * (t - start) / p.duration) ** 2
                 active = True
         return active
+
+    def _kick_shape(self, amplitude: float) -> np.ndarray:
+        """amplitude · sin(π s/L) at the cell midpoints [N/m], made once per amplitude (two
+        calls a step while a kick acts)."""
+        if getattr(self, "_kick", (None,))[0] != amplitude:
+            self._kick = (amplitude, amplitude * np.sin(np.pi * self.s_mid / self.scene.rod.L))
+        return self._kick[1]
 
     # --- state ---------------------------------------------------------------------------------
     def state(self) -> dict:

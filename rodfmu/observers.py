@@ -158,8 +158,18 @@ class Recorder:
 
     def append(self, row: dict, t: float) -> None:
         """Record a copy of ``row`` (the outputs at time ``t`` [s]); BudgetError if over budget."""
-        row = {key: np.copy(value) for key, value in row.items()}
-        size = sum(v.nbytes + SAMPLE_OVERHEAD for v in row.values())
+        # arrays are copied (the caller's may change); numbers are immutable and kept as they
+        # are (a 0-d copy of each cost 1 µs, a third of a sample's time at N = 16); both are
+        # counted as arrays of 8-byte entries, as results() returns them
+        copies, size = {}, SAMPLE_OVERHEAD * len(row)
+        for key, value in row.items():
+            if type(value) is np.ndarray:
+                value = value.copy()
+                size += value.nbytes
+            else:
+                size += 8
+            copies[key] = value
+        row = copies
         limit = budget.MAX_RECORD_BYTES
         if self.bytes + size > limit:
             raise BudgetError(f"recording stopped at t = {t:.9g} s: the samples would hold "

@@ -21,6 +21,7 @@ from rodfmu.orbits.krylov import Period
 from rodfmu.orbits.periodic import find_periodic_orbit, guess_from_run, monodromy
 from rodfmu.orbits.newton_log import ROUND_OFF_FACTOR, not_converged, round_off_level, stop_test
 from rodfmu.orbits.rotating import find_rotating_wave, omega_guess
+from rodfmu.orbits.symmetry import rotate
 
 N_FLAP, DT = 8, 0.02
 F_FLAP = 12.0                 # FF slack 0.3: a planar cycle (small, docs/orbits.md), stable in 3D at N = 8
@@ -184,6 +185,23 @@ def test_orbit_branch_on_monodromy_products_follows_the_dense_branch(flapping):
     lead_k, lead_d = krylov.values("leading"), dense.values("leading")   # either of a pair
     assert np.abs(lead_k.real - lead_d.real).max() < 1e-6
     assert np.abs(np.abs(lead_k.imag) - np.abs(lead_d.imag)).max() < 1e-6
+
+
+def test_newton_krylov_off_the_coordinate_planes(flapping_guess, flapping):
+    """Turned by 0.3 rad about e3, the orbit lies in no coordinate plane: the general path
+    (the bordered system with its turn column, the special multipliers told apart by their
+    Arnoldi eigenvectors) finds the period and the multipliers of the planar dense solve,
+    since the turn is an exact symmetry of the map; the end state's turn comes out at 0."""
+    _, m, x_guess, T = flapping_guess
+    _, _, dense = flapping
+    orbit = find_periodic_orbit(m, rotate(x_guess, 0.3, N_FLAP + 1), T, dense.steps,
+                                method="krylov")
+    assert orbit.in_plane is None
+    assert abs(orbit.T / dense.T - 1.0) < 1e-10
+    assert abs(orbit.neutral - 1.0) < 1e-8 and abs(orbit.trivial - dense.trivial) < 1e-7
+    for mu in dense.multipliers[:4]:
+        assert np.abs(orbit.multipliers - mu).min() < 1e-7, (mu, orbit.multipliers)
+    assert orbit.history[-1]["turn"] < 1e-9
 
 
 def test_a_period_too_large_to_record_is_refused_with_its_numbers(flapping):

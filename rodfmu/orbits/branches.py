@@ -44,7 +44,9 @@ class _Cache:
     def get(self, z, p, make):
         key = (z.tobytes(), p)
         if key != self.key:
-            self.key, self.value = key, make()
+            self.key = self.value = None      # a recorded period goes before the next is made
+            self.value = make()
+            self.key = key
         return self.value
 
 
@@ -61,7 +63,8 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
     (the default above N = 32) solves the continuation's systems by GMRES on monodromy
     products and takes the multipliers from Arnoldi (the leading ones only). ``stop_at``:
     event kinds after whose first occurrence it stops (:func:`~rodfmu.continuation.
-    continue_branch`), e.g. ("fold",).
+    continue_branch`), e.g. ("fold",). The matrix-free continuation finds its first tangent
+    along the load: ``orbit`` must not sit at a fold.
     """
     if method not in ("auto", "dense", "krylov"):
         raise ParameterError("method", method, "one of 'auto', 'dense', 'krylov'",

@@ -164,7 +164,7 @@ class StepMap:
         projection's whole Jacobian, for tangents of many columns; ``"products"`` without it
         (each tangent column differences the projection once: for the matrix-free solvers,
         O(N) per step instead of O(N²))."""
-        if keep not in (False, True, "dense", "products"):
+        if not (isinstance(keep, bool) or keep in ("dense", "products")):
             raise ParameterError("keep", keep, "False, True, 'dense' or 'products'")
         y0, yd0 = self.unpack(np.asarray(x0, float))
         y0, yd0 = y0.copy(), yd0.copy()

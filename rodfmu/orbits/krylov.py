@@ -25,7 +25,7 @@ for a periodic one).
 from __future__ import annotations
 
 import numpy as np
-from scipy.sparse.linalg import LinearOperator, eigs, gmres
+from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigs, gmres
 
 from typing import TYPE_CHECKING
 
@@ -39,9 +39,12 @@ if TYPE_CHECKING:
 
 MAX_RECORD_BYTES = 4 * 2 ** 30   # the recorded steps of one period (factors, Jacobians)
 MAX_KRYLOV = 400                 # GMRES iterations (no restart) per Newton step
-FORCING = (1e-2, 1e-10)          # GMRES relative tolerance: the residual, clipped to this range
+# GMRES relative tolerance: the Newton residual, clipped to this range. The floor is the
+# products' own accuracy: the support projection's difference leaves 2–4e-8 of a period's
+# product (N = 8), so a tighter solve is noise
+FORCING = (1e-2, 1e-7)
 MULTIPLIERS = 12                 # leading multipliers Arnoldi finds (per plane for planar orbits)
-ARNOLDI_TOL = 1e-10              # ARPACK's relative accuracy of the multipliers
+ARNOLDI_TOL = 1e-8               # ARPACK's relative accuracy of the multipliers (products: ~1e-8)
 
 
 class Period:
@@ -116,6 +119,7 @@ def find_periodic_orbit_krylov(stepmap: StepMap, x_guess: np.ndarray, T_guess: f
     history = []
     period = None
     for it in range(1, max_iter + 1):
+        period = None                  # the last one's records go before the next is made
         period = Period(stepmap, x, T, steps)
         r = (period.xT - x) / s
         size = np.abs(x / s).max()
@@ -145,6 +149,8 @@ def find_periodic_orbit_krylov(stepmap: StepMap, x_guess: np.ndarray, T_guess: f
                              lambda z: (stepmap.flow(z, T / steps, steps) - z) / s, x, size))
         history[-1]["krylov"] = counter.calls
         history[-1]["gmres_converged"] = info == 0
+        if sym:                        # the turn of the end state: 0 for a periodic orbit
+            history[-1]["turn"] = abs(float(delta[n + 1]))
         if progress:
             print(f"    GMRES: {counter.calls} iterations to {forcing:.1e} relative"
                   + ("" if info == 0 else " (not reached)"))
@@ -153,11 +159,12 @@ def find_periodic_orbit_krylov(stepmap: StepMap, x_guess: np.ndarray, T_guess: f
         x = x + delta[:n] * s
         T = T + delta[n]
         if stop == "converged":
-            period = None            # the period recorded before the last update is stale
+            period = None            # recorded before the last update: stale
+            res = np.nan             # so the residual reported is the returned x0's
             break
     else:
         raise not_converged("periodic orbit (Newton–Krylov)", max_iter, history)
-    if period is None or period.T != T:
+    if period is None:
         period = Period(stepmap, x, T, steps)
     return floquet_arnoldi(stepmap, x, T, steps, sym, res, it, history, period=period,
                            multipliers=multipliers)
@@ -222,7 +229,12 @@ def _leading(period: Period, idx, k: int):
             return period.apply(v)[idx]
     k = min(k, dim - 2)
     start = np.random.default_rng(0).standard_normal(dim)   # ARPACK's own start is random
-    mu, vec = eigs(LinearOperator((dim, dim), matvec=matvec, dtype=float), k=k, which="LM",
-                   tol=ARNOLDI_TOL, v0=start)
+    try:
+        mu, vec = eigs(LinearOperator((dim, dim), matvec=matvec, dtype=float), k=k,
+                       which="LM", tol=ARNOLDI_TOL, v0=start)
+    except ArpackNoConvergence as err:
+        raise RuntimeError(f"Floquet multipliers: Arnoldi found {len(err.eigenvalues)} of the "
+                           f"{k} leading multipliers to {ARNOLDI_TOL:g} after "
+                           f"{period.products} monodromy products") from None
     order = np.argsort(-np.abs(mu))
     return mu[order], vec[:, order]

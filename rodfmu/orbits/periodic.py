@@ -164,6 +164,7 @@ def find_periodic_orbit(stepmap: StepMap, x_guess: np.ndarray, T_guess: float, s
         x = x + delta[:n] * s
         T = T + delta[n]
         if stop == "converged":
+            res = np.nan             # floquet measures the returned x0's residual
             break
     else:
         raise not_converged("periodic orbit", max_iter, history)
