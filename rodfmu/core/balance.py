@@ -14,10 +14,9 @@ load sits in ``G``. External loads ``f_e`` per unit length: follower force
 and an optional applied force density (a perturbation pulse). Terms whose
 effect is off are skipped, not multiplied by zero.
 """
-import numpy as np
 from numba import njit
 
-from .drag import drag_force, drag_jacobian
+from .drag import drag_components, drag_jacobian_rows
 from .layout import (DRAG_NONE, FRC, KAP, OMG, P_DRAG_N, P_DRAG_T, P_EI1, P_EI2, P_FOLLOW, P_GJ,
                      P_J1, P_J2, P_J3, P_M, ROW_AM, ROW_LM, ROW_OC, ROW_PC, S_DRAG, S_EXTERNAL,
                      S_FOLLOW, S_ROTARY, VEL)
@@ -32,6 +31,14 @@ def _cross_into(a, b, out, sign):
 
 
 @njit(cache=True)
+def _cross3_into(a, b0, b1, b2, out, sign):
+    """out += sign · a × b for a 3-vector ``a`` and b = (b0, b1, b2) (as _cross_into)."""
+    out[0] += sign * (a[1] * b2 - a[2] * b1)
+    out[1] += sign * (a[2] * b0 - a[0] * b2)
+    out[2] += sign * (a[0] * b1 - a[1] * b0)
+
+
+@njit(cache=True)
 def _skew_into(a, J, r0, c0, sign):
     """J[r0:r0+3, c0:c0+3] += sign · [a]×, where [a]× b = a × b."""
     J[r0 + 0, c0 + 1] -= sign * a[2]
@@ -40,6 +47,17 @@ def _skew_into(a, J, r0, c0, sign):
     J[r0 + 1, c0 + 2] -= sign * a[0]
     J[r0 + 2, c0 + 0] -= sign * a[1]
     J[r0 + 2, c0 + 1] += sign * a[0]
+
+
+@njit(cache=True)
+def _skew3_into(a0, a1, a2, J, r0, c0, sign):
+    """J[r0:r0+3, c0:c0+3] += sign · [a]× for a = (a0, a1, a2) (as _skew_into)."""
+    J[r0 + 0, c0 + 1] -= sign * a2
+    J[r0 + 0, c0 + 2] += sign * a1
+    J[r0 + 1, c0 + 0] += sign * a2
+    J[r0 + 1, c0 + 2] -= sign * a0
+    J[r0 + 2, c0 + 0] -= sign * a1
+    J[r0 + 2, c0 + 1] += sign * a0
 
 
 @njit(cache=True)
@@ -87,27 +105,20 @@ def balance(y, par, flags, fext, out):
     if flags[S_FOLLOW]:
         lm[2] += par[P_FOLLOW]            # f_e = −F a3
     if flags[S_DRAG] != DRAG_NONE:
-        fd = np.empty(3)
-        drag_force(v, flags[S_DRAG], par[P_DRAG_N], par[P_DRAG_T], fd)
-        for i in range(3):
-            lm[i] -= fd[i]
+        fd0, fd1, fd2 = drag_components(v, flags[S_DRAG], par[P_DRAG_N], par[P_DRAG_T])
+        lm[0] -= fd0
+        lm[1] -= fd1
+        lm[2] -= fd2
     if flags[S_EXTERNAL]:
         for i in range(3):
             lm[i] -= fext[i]
-    # eq. (2): ω×(I_m ω) − κ×(Bκ) + f×r
-    bk = np.empty(3)
-    bk[0] = par[P_EI1] * kap[0]
-    bk[1] = par[P_EI2] * kap[1]
-    bk[2] = par[P_GJ] * kap[2]
-    _cross_into(kap, bk, am, -1.0)
+    # eq. (2): ω×(I_m ω) − κ×(Bκ) + f×r; the products are numbers, not arrays: this runs once
+    # per cell and residual, and an array allocation per call was half its time
+    _cross3_into(kap, par[P_EI1] * kap[0], par[P_EI2] * kap[1], par[P_GJ] * kap[2], am, -1.0)
     am[0] += f[1]                          # f × (0, 0, 1) = (f2, −f1, 0)
     am[1] -= f[0]
     if flags[S_ROTARY]:
-        jw = np.empty(3)
-        jw[0] = par[P_J1] * w[0]
-        jw[1] = par[P_J2] * w[1]
-        jw[2] = par[P_J3] * w[2]
-        _cross_into(w, jw, am, 1.0)
+        _cross3_into(w, par[P_J1] * w[0], par[P_J2] * w[1], par[P_J3] * w[2], am, 1.0)
     # eq. (3): ω×r − κ×v ;  ω × (0,0,1) = (ω2, −ω1, 0)
     pc[0] += w[1]
     pc[1] -= w[0]
@@ -131,32 +142,23 @@ def balance_jacobian(y, par, flags, out):
     _skew_into(f, out, ROW_LM, KAP, 1.0)       # ∂(−κ×f)/∂κ = [f]×
     _skew_into(kap, out, ROW_LM, FRC, -1.0)    # ∂(−κ×f)/∂f = −[κ]×
     if flags[S_DRAG] != DRAG_NONE:
-        jd = np.empty((3, 3))
-        drag_jacobian(v, flags[S_DRAG], par[P_DRAG_N], par[P_DRAG_T], jd)
+        jd = drag_jacobian_rows(v, flags[S_DRAG], par[P_DRAG_N], par[P_DRAG_T])
         for i in range(3):
             for j in range(3):
-                out[ROW_LM + i, VEL + j] -= jd[i, j]
-    # AM: −κ×(Bκ) + f×r (+ ω×(I_m ω))
-    b = np.empty(3)
-    b[0] = par[P_EI1]
-    b[1] = par[P_EI2]
-    b[2] = par[P_GJ]
-    bk = b * kap
-    _skew_into(bk, out, ROW_AM, KAP, 1.0)      # ∂(−κ×Bκ)/∂κ = [Bκ]× − [κ]× B
-    for j in range(3):
+                out[ROW_LM + i, VEL + j] -= jd[i][j]
+    # AM: −κ×(Bκ) + f×r (+ ω×(I_m ω)); tuples, not arrays (no allocation per cell)
+    b = (par[P_EI1], par[P_EI2], par[P_GJ])
+    _skew3_into(b[0] * kap[0], b[1] * kap[1], b[2] * kap[2], out, ROW_AM, KAP, 1.0)
+    for j in range(3):                         # ∂(−κ×Bκ)/∂κ = [Bκ]× − [κ]× B
         out[ROW_AM + 0, KAP + j] -= (-kap[2] * (j == 1) + kap[1] * (j == 2)) * b[j]
         out[ROW_AM + 1, KAP + j] -= (kap[2] * (j == 0) - kap[0] * (j == 2)) * b[j]
         out[ROW_AM + 2, KAP + j] -= (-kap[1] * (j == 0) + kap[0] * (j == 1)) * b[j]
     out[ROW_AM, FRC + 1] += 1.0
     out[ROW_AM + 1, FRC + 0] -= 1.0
     if flags[S_ROTARY]:
-        jm = np.empty(3)
-        jm[0] = par[P_J1]
-        jm[1] = par[P_J2]
-        jm[2] = par[P_J3]
-        jw = jm * w
-        _skew_into(jw, out, ROW_AM, OMG, -1.0)  # ∂(ω×Jω)/∂ω = [ω]× J − [Jω]×
-        for j in range(3):
+        jm = (par[P_J1], par[P_J2], par[P_J3])
+        _skew3_into(jm[0] * w[0], jm[1] * w[1], jm[2] * w[2], out, ROW_AM, OMG, -1.0)
+        for j in range(3):                     # ∂(ω×Jω)/∂ω = [ω]× J − [Jω]×
             out[ROW_AM + 0, OMG + j] += (-w[2] * (j == 1) + w[1] * (j == 2)) * jm[j]
             out[ROW_AM + 1, OMG + j] += (w[2] * (j == 0) - w[0] * (j == 2)) * jm[j]
             out[ROW_AM + 2, OMG + j] += (-w[1] * (j == 0) + w[0] * (j == 1)) * jm[j]

@@ -18,34 +18,39 @@ from .layout import DRAG_MORISON
 
 
 @njit(cache=True)
-def drag_force(v, kind, c_n, c_t, out):
-    """Write the drag force density [N/m] for body velocity ``v`` (3,) into ``out`` (3,)."""
+def drag_components(v, kind, c_n, c_t):
+    """The drag force density [N/m] for body velocity ``v`` (3,), as three numbers (a tuple
+    lives on the stack: the residual calls this once per cell)."""
     if kind == DRAG_MORISON:
         vn = math.sqrt(v[0] * v[0] + v[1] * v[1])
-        out[0] = -c_n * vn * v[0]
-        out[1] = -c_n * vn * v[1]
-        out[2] = -c_t * abs(v[2]) * v[2]
-    else:
-        out[0] = -c_n * v[0]
-        out[1] = -c_n * v[1]
-        out[2] = -c_t * v[2]
+        return -c_n * vn * v[0], -c_n * vn * v[1], -c_t * abs(v[2]) * v[2]
+    return -c_n * v[0], -c_n * v[1], -c_t * v[2]
+
+
+@njit(cache=True)
+def drag_force(v, kind, c_n, c_t, out):
+    """Write the drag force density [N/m] for body velocity ``v`` (3,) into ``out`` (3,)."""
+    out[0], out[1], out[2] = drag_components(v, kind, c_n, c_t)
+
+
+@njit(cache=True)
+def drag_jacobian_rows(v, kind, c_n, c_t):
+    """∂f_drag/∂v (3, 3) as a tuple of three rows (on the stack, as :func:`drag_components`)."""
+    if kind == DRAG_MORISON:
+        vn = math.sqrt(v[0] * v[0] + v[1] * v[1])
+        d22 = -2.0 * c_t * abs(v[2])
+        if vn > 0.0:
+            d01 = -c_n * v[0] * v[1] / vn
+            return ((-c_n * (vn + v[0] * v[0] / vn), d01, 0.0),
+                    (d01, -c_n * (vn + v[1] * v[1] / vn), 0.0), (0.0, 0.0, d22))
+        return ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, d22))
+    return ((-c_n, 0.0, 0.0), (0.0, -c_n, 0.0), (0.0, 0.0, -c_t))
 
 
 @njit(cache=True)
 def drag_jacobian(v, kind, c_n, c_t, out):
     """Write ∂f_drag/∂v (3, 3) into ``out`` (overwritten)."""
+    rows = drag_jacobian_rows(v, kind, c_n, c_t)
     for i in range(3):
         for j in range(3):
-            out[i, j] = 0.0
-    if kind == DRAG_MORISON:
-        vn = math.sqrt(v[0] * v[0] + v[1] * v[1])
-        if vn > 0.0:
-            out[0, 0] = -c_n * (vn + v[0] * v[0] / vn)
-            out[1, 1] = -c_n * (vn + v[1] * v[1] / vn)
-            out[0, 1] = -c_n * v[0] * v[1] / vn
-            out[1, 0] = out[0, 1]
-        out[2, 2] = -2.0 * c_t * abs(v[2])
-    else:
-        out[0, 0] = -c_n
-        out[1, 1] = -c_n
-        out[2, 2] = -c_t
+            out[i, j] = rows[i][j]
