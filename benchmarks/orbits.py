@@ -87,11 +87,15 @@ def swirl(N, F=2.0, settle=20.0):
     return "swirl FF 0.65, A = 0.8, F = %g" % F, N, 2 * np.pi / abs(rw.Omega), direct, stepping, t
 
 
+# the window of the guess's recurrence [s] per load: it holds one period of the cycle and not
+# two (T ≈ 1.63 s at f = 400, 0.885 s at f = 800; a wider one let the recurrence pick twice the
+# period at N = 128, dt = 0.01 s; crossings of the mid-span speed miss the f = 800 cycle's)
+WINDOW = {400.0: 2.5, 800.0: 1.3}
+
+
 def flapping_cycle(N, f, method, dt=DT, settle=60.0):
     """The FF slack-0.3 flapping cycle at F = f EI/L³ (Morison drag) from an in-plane kick:
-    (orbit, CPU [s] of the settling run for the guess, CPU [s] of Newton and the multipliers).
-    The guess times upward crossings of the mid-span velocity (the recurrence of the whole
-    state picked twice the period at N = 128, dt = 0.01 s)."""
+    (orbit, CPU [s] of the settling run for the guess, CPU [s] of Newton and the multipliers)."""
     rod = Rod()
     bs = base_state("FF", 0.3, N=N)
     m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=f * rod.EI / rod.L ** 3),
@@ -99,8 +103,7 @@ def flapping_cycle(N, f, method, dt=DT, settle=60.0):
     y = bs.state.copy()
     y[:, lay.VEL] = 1e-2 * np.sin(np.pi * np.arange(N + 1) / N)
     t0 = time.process_time()
-    xg, T = guess_from_run(m, m.pack(y, np.zeros_like(y)), dt, settle,
-                           lambda x: m.unpack(x)[0][N // 2, lay.VEL])
+    xg, T = guess_by_recurrence(m, m.pack(y, np.zeros_like(y)), dt, settle, WINDOW[f])
     t1 = time.process_time()
     orbit = find_periodic_orbit(m, xg, T, int(round(T / dt)), method=method)
     return orbit, t1 - t0, time.process_time() - t1
