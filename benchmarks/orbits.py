@@ -118,6 +118,8 @@ def shooting(dense_ns=(16, 32), krylov_ns=(16, 32, 64, 128), loads=(400.0, 800.0
     print("|---|---|---|---|---|---|---|---|---|")
     for f in loads:
         for N in sorted(set(dense_ns) | set(krylov_ns)):
+            if f == 800.0 and N < 32:
+                continue          # the kick settles on another cycle there (T ≈ 1.8 s)
             for method in ("dense", "krylov"):
                 if N not in (dense_ns if method == "dense" else krylov_ns):
                     continue

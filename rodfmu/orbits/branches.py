@@ -50,6 +50,45 @@ class _Cache:
         return self.value
 
 
+class _OrbitRows:
+    """What both continuations of an orbit share: the scales, the phase rows at the first
+    orbit, the residual (orbit rows, ε G x̃₀, phase rows) and the data of a point."""
+
+    def __init__(self, stepmap, orbit):
+        self.map, self.s = stepmap, stepmap.scales()
+        self.n, self.M, self.nodes = stepmap.n, orbit.steps, stepmap.N + 1
+        self.sym = orbit.neutral is not None
+        self.extra = 2 if self.sym else 1             # T[, ε]
+        s = self.s
+        self.x_ref = orbit.x0.copy()
+        f_ref = (stepmap.step(self.x_ref, orbit.T / self.M) - self.x_ref) / s
+        self.f_ref = f_ref / np.linalg.norm(f_ref)
+        g_ref = generator(self.x_ref, self.nodes) / s
+        self.g_ref = g_ref / np.linalg.norm(g_ref)
+
+    def residual(self, z, xT):
+        """G(z) for the end state ``xT`` of the period from z's x₀ (None: a failed step)."""
+        n, s = self.n, self.s
+        if xT is None:
+            return np.full(n + self.extra, np.nan)
+        r = (xT - z[:n] * s) / s
+        if self.sym:
+            r = r + z[n + 1] * generator(z[:n], self.nodes)
+        rows = [self.f_ref @ (z[:n] - self.x_ref / s)]
+        if self.sym:
+            rows.append(self.g_ref @ (z[:n] - self.x_ref / s))
+        return np.concatenate([r, rows])
+
+    def data(self, z, po):
+        """A point's data from its orbit with multipliers ``po``."""
+        out = {"T": float(z[self.n]), "amplitude": velocity_amplitude(self.map, po),
+               "leading": po.leading, "modulus": abs(po.leading), "orbit": po}
+        if po.in_plane is not None:
+            out["in_plane"] = complex(po.in_plane[0])
+            out["out_of_plane"] = complex(po.out_of_plane[0])
+        return out
+
+
 def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: float, *,
                  ds: float = 0.05, ds_min: float = 1e-4, ds_max: float = 0.3,
                  max_points: int = 40, tol: float = 1e-9, progress: bool = False,
@@ -73,17 +112,9 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
         return _orbit_branch_krylov(stepmap, orbit, parameter, p_end, ds=ds, ds_min=ds_min,
                                     ds_max=ds_max, max_points=max_points, tol=tol,
                                     progress=progress, stop_at=stop_at)
-    s = stepmap.scales()
-    n, M = stepmap.n, orbit.steps
-    nodes = stepmap.N + 1
-    sym = orbit.neutral is not None
-    x_ref = orbit.x0.copy()
-    f_ref = (stepmap.step(x_ref, orbit.T / M) - x_ref) / s
-    f_ref /= np.linalg.norm(f_ref)
-    g_ref = generator(x_ref, nodes) / s
-    g_ref /= np.linalg.norm(g_ref)
+    rows = _OrbitRows(stepmap, orbit)
+    s, n, M, nodes, sym = rows.s, rows.n, rows.M, rows.nodes, rows.sym
     cache = _Cache()
-    extra = 2 if sym else 1                 # T[, ε]
 
     def solve_parts(z, p):
         def make():
@@ -96,21 +127,11 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
 
     def residual(z, p):
         parts = solve_parts(z, p)
-        if parts is None:
-            return np.full(n + extra, np.nan)
-        xT = parts[0]
-        x = z[:n] * s
-        r = (xT - x) / s
-        if sym:
-            r = r + z[n + 1] * generator(z[:n], nodes)
-        rows = [f_ref @ (z[:n] - x_ref / s)]
-        if sym:
-            rows.append(g_ref @ (z[:n] - x_ref / s))
-        return np.concatenate([r, rows])
+        return rows.residual(z, None if parts is None else parts[0])
 
     def jacobian(z, p):
         _, Mo, dT, dp = solve_parts(z, p)
-        m = n + extra
+        m = n + rows.extra
         J = np.zeros((m, m + 1))
         J[:n, :n] = Mo - np.eye(n)
         J[:n, n] = dT
@@ -118,20 +139,15 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
             G = _generator_matrix(n, nodes)
             J[:n, :n] += z[n + 1] * G
             J[:n, n + 1] = generator(z[:n], nodes)
-            J[n + 1, :n] = g_ref
-        J[n, :n] = f_ref
+            J[n + 1, :n] = rows.g_ref
+        J[n, :n] = rows.f_ref
         J[:n, m] = dp
         return J
 
     def monitor(z, p):
         _, Mo, _, _ = solve_parts(z, p)
-        po = floquet(stepmap, z[:n] * s, z[n], M, sym, residual=0.0, monodromy_matrix=Mo)
-        out = {"T": float(z[n]), "amplitude": velocity_amplitude(stepmap, po),
-               "leading": po.leading, "modulus": abs(po.leading), "orbit": po}
-        if po.in_plane is not None:
-            out["in_plane"] = complex(po.in_plane[0])
-            out["out_of_plane"] = complex(po.out_of_plane[0])
-        return out
+        return rows.data(z, floquet(stepmap, z[:n] * s, z[n], M, sym, residual=0.0,
+                                    monodromy_matrix=Mo))
 
     return _follow_orbit(stepmap, orbit, parameter, p_end, residual, jacobian, monitor, sym,
                          ds=ds, ds_min=ds_min, ds_max=ds_max, max_points=max_points, tol=tol,
@@ -168,17 +184,9 @@ def _orbit_branch_krylov(stepmap, orbit, parameter, p_end, *, ds, ds_min, ds_max
                          tol, progress, stop_at):
     """:func:`orbit_branch` on monodromy products (:mod:`.krylov`): the same system, its
     Jacobian a LinearOperator."""
-    s = stepmap.scales()
-    n, M = stepmap.n, orbit.steps
-    nodes = stepmap.N + 1
-    sym = orbit.neutral is not None
-    x_ref = orbit.x0.copy()
-    f_ref = (stepmap.step(x_ref, orbit.T / M) - x_ref) / s
-    f_ref /= np.linalg.norm(f_ref)
-    g_ref = generator(x_ref, nodes) / s
-    g_ref /= np.linalg.norm(g_ref)
+    rows = _OrbitRows(stepmap, orbit)
+    s, n, M, nodes, sym = rows.s, rows.n, rows.M, rows.nodes, rows.sym
     cache = _Cache()
-    extra = 2 if sym else 1                 # T[, ε]
 
     def solve_parts(z, p):
         def make():
@@ -192,40 +200,27 @@ def _orbit_branch_krylov(stepmap, orbit, parameter, p_end, *, ds, ds_min, ds_max
 
     def residual(z, p):
         parts = solve_parts(z, p)
-        if parts is None:
-            return np.full(n + extra, np.nan)
-        r = (parts[0].xT - z[:n] * s) / s
-        if sym:
-            r = r + z[n + 1] * generator(z[:n], nodes)
-        rows = [f_ref @ (z[:n] - x_ref / s)]
-        if sym:
-            rows.append(g_ref @ (z[:n] - x_ref / s))
-        return np.concatenate([r, rows])
+        return rows.residual(z, None if parts is None else parts[0].xT)
 
     def jacobian(z, p):
         period, dT, dp = solve_parts(z, p)
-        m = n + extra
+        m = n + rows.extra
         gz = generator(z[:n], nodes)
 
         def matvec(v):
             dx = v[:n]
             top = period.apply(dx) - dx + dT * v[n] + dp * v[m]
-            rows = [f_ref @ dx]
+            phase = [rows.f_ref @ dx]
             if sym:
                 top += z[n + 1] * generator(dx, nodes) + gz * v[n + 1]
-                rows.append(g_ref @ dx)
-            return np.concatenate([top, rows])
+                phase.append(rows.g_ref @ dx)
+            return np.concatenate([top, phase])
         return LinearOperator((m, m + 1), matvec=matvec, dtype=float)
 
     def monitor(z, p):
         period = solve_parts(z, p)[0]
-        po = floquet_arnoldi(stepmap, z[:n] * s, z[n], M, sym, residual=0.0, period=period)
-        out = {"T": float(z[n]), "amplitude": velocity_amplitude(stepmap, po),
-               "leading": po.leading, "modulus": abs(po.leading), "orbit": po}
-        if po.in_plane is not None:
-            out["in_plane"] = complex(po.in_plane[0])
-            out["out_of_plane"] = complex(po.out_of_plane[0])
-        return out
+        return rows.data(z, floquet_arnoldi(stepmap, z[:n] * s, z[n], M, sym, residual=0.0,
+                                            period=period))
 
     return _follow_orbit(stepmap, orbit, parameter, p_end, residual, jacobian, monitor, sym,
                          ds=ds, ds_min=ds_min, ds_max=ds_max, max_points=max_points, tol=tol,
