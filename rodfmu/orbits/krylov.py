@@ -40,7 +40,7 @@ if TYPE_CHECKING:
 MAX_RECORD_BYTES = 4 * 2 ** 30   # the recorded steps of one period (factors, Jacobians)
 MAX_KRYLOV = 400                 # GMRES iterations (no restart) per Newton step
 # GMRES relative tolerance: the Newton residual, clipped to this range. The floor is the
-# products' own accuracy: the support projection's difference leaves 2–4e-8 of a period's
+# products' own accuracy: the support projection's difference leaves 6e-9 … 4e-8 of a period's
 # product (N = 8), so a tighter solve is noise
 FORCING = (1e-2, 1e-7)
 MULTIPLIERS = 12                 # leading multipliers Arnoldi finds (per plane for planar orbits)
