@@ -163,6 +163,7 @@ class Model:
                                 END_COMPONENTS[scene.end.kind]], dtype=np.int64)
         self.bc_val = np.zeros((2, NBC))
         self.s_mid = (np.arange(scene.numerics.N) + 0.5) * self.par[lay.P_DS]
+        self._kick = (None, None)        # (amplitude, its shape at s_mid): _kick_shape
         self.stiffness = self.par[[lay.P_EI1, lay.P_EI2, lay.P_GJ]].copy()   # EI1, EI2, GJ [N m²]
 
     @property
@@ -219,8 +220,8 @@ class Model:
 
     def _kick_shape(self, amplitude: float) -> np.ndarray:
         """amplitude · sin(π s/L) at the cell midpoints [N/m], made once per amplitude (two
-        calls a step while a kick acts)."""
-        if getattr(self, "_kick", (None,))[0] != amplitude:
+        calls a step while a kick acts; s_mid and L are fixed for the model's life)."""
+        if self._kick[0] != amplitude:
             self._kick = (amplitude, amplitude * np.sin(np.pi * self.s_mid / self.scene.rod.L))
         return self._kick[1]
 

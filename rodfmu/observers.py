@@ -145,6 +145,9 @@ class Pose:
         self.fresh = False
 
 
+_IMMUTABLE_NUMBERS = (float, int, np.float64, np.int64)   # 8 bytes each in results()
+
+
 class Recorder:
     """Recorded samples (one dict of outputs per sample), at most
     :data:`rodfmu.budget.MAX_RECORD_BYTES`;
@@ -158,16 +161,16 @@ class Recorder:
 
     def append(self, row: dict, t: float) -> None:
         """Record a copy of ``row`` (the outputs at time ``t`` [s]); BudgetError if over budget."""
-        # arrays are copied (the caller's may change); numbers are immutable and kept as they
-        # are (a 0-d copy of each cost 1 µs, a third of a sample's time at N = 16); both are
-        # counted as arrays of 8-byte entries, as results() returns them
+        # numbers of the types the outputs are are immutable and kept as they are (a 0-d copy
+        # of each cost 1 µs, a third of a sample's time at N = 16) and counted as the 8-byte
+        # entries results() makes of them; anything else is copied, arrays included
         copies, size = {}, SAMPLE_OVERHEAD * len(row)
         for key, value in row.items():
-            if type(value) is np.ndarray:
-                value = value.copy()
-                size += value.nbytes
-            else:
+            if type(value) in _IMMUTABLE_NUMBERS:
                 size += 8
+            else:
+                value = np.array(value)
+                size += value.nbytes
             copies[key] = value
         row = copies
         limit = budget.MAX_RECORD_BYTES

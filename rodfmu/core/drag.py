@@ -45,12 +45,3 @@ def drag_jacobian_rows(v, kind, c_n, c_t):
                     (d01, -c_n * (vn + v[1] * v[1] / vn), 0.0), (0.0, 0.0, d22))
         return ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0), (0.0, 0.0, d22))
     return ((-c_n, 0.0, 0.0), (0.0, -c_n, 0.0), (0.0, 0.0, -c_t))
-
-
-@njit(cache=True)
-def drag_jacobian(v, kind, c_n, c_t, out):
-    """Write ∂f_drag/∂v (3, 3) into ``out`` (overwritten)."""
-    rows = drag_jacobian_rows(v, kind, c_n, c_t)
-    for i in range(3):
-        for j in range(3):
-            out[i, j] = rows[i][j]
