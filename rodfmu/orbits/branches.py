@@ -65,6 +65,19 @@ class _OrbitRows:
         self.f_ref = f_ref / np.linalg.norm(f_ref)
         g_ref = generator(self.x_ref, self.nodes) / s
         self.g_ref = g_ref / np.linalg.norm(g_ref)
+        self.cache = _Cache()
+
+    def parts(self, z, p, parameter, build):
+        """``build(x₀, T)`` at the point (z, p), kept for the next call at the same point (the
+        monitor reuses the corrector's work); None where the stepper cannot take a step (the
+        corrector then sees NaN and halves its step)."""
+        def make():
+            self.map.set(parameter, p)
+            try:
+                return build(z[:self.n] * self.s, z[self.n])
+            except StepFailed:
+                return None
+        return self.cache.get(z, p, make)
 
     def residual(self, z, xT):
         """G(z) for the end state ``xT`` of the period from z's x₀ (None: a failed step)."""
@@ -114,16 +127,9 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
                                     progress=progress, stop_at=stop_at)
     rows = _OrbitRows(stepmap, orbit)
     s, n, M, nodes, sym = rows.s, rows.n, rows.M, rows.nodes, rows.sym
-    cache = _Cache()
 
     def solve_parts(z, p):
-        def make():
-            stepmap.set(parameter, p)
-            try:
-                return monodromy(stepmap, z[:n] * s, z[n], M, parameter)
-            except StepFailed:          # a trial point the stepper cannot take: the
-                return None             # corrector sees NaN and halves its step
-        return cache.get(z, p, make)
+        return rows.parts(z, p, parameter, lambda x, T: monodromy(stepmap, x, T, M, parameter))
 
     def residual(z, p):
         parts = solve_parts(z, p)
@@ -186,17 +192,13 @@ def _orbit_branch_krylov(stepmap, orbit, parameter, p_end, *, ds, ds_min, ds_max
     Jacobian a LinearOperator."""
     rows = _OrbitRows(stepmap, orbit)
     s, n, M, nodes, sym = rows.s, rows.n, rows.M, rows.nodes, rows.sym
-    cache = _Cache()
+
+    def products(x, T):
+        period = Period(stepmap, x, T, M)
+        return period, period.period_derivative(), period.period_derivative(parameter)
 
     def solve_parts(z, p):
-        def make():
-            stepmap.set(parameter, p)
-            try:
-                period = Period(stepmap, z[:n] * s, z[n], M)
-            except StepFailed:          # the corrector sees NaN and halves its step
-                return None
-            return period, period.period_derivative(), period.period_derivative(parameter)
-        return cache.get(z, p, make)
+        return rows.parts(z, p, parameter, products)
 
     def residual(z, p):
         parts = solve_parts(z, p)
