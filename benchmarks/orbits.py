@@ -32,13 +32,26 @@ TOL = 1e-6
 MAX_TIME = 3000.0          # [s] of simulated time before time stepping gives up
 
 
-def flapping(N, F=12.0, settle=60.0):
+def flapping_map(N, F, dt=DT):
+    """(StepMap, start): FF slack 0.3 under F [N/m], Morison drag, with an in-plane kick."""
     bs = base_state("FF", 0.3, N=N)
     m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
-                         numerics=Numerics(N=N, dt=DT)), state=bs.state)
+                         numerics=Numerics(N=N, dt=dt)), state=bs.state)
     y = bs.state.copy()
     y[:, lay.VEL] = 1e-2 * np.sin(np.pi * np.arange(N + 1) / N)
-    x_start = m.pack(y, np.zeros_like(y))
+    return m, m.pack(y, np.zeros_like(y))
+
+
+def swirl_map(N, F=2.0):
+    """(StepMap, start): the twisted FF slack-0.65 base state (A = 0.8) under F [N/m]."""
+    bs = base_state("FF", 0.65, N=N)
+    m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
+                         numerics=Numerics(N=N, dt=DT)), state=bs.state)
+    return m, m.pack(bs.state, np.zeros_like(bs.state))
+
+
+def flapping(N, F=12.0, settle=60.0):
+    m, x_start = flapping_map(N, F)
     signal = lambda x: m.unpack(x)[0][N // 2, lay.VEL]           # noqa: E731
     t0 = time.process_time()
     xg, T = guess_from_run(m, x_start, DT, settle, signal)
@@ -63,10 +76,7 @@ def flapping(N, F=12.0, settle=60.0):
 
 
 def swirl(N, F=2.0, settle=20.0):
-    bs = base_state("FF", 0.65, N=N)
-    m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=F),
-                         numerics=Numerics(N=N, dt=DT)), state=bs.state)
-    x_start = m.pack(bs.state, np.zeros_like(bs.state))
+    m, x_start = swirl_map(N, F)
     t0 = time.process_time()
     xg, om = omega_guess(m, x_start, DT, settle)
     rw = find_rotating_wave(m, xg, om, DT)
@@ -97,13 +107,9 @@ def flapping_cycle(N, f, method, dt=DT, settle=60.0):
     """The FF slack-0.3 flapping cycle at F = f EI/L³ (Morison drag) from an in-plane kick:
     (orbit, CPU [s] of the settling run for the guess, CPU [s] of Newton and the multipliers)."""
     rod = Rod()
-    bs = base_state("FF", 0.3, N=N)
-    m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=f * rod.EI / rod.L ** 3),
-                         numerics=Numerics(N=N, dt=dt)), state=bs.state)
-    y = bs.state.copy()
-    y[:, lay.VEL] = 1e-2 * np.sin(np.pi * np.arange(N + 1) / N)
+    m, x_start = flapping_map(N, f * rod.EI / rod.L ** 3, dt)
     t0 = time.process_time()
-    xg, T = guess_by_recurrence(m, m.pack(y, np.zeros_like(y)), dt, settle, WINDOW[f])
+    xg, T = guess_by_recurrence(m, x_start, dt, settle, WINDOW[f])
     t1 = time.process_time()
     orbit = find_periodic_orbit(m, xg, T, int(round(T / dt)), method=method)
     return orbit, t1 - t0, time.process_time() - t1
@@ -164,10 +170,8 @@ def convergence(ns=(32, 64, 128), dts=(0.02, 0.01, 0.005), loads=(400.0, 800.0))
     t0 = time.process_time()
     om = []
     for N in swirl_ns:
-        bs = base_state("FF", 0.65, N=N)
-        m = StepMap(bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=2.0),
-                             numerics=Numerics(N=N, dt=DT)), state=bs.state)
-        xg, guess = omega_guess(m, m.pack(bs.state, np.zeros_like(bs.state)), DT, 20.0)
+        m, x_start = swirl_map(N)
+        xg, guess = omega_guess(m, x_start, DT, 20.0)
         om.append(find_rotating_wave(m, xg, guess, DT).Omega)
     print("\n| swirl Ω [rad/s] (FF 0.65, A = 0.8, F = 2 N/m, dt = 0.02 s) at N = "
           + " / ".join(map(str, swirl_ns)) + " | observed order | Richardson (64, 128) | CPU [s] |"

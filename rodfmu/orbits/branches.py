@@ -20,14 +20,12 @@ crossing Re λ = 0 (real: fold/branch point; complex pair: torus bifurcation).
 from __future__ import annotations
 
 import numpy as np
-
 from scipy.sparse.linalg import LinearOperator
 
 from ..continuation import Branch, continue_branch
-from ..errors import ParameterError
 from .flow import StepFailed, StepMap
 from .krylov import Period, floquet_arnoldi
-from .periodic import DENSE_MAX_N, PeriodicOrbit, floquet, monodromy
+from .periodic import PeriodicOrbit, floquet, monodromy, phase_rows, solver_method
 from .rotating import RotatingWave, spectrum, tangent_matrix
 from .symmetry import generator, rotate
 
@@ -59,12 +57,8 @@ class _OrbitRows:
         self.n, self.M, self.nodes = stepmap.n, orbit.steps, stepmap.N + 1
         self.sym = orbit.neutral is not None
         self.extra = 2 if self.sym else 1             # T[, ε]
-        s = self.s
         self.x_ref = orbit.x0.copy()
-        f_ref = (stepmap.step(self.x_ref, orbit.T / self.M) - self.x_ref) / s
-        self.f_ref = f_ref / np.linalg.norm(f_ref)
-        g_ref = generator(self.x_ref, self.nodes) / s
-        self.g_ref = g_ref / np.linalg.norm(g_ref)
+        self.f_ref, self.g_ref = phase_rows(stepmap, self.x_ref, orbit.T / self.M, True)
         self.cache = _Cache()
 
     def parts(self, z, p, parameter, build):
@@ -118,10 +112,7 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
     continue_branch`), e.g. ("fold",). The matrix-free continuation finds its first tangent
     along the load: ``orbit`` must not sit at a fold.
     """
-    if method not in ("auto", "dense", "krylov"):
-        raise ParameterError("method", method, "one of 'auto', 'dense', 'krylov'",
-                             choices=("auto", "dense", "krylov"))
-    if method == "krylov" or (method == "auto" and stepmap.N > DENSE_MAX_N):
+    if solver_method(stepmap, method) == "krylov":
         return _orbit_branch_krylov(stepmap, orbit, parameter, p_end, ds=ds, ds_min=ds_min,
                                     ds_max=ds_max, max_points=max_points, tol=tol,
                                     progress=progress, stop_at=stop_at)
@@ -155,16 +146,15 @@ def orbit_branch(stepmap: StepMap, orbit: PeriodicOrbit, parameter: str, p_end: 
         return rows.data(z, floquet(stepmap, z[:n] * s, z[n], M, sym, residual=0.0,
                                     monodromy_matrix=Mo))
 
-    return _follow_orbit(stepmap, orbit, parameter, p_end, residual, jacobian, monitor, sym,
-                         ds=ds, ds_min=ds_min, ds_max=ds_max, max_points=max_points, tol=tol,
+    return _follow_orbit(rows, orbit, parameter, p_end, residual, jacobian, monitor, ds=ds,
+                         ds_min=ds_min, ds_max=ds_max, max_points=max_points, tol=tol,
                          progress=progress, stop_at=stop_at)
 
 
-def _follow_orbit(stepmap, orbit, parameter, p_end, residual, jacobian, monitor, sym, *, ds,
-                  ds_min, ds_max, max_points, tol, progress, stop_at):
+def _follow_orbit(rows, orbit, parameter, p_end, residual, jacobian, monitor, *, ds, ds_min,
+                  ds_max, max_points, tol, progress, stop_at):
     """The continuation of an orbit's system (scales, events, their classification)."""
-    s = stepmap.scales()
-    n = stepmap.n
+    stepmap, s, n, sym = rows.map, rows.s, rows.n, rows.sym
     z0 = np.concatenate([orbit.x0 / s, [orbit.T], [0.0] if sym else []])
     # the state counts by its RMS change, so that the load moves along the branch
     size = np.sqrt(n) * np.abs(orbit.x0 / s).max()
@@ -224,8 +214,8 @@ def _orbit_branch_krylov(stepmap, orbit, parameter, p_end, *, ds, ds_min, ds_max
         return rows.data(z, floquet_arnoldi(stepmap, z[:n] * s, z[n], M, sym, residual=0.0,
                                             period=period))
 
-    return _follow_orbit(stepmap, orbit, parameter, p_end, residual, jacobian, monitor, sym,
-                         ds=ds, ds_min=ds_min, ds_max=ds_max, max_points=max_points, tol=tol,
+    return _follow_orbit(rows, orbit, parameter, p_end, residual, jacobian, monitor, ds=ds,
+                         ds_min=ds_min, ds_max=ds_max, max_points=max_points, tol=tol,
                          progress=progress, stop_at=stop_at)
 
 

@@ -243,10 +243,9 @@ class StepMap:
         if rec.proj is not None:
             dy1[:] = rec.proj @ dy1
         elif rec.directional:
-            cols = dy1.reshape(self.ny, -1)
+            cols, kap = dy1.reshape(self.ny, -1), _kappa_rows(self.N)
             for c in range(cols.shape[1]):
-                cols[_kappa_rows(self.N), c] = self._projection_derivative(
-                    rec.y_raw, cols[_kappa_rows(self.N), c])
+                cols[kap, c] = self._projection_derivative(rec.y_raw, cols[kap, c])
 
     def _projection_derivative(self, y_raw, d_kappa):
         """(∂κ_projected/∂κ) d_kappa at the unprojected y, by one central difference along

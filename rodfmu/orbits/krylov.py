@@ -103,18 +103,14 @@ def find_periodic_orbit_krylov(stepmap: StepMap, x_guess: np.ndarray, T_guess: f
     :class:`~.periodic.PeriodicOrbit` it returns carries the ``multipliers`` leading
     multipliers (per plane for a planar orbit) from :func:`floquet_arnoldi`, not all of them;
     its ``history`` rows also hold the GMRES iterations (``krylov``)."""
-    from .periodic import MAX_PERIOD_CHANGE, MAX_STATE_CHANGE, symmetric
+    from .periodic import damped_update, phase_rows, symmetric
     s = stepmap.scales()
     n = stepmap.n
     x = np.asarray(x_guess, float).copy()
     T = float(T_guess)
     sym = symmetric(stepmap, x, T / steps)
     x_ref = x.copy()
-    f_ref = (stepmap.step(x_ref, T / steps) - x_ref) / s
-    rows = [f_ref / np.linalg.norm(f_ref)]
-    if sym:
-        g_ref = generator(x_ref, stepmap.N + 1) / s
-        rows.append(g_ref / np.linalg.norm(g_ref))
+    rows = phase_rows(stepmap, x_ref, T / steps, sym)
     m = n + 1 + int(sym)
     history = []
     period = None
@@ -140,10 +136,7 @@ def find_periodic_orbit_krylov(stepmap: StepMap, x_guess: np.ndarray, T_guess: f
         delta, info = gmres(LinearOperator((m, m), matvec=matvec), b, rtol=forcing,
                             restart=MAX_KRYLOV, maxiter=1, callback=counter,
                             callback_type="pr_norm")
-        size_dx = np.abs(delta[:n]).max() / size
-        limit = max(abs(delta[n]) / (MAX_PERIOD_CHANGE * T), size_dx / MAX_STATE_CHANGE, 1.0)
-        delta /= limit
-        upd = max(np.abs(delta[:n]).max() / size, abs(delta[n]) / (T + delta[n]))
+        delta, upd = damped_update(delta, n, T, size)
         stop = stop_test(history, progress, it, res, upd, tol, "T", T, "s",
                          lambda: round_off_level(
                              lambda z: (stepmap.flow(z, T / steps, steps) - z) / s, x, size))

@@ -102,6 +102,40 @@ def monodromy(stepmap: StepMap, x0, T, steps, parameter=None):
     return out + (W[:, n + 1],) if parameter else out
 
 
+def solver_method(stepmap: StepMap, method: str) -> str:
+    """"dense" or "krylov" for a ``method`` of the orbit solvers ("auto": dense up to
+    N = :data:`DENSE_MAX_N`); ParameterError for anything else."""
+    if method not in ("auto", "dense", "krylov"):
+        raise ParameterError("method", method, "one of 'auto', 'dense', 'krylov'",
+                             choices=("auto", "dense", "krylov"))
+    if method == "auto":
+        return "krylov" if stepmap.N > DENSE_MAX_N else "dense"
+    return method
+
+
+def phase_rows(stepmap: StepMap, x_ref: np.ndarray, dt: float, sym: bool) -> list:
+    """The unit phase rows of shooting at ``x_ref`` (scaled): along the flow of one step of
+    ``dt`` [s] (time shift) and, with the rotation symmetry, along the generator G x_ref."""
+    s = stepmap.scales()
+    f_ref = (stepmap.step(x_ref, dt) - x_ref) / s
+    rows = [f_ref / np.linalg.norm(f_ref)]
+    if sym:
+        g = generator(x_ref, stepmap.N + 1) / s
+        rows.append(g / np.linalg.norm(g))
+    return rows
+
+
+def damped_update(delta: np.ndarray, n: int, T: float, size: float) -> tuple:
+    """Newton's update (δx̃₀, δT, …) of shooting, damped so that it changes T by at most
+    MAX_PERIOD_CHANGE and x̃₀ by at most MAX_STATE_CHANGE of ``size`` (max |x̃₀|), and its
+    scaled size: (delta, update). A guess off by much (a wrong period from the crossings)
+    must not send the map to steps it cannot take; full steps near the solution."""
+    size_dx = np.abs(delta[:n]).max() / size
+    limit = max(abs(delta[n]) / (MAX_PERIOD_CHANGE * T), size_dx / MAX_STATE_CHANGE, 1.0)
+    delta = delta / limit
+    return delta, max(np.abs(delta[:n]).max() / size, abs(delta[n]) / (T + delta[n]))
+
+
 def find_periodic_orbit(stepmap: StepMap, x_guess: np.ndarray, T_guess: float, steps: int,
                         tol: float = 1e-10, max_iter: int = 15,
                         progress: bool = False, method: str = "auto") -> PeriodicOrbit:
@@ -115,10 +149,7 @@ def find_periodic_orbit(stepmap: StepMap, x_guess: np.ndarray, T_guess: float, s
     O(N²) work per step), "krylov" (matrix-free Newton–Krylov and Arnoldi, the leading
     multipliers only: :mod:`.krylov`) or "auto" (dense up to N = :data:`DENSE_MAX_N`).
     """
-    if method not in ("auto", "dense", "krylov"):
-        raise ParameterError("method", method, "one of 'auto', 'dense', 'krylov'",
-                             choices=("auto", "dense", "krylov"))
-    if method == "krylov" or (method == "auto" and stepmap.N > DENSE_MAX_N):
+    if solver_method(stepmap, method) == "krylov":
         from .krylov import find_periodic_orbit_krylov
         return find_periodic_orbit_krylov(stepmap, x_guess, T_guess, steps, tol, max_iter,
                                           progress)
@@ -129,11 +160,7 @@ def find_periodic_orbit(stepmap: StepMap, x_guess: np.ndarray, T_guess: float, s
     sym = symmetric(stepmap, x, dt)
     n = stepmap.n
     x_ref = x.copy()
-    f_ref = (stepmap.step(x_ref, dt) - x_ref) / s
-    rows = [f_ref / np.linalg.norm(f_ref)]
-    if sym:
-        g = generator(x_ref, stepmap.N + 1) / s
-        rows.append(g / np.linalg.norm(g))
+    rows = phase_rows(stepmap, x_ref, dt, sym)
     history = []
 
     def scaled_residual(z, period):
@@ -150,13 +177,7 @@ def find_periodic_orbit(stepmap: StepMap, x_guess: np.ndarray, T_guess: float, s
         b = np.concatenate([-r, [-(row @ ((x - x_ref) / s)) for row in rows]])
         for k, row in enumerate(rows):
             A[n + k, :n] = row
-        delta = np.linalg.lstsq(A, b, rcond=None)[0]
-        # damped: a guess off by much (a wrong period from the crossings) must not send the
-        # map to steps it cannot take; full steps near the solution (quadratic convergence)
-        size_dx = np.abs(delta[:n]).max() / size
-        limit = max(abs(delta[n]) / (MAX_PERIOD_CHANGE * T), size_dx / MAX_STATE_CHANGE, 1.0)
-        delta /= limit
-        upd = max(np.abs(delta[:n]).max() / size, abs(delta[n]) / (T + delta[n]))
+        delta, upd = damped_update(np.linalg.lstsq(A, b, rcond=None)[0], n, T, size)
         stop = stop_test(history, progress, it, res, upd, tol, "T", T, "s",
                          lambda: round_off_level(lambda z: scaled_residual(z, T), x, size))
         if stop == "round-off":          # x's residual is its round-off: the update is noise
