@@ -24,10 +24,10 @@ for a periodic one).
 """
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 from scipy.sparse.linalg import ArpackNoConvergence, LinearOperator, eigs, gmres
-
-from typing import TYPE_CHECKING
 
 from ..budget import BudgetError
 from .flow import StepMap
