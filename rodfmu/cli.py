@@ -62,6 +62,10 @@ FIELD_HELP = {
     "end.kind": "condition at s = L ('driven' needs a motion: Python API only)",
     "loads.F": "follower force density, toward s = 0 for F > 0",
     "loads.P_tip": "force −P_tip a3 at s = L: follower at a free end, axial at a sliding end",
+    "loads.gravity": "gravity, global frame (the straight rod lies along e3): weight less "
+                     "buoyancy in the fluid (docs/dead_loads.md)",
+    "loads.start_force": "world-fixed force on a free end at s = 0, global frame",
+    "loads.end_force": "world-fixed force on a free end at s = L, global frame",
     "perturbation.amplitude": "peak of the kick amplitude·sin(πs/L)·sin²(πt/duration); 0 = none",
     "perturbation.plane": "in: along a1 (plane of a planar base state); out: along a2",
     "perturbation.duration": "length of the kick",
@@ -248,6 +252,8 @@ def _toml_value(value: Any) -> str:
         return "true" if value else "false"
     if isinstance(value, str):
         return json.dumps(value)
+    if isinstance(value, tuple):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     return repr(value)
 
 

@@ -115,11 +115,22 @@ def checked_array(name, value, shape):
 
 
 def ends_do_work(scene: Scene) -> bool:
-    """True if the ends can do work on the rod: a driven end, or a tip force P_tip ≠ 0.
+    """True if the ends can do work on the rod: a driven end, a tip force P_tip ≠ 0 or a
+    dead end force.
 
     The one formula: the work observer books end power only then (as ``W_follower``
-    for P_tip, a follower force at a free end; ``W_ends`` for a driven end)."""
-    return "driven" in (scene.start.kind, scene.end.kind) or scene.loads.P_tip != 0.0
+    for P_tip, a follower force at a free end; ``W_ends`` for a driven end or a dead force)."""
+    loads = scene.loads
+    return ("driven" in (scene.start.kind, scene.end.kind) or loads.P_tip != 0.0
+            or any(loads.start_force) or any(loads.end_force))
+
+
+def weight_density(scene: Scene) -> np.ndarray:
+    """The rod's weight less its buoyancy per unit length [N/m], global frame:
+    (m − ρ_f π d²/4) g in a fluid (a drag law other than 'none'), m g without one."""
+    rod, fluid = scene.rod, scene.fluid
+    displaced = fluid.rho_f * math.pi * rod.d ** 2 / 4.0 if fluid.drag != "none" else 0.0
+    return (rod.m - displaced) * np.array(scene.loads.gravity)
 
 
 def checked_loads(scene: Scene, F: float, P_tip: float):
@@ -202,6 +213,8 @@ class Model:
                 self.bc_val[e, 3:] = w
             elif end.kind in TIP_LOADED_ENDS and e == 1:
                 self.bc_val[e, 2] = -self.scene.loads.P_tip      # f3(L) = −P
+                if end.kind == "free":
+                    self.bc_val[e, :2] = 0.0      # written over by the dead end force, if any
 
     def applied_force(self, t: float, out: np.ndarray) -> bool:
         """The kick's force density [N/m] at time ``t`` [s] into ``out`` (N, 3), body frame;

@@ -83,6 +83,16 @@ def _integer(name: str, value: Any, lo: int, hi: int) -> int:
     return value
 
 
+def _vector(name: str, value: Any, unit: str) -> tuple[float, float, float]:
+    """``value`` as three finite floats (a list in a scene file)."""
+    allowed = "three finite numbers (x, y, z)"
+    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Sequence) \
+            or len(value) != 3:
+        raise ParameterError(name, value, allowed, unit,
+                             message=f"{name} must be {allowed} [{unit}], got {value!r}")
+    return tuple(_number(f"{name}[{i}]", v, unit, allowed) for i, v in enumerate(value))
+
+
 def _choice(name: str, value: Any, options: Sequence[str]) -> str:
     if value not in options:
         raise ParameterError(name, value, "one of " + ", ".join(map(repr, options)),
@@ -297,15 +307,31 @@ class End:
 
 @dataclass(frozen=True)
 class Loads:
-    """Active loads. F [N/m] follower force density, toward s = 0 for F > 0;
+    """Loads. Follower (body-frame, active): F [N/m] force density, toward s = 0 for F > 0;
     P_tip [N] force −P_tip a3 on the end s = L: a follower force at a free end
-    (Beck's column), an axial compression at a sliding end (Euler's column)."""
+    (Beck's column), an axial compression at a sliding end (Euler's column).
+
+    Dead (world-fixed, docs/dead_loads.md), in the global frame in which the straight
+    rod lies along e3 from s = 0: ``gravity`` [m/s²], the rod's weight less its buoyancy
+    in the fluid (the fluid is there when its drag law is not 'none'); ``start_force`` and
+    ``end_force`` [N], forces on a free end at s = 0 and s = L."""
     F: float = 0.0
     P_tip: float = 0.0
+    gravity: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    start_force: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    end_force: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self):
         object.__setattr__(self, "F", _number("loads.F", self.F, "N/m"))
         object.__setattr__(self, "P_tip", _number("loads.P_tip", self.P_tip, "N"))
+        object.__setattr__(self, "gravity", _vector("loads.gravity", self.gravity, "m/s^2"))
+        for name in ("start_force", "end_force"):
+            object.__setattr__(self, name, _vector(f"loads.{name}", getattr(self, name), "N"))
+
+    @property
+    def dead(self) -> bool:
+        """True if any world-fixed load acts."""
+        return any(self.gravity) or any(self.start_force) or any(self.end_force)
 
 
 @dataclass(frozen=True)
@@ -524,6 +550,18 @@ class Scene:
                                  "0 unless end.kind is 'free' or 'sliding'", "N",
                                  message="loads.P_tip needs a 'free' or 'sliding' end at s = L, "
                                          f"got {self.end.kind!r}")
+        for key, end in (("start_force", self.start), ("end_force", self.end)):
+            if any(getattr(self.loads, key)) and end.kind != "free":
+                where = key.split("_")[0]
+                raise ParameterError(f"loads.{key}", getattr(self.loads, key),
+                                     f"(0, 0, 0) unless {where}.kind is 'free'", "N",
+                                     message=f"loads.{key} acts on a 'free' end; {where}.kind "
+                                             f"is {end.kind!r}")
+        if self.loads.dead and self.numerics.scheme != "generalized-alpha":
+            raise ParameterError("numerics.scheme", self.numerics.scheme,
+                                 "'generalized-alpha' with dead loads", choices=("generalized-alpha",),
+                                 message="dead loads (loads.gravity, start_force, end_force) "
+                                         "need numerics.scheme = 'generalized-alpha'")
         if self.start.kind == "free" and self.end.kind == "free":
             raise ParameterError("end.kind", self.end.kind, "not 'free' when start.kind is 'free'",
                                  message="both ends free: the rod has no support; clamp or pin "

@@ -87,6 +87,7 @@ class Simulation:
         euler = 2 if self.controller.adaptive else int(state is not None and rates is None)
         self.stepper = Stepper(self.model, self.controller, start_with_euler=euler)
         self.pose = Pose(self.model, self.y, far_support)
+        self.stepper.follow_pose(self.pose)
         if self.stepper.holds_support:     # a consistent start: the state on its support
             self.stepper.hold_supports(self.y, self.pose)
             self.stepper.hold_in_step(self.pose)

@@ -38,6 +38,8 @@ import numpy as np
 from .core import layout as lay
 from .core.banded import band_width
 from .core.cell_law import cell_strain_jacobians, stable_cell_strains
+from .core.dead_loads import D_DT, D_P0, D_PL, D_Q0, D_TURNS, D_W, DB_BC, DB_FLOATS, DB_KICK, \
+    dead_block, dead_loads
 from .core.discretization import KL, KU, cell_history, strain_history
 from .core.generalized_alpha import BACKWARD_EULER, generalized_alpha, new_rates, predict
 from .core.held import (B_FLOATS, B_MU, B_TN, F_CONJUGATE, F_DS, F_EI, F_ERROR, F_EXTRAP, F_L,
@@ -47,7 +49,7 @@ from .core.newton import (CONVERGED, STATUS_TEXT, forget_factor, newton_solve, n
                           restored_factor, simplified_newton_solve)
 from .core.supports import SUPPORT_NONE, project_onto_support, strain_energy
 from .ends import SUPPORT_CODES
-from .model import compatibility_rows, support_method
+from .model import compatibility_rows, support_method, weight_density
 
 SUPPORT_TOL = 1e-13          # scaled pose error (position/L, angle) the projection leaves
 SUPPORT_MAX_ITER = 8         # Gauss–Newton iterations of one projection
@@ -235,6 +237,26 @@ class Stepper:
         self.support_error = 0.0                 # scaled pose error left after the last step
         self.cell_law_failed = False             # the last attempt ended on a buckled cell
         self.support_correction = 0.0            # ... and the one it removed
+        self.dead = self._dead_block(n)
+        self.pose_q0 = np.array([1.0, 0.0, 0.0, 0.0])   # the s = 0 section's (follow_pose)
+
+    def _dead_block(self, n):
+        """The dead loads' block (core/dead_loads.py) of the model's scene (off: empty)."""
+        scene = self.model.scene
+        dead = dead_block(n + 1, scene.loads.dead)
+        if scene.loads.dead:
+            fl = dead[DB_FLOATS]
+            fl[D_W:D_W + 3] = weight_density(scene)
+            fl[D_P0:D_P0 + 3] = scene.loads.start_force
+            fl[D_PL:D_PL + 3] = scene.loads.end_force
+            fl[D_TURNS] = scene.start.kind != "clamped"
+        return dead
+
+    def follow_pose(self, pose) -> None:
+        """Read the s = 0 section's quaternion from ``pose`` (:class:`~rodfmu.observers.Pose`,
+        its array, updated in place) at the start of every step: the frames the dead loads
+        are rebuilt from start there."""
+        self.pose_q0 = pose.q0
 
     # --- one step ---------------------------------------------------------------------------
     def prepare(self, y, yd, t, dt) -> tuple:
@@ -257,6 +279,8 @@ class Stepper:
         else:
             m.set_end_values(t + dt)
             external = m.applied_force(t, self.fext_n) | m.applied_force(t + dt, self.fext_new)
+        if self.model.scene.loads.dead:
+            external = self._dead_loads_at_level_n(y, dt)
         m.flags[lay.S_EXTERNAL] = external
         if self.midpoint:          # backward Euler's a_m = a_k = 0: no level-n history
             self.hist[:] = 0.0
@@ -268,6 +292,20 @@ class Stepper:
                 strain_history(self.strains, self.strain_rates, coef, self.hist)
         self.scheme.predict(y, yd, dt, self.y_new)
         return coef, external
+
+    def _dead_loads_at_level_n(self, y, dt) -> bool:
+        """Add the dead loads of ``y`` to ``fext_n``, and give the block what Newton rebuilds
+        them from: the kick at t + dt, the end values without them, the step's start pose and
+        dt. Returns True (the applied force acts)."""
+        m, dead = self.model, self.dead
+        fl = dead[DB_FLOATS]
+        fl[D_Q0:D_Q0 + 4] = self.pose_q0
+        fl[D_DT] = dt
+        dead[DB_KICK][:] = self.fext_n
+        dead_loads(y, y, m.par, m.flags, dead, self.fext_n, m.bc_idx, np.empty((0, 6)), False)
+        dead[DB_KICK][:] = self.fext_new
+        dead[DB_BC][:] = m.bc_val
+        return True
 
     def solve(self, y, yd, coef) -> int:
         """Newton on the step's residual for ``y_new`` (in place, from its content): the one
@@ -283,12 +321,12 @@ class Stepper:
             return newton_solve(self.y_new, y, yd, self.hist, m.par, m.flags, self.fext_new,
                                 coef, m.bc_idx, m.bc_val, m.rowscale, m.varscale,
                                 self.newton_tol, self.max_newton, self.ab, self.ipiv, self.res,
-                                self.newton_out, self.sup)
+                                self.newton_out, self.sup, self.dead)
         return simplified_newton_solve(
             self.y_new, y, yd, self.hist, m.par, m.flags, self.fext_new, coef, m.bc_idx,
             m.bc_val, m.rowscale, m.varscale, self.newton_tol, self.max_newton, self.ab,
             self.ipiv, self.ext, self.res, self.newton_out, self.newton_state, self.y_jac,
-            self.sup)
+            self.sup, self.dead)
 
     def attempt(self, y, yd, t, dt) -> StepResult:
         """Try one step of ``dt`` [s] from (``y``, ``yd``) at ``t`` [s]; nothing is committed."""

@@ -65,7 +65,7 @@ def _full_newton_answer(sim, dt):
         np.zeros(3)
     status = newton_solve(y, sim.y, sim.yd, st.hist, m.par, m.flags, st.fext_new, coef,
                           m.bc_idx, m.bc_val, m.rowscale, m.varscale, st.newton_tol,
-                          st.max_newton, ab, ipiv, res, out, st.sup)
+                          st.max_newton, ab, ipiv, res, out, st.sup, st.dead)
     return status, y
 
 

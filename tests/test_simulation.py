@@ -140,7 +140,9 @@ def test_save_writes_the_loads_that_ran(tmp_path):
     sim.save(tmp_path / "r.h5")
     with h5py.File(tmp_path / "r.h5") as fh:
         loads = json.loads(fh.attrs["scene"])["loads"]
-    assert loads == {"F": 4.5, "P_tip": 1.25}
+    zero = [0.0, 0.0, 0.0]
+    assert loads == {"F": 4.5, "P_tip": 1.25, "gravity": zero, "start_force": zero,
+                     "end_force": zero}
     assert sim.scene.loads.F == sim.follower_force == 4.5
 
 

@@ -54,7 +54,8 @@ import numpy as np
 from numba import njit
 
 from .banded import band_lu, band_solve
-from .discretization import KL, KU, assemble_keeping_strains
+from .dead_loads import dead_load_jacobian, dead_loads
+from .discretization import KL, KU, NBC, assemble_keeping_strains
 from .held import (B_KC, B_KF, B_KK, border_factor, border_solve, keep_multipliers,
                    restart_multipliers, support_residual)
 from .layout import NVAR
@@ -115,31 +116,37 @@ def restored_factor(state) -> None:
 
 @njit(cache=True)
 def _residual(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowscale, varscale,
-              res, ab, want_jacobian, sup):
+              res, ab, want_jacobian, sup, dead):
     """The step's rows at ``y`` and the far support's (with their Jacobian and border if
     asked); returns the largest scaled residual. The support rows read the cell strains that
     the assembly of the conjugate rows has just solved for at this ``y``: the two calls belong
-    together, here only."""
+    together, here only. The dead loads (``dead``, core/dead_loads.py) are rebuilt from
+    ``y`` first: they are part of ``fext`` and of the end values."""
+    if not dead_loads(y, y_n, par, flags, dead, fext, bc_idx, bc_val, True):
+        return np.inf
     assemble_keeping_strains(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
                              rowscale, varscale, res, ab, want_jacobian, sup[B_KC], sup[B_KK],
                              sup[B_KF])
+    if want_jacobian:
+        dead_load_jacobian(dead, coef, bc_idx, rowscale, varscale, ab, KL, KU, NBC)
     return support_residual(y, y_n, par, flags, coef, sup, res, want_jacobian, True)
 
 
 @njit(cache=True)
 def newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
-                 rowscale, varscale, tol, max_iter, ab, ipiv, res, out, sup):
+                 rowscale, varscale, tol, max_iter, ab, ipiv, res, out, sup, dead):
     """Solve the step's residual for ``y`` (N+1, 12) in place, starting from its content.
 
     ``sup``: the far support held in the step (:func:`rodfmu.core.held.support_block`; an
-    empty block holds nothing). ``out`` (3,) receives (iterations, last scaled update, last
-    scaled residual). Returns a status code (CONVERGED, ...).
+    empty block holds nothing); ``dead``: the dead loads (:func:`rodfmu.core.dead_loads.dead_block`;
+    rebuilt into ``fext`` and ``bc_val`` at every residual, skipped when off). ``out`` (3,)
+    receives (iterations, last scaled update, last scaled residual). Returns a status code (CONVERGED, ...).
     """
     nnode = y.shape[0]
     prev = np.inf
     for it in range(1, max_iter + 1):
         rnorm = _residual(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
-                          rowscale, varscale, res, ab, True, sup)
+                          rowscale, varscale, res, ab, True, sup, dead)
         out[0] = it
         out[2] = rnorm
         if not math.isfinite(rnorm):
@@ -194,7 +201,7 @@ def _factor_fits(coef, state):
 
 @njit(cache=True)
 def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowscale,
-           varscale, tol, max_iter, ab, ipiv, ext, res, out, state, y_jac, sup):
+           varscale, tol, max_iter, ab, ipiv, ext, res, out, state, y_jac, sup, dead):
     """The simplified iteration from ``y`` = ``y0``. Returns True when converged; False
     when it failed with a factor taken at ``y0`` (then full Newton is the judge)."""
     need = not _factor_fits(coef, state)
@@ -212,7 +219,7 @@ def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowsc
     while it < max_iter:
         it += 1
         rnorm = _residual(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
-                          rowscale, varscale, res, ab, need, sup)
+                          rowscale, varscale, res, ab, need, sup, dead)
         out[0] = it
         out[2] = rnorm
         if not math.isfinite(rnorm):
@@ -306,7 +313,7 @@ def _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowsc
 @njit(cache=True)
 def simplified_newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
                             rowscale, varscale, tol, max_iter, ab, ipiv, ext, res, out,
-                            state, y_jac, sup):
+                            state, y_jac, sup, dead):
     """Solve the step's residual for ``y`` (N+1, 12) in place from its content (the
     predictor), reusing the factor that ``state`` describes (module docstring).
 
@@ -321,13 +328,13 @@ def simplified_newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, 
     if state[NS_FACTOR] == 2.0:              # the factor a restored snapshot describes
         cj = state[NS_COEF:NS_COEF + 4].copy()
         _residual(y_jac, y_n, yd_n, hist, par, flags, fext, cj, bc_idx, bc_val, rowscale,
-                  varscale, res, ab, True, sup)
+                  varscale, res, ab, True, sup, dead)
         ok = band_lu(ab, KL, KU, ipiv, ext) == 0 and border_factor(ab, ipiv, ext, sup)
         state[NS_FACTOR] = 1.0 if ok else 0.0
     y0 = y.copy()
     keep_multipliers(sup)
     if _chord(y, y0, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val, rowscale,
-              varscale, tol, max_iter, ab, ipiv, ext, res, out, state, y_jac, sup):
+              varscale, tol, max_iter, ab, ipiv, ext, res, out, state, y_jac, sup, dead):
         return CONVERGED
     spent = out[0]
     y[:, :] = y0
@@ -335,7 +342,7 @@ def simplified_newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, 
     state[NS_FACTOR] = 0.0
     state[NS_FALLBACKS] += 1.0
     status = newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
-                          rowscale, varscale, tol, max_iter, ab, ipiv, res, out, sup)
+                          rowscale, varscale, tol, max_iter, ab, ipiv, res, out, sup, dead)
     state[NS_FACTORIZATIONS] += out[0]
     out[0] += spent
     return status

@@ -112,6 +112,13 @@ class StepMap:
         self.shape = (self.N + 1, lay.NVAR)
         self.ny = lay.NVAR * (self.N + 1)
         self.n = 2 * self.ny
+        if scene.loads.dead:
+            raise ParameterError("loads.gravity", scene.loads.gravity,
+                                 "no dead loads in an orbit's step map",
+                                 message="periodic orbits and their Floquet multipliers are "
+                                         "not offered with dead loads (loads.gravity, "
+                                         "start_force, end_force): the step map's tangent "
+                                         "does not carry them yet")
         self.model = Model(scene)
         y = np.zeros(self.shape) if state is None else np.asarray(state, float)
         self.pose = Pose(self.model, y, far_support)

@@ -1,0 +1,166 @@
+"""Dead loads: gravity (with buoyancy) on every cell and world-fixed forces at the ends.
+
+The balance laws are written in the body frame, where a follower force is a
+constant and a world-fixed ("dead") load is not: its body-frame image turns with
+the section. With the frames R_k of the nodes (kinematics.reconstruct, from the
+s = 0 pose and the cell strains), the weight per unit length w [N/m] (global) is
+γ_k = R_kᵀ w at node k, and cell j carries the applied force density
+
+    φ_j = (I − x̂_j) γ_j = (I + x̂_j) γ_{j+1},     x_j = (ds/2) k̃_j,
+
+the two forms being equal because R_{j+1} = R_j cay(x_j). With this φ the static
+linear-momentum row of the cell, (I + x̂) f_{j+1} − (I − x̂) f_j = ds φ_j (box scheme),
+says exactly R_{j+1} f_{j+1} − R_j f_j = ds w: every cell's weight reaches the
+supports in full, to round-off, at any N (the cell mean of γ would miss it by O(ds²)).
+An end force P [N] (global) fixes the end's force rows to its image:
+f(L) = R_Nᵀ P_L at s = L, f(0) = −R_0ᵀ P_0 at s = 0.
+
+The rows stay exact: φ and the end values are rebuilt from the iterate at every
+residual. The frames depend on every cell before the node, so the exact Jacobian
+is dense; the banded one keeps the local part only, the turn of node k's frame
+by its own angular velocity, δγ_k = γ_k × δθ_k with δθ_k = τ δω_k and
+τ = α_f/(α_m c_rate), the ratio of the OC rows' weights (κ̇ = ω' to first order).
+Newton then converges to the same answer at a rate of the size of the missing
+coupling (measured in docs/dead_loads.md); a static solve (c_rate = 0) has no
+such term, so base states with dead loads are not offered.
+
+Everything travels in one tuple (:func:`dead_block`, :data:`D_*`); with no dead
+load the residual skips it in one test.
+"""
+import math
+
+import numpy as np
+from numba import njit
+
+from .banded import band_add
+from .cell_law import cell_strains
+from .kinematics import quat_exp, quat_mul, reconstruct, rotate
+from .layout import FRC, NVAR, OMG, P_DS, ROW_LM
+
+# floats: on (1/0), w [N/m] (3), P_0 [N] (3), P_L [N] (3), the s = 0 quaternion at the start of
+# the step (4), dt [s], and 1 if the s = 0 section turns with ω(0) (a start that is not clamped)
+D_ON, D_W, D_P0, D_PL, D_Q0, D_DT, D_TURNS = 0, 1, 4, 7, 10, 14, 15
+NDF = 16
+# arrays: floats, frames (N+1, 4), centerline scratch (N+1, 3), cell strains (N, 3), images
+# γ_k of w (N+1, 3), the other applied force density (the kick) at the step's level (N, 3),
+# the end rows' values without dead loads (2, 6), images of P_0 and P_L (2, 3), q0 scratch (4,)
+(DB_FLOATS, DB_QUATS, DB_CL, DB_KC, DB_IMG, DB_KICK, DB_BC, DB_PIMG, DB_Q) = range(9)
+
+
+def dead_block(n_nodes: int, on: bool):
+    """The arrays of the dead loads of a rod of ``n_nodes`` nodes (``on`` False: a block of
+    two nodes that the kernels skip)."""
+    n = n_nodes if on else 2
+    fl = np.zeros(NDF)
+    fl[D_ON] = 1.0 if on else 0.0
+    fl[D_Q0] = 1.0
+    return (fl, np.zeros((n, 4)), np.zeros((n, 3)), np.zeros((n - 1, 3)), np.zeros((n, 3)),
+            np.zeros((n - 1, 3)), np.zeros((2, 6)), np.zeros((2, 3)), np.zeros(4))
+
+
+@njit(cache=True)
+def _to_body(q, a, out):
+    """out = R(q)ᵀ a (global components → body)."""
+    qc = np.empty(4)
+    qc[0] = q[0]
+    for i in range(1, 4):
+        qc[i] = -q[i]
+    rotate(qc, a, out)
+
+
+@njit(cache=True)
+def dead_loads(y, y_n, par, flags, dead, fext, bc_idx, bc_val, moved):
+    """Put the dead loads of state ``y`` into ``fext`` (N, 3) [N/m] (on top of the block's
+    kick) and, if ``bc_val`` is not empty, into the end rows' values: f(L) = R_Nᵀ P_L,
+    f(0) = −R_0ᵀ P_0 where the end fixes f. ``moved``: the s = 0 section of ``y`` has turned
+    over the step from ``y_n`` (mean ω(0) times dt, as observers.Pose.advance turns it);
+    else it is the step's starting one. Returns False if a cell law has no solution (the
+    conjugate rows)."""
+    fl = dead[DB_FLOATS]
+    if fl[D_ON] == 0.0:
+        return True
+    quats, cl, kc, img, kick, bcv, pimg, q0 = (dead[DB_QUATS], dead[DB_CL], dead[DB_KC],
+                                               dead[DB_IMG], dead[DB_KICK], dead[DB_BC],
+                                               dead[DB_PIMG], dead[DB_Q])
+    for i in range(4):
+        q0[i] = fl[D_Q0 + i]
+    if moved and fl[D_TURNS] != 0.0:
+        wb = 0.5 * (y_n[0, OMG:OMG + 3] + y[0, OMG:OMG + 3])
+        dq = np.empty(4)
+        qm = np.empty(4)
+        quat_exp(wb, fl[D_DT], dq)
+        quat_mul(q0, dq, qm)
+        nrm = math.sqrt(qm[0] ** 2 + qm[1] ** 2 + qm[2] ** 2 + qm[3] ** 2)
+        for i in range(4):
+            q0[i] = qm[i] / nrm
+    if not cell_strains(y, par, flags, kc):
+        return False
+    reconstruct(kc, par[P_DS], q0, np.zeros(3), quats, cl)
+    w = fl[D_W:D_W + 3]
+    for k in range(quats.shape[0]):
+        _to_body(quats[k], w, img[k])
+    h = 0.5 * par[P_DS]
+    for j in range(kc.shape[0]):
+        x0, x1, x2 = h * kc[j, 0], h * kc[j, 1], h * kc[j, 2]
+        g0, g1, g2 = img[j, 0], img[j, 1], img[j, 2]
+        fext[j, 0] = kick[j, 0] + g0 - (x1 * g2 - x2 * g1)
+        fext[j, 1] = kick[j, 1] + g1 - (x2 * g0 - x0 * g2)
+        fext[j, 2] = kick[j, 2] + g2 - (x0 * g1 - x1 * g0)
+    if bc_val.shape[0] == 0:
+        return True
+    last = quats.shape[0] - 1
+    _to_body(quats[0], fl[D_P0:D_P0 + 3], pimg[0])
+    _to_body(quats[last], fl[D_PL:D_PL + 3], pimg[1])
+    for e in range(2):
+        sign = -1.0 if e == 0 else 1.0
+        for k in range(bc_idx.shape[1]):
+            c = bc_idx[e, k]
+            bc_val[e, k] = bcv[e, k]
+            if FRC <= c < FRC + 3:
+                bc_val[e, k] += sign * pimg[e, c - FRC]
+    return True
+
+
+@njit(cache=True)
+def _skew_band(ab, kl, ku, row, col, a, scale, rowscale, varscale_row):
+    """ab[row + i, col + c] += scale · [a]×[i, c] · rowscale[i] / varscale_row[i]."""
+    band_add(ab, kl, ku, row + 0, col + 1, -scale * a[2] * rowscale[0] / varscale_row[0])
+    band_add(ab, kl, ku, row + 0, col + 2, scale * a[1] * rowscale[0] / varscale_row[0])
+    band_add(ab, kl, ku, row + 1, col + 0, scale * a[2] * rowscale[1] / varscale_row[1])
+    band_add(ab, kl, ku, row + 1, col + 2, -scale * a[0] * rowscale[1] / varscale_row[1])
+    band_add(ab, kl, ku, row + 2, col + 0, -scale * a[1] * rowscale[2] / varscale_row[2])
+    band_add(ab, kl, ku, row + 2, col + 1, scale * a[0] * rowscale[2] / varscale_row[2])
+
+
+@njit(cache=True)
+def dead_load_jacobian(dead, coef, bc_idx, rowscale, varscale, ab, kl, ku, nbc):
+    """Add the local part of the dead loads' Jacobian (module docstring) to the band ``ab``:
+    the LM rows of each cell and the end force rows, in the columns of the nodes' ω."""
+    fl = dead[DB_FLOATS]
+    c_rate, alpha_m, alpha_f = coef[0], 1.0 - coef[2], 1.0 - coef[3]
+    if fl[D_ON] == 0.0 or c_rate <= 0.0:
+        return
+    tau = alpha_f / (alpha_m * c_rate)
+    img, pimg = dead[DB_IMG], dead[DB_PIMG]
+    ones = np.ones(3)
+    lm_scale = rowscale[ROW_LM:ROW_LM + 3]
+    ncell = img.shape[0] - 1
+    for j in range(ncell):
+        row = nbc + NVAR * j + ROW_LM
+        for k in (j, j + 1):
+            # res_LM = … − α_f φ_j,  ∂φ_j/∂ω_k ≈ ½ [γ_k]× τ
+            _skew_band(ab, kl, ku, row, NVAR * k + OMG, img[k], -0.5 * alpha_f * tau,
+                       lm_scale, ones)
+    for e in range(2):
+        node = 0 if e == 0 else ncell
+        row0 = 0 if e == 0 else nbc + NVAR * ncell
+        sign = -1.0 if e == 0 else 1.0
+        k0 = -1
+        for k in range(bc_idx.shape[1]):
+            if bc_idx[e, k] == FRC and k + 2 < bc_idx.shape[1] and bc_idx[e, k + 2] == FRC + 2:
+                k0 = k
+        if k0 < 0:
+            continue                      # the end fixes no full force: nothing to add
+        # res = (f − bc_val)/varscale, bc_val = … + sign R_nodeᵀ P: ∂/∂ω = −sign [p]× τ
+        _skew_band(ab, kl, ku, row0 + k0, NVAR * node + OMG, pimg[e], -sign * tau, ones,
+                   varscale[FRC:FRC + 3])
