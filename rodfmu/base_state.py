@@ -155,6 +155,7 @@ def base_state(ends: str, slack: float, rod: Rod = Rod(), N: int = 64,
     slack = check_slack(slack)                      # the one rule (CLI, sweeps, FMU)
     Numerics(N=N)                                   # validates N
     _check_rows(compatibility)
+    _check_inextensible(rod)
     _check_dense_budget(N)
     folder = _cache_folder(cache)
     key = _cache_key(ends, slack, rod, N, compatibility)
@@ -182,6 +183,16 @@ def _check_rows(compatibility: str) -> None:
     if compatibility not in ROWS:
         raise ParameterError("compatibility", compatibility, "one of 'box', 'conjugate'",
                              choices=ROWS)
+
+
+def _check_inextensible(rod: Rod) -> None:
+    """Base states are the Kirchhoff rod's (docs/stretch.md): a rod that stretches is refused."""
+    if rod.stretches:
+        name = "rod.EA" if math.isfinite(rod.EA) else "rod.GA"
+        raise ParameterError(name, getattr(rod, name[4:]), "inf for a base state", "N",
+                             message=f"{name} = {getattr(rod, name[4:]):g}: base states are "
+                                     "those of the inextensible, unshearable rod; give the "
+                                     "stretched rod a base state's state as its start instead")
 
 
 def _check_dense_budget(N: int) -> None:

@@ -52,6 +52,10 @@ FIELD_HELP = {
     "rod.m": "mass per unit length",
     "rod.L": "length",
     "rod.d": "diameter (Morison drag, rotary inertia of a solid circle)",
+    "rod.EA": "axial stiffness: inf keeps the rod inextensible (the paper's), \"section\" "
+              "the solid circle's (docs/stretch.md)",
+    "rod.GA": "shear stiffness k G A: inf keeps the rod unshearable, \"section\" the solid "
+              "circle's with Cowper's k",
     "fluid.drag": "drag law: none, morison (paper eq. 7) or linear (resistive force theory)",
     "fluid.rho_f": "fluid density (Morison drag)",
     "fluid.C_n": "Morison normal drag coefficient C⊥",

@@ -4,11 +4,12 @@ rodfmu[cosseratbench]``; registered as the entry point ``rodfmu`` of the group
 
 What it maps (docs/benchmark.md): one rod or several independent ones; clamped, pinned and
 free ends; gravity and point loads (dead, world-fixed: rodfmu's ``loads.gravity``,
-``start_force``, ``end_force``); any starting centerline, turned into the inextensible rod's
-curvatures; the suite's mass-proportional damping at twice the slowest frequency where a
-scenario is quasi-static, none where it is not. It declares no capability: the Kirchhoff rod
-neither stretches nor shears, and it has no contact, so the suite reports scenarios that need
-those as unsupported. Moving ends are not mapped yet (NotImplementedError names them).
+``start_force``, ``end_force``); the rod's stretch and shear (rodfmu's special Cosserat rod,
+EA = E A and k G A with Cowper's k of the suite's E and G); any starting centerline, turned into
+the rod's curvatures; the suite's mass-proportional damping at twice the slowest frequency where
+a scenario is quasi-static, none where it is not. It declares STRETCH and SHEAR, no contact, so
+the suite reports scenarios with contact as unsupported. Moving ends are not mapped yet
+(NotImplementedError names them).
 
 The frame: rodfmu's straight rod lies along e3 from s = 0 with its section's a1 along e1;
 the rod's starting frame at s = 0 (its tangent, and ``normal`` made perpendicular to it)
@@ -27,7 +28,7 @@ from .scene import End, Fluid, Loads, Numerics, Outputs, Rod, Scene
 try:                                       # the suite is an optional extra
     from cosseratbench.scenario import End as RodEnd
     from cosseratbench.scenario import EndCondition
-    from cosseratbench.solver import Diverged
+    from cosseratbench.solver import Capability, Diverged
     from cosseratbench.trajectory import Trajectory
 except ImportError as err:                 # pragma: no cover - the message is the point
     raise ImportError("the cosseratbench adapter needs the extra: pip install "
@@ -36,7 +37,9 @@ except ImportError as err:                 # pragma: no cover - the message is t
 END_KINDS = {EndCondition.CLAMPED: "clamped", EndCondition.PINNED: "pinned",
              EndCondition.FREE: "free"}
 STEPS_PER_FRAME = {True: 1, False: 10}     # quasi-static: one step per frame; dynamic: ten
-DT_MAX_PERIODS = 1.0 / 400.0              # a dynamic step resolves the slowest period 400×
+# a dynamic step resolves the slowest period 800×: the pendulum's period error is then 4e-5,
+# near the 2.5e-5 that its finite amplitude gives a linear reference (docs/benchmark.md)
+DT_MAX_PERIODS = 1.0 / 800.0
 
 
 def _unit(v) -> np.ndarray:
@@ -82,13 +85,25 @@ def curvatures(nodes, Q, ds, ends) -> np.ndarray:
     return kappa
 
 
+def stretch_ratio(spec, n_elements) -> np.ndarray:
+    """The stretch λ = d(arc)/d(rest arc) (N+1,) of a pre-stretched start (the suite's
+    ``rest_arc_length``) at the nodes, evenly spaced in rest arc length; ones without one."""
+    if spec.rest_arc_length is None:
+        return np.ones(n_elements + 1)
+    points = np.asarray(spec.centerline, dtype=float)
+    arc = np.concatenate(([0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))))
+    rest = np.asarray(spec.rest_arc_length, dtype=float)
+    ratio = np.gradient(arc, rest)
+    return np.interp(np.linspace(0.0, rest[-1], n_elements + 1), rest, ratio)
+
+
 class RodfmuSolver:
     """cosseratbench's ``Solver``: rodfmu's inextensible Kirchhoff rod (module docstring).
 
     ``time_step_scale`` multiplies the step (the suite's ``--vary time_step_scale``)."""
 
     name = "rodfmu"
-    capabilities: frozenset = frozenset()   # no Capability: neither stretch nor shear, no contact
+    capabilities = frozenset({Capability.STRETCH, Capability.SHEAR})     # no contact
     backend_version = __version__
 
     def __init__(self, time_step_scale: float = 1.0):
@@ -99,7 +114,7 @@ class RodfmuSolver:
     # --- the suite's two calls ---------------------------------------------------------------
     def settings(self, scenario, *, n_elements: int, n_frames: int) -> dict:
         dt, steps = self._steps(scenario, n_frames)
-        return {"model": "Kirchhoff rod (inextensible, unshearable), box scheme",
+        return {"model": "special Cosserat rod (stretch, shear), box scheme",
                 "integrator": "generalized-alpha (implicit), rho_inf 0.5",
                 "time_step": dt, "steps_per_frame": steps,
                 "damping_rate": self._damping_rate(scenario)}
@@ -133,10 +148,13 @@ class RodfmuSolver:
 
     def _scene(self, scenario, spec, n_elements, n_frames, Q, ends):
         mat = spec.material
-        EI = mat.youngs_modulus * math.pi * spec.radius ** 4 / 4.0
-        m = mat.density * math.pi * spec.radius ** 2
-        rod = Rod(EI=EI, A=2.0 * mat.shear_modulus / mat.youngs_modulus, m=m, L=spec.length,
-                  d=2.0 * spec.radius)
+        E, G, area = mat.youngs_modulus, mat.shear_modulus, math.pi * spec.radius ** 2
+        EI = E * math.pi * spec.radius ** 4 / 4.0
+        m = mat.density * area
+        nu = E / (2.0 * G) - 1.0
+        k = 6.0 * (1.0 + nu) / (7.0 + 6.0 * nu)            # Cowper's, a solid circle
+        rod = Rod(EI=EI, A=2.0 * G / E, m=m, L=spec.length, d=2.0 * spec.radius, EA=E * area,
+                  GA=k * G * area)
         forces = {RodEnd.START: np.zeros(3), RodEnd.END: np.zeros(3)}
         for load in spec.loads:
             forces[load.at] = forces[load.at] + np.asarray(load.force, dtype=float)
@@ -157,14 +175,14 @@ class RodfmuSolver:
         for which in (RodEnd.START, RodEnd.END):
             if spec.motion(which) is not None:
                 raise NotImplementedError("an end moved on a schedule")
-        # a pre-stretched start (rest_arc_length) starts unstretched: the rod is inextensible
         ends = (END_KINDS[spec.start], END_KINDS[spec.end])
         nodes = spec.nodes(n_elements)
         Q = start_frame(nodes, spec.normal)
         ds = spec.length / n_elements
+        scene = self._scene(scenario, spec, n_elements, n_frames, Q, ends)
         state = np.zeros((n_elements + 1, 12))
         state[:, 0:3] = curvatures(nodes, Q, ds, ends)
-        scene = self._scene(scenario, spec, n_elements, n_frames, Q, ends)
+        state[:, 11] = scene.rod.EA * (stretch_ratio(spec, n_elements) - 1.0)   # f3 = EA ε
         far = None
         if ends[1] != "free" and ends[0] != "free":
             probe = Simulation(scene, state=state)

@@ -47,9 +47,11 @@ def compatibility_rows(scene: Scene) -> str:
         # an error, and the midpoint rule has no damping for the energy that projecting that
         # drift feeds into torsional waves (docs/hard_cases.md): both take the rows whose far
         # pose is an invariant. Held in the step, nothing is projected: the box rows.
+        # (A rod that stretches or shears has the box rows only: docs/stretch.md.)
         projected = support_method(scene) == "projection"
         needs_invariant = scene.numerics.controller == "pi" or scene.numerics.scheme == "midpoint"
-        rows = "geometric" if projected and needs_invariant else "box"
+        rows = ("geometric" if projected and needs_invariant and not scene.rod.stretches
+                else "box")
     return rows
 
 
@@ -68,6 +70,9 @@ def pack_parameters(scene: Scene):
     flags[lay.S_ROTARY] = scene.rotary_inertia
     flags[lay.S_DRAG] = _DRAG_CODES[fluid.drag]
     flags[lay.S_COMPAT] = _COMPAT_CODES[compatibility_rows(scene)]
+    flags[lay.S_STRETCH] = rod.stretches
+    par[lay.P_CS] = 1.0 / rod.GA                  # 0 for a rod that does not shear
+    par[lay.P_CE] = 1.0 / rod.EA
     if fluid.drag == "morison":
         par[lay.P_DRAG_N] = 0.5 * fluid.rho_f * rod.d * fluid.C_n
         par[lay.P_DRAG_T] = 0.5 * fluid.rho_f * rod.d * math.pi * fluid.C_t

@@ -23,7 +23,7 @@ import numpy as np
 from . import budget
 from .budget import SAMPLE_OVERHEAD, BudgetError
 from .core import layout as lay
-from .core.cell_law import cell_strains
+from .core.cell_law import cell_strains, strain_columns
 from .core.diagnostics import end_loads, end_power, energies, follower_moment, load_powers
 from .core.kinematics import advance_pose, reconstruct
 from .model import checked_array
@@ -50,7 +50,7 @@ class WorkIntegrals:
 
     def energy(self, y) -> float:
         """E_strain + E_kin [J] of ``y``."""
-        e = np.empty(4)
+        e = np.empty(5)
         energies(y, self.model.par, self.model.flags, e)
         return float(e.sum())
 
@@ -97,7 +97,7 @@ class Pose:
         self.r0 = np.zeros(3)
         self.quats = np.empty((n + 1, 4))
         self.centerline = np.empty((n + 1, 3))
-        self._strains = np.empty((n, 3))          # the cell strains rebuilt from, kept
+        self._strains = np.empty((n, strain_columns(model.flags)))   # rebuilt from, kept
         reconstruct(self.strains(y), model.ds, self.q0, self.r0, self.quats, self.centerline)
         r_far, q_far = self.centerline[-1].copy(), self.quats[-1].copy()
         if far_support is not None:
@@ -216,9 +216,9 @@ def sample_outputs(model, pose, work, y, counters: dict) -> dict:
     sc, m = model.scene.outputs, model
     out: dict = dict(counters)
     if sc.energies:
-        e = np.empty(4)
-        energies(y, m.par, m.flags, e)
-        out.update(E_bend=e[0], E_twist=e[1], E_strain=e[0] + e[1], E_kin=e[2] + e[3],
+        e = np.empty(5)
+        energies(y, m.par, m.flags, e)          # e[4]: stretch and shear, 0 for Kirchhoff's rod
+        out.update(E_bend=e[0], E_twist=e[1], E_strain=e[0] + e[1] + e[4], E_kin=e[2] + e[3],
                    E_kin_rot=e[3], **work.work)
         out["E_balance"] = (e.sum() - work.E0 - sum(work.work.values()))
     if sc.omega3_mid:

@@ -93,6 +93,22 @@ def _vector(name: str, value: Any, unit: str) -> tuple[float, float, float]:
     return tuple(_number(f"{name}[{i}]", v, unit, allowed) for i, v in enumerate(value))
 
 
+def _stiffness(name: str, value: Any, section: float) -> float:
+    """A stiffness [N]: a number > 0, ``inf`` (rigid) or ``"section"`` (the given value)."""
+    if value == "section":
+        return section
+    allowed = "> 0, inf (rigid: the default) or 'section'"
+    if isinstance(value, str):
+        raise ParameterError(name, value, allowed, "N", low=0.0,
+                             message=f"{name} must be {allowed} [N], got {value!r}")
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and value == math.inf:
+        return math.inf
+    value = _number(name, value, "N", allowed, low=0.0)
+    if value <= 0.0:
+        raise ParameterError(name, value, allowed, "N", low=0.0)
+    return value
+
+
 def _choice(name: str, value: Any, options: Sequence[str]) -> str:
     if value not in options:
         raise ParameterError(name, value, "one of " + ", ".join(map(repr, options)),
@@ -174,7 +190,7 @@ def taut_without_state(scene) -> Optional[str]:
     """Why ``scene`` cannot start from the straight rod (None if it can): between two held
     ends a straight inextensible rod is taut, its tension indeterminate. The rule of
     :class:`rodfmu.Simulation` (no initial state) and of ``rodfmu validate``/``run``."""
-    if scene.start.kind in HELD_ENDS and scene.end.kind in HELD_ENDS:
+    if scene.start.kind in HELD_ENDS and scene.end.kind in HELD_ENDS and not scene.rod.stretches:
         return (f"a straight inextensible rod between a {scene.start.kind} and a "
                 f"{scene.end.kind} end is taut (its tension is indeterminate and the Jacobian "
                 "singular): start from a base state")
@@ -216,21 +232,45 @@ def _checked_rod_scales(rod) -> None:
 # --- the sections -----------------------------------------------------------------------------
 @dataclass(frozen=True)
 class Rod:
-    """Uniform, isotropic, inextensible and unshearable rod (paper Table 1).
+    """Uniform, isotropic rod (paper Table 1): inextensible and unshearable by default.
 
     EI [N m²] bending stiffness; A [1] = GJ/EI; m [kg/m] mass per length;
     L [m] length; d [m] diameter (drag and rotary inertia of a solid circle).
+    EA [N] axial and GA [N] shear stiffness (the shear coefficient included): ``inf`` (the
+    default) keeps the Kirchhoff rod of the paper, a number makes it stretch or shear (the
+    special Cosserat rod, docs/stretch.md), ``"section"`` takes the solid circle's value
+    (:meth:`section_stiffness`).
     """
     EI: float = 29.231
     A: float = 0.8
     m: float = 0.2019
     L: float = 8.0
     d: float = 0.0096
+    EA: float = math.inf
+    GA: float = math.inf
 
     def __post_init__(self):
         for name, unit in (("EI", "N m^2"), ("A", "1"), ("m", "kg/m"), ("L", "m"), ("d", "m")):
             object.__setattr__(self, name, _positive(f"rod.{name}", getattr(self, name), unit))
         _checked_rod_scales(self)
+        section = dict(zip(("EA", "GA"), self.section_stiffness()))
+        for name in ("EA", "GA"):
+            object.__setattr__(self, name, _stiffness(f"rod.{name}", getattr(self, name),
+                                                      section[name]))
+
+    def section_stiffness(self) -> tuple[float, float]:
+        """(EA, k GA) [N] of a solid circle of diameter d with this EI and GJ: E = 64 EI/(π d⁴),
+        G = 32 GJ/(π d⁴), ν = EI/GJ − 1, and Cowper's coefficient k = 6(1 + ν)/(7 + 6ν)."""
+        area = math.pi * self.d ** 2 / 4.0
+        E = 64.0 * self.EI / (math.pi * self.d ** 4)
+        G = 32.0 * self.GJ / (math.pi * self.d ** 4)
+        nu = 1.0 / self.A - 1.0
+        return E * area, 6.0 * (1.0 + nu) / (7.0 + 6.0 * nu) * G * area
+
+    @property
+    def stretches(self) -> bool:
+        """True if the rod stretches or shears (a finite EA or GA)."""
+        return math.isfinite(self.EA) or math.isfinite(self.GA)
 
     @property
     def GJ(self) -> float:
@@ -557,6 +597,17 @@ class Scene:
                                      f"(0, 0, 0) unless {where}.kind is 'free'", "N",
                                      message=f"loads.{key} acts on a 'free' end; {where}.kind "
                                              f"is {end.kind!r}")
+        if self.rod.stretches:
+            num = self.numerics
+            if num.scheme != "generalized-alpha" or num.compatibility not in ("auto", "box"):
+                raise ParameterError("numerics.compatibility", num.compatibility,
+                                     "'auto' or 'box', with numerics.scheme 'generalized-alpha', "
+                                     "for a rod that stretches or shears", choices=("auto", "box"),
+                                     message=f"numerics.compatibility = {num.compatibility!r} "
+                                             f"with numerics.scheme = {num.scheme!r}: a rod that "
+                                             "stretches or shears (finite rod.EA or rod.GA) runs "
+                                             "with the box rows ('auto' or 'box') and "
+                                             "generalized-α")
         if self.loads.dead and self.numerics.scheme != "generalized-alpha":
             raise ParameterError("numerics.scheme", self.numerics.scheme,
                                  "'generalized-alpha' with dead loads", choices=("generalized-alpha",),

@@ -37,7 +37,7 @@ import numpy as np
 
 from .core import layout as lay
 from .core.banded import band_width
-from .core.cell_law import cell_strain_jacobians, stable_cell_strains
+from .core.cell_law import cell_strain_jacobians, stable_cell_strains, strain_columns
 from .core.dead_loads import D_DT, D_P0, D_PL, D_Q0, D_TURNS, D_W, DB_BC, DB_FLOATS, DB_KICK, \
     dead_block, dead_loads
 from .core.discretization import KL, KU, cell_history, strain_history
@@ -225,7 +225,8 @@ class Stepper:
         self.y_mid = np.empty(shape) if self.midpoint else None
         self.support = SUPPORT_CODES.get(model.scene.end.kind, SUPPORT_NONE)
         self.in_step = support_method(model.scene) == "step"
-        self.sup = support_block(self.support, n + 1) if self.in_step else no_support(n + 1)
+        self.sup = (support_block(self.support, n + 1, strain_columns(model.flags))
+                    if self.in_step else no_support(n + 1))
         # the conjugate rows' cell strains k̃_n [1/m] and their rates k̃̇_n [1/(m s)] (N, 3): the
         # cell variable their OC rows step (core/discretization.py); unread by the other rows
         self.conjugate = compatibility_rows(model.scene) == "conjugate"

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from rodfmu import End, Fluid, Loads, Numerics, Scene
+from rodfmu import End, Fluid, Loads, Numerics, Rod, Scene
 from rodfmu.core import layout as lay
 from rodfmu.core.banded import band_width
 from rodfmu.core.discretization import KL, KU, assemble
@@ -46,6 +46,12 @@ def test_jacobian_matches_finite_differences(drag, ends, rotary, rows):
              "conjugate": lay.COMPAT_CONJUGATE}
     assert flags[lay.S_COMPAT] == codes[packed]
     flags[lay.S_COMPAT] = codes[rows]
+    _assert_jacobian(scene, par, flags, ends, rng)
+
+
+def _assert_jacobian(scene, par, flags, ends, rng):
+    """assemble's Jacobian at a random state of ``scene``'s rod equals central differences."""
+    N = scene.numerics.N
     flags[lay.S_EXTERNAL] = 1
     var, row = characteristic_scales(scene)
     n = lay.NVAR * (N + 1)
@@ -79,3 +85,17 @@ def _central_differences(residual, flat, n):
         flat[j] = old
         J_fd[:, j] = (r_plus - r_minus) / (2 * h)
     return J_fd
+
+
+@pytest.mark.parametrize("drag", ["morison", "none"])
+@pytest.mark.parametrize("ends", END_PAIRS)
+def test_jacobian_of_a_rod_that_stretches_and_shears(drag, ends):
+    """The special Cosserat rod's terms (C ḟ in M, ω × C f, f × C f: docs/stretch.md), with a
+    compliance of the size of the state's forces so that they count."""
+    rng = np.random.default_rng(hash((drag, ends, "stretch")) % 2 ** 32)
+    N = 6
+    scene = Scene(rod=Rod(EA=3.0, GA=2.0), start=_end(ends[0]), end=_end(ends[1]),
+                  fluid=Fluid(drag=drag), loads=Loads(F=1.3), numerics=Numerics(N=N))
+    par, flags = pack_parameters(scene)
+    assert flags[lay.S_STRETCH] == 1 and par[lay.P_CE] == 1.0 / 3.0
+    _assert_jacobian(scene, par, flags, ends, rng)

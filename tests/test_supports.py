@@ -103,15 +103,24 @@ def test_geometric_rows_make_the_far_pose_an_invariant_up_to_the_time_error():
     assert geo[1] < 0.2 * box[1]
 
 
+@pytest.mark.parametrize("stretched", [False, True])
 @pytest.mark.parametrize("kind", [SUPPORT_CLAMP, SUPPORT_PIN, SUPPORT_SLIDE, SUPPORT_HINGE])
-def test_support_jacobian_matches_finite_differences(kind):
+def test_support_jacobian_matches_finite_differences(kind, stretched):
     """At g = 0 (the support where the rod's far end is) for every kind; the hinge's rows
-    (position, and its axis a2 along the support's s2) are exact off the support too."""
+    (position, and its axis a2 along the support's s2) are exact off the support too. Also
+    for a rod that stretches and shears: its cell strains have six columns, the chords
+    (r̄ + x × r̄)/(1 + |x|²) with r̄ = a3 + C f̄ (held fixed: ∂g/∂κ at fixed f)."""
     rng = np.random.default_rng(kind)
     N, L = 7, 2.0
     ds = L / N
     y = np.zeros((N + 1, 12))
     y[:, :3] = rng.normal(size=(N + 1, 3))           # bent and twisted, O(1) turns [1/m]
+    strains = np.array([0.0, 0.0, 1.0]) + 0.2 * rng.normal(size=(N, 3))
+
+    def _kbar(yk):
+        kbar = 0.5 * (yk[1:, :3] + yk[:-1, :3])
+        return np.hstack([kbar, strains]) if stretched else kbar
+
     q0, r0 = np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3)
     quats, cl = np.empty((N + 1, 4)), np.empty((N + 1, 3))
     reconstruct(_kbar(y), ds, q0, r0, quats, cl)

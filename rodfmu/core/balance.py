@@ -9,7 +9,11 @@ components, rows and columns as in :mod:`rodfmu.core.layout`:
     OC  κ̇              − ω'   + [−κ×ω]                           = 0   eq. (4)
 
 ``M`` and ``K`` are constant for a uniform rod; every nonlinearity and every
-load sits in ``G``. External loads ``f_e`` per unit length: follower force
+load sits in ``G``.
+
+A rod that stretches and shears (``flags[S_STRETCH]``, the special Cosserat rod) has the
+strain r = a3 + C f, C = diag(c_s, c_s, c_e) = diag(1/(k GA), 1/(k GA), 1/EA), in place of
+r = a3: the PC rows gain its rate C ḟ (in M) and ω × C f, the AM rows f × C f (docs/stretch.md). External loads ``f_e`` per unit length: follower force
 ``−F r`` (constant in the body frame, so its Jacobian is zero), drag (drag.py)
 and an optional applied force density (a perturbation pulse). Terms whose
 effect is off are skipped, not multiplied by zero.
@@ -17,9 +21,9 @@ effect is off are skipped, not multiplied by zero.
 from numba import njit
 
 from .drag import drag_components, drag_jacobian_rows
-from .layout import (DRAG_NONE, FRC, KAP, OMG, P_DRAG_N, P_DRAG_T, P_EI1, P_EI2, P_FOLLOW, P_GJ,
-                     P_J1, P_J2, P_J3, P_M, ROW_AM, ROW_LM, ROW_OC, ROW_PC, S_DRAG, S_EXTERNAL,
-                     S_FOLLOW, S_ROTARY, VEL)
+from .layout import (DRAG_NONE, FRC, KAP, OMG, P_CE, P_CS, P_DRAG_N, P_DRAG_T, P_EI1, P_EI2,
+                     P_FOLLOW, P_GJ, P_J1, P_J2, P_J3, P_M, ROW_AM, ROW_LM, ROW_OC, ROW_PC, S_DRAG,
+                     S_EXTERNAL, S_FOLLOW, S_ROTARY, S_STRETCH, VEL)
 
 
 @njit(cache=True)
@@ -72,6 +76,10 @@ def mass_times(z, par, flags, out):
         out[ROW_AM] = par[P_J1] * z[OMG]
         out[ROW_AM + 1] = par[P_J2] * z[OMG + 1]
         out[ROW_AM + 2] = par[P_J3] * z[OMG + 2]
+    if flags[S_STRETCH]:                   # ṙ = C ḟ in the PC rows
+        out[ROW_PC] = par[P_CS] * z[FRC]
+        out[ROW_PC + 1] = par[P_CS] * z[FRC + 1]
+        out[ROW_PC + 2] = par[P_CE] * z[FRC + 2]
 
 
 @njit(cache=True)
@@ -123,6 +131,10 @@ def balance(y, par, flags, fext, out):
     pc[0] += w[1]
     pc[1] -= w[0]
     _cross_into(kap, v, pc, -1.0)
+    if flags[S_STRETCH]:                   # r = a3 + C f: f × C f (AM), ω × C f (PC)
+        c0, c1, c2 = par[P_CS] * f[0], par[P_CS] * f[1], par[P_CE] * f[2]
+        _cross3_into(f, c0, c1, c2, am, 1.0)
+        _cross3_into(w, c0, c1, c2, pc, 1.0)
     # eq. (4): −κ×ω
     _cross_into(kap, w, oc, -1.0)
 
@@ -167,6 +179,18 @@ def balance_jacobian(y, par, flags, out):
     out[ROW_PC + 1, OMG + 0] -= 1.0
     _skew_into(v, out, ROW_PC, KAP, 1.0)       # ∂(−κ×v)/∂κ = [v]×
     _skew_into(kap, out, ROW_PC, VEL, -1.0)
+    if flags[S_STRETCH]:
+        c = (par[P_CS], par[P_CS], par[P_CE])
+        # ∂(f×Cf)/∂f = [f]× C − [Cf]×,  ∂(ω×Cf)/∂ω = −[Cf]×,  ∂(ω×Cf)/∂f = [ω]× C
+        _skew3_into(c[0] * f[0], c[1] * f[1], c[2] * f[2], out, ROW_AM, FRC, -1.0)
+        _skew3_into(c[0] * f[0], c[1] * f[1], c[2] * f[2], out, ROW_PC, OMG, -1.0)
+        for j in range(3):
+            out[ROW_AM + 0, FRC + j] += (-f[2] * (j == 1) + f[1] * (j == 2)) * c[j]
+            out[ROW_AM + 1, FRC + j] += (f[2] * (j == 0) - f[0] * (j == 2)) * c[j]
+            out[ROW_AM + 2, FRC + j] += (-f[1] * (j == 0) + f[0] * (j == 1)) * c[j]
+            out[ROW_PC + 0, FRC + j] += (-w[2] * (j == 1) + w[1] * (j == 2)) * c[j]
+            out[ROW_PC + 1, FRC + j] += (w[2] * (j == 0) - w[0] * (j == 2)) * c[j]
+            out[ROW_PC + 2, FRC + j] += (-w[1] * (j == 0) + w[0] * (j == 1)) * c[j]
     # OC: −κ×ω
     _skew_into(w, out, ROW_OC, KAP, 1.0)
     _skew_into(kap, out, ROW_OC, OMG, -1.0)

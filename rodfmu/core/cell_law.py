@@ -21,7 +21,8 @@ K_κ = ∂k̃/∂κ̄ = Φ_k⁻¹ B and K_f = ∂k̃/∂f̄ = −Φ_k⁻¹ Φ_f 
 import numpy as np
 from numba import njit
 
-from .layout import COMPAT_CONJUGATE, FRC, KAP, P_DS, P_EI1, P_EI2, P_GJ, S_COMPAT
+from .layout import (COMPAT_CONJUGATE, FRC, KAP, P_CE, P_CS, P_DS, P_EI1, P_EI2, P_GJ, S_COMPAT,
+                     S_STRETCH)
 
 COMPLEX_STEP = 1e-30
 CELL_LAW_TOL = 1e-14          # relative Newton update at which k̃ is taken as converged
@@ -238,7 +239,7 @@ def _solve_cells(y, par, flags, out, Kk, Kf, jacobians, stable):
             continue
         if solve_cell_law(kb, fb, b, 0.25 * ds * ds, kt, Kk[j] if jacobians else none,
                           Kf[j] if jacobians else none, stable):
-            out[j, :] = kt
+            out[j, 0:3] = kt
         else:
             ok = False
     return ok
@@ -248,9 +249,34 @@ def _solve_cells(y, par, flags, out, Kk, Kf, jacobians, stable):
 def cell_strains(y, par, flags, out):
     """out (N, 3) = every cell's strain k̃ [1/m]: κ̄ for the box and geometric rows, the cell
     law's for the conjugate rows. Returns False if a cell law has no solution (out then holds
-    κ̄ there)."""
+    κ̄ there). An ``out`` of six columns also gets the stretch and shear strain
+    r̄_j = a3 + C f̄_j [1] in 3:6 (the special Cosserat rod's six strains; a3 where the rod
+    neither stretches nor shears): kinematics.reconstruct reads the chords from it."""
     none = np.empty((0, 3, 3))
-    return _solve_cells(y, par, flags, out, none, none, False, False)
+    ok = _solve_cells(y, par, flags, out, none, none, False, False)
+    if out.shape[1] == 6:
+        stretch_strains(y, par, flags, out)
+    return ok
+
+
+@njit(cache=True)
+def stretch_strains(y, par, flags, out):
+    """out[:, 3:6] = r̄_j = a3 + C f̄_j, C = diag(c_s, c_s, c_e) (layout.P_CS, P_CE), per cell."""
+    on = flags[S_STRETCH] != 0
+    for j in range(y.shape[0] - 1):
+        for i in range(3):
+            out[j, 3 + i] = 1.0 if i == 2 else 0.0
+        if on:
+            for i in range(3):
+                c = par[P_CE] if i == 2 else par[P_CS]
+                out[j, 3 + i] += c * 0.5 * (y[j, FRC + i] + y[j + 1, FRC + i])
+
+
+@njit(cache=True)
+def strain_columns(flags):
+    """Columns of a cell-strain array for :func:`cell_strains`: 6 for a rod that stretches or
+    shears (its chords depend on f), else 3."""
+    return 6 if flags[S_STRETCH] else 3
 
 
 @njit(cache=True)

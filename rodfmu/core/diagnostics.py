@@ -9,16 +9,18 @@ from numba import njit
 from .cell_law import cell_strains
 from .drag import drag_force
 from .kinematics import rotate
-from .layout import (DRAG_NONE, FRC, KAP, OMG, P_DRAG_N, P_DRAG_T, P_DS, P_EI1, P_EI2, P_FOLLOW,
-                     P_GJ, P_J1, P_J2, P_J3, P_M, S_DRAG, S_FOLLOW, S_ROTARY, VEL)
+from .layout import (DRAG_NONE, FRC, KAP, OMG, P_CE, P_CS, P_DRAG_N, P_DRAG_T, P_DS, P_EI1,
+                     P_EI2, P_FOLLOW, P_GJ, P_J1, P_J2, P_J3, P_M, S_DRAG, S_FOLLOW, S_ROTARY,
+                     S_STRETCH, VEL)
 
 
 @njit(cache=True)
 def energies(y, par, flags, out):
-    """out (4,) = (E_B, E_T, E_K translational, E_K rotational) [J]; the strain energies are
-    those of the cell strains (κ̄, or the conjugate rows' k̃: cell_law.py)."""
+    """out (5,) = (E_B, E_T, E_K translational, E_K rotational, E_S stretch and shear) [J];
+    the strain energies are those of the cell strains (κ̄, or the conjugate rows' k̃:
+    cell_law.py), E_S = ½ Σ ds f̄·C f̄ (0 for the Kirchhoff rod)."""
     ds = par[P_DS]
-    eb = et = ekt = ekr = 0.0
+    eb = et = ekt = ekr = es = 0.0
     kt = np.empty((y.shape[0] - 1, 3))
     cell_strains(y, par, flags, kt)
     for j in range(y.shape[0] - 1):
@@ -34,6 +36,11 @@ def energies(y, par, flags, out):
             for i, jm in enumerate((par[P_J1], par[P_J2], par[P_J3])):
                 wi = 0.5 * (y[j, OMG + i] + y[j + 1, OMG + i])
                 ekr += jm * wi * wi
+        if flags[S_STRETCH]:
+            for i, c in enumerate((par[P_CS], par[P_CS], par[P_CE])):
+                fi = 0.5 * (y[j, FRC + i] + y[j + 1, FRC + i])
+                es += c * fi * fi
+    out[4] = 0.5 * ds * es
     out[0] = 0.5 * ds * eb
     out[1] = 0.5 * ds * et
     out[2] = 0.5 * ds * ekt

@@ -32,9 +32,9 @@ from .balance import _skew_into, balance, balance_jacobian, mass_times, stiffnes
 from .banded import band_add
 from .cell_law import solve_cell_law, stiffnesses
 from .compatibility import add_compatibility, compatibility_jacobian
-from .layout import (COMPAT_CONJUGATE, COMPAT_GEOMETRIC, FRC, KAP, NVAR, OMG, P_DS, P_EI1, P_EI2,
-                     P_GJ, P_J1, P_J2, P_J3, P_M, ROW_AM, ROW_LM, ROW_OC, ROW_PC, S_COMPAT,
-                     S_ROTARY, VEL)
+from .layout import (COMPAT_CONJUGATE, COMPAT_GEOMETRIC, FRC, KAP, NVAR, OMG, P_CE, P_CS, P_DS,
+                     P_EI1, P_EI2, P_GJ, P_J1, P_J2, P_J3, P_M, ROW_AM, ROW_LM, ROW_OC, ROW_PC,
+                     S_COMPAT, S_ROTARY, S_STRETCH, VEL)
 
 NBC = 6                       # end conditions per end
 KL = NVAR + NBC - 1           # sub-diagonals
@@ -193,6 +193,10 @@ def _mass_matrix(par, flags, out):
         out[ROW_AM, OMG] = par[P_J1]
         out[ROW_AM + 1, OMG + 1] = par[P_J2]
         out[ROW_AM + 2, OMG + 2] = par[P_J3]
+    if flags[S_STRETCH]:
+        out[ROW_PC, FRC] = par[P_CS]
+        out[ROW_PC + 1, FRC + 1] = par[P_CS]
+        out[ROW_PC + 2, FRC + 2] = par[P_CE]
 
 
 @njit(cache=True)

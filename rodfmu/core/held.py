@@ -73,16 +73,17 @@ NF = 24
  B_MU0, B_TN, B_KC, B_KK, B_KF) = range(17)
 
 
-def support_block(kind: int, n_nodes: int):
+def support_block(kind: int, n_nodes: int, columns: int = 3):
     """The arrays of a support held in the step, for a rod of ``n_nodes`` nodes (kind
-    SUPPORT_NONE: an empty block, nothing is held)."""
+    SUPPORT_NONE: an empty block, nothing is held); ``columns``: of its cell strains
+    (cell_law.strain_columns: 6 for a rod that stretches or shears)."""
     m = support_rows(kind)
     ints = np.array([kind, m], dtype=np.int64)
     nk = n_nodes if m else 2
     return (ints, np.zeros(NF), np.zeros((nk, NVAR)), np.zeros((nk, 4)), np.zeros((nk, 3)),
             np.zeros((nk - 1, 6, 3)), np.zeros((nk - 1, 6, 3)), np.zeros((6, NVAR * nk)),
             np.zeros((6, NVAR * nk)), np.zeros((6, 6)), np.zeros(6), np.zeros(6), np.zeros(6),
-            np.zeros((nk - 1, 3)), np.zeros((nk - 1, 3)), np.zeros((nk - 1, 3, 3)),
+            np.zeros((nk - 1, 3)), np.zeros((nk - 1, columns)), np.zeros((nk - 1, 3, 3)),
             np.zeros((nk - 1, 3, 3)))
 
 

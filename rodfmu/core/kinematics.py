@@ -80,6 +80,22 @@ def cell_chord(x, out):
 
 
 @njit(cache=True)
+def cell_chord_of(kc, j, x, out):
+    """Cell j's chord per unit length: :func:`cell_chord`, or for a rod that stretches and
+    shears (``kc`` of six columns, cell_law.cell_strains) (r̄ + x × r̄)/(1 + |x|²) with its
+    strain r̄ = kc[j, 3:6], which makes the static box rows as exact a conservation law as r̄ = e3
+    does (docs/stretch.md)."""
+    if kc.shape[1] < 6:
+        cell_chord(x, out)
+        return
+    r0, r1, r2 = kc[j, 3], kc[j, 4], kc[j, 5]
+    s = 1.0 + x[0] ** 2 + x[1] ** 2 + x[2] ** 2
+    out[0] = (r0 + x[1] * r2 - x[2] * r1) / s
+    out[1] = (r1 + x[2] * r0 - x[0] * r2) / s
+    out[2] = (r2 + x[0] * r1 - x[1] * r0) / s
+
+
+@njit(cache=True)
 def cell_parameter(kc, j, ds, out):
     """out (3,) = x_j = (ds/2) k̃_j, the Cayley parameter of cell j (``kc`` (N, 3): the cell
     strains [1/m], cell_law.cell_strains)."""
@@ -98,7 +114,8 @@ def mean_curvatures(y, out):
 @njit(cache=True)
 def reconstruct(kc, ds, q0, r0, quats, centerline):
     """Frames ``quats`` (N+1, 4) and positions ``centerline`` (N+1, 3) [m] from the pose (q0, r0)
-    at s = 0 and the cell strains ``kc`` (N, 3) [1/m] (cell_law.cell_strains)."""
+    at s = 0 and the cell strains ``kc`` (N, 3) [1/m], or (N, 6) with the stretch and shear
+    strains of a Cosserat rod (cell_law.cell_strains)."""
     quats[0, :] = q0
     centerline[0, :] = r0
     x = np.empty(3)
@@ -107,7 +124,7 @@ def reconstruct(kc, ds, q0, r0, quats, centerline):
     t = np.empty(3)
     for j in range(kc.shape[0]):
         cell_parameter(kc, j, ds, x)
-        cell_chord(x, c)
+        cell_chord_of(kc, j, x, c)
         rotate(quats[j], c, t)
         for i in range(3):
             centerline[j + 1, i] = centerline[j, i] + ds * t[i]

@@ -37,7 +37,9 @@ P_FOLLOW = 7     # follower force density F (toward s=0) [N/m]
 P_DRAG_N = 8     # normal drag prefactor (see drag.py)   [kg/m²] or [kg/(m s)]
 P_DRAG_T = 9     # tangential drag prefactor             [kg/m²] or [kg/(m s)]
 P_DS = 10        # cell length                           [m]
-NPAR = 11
+P_CS = 11        # shear compliance 1/(k GA), along a1 and a2   [1/N]
+P_CE = 12        # axial compliance 1/EA, along a3              [1/N]
+NPAR = 13
 
 # --- integer switches, flags[S_*] -------------------------------------------
 S_DRAG = 0       # DRAG_NONE / DRAG_MORISON / DRAG_LINEAR
@@ -45,7 +47,8 @@ S_FOLLOW = 1     # 1: distributed follower force on
 S_ROTARY = 2     # 1: rotary inertia on
 S_EXTERNAL = 3   # 1: an applied body-frame force density per cell is given
 S_COMPAT = 4     # COMPAT_*: the compatibility rows (compatibility.py, cell_law.py)
-NFLAGS = 5
+S_STRETCH = 5    # 1: the rod stretches and shears (r = a3 + C f, balance.py); 0: Kirchhoff's
+NFLAGS = 6
 
 DRAG_NONE, DRAG_MORISON, DRAG_LINEAR = 0, 1, 2
 # box rows; exact derivatives of the geometry; those in the cell strain k̃ with conjugate momentum rows

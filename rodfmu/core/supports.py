@@ -29,8 +29,8 @@ import math
 import numpy as np
 from numba import njit
 
-from .cell_law import cell_strain_jacobians, cell_strains, stiffnesses
-from .kinematics import cell_chord, cell_parameter, reconstruct, rotate
+from .cell_law import cell_strain_jacobians, cell_strains, stiffnesses, strain_columns
+from .kinematics import cell_chord_of, cell_parameter, reconstruct, rotate
 from .layout import P_DS
 
 SUPPORT_NONE, SUPPORT_CLAMP, SUPPORT_PIN, SUPPORT_SLIDE, SUPPORT_HINGE = 0, 1, 2, 3, 4
@@ -200,7 +200,7 @@ def cell_jacobians(kc, ds, q_s, kind, quats, centerline, D):
         ra[:, :] = rb                # R_j: the previous cell's R_{j+1}
         _matrix(quats[j + 1], rb)
         cell_parameter(kc, j, ds, x)
-        cell_chord(x, c)
+        cell_chord_of(kc, j, x, c)
         s = 1.0 + x[0] ** 2 + x[1] ** 2 + x[2] ** 2
         # dθ_body = 2 (I − x̂) δx / s
         for a in range(3):
@@ -212,12 +212,22 @@ def cell_jacobians(kc, ds, q_s, kind, quats, centerline, D):
         dth[1, 2] += 2.0 * x[0] / s
         dth[2, 0] += 2.0 * x[1] / s
         dth[2, 1] -= 2.0 * x[0] / s
-        # C = ∂c/∂x = −ê3/s − 2 c xᵀ/s,  ê3 δx = e3 × δx = (−δx2, δx1, 0)
+        # C = ∂c/∂x = −r̂/s − 2 c xᵀ/s,  r̂ δx = r × δx; r = e3 unless the rod stretches or
+        # shears (its strain r̄_j, kinematics.cell_chord_of; f, and so r̄, held fixed)
         for a in range(3):
             for b in range(3):
                 cj[a, b] = -2.0 * c[a] * x[b] / s
-        cj[0, 1] += 1.0 / s
-        cj[1, 0] -= 1.0 / s
+        if kc.shape[1] < 6:
+            cj[0, 1] += 1.0 / s
+            cj[1, 0] -= 1.0 / s
+        else:
+            r0, r1, r2 = kc[j, 3], kc[j, 4], kc[j, 5]
+            cj[0, 1] += r2 / s
+            cj[0, 2] -= r1 / s
+            cj[1, 0] -= r2 / s
+            cj[1, 2] += r0 / s
+            cj[2, 0] += r1 / s
+            cj[2, 1] -= r0 / s
         for a in range(3):
             for b in range(3):
                 acc = 0.0
@@ -279,7 +289,7 @@ def project_onto_support(y, par, flags, q0, r0, q_s, r_s, kind, tol, max_iter, q
     stiffnesses(par, stiff)
     L = ds * n
     g = np.zeros(6)
-    kc = np.empty((n, 3))
+    kc = np.empty((n, strain_columns(flags)))      # with the stretch strains, if any
     Kk = np.empty((n, 3, 3))
     Kf = np.empty((n, 3, 3))
     D = np.empty((n, 6, 3))

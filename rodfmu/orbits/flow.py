@@ -119,6 +119,10 @@ class StepMap:
                                          "not offered with dead loads (loads.gravity, "
                                          "start_force, end_force): the step map's tangent "
                                          "does not carry them yet")
+        if scene.rod.stretches:
+            raise ParameterError("rod.EA", scene.rod.EA, "inf for an orbit's step map", "N",
+                                 message="periodic orbits are the inextensible rod's: rod.EA "
+                                         "and rod.GA must be inf (docs/stretch.md)")
         self.model = Model(scene)
         y = np.zeros(self.shape) if state is None else np.asarray(state, float)
         self.pose = Pose(self.model, y, far_support)
