@@ -85,6 +85,31 @@ def curvatures(nodes, Q, ds, ends) -> np.ndarray:
     return kappa
 
 
+def _matrix(q) -> np.ndarray:
+    """R(q) (3, 3) of a unit quaternion (w, x, y, z), body → global."""
+    w, x, y, z = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def _body_rates(motion, Q, q_end, duration):
+    """rodfmu's End.motion for the suite's Motion of the end whose starting frame is
+    ``q_end`` (rodfmu's global frame): t -> (v, ω), body frame, R_end(t)ᵀ of the world's.
+    At the motion's sample times (where its rates jump) the mean of both sides, so that the
+    step's trapezoidal rule integrates the schedule's piecewise-linear turn to O(dt²)."""
+    R0 = _matrix(q_end)
+    eps = 1e-9 * duration
+
+    def rates(t):
+        (va, wa), (vb, wb) = motion.rates(max(t - eps, 0.0)), motion.rates(t + eps)
+        R = motion.pose(t)[1]
+        to_body = R0.T @ Q.T @ R.T
+        return to_body @ (0.5 * (va + vb)), to_body @ (0.5 * (wa + wb))
+
+    return rates
+
+
 def stretch_ratio(spec, n_elements) -> np.ndarray:
     """The stretch λ = d(arc)/d(rest arc) (N+1,) of a pre-stretched start (the suite's
     ``rest_arc_length``) at the nodes, evenly spaced in rest arc length; ones without one."""
@@ -158,12 +183,19 @@ class RodfmuSolver:
         forces = {RodEnd.START: np.zeros(3), RodEnd.END: np.zeros(3)}
         for load in spec.loads:
             forces[load.at] = forces[load.at] + np.asarray(load.force, dtype=float)
+        P_tip = 0.0
+        if ends[1] == "sliding":          # the load along the slide: the end's axial force
+            P_tip = -float(forces[RodEnd.END] @ spec.end_motion.axis)
+            forces[RodEnd.END] = np.zeros(3)      # across it: a reaction of the support
+        elif ends[1] == "driven":
+            forces[RodEnd.END] = np.zeros(3)      # on a prescribed end: no effect
         rate = self._damping_rate(scenario)
         fluid = (Fluid(drag="linear", rho_f=0.0, c_n=rate * m, c_t=rate * m) if rate
                  else Fluid(drag="none"))
         dt, steps = self._steps(scenario, n_frames)
         body = Q.T                                          # world → rodfmu's global frame
-        loads = Loads(gravity=tuple(body @ np.asarray(scenario.gravity, dtype=float)),
+        loads = Loads(P_tip=P_tip,
+                      gravity=tuple(body @ np.asarray(scenario.gravity, dtype=float)),
                       start_force=tuple(body @ forces[RodEnd.START]),
                       end_force=tuple(body @ forces[RodEnd.END]))
         return Scene(rod=rod, fluid=fluid, start=End(ends[0]), end=End(ends[1]), loads=loads,
@@ -172,10 +204,11 @@ class RodfmuSolver:
                      t_end=scenario.duration)
 
     def _run_rod(self, scenario, spec, n_elements, n_frames):
-        for which in (RodEnd.START, RodEnd.END):
-            if spec.motion(which) is not None:
-                raise NotImplementedError("an end moved on a schedule")
-        ends = (END_KINDS[spec.start], END_KINDS[spec.end])
+        if spec.motion(RodEnd.START) is not None:
+            raise NotImplementedError("a moving end at the rod's start")
+        motion = spec.motion(RodEnd.END)
+        ends = (END_KINDS[spec.start], END_KINDS[spec.end] if motion is None else
+                "sliding" if motion.slides_along is not None else "driven")
         nodes = spec.nodes(n_elements)
         Q = start_frame(nodes, spec.normal)
         ds = spec.length / n_elements
@@ -185,8 +218,13 @@ class RodfmuSolver:
         state[:, 11] = scene.rod.EA * (stretch_ratio(spec, n_elements) - 1.0)   # f3 = EA ε
         far = None
         if ends[1] != "free" and ends[0] != "free":
-            probe = Simulation(scene, state=state)
+            # the far frame at rest (a driven end needs its motion: held still here)
+            held = End("sliding" if ends[1] == "sliding" else ends[1].replace("driven", "clamped"))
+            probe = Simulation(scene.replace(end=held), state=state)
             far = (Q.T @ (nodes[-1] - nodes[0]), probe.frames()[-1])
+        if motion is not None:
+            scene = scene.replace(end=End(ends[1], motion=_body_rates(motion, Q, far[1],
+                                                                       scenario.duration)))
         try:
             sim = Simulation(scene, state=state, far_support=far)
             start = sim.centerline()[0]

@@ -127,7 +127,8 @@ def ends_do_work(scene: Scene) -> bool:
     for P_tip, a follower force at a free end; ``W_ends`` for a driven end or a dead force)."""
     loads = scene.loads
     return ("driven" in (scene.start.kind, scene.end.kind) or loads.P_tip != 0.0
-            or any(loads.start_force) or any(loads.end_force))
+            or any(loads.start_force) or any(loads.end_force)
+            or scene.start.motion is not None or scene.end.motion is not None)
 
 
 def weight_density(scene: Scene) -> np.ndarray:
@@ -216,7 +217,12 @@ class Model:
                 v, w = end.motion(t)
                 self.bc_val[e, :3] = v
                 self.bc_val[e, 3:] = w
-            elif end.kind in TIP_LOADED_ENDS and e == 1:
+                continue
+            if end.kind == "sliding" and end.motion is not None:
+                v, w = end.motion(t)             # across the axis and the turn; v3 is free
+                self.bc_val[e, :2] = v[:2]
+                self.bc_val[e, 3:] = w
+            if end.kind in TIP_LOADED_ENDS and e == 1:
                 self.bc_val[e, 2] = -self.scene.loads.P_tip      # f3(L) = −P
                 if end.kind == "free":
                     self.bc_val[e, :2] = 0.0      # written over by the dead end force, if any

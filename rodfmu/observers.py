@@ -118,6 +118,18 @@ class Pose:
                          y_new[0, lay.OMG:lay.OMG + 3], dt)
         self.fresh = False
 
+    def moved_support(self, t, dt):
+        """The far support's pose (q, r) [m] after a step from ``t`` over ``dt`` [s] when the
+        far end moves (End.motion, a sliding end): its body-frame rates at both ends of the
+        step, integrated as :meth:`advance` integrates the s = 0 pose. The pose itself is
+        not changed."""
+        motion = self.model.scene.end.motion
+        q, r = self.q_far.copy(), self.r_far.copy()
+        (v_a, w_a), (v_b, w_b) = motion(t), motion(t + dt)
+        advance_pose(q, r, np.asarray(v_a, float), np.asarray(w_a, float),
+                     np.asarray(v_b, float), np.asarray(w_b, float), dt)
+        return q, r
+
     def strains(self, y) -> np.ndarray:
         """The cell strains (N, 3) [1/m] of ``y`` (Model.cell_strains), in a kept array."""
         if not cell_strains(y, self.model.par, self.model.flags, self._strains):

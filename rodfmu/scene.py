@@ -18,6 +18,7 @@ from typing import Any, Callable, Mapping, Optional, Sequence
 from .errors import ParameterError
 
 END_KINDS = ("clamped", "pinned", "free", "sliding", "driven", "hinge")
+MOVING_ENDS = ("driven", "sliding")      # the end kinds a motion(t) may move
 DRAG_LAWS = ("none", "morison", "linear")
 PLANES = ("in", "out")
 END_CODES = {"FF": ("clamped", "clamped"), "PF": ("clamped", "pinned"), "CF": ("clamped", "free"),
@@ -323,7 +324,10 @@ class End:
     f3 = applied axial force), 'hinge' (v = 0, turns only about the section's a2 axis, no
     moment about it: ω1 = ω3 = 0, κ2 = 0; a2 is normal to the plane planar base states
     buckle in) or 'driven' (v and ω prescribed). ``motion(t)`` returns the
-    body-frame (v [m/s], ω [rad/s]) of a driven end at time t [s]; Python API only.
+    body-frame (v [m/s], ω [rad/s]) of a driven end at time t [s]; Python API only. A
+    'sliding' end may have a ``motion`` too: it turns with ω(t) and moves across its axis
+    with (v1, v2)(t) while it slides freely along it (v3 is not read); held at s = L, its
+    support moves with it.
     """
     kind: str = "clamped"
     motion: Optional[Callable[[float], tuple[Sequence[float], Sequence[float]]]] = None
@@ -340,9 +344,13 @@ class End:
             raise ParameterError("motion", self.motion, "a callable t -> (v(3), omega(3))",
                                  message="a 'driven' end needs motion: a callable "
                                          "t -> (v(3), omega(3))")
-        if self.kind != "driven" and self.motion is not None:
-            raise ParameterError("motion", self.motion, "None unless kind is 'driven'",
-                                 message=f"motion is only for 'driven' ends, not {self.kind!r}")
+        if self.kind not in MOVING_ENDS and self.motion is not None:
+            raise ParameterError("motion", self.motion, "None unless kind is 'driven' or 'sliding'",
+                                 message=f"motion is only for 'driven' and 'sliding' ends, not "
+                                         f"{self.kind!r}")
+        if self.motion is not None and not callable(self.motion):
+            raise ParameterError("motion", self.motion, "a callable t -> (v(3), omega(3))",
+                                 message="motion must be a callable t -> (v(3), omega(3))")
 
 
 @dataclass(frozen=True)

@@ -293,6 +293,8 @@ class Simulation:
         if self.work_integrals.active:
             self.work_integrals.accumulate(y_a, seen, st.fext_n, st.fext_new)
         self.pose.advance(y_a, seen.y, dt)
+        if st.support_moves:
+            self.pose.q_far[:], self.pose.r_far[:] = self.pose.moved_support(self.t, dt)
         if st.projects:
             self.work_integrals.book_supports(
                 st.hold_supports(result.y, self.pose, energy=self.work_integrals.active))

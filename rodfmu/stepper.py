@@ -256,8 +256,14 @@ class Stepper:
     def follow_pose(self, pose) -> None:
         """Read the s = 0 section's quaternion from ``pose`` (:class:`~rodfmu.observers.Pose`,
         its array, updated in place) at the start of every step: the frames the dead loads
-        are rebuilt from start there."""
+        are rebuilt from start there; and a moving far support's pose (Pose.moved_support)."""
         self.pose_q0 = pose.q0
+        self.pose = pose
+
+    @property
+    def support_moves(self) -> bool:
+        """Whether the far support moves with its end's motion (a sliding end with one)."""
+        return self.holds_support and self.model.scene.end.motion is not None
 
     # --- one step ---------------------------------------------------------------------------
     def prepare(self, y, yd, t, dt) -> tuple:
@@ -282,6 +288,9 @@ class Stepper:
             external = m.applied_force(t, self.fext_n) | m.applied_force(t + dt, self.fext_new)
         if self.model.scene.loads.dead:
             external = self._dead_loads_at_level_n(y, dt)
+        if self.in_step and self.support_moves:     # the rows hold the support at t + dt
+            fl = self.sup[B_FLOATS]
+            fl[F_QS:F_QS + 4], fl[F_RS:F_RS + 3] = self.pose.moved_support(t, dt)
         m.flags[lay.S_EXTERNAL] = external
         if self.midpoint:          # backward Euler's a_m = a_k = 0: no level-n history
             self.hist[:] = 0.0
