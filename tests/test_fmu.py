@@ -70,6 +70,7 @@ SCENES = {
            "perturbation.plane": item("perturbation.plane", "out"), "numerics.N": 16,
            "numerics.dt": 0.01},
     "CF": {"ends": item("ends", "CF"), "base_state.slack": 0.0, "loads.F": 5.0, "loads.P_tip": 3.0,
+           "loads.gravity_x": 2.0,          # dead loads through the FMU: the rod's weight across
            "fluid.drag": item("fluid.drag", "none"), "perturbation.amplitude": 0.05,
            "perturbation.plane": item("perturbation.plane", "in"), "numerics.N": 16,
            "numerics.dt": 0.01},
@@ -218,7 +219,8 @@ def python_simulation(values: dict, cache, tolerance=None) -> Simulation:
     kwargs = dict(rod=rod,
                   fluid=Fluid(drag=v["fluid.drag"], rho_f=v["fluid.rho_f"], C_n=v["fluid.C_n"],
                                        C_t=v["fluid.C_t"], c_n=v["fluid.c_n"], c_t=v["fluid.c_t"]),
-                  loads=Loads(F=v["loads.F"], P_tip=v["loads.P_tip"]),
+                  loads=Loads(F=v["loads.F"], P_tip=v["loads.P_tip"],
+                              gravity=tuple(v[f"loads.gravity_{c}"] for c in "xyz")),
                   perturbation=Perturbation(amplitude=v["perturbation.amplitude"],
                                             plane=v["perturbation.plane"],
                                             duration=v["perturbation.duration"],

@@ -152,6 +152,11 @@ PARAMETERS = (
               "tip follower force -P_tip a3 at the free end s = L; only with ends = CF (Beck's "
               "column); input: a new value acts from the next doStep on", tunable=True,
               quantity="Force"),
+    *(Parameter(f"loads.gravity_{c}", Real, 0.0, "m/s2",
+                f"gravity, global {c} (the straight rod lies along z from s = 0; the base "
+                "state is computed without it): weight less buoyancy in the fluid, "
+                "docs/dead_loads.md", quantity="Acceleration", field=f"loads.gravity[{i}]")
+      for i, c in enumerate("xyz")),
     Parameter("base_state.slack", Real, 0.3, "1",
               "pre-stress 1 - L_ee/L of the base state: 1e-4 <= slack <= 0.7 for ends = FF, "
               "PF or HF, slack = 0 for ends = CF (the straight rod)", quantity="Strain", lo=0.0,
@@ -268,8 +273,8 @@ OUTPUTS = (
            "work done by the follower forces (F and P_tip) since the start", "Energy"),
     Output("W_drag", Real, "J", "W_drag", None, "work done by the drag since the start (<= 0)",
            "Energy"),
-    Output("W_applied", Real, "J", "W_applied", None, "work done by the perturbation kick",
-           "Energy"),
+    Output("W_applied", Real, "J", "W_applied", None,
+           "work done by the perturbation kick and by gravity", "Energy"),
     Output("W_supports", Real, "J", "W_supports", None,
            "work of holding the far support (O(ds^2); 0 for a free far end; "
            "docs/supports.md)",
@@ -295,7 +300,7 @@ UNITS = {
     "N/m": {"kg": 1, "s": -2}, "N.m": {"kg": 1, "m": 2, "s": -2}, "J": {"kg": 1, "m": 2, "s": -2},
     "N.m2": {"kg": 1, "m": 3, "s": -2}, "N.s/m2": {"kg": 1, "m": -1, "s": -1},
     "kg/m": {"kg": 1, "m": -1}, "kg/m3": {"kg": 1, "m": -3}, "rad/s": {"rad": 1, "s": -1},
-    "rad": {"rad": 1},
+    "rad": {"rad": 1}, "m/s2": {"m": 1, "s": -2},
 }
 
 
@@ -697,10 +702,12 @@ class RodFMU(_completion.CompletedSlave):
             tol = p.get("_tolerance") or DEFAULT_TOLERANCE
             numerics.update(controller="pi", rtol=tol, atol=tol, dt_max=p["numerics.dt"])
         try:
+            loads = section(p, "loads")
+            loads["gravity"] = tuple(loads.pop(f"gravity_{c}") for c in "xyz")
             return R.Scene.with_ends(
                 p["ends"],
                 rod=R.Rod(**section(p, "rod")), fluid=R.Fluid(**section(p, "fluid")),
-                loads=R.Loads(**section(p, "loads")),
+                loads=R.Loads(**loads),
                 perturbation=R.Perturbation(**section(p, "perturbation")),
                 numerics=R.Numerics(**numerics),
                 outputs=R.Outputs(energies=True, end_loads=True, omega3_mid=True,
