@@ -7,9 +7,11 @@ free ends; gravity and point loads (dead, world-fixed: rodfmu's ``loads.gravity`
 ``start_force``, ``end_force``); the rod's stretch and shear (rodfmu's special Cosserat rod,
 EA = E A and k G A with Cowper's k of the suite's E and G); any starting centerline, turned into
 the rod's curvatures; the suite's mass-proportional damping at twice the slowest frequency where
-a scenario is quasi-static, none where it is not. It declares STRETCH and SHEAR, no contact, so
-the suite reports scenarios with contact as unsupported. Moving ends are not mapped yet
-(NotImplementedError names them).
+a scenario is quasi-static, none where it is not; an end that turns about its slide axis on a
+schedule (rodfmu's sliding end with a motion, its support following it), and a driven clamp
+(rodfmu's 'driven' end, held by its velocities). It declares STRETCH and SHEAR, no contact, so
+the suite reports scenarios with contact as unsupported; what else falls outside rodfmu's model
+is a NotImplementedError that names it (the suite reports it as unsupported too).
 
 The frame: rodfmu's straight rod lies along e3 from s = 0 with its section's a1 along e1;
 the rod's starting frame at s = 0 (its tangent, and ``normal`` made perpendicular to it)
@@ -18,11 +20,14 @@ director goes through Q.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 
 from . import Simulation, SolverError, __version__
+from .budget import BudgetError
+from .errors import ParameterError
 from .scene import End, Fluid, Loads, Numerics, Outputs, Rod, Scene
 
 try:                                       # the suite is an optional extra
@@ -93,11 +98,12 @@ def _matrix(q) -> np.ndarray:
                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
 
 
-def _body_rates(motion, Q, q_end, duration):
+def _body_rates(motion, Q, q_end, duration, slides):
     """rodfmu's End.motion for the suite's Motion of the end whose starting frame is
     ``q_end`` (rodfmu's global frame): t -> (v, ω), body frame, R_end(t)ᵀ of the world's.
     At the motion's sample times (where its rates jump) the mean of both sides, so that the
-    step's trapezoidal rule integrates the schedule's piecewise-linear turn to O(dt²)."""
+    step's trapezoidal rule integrates the schedule's piecewise-linear turn to O(dt²). A
+    sliding end (``slides``) turns about its own axis only: ω = (0, 0, ω·a3)."""
     R0 = _matrix(q_end)
     eps = 1e-9 * duration
 
@@ -105,7 +111,10 @@ def _body_rates(motion, Q, q_end, duration):
         (va, wa), (vb, wb) = motion.rates(max(t - eps, 0.0)), motion.rates(t + eps)
         R = motion.pose(t)[1]
         to_body = R0.T @ Q.T @ R.T
-        return to_body @ (0.5 * (va + vb)), to_body @ (0.5 * (wa + wb))
+        v, w = to_body @ (0.5 * (va + vb)), to_body @ (0.5 * (wa + wb))
+        if slides:
+            w = np.array([0.0, 0.0, w[2]])
+        return v, w
 
     return rates
 
@@ -123,7 +132,7 @@ def stretch_ratio(spec, n_elements) -> np.ndarray:
 
 
 class RodfmuSolver:
-    """cosseratbench's ``Solver``: rodfmu's inextensible Kirchhoff rod (module docstring).
+    """cosseratbench's ``Solver``: rodfmu's special Cosserat rod (module docstring).
 
     ``time_step_scale`` multiplies the step (the suite's ``--vary time_step_scale``)."""
 
@@ -183,19 +192,15 @@ class RodfmuSolver:
         forces = {RodEnd.START: np.zeros(3), RodEnd.END: np.zeros(3)}
         for load in spec.loads:
             forces[load.at] = forces[load.at] + np.asarray(load.force, dtype=float)
-        P_tip = 0.0
-        if ends[1] == "sliding":          # the load along the slide: the end's axial force
-            P_tip = -float(forces[RodEnd.END] @ spec.end_motion.axis)
-            forces[RodEnd.END] = np.zeros(3)      # across it: a reaction of the support
-        elif ends[1] == "driven":
-            forces[RodEnd.END] = np.zeros(3)      # on a prescribed end: no effect
+        if ends[1] in ("sliding", "driven"):
+            # on a sliding end only its axial part acts (_end_motion), on a driven one nothing
+            forces[RodEnd.END] = np.zeros(3)
         rate = self._damping_rate(scenario)
         fluid = (Fluid(drag="linear", rho_f=0.0, c_n=rate * m, c_t=rate * m) if rate
                  else Fluid(drag="none"))
         dt, steps = self._steps(scenario, n_frames)
         body = Q.T                                          # world → rodfmu's global frame
-        loads = Loads(P_tip=P_tip,
-                      gravity=tuple(body @ np.asarray(scenario.gravity, dtype=float)),
+        loads = Loads(gravity=tuple(body @ np.asarray(scenario.gravity, dtype=float)),
                       start_force=tuple(body @ forces[RodEnd.START]),
                       end_force=tuple(body @ forces[RodEnd.END]))
         return Scene(rod=rod, fluid=fluid, start=End(ends[0]), end=End(ends[1]), loads=loads,
@@ -223,17 +228,39 @@ class RodfmuSolver:
             probe = Simulation(scene.replace(end=held), state=state)
             far = (Q.T @ (nodes[-1] - nodes[0]), probe.frames()[-1])
         if motion is not None:
-            scene = scene.replace(end=End(ends[1], motion=_body_rates(motion, Q, far[1],
-                                                                       scenario.duration)))
+            scene = self._end_motion(scene, spec, motion, Q, far, scenario.duration)
+        sim = None
         try:
             sim = Simulation(scene, state=state, far_support=far)
             start = sim.centerline()[0]
             sim.run()
+        except BudgetError as err:
+            raise NotImplementedError(f"a run within rodfmu's budgets ({err})") from err
         except SolverError as err:
-            raise Diverged(str(err), time=getattr(sim, "t", None)) from err
+            raise Diverged(str(err), time=None if sim is None else sim.t) from err
+        except ParameterError as err:
+            raise NotImplementedError(f"what rodfmu's model allows ({err})") from err
         r = sim.results
         world = (r["centerline"] - start) @ Q.T + nodes[0]
         return r["t"], world, self._directors(r["quaternions"], world, Q)
+
+    @staticmethod
+    def _end_motion(scene, spec, motion, Q, far, duration):
+        """``scene`` with its end at s = L moved by the suite's ``motion``; a sliding end takes
+        the load along its slide axis, which must be its tangent, as its axial force."""
+        if far is None:
+            raise NotImplementedError("a moving end on a rod with a free start")
+        loads = scene.loads
+        if scene.end.kind == "sliding":
+            a3 = Q @ _matrix(far[1])[:, 2]                  # the end's tangent, world frame
+            if abs(abs(float(a3 @ motion.axis)) - 1.0) > 1e-9:
+                raise NotImplementedError("a slide axis other than the end's tangent")
+            force = sum((np.asarray(ld.force, dtype=float) for ld in spec.loads
+                         if ld.at is RodEnd.END), np.zeros(3))
+            loads = dataclasses.replace(loads, P_tip=-float(force @ a3))   # f3(L) = −P_tip
+        end = End(scene.end.kind, motion=_body_rates(motion, Q, far[1], duration,
+                                                     scene.end.kind == "sliding"))
+        return scene.replace(end=end, loads=loads)
 
     @staticmethod
     def _directors(quats, world, Q):

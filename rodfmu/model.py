@@ -18,6 +18,7 @@ from .core import layout as lay
 from .core.cell_law import cell_strains as _cell_strains
 from .core.discretization import NBC
 from .ends import END_COMPONENTS, SUPPORT_CODES
+from .errors import ParameterError
 from .scene import Scene
 
 _DRAG_CODES = {"none": lay.DRAG_NONE, "morison": lay.DRAG_MORISON, "linear": lay.DRAG_LINEAR}
@@ -154,12 +155,12 @@ def checked_loads(scene: Scene, F: float, P_tip: float):
 
 
 def scene_fingerprint(scene: Scene) -> str:
-    """JSON of everything of ``scene`` a trajectory depends on: all but the loads (they travel
-    with a state) and t_end (a driven end's motion by its qualified name)."""
+    """JSON of everything of ``scene`` a trajectory depends on: all but F and P_tip (they
+    travel with a state) and t_end (a driven end's motion by its qualified name)."""
     def default(obj):
         return f"{getattr(obj, '__module__', '?')}.{getattr(obj, '__qualname__', type(obj).__name__)}"
     data = dataclasses.asdict(scene)
-    del data["loads"], data["t_end"]
+    del data["loads"]["F"], data["loads"]["P_tip"], data["t_end"]
     return json.dumps(data, default=default, sort_keys=True)
 
 
@@ -220,12 +221,19 @@ class Model:
                 continue
             if end.kind == "sliding" and end.motion is not None:
                 v, w = end.motion(t)             # across the axis and the turn; v3 is free
+                if w[0] != 0.0 or w[1] != 0.0:
+                    raise ParameterError(
+                        f"{('start', 'end')[e]}.motion", (v, w), "ω = (0, 0, ω3): a sliding "
+                        "end turns about its axis only", "rad/s",
+                        message=f"a sliding end turns about its axis only: its motion gave "
+                                f"ω = {tuple(w)} at t = {t!r} s; use a 'driven' end to turn "
+                                "it otherwise")
                 self.bc_val[e, :2] = v[:2]
                 self.bc_val[e, 3:] = w
-            if end.kind in TIP_LOADED_ENDS and e == 1:
+            if end.kind == "free":
+                self.bc_val[e, :3] = 0.0          # the force rows; the dead end force's image
+            if end.kind in TIP_LOADED_ENDS and e == 1:   # is added on top (core/dead_loads.py)
                 self.bc_val[e, 2] = -self.scene.loads.P_tip      # f3(L) = −P
-                if end.kind == "free":
-                    self.bc_val[e, :2] = 0.0      # written over by the dead end force, if any
 
     def applied_force(self, t: float, out: np.ndarray) -> bool:
         """The kick's force density [N/m] at time ``t`` [s] into ``out`` (N, 3), body frame;

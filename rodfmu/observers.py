@@ -67,7 +67,10 @@ class WorkIntegrals:
             self.work["W_applied"] += h * (self._pow_n[2] + self._pow_new[2])
         if m.ends_do_work:
             p = h * (end_power(y_n, m.par) + end_power(result.y, m.par))
-            key = "W_follower" if m.scene.loads.P_tip != 0.0 else "W_ends"
+            sc = m.scene
+            moved = (sc.start.motion is not None or sc.end.motion is not None
+                     or any(sc.loads.start_force) or any(sc.loads.end_force))
+            key = "W_follower" if sc.loads.P_tip != 0.0 and not moved else "W_ends"
             self.work[key] += p
 
     def book_supports(self, delta: float) -> None:
@@ -126,12 +129,14 @@ class Pose:
         motion = self.model.scene.end.motion
         q, r = self.q_far.copy(), self.r_far.copy()
         (v_a, w_a), (v_b, w_b) = motion(t), motion(t + dt)
-        advance_pose(q, r, np.asarray(v_a, float), np.asarray(w_a, float),
-                     np.asarray(v_b, float), np.asarray(w_b, float), dt)
+        across = np.array([1.0, 1.0, 0.0])       # the end slides freely along a3: v3 is its own
+        advance_pose(q, r, across * np.asarray(v_a, float), np.asarray(w_a, float),
+                     across * np.asarray(v_b, float), np.asarray(w_b, float), dt)
         return q, r
 
     def strains(self, y) -> np.ndarray:
-        """The cell strains (N, 3) [1/m] of ``y`` (Model.cell_strains), in a kept array."""
+        """The cell strains of ``y`` (Model.cell_strains), in a kept array: (N, 3) [1/m], or
+        (N, 6) with the stretch and shear strains [1] of a rod that stretches (cell_law.py)."""
         if not cell_strains(y, self.model.par, self.model.flags, self._strains):
             self.model.cell_strains(y)        # raises, naming the cause
         return self._strains

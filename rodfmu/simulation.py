@@ -292,9 +292,10 @@ class Simulation:
         work, q0, r0 = dict(self.work_integrals.work), self.pose.q0.copy(), self.pose.r0.copy()
         if self.work_integrals.active:
             self.work_integrals.accumulate(y_a, seen, st.fext_n, st.fext_new)
+        q_far, r_far = self.pose.q_far.copy(), self.pose.r_far.copy()
         self.pose.advance(y_a, seen.y, dt)
-        if st.support_moves:
-            self.pose.q_far[:], self.pose.r_far[:] = self.pose.moved_support(self.t, dt)
+        if st.support_moves:                          # where the step held it
+            self.pose.q_far[:], self.pose.r_far[:] = st.moved_support
         if st.projects:
             self.work_integrals.book_supports(
                 st.hold_supports(result.y, self.pose, energy=self.work_integrals.active))
@@ -309,6 +310,7 @@ class Simulation:
         if bad:
             self.work_integrals.work = work          # nothing of the step is kept
             self.pose.q0[:], self.pose.r0[:], self.pose.fresh = q0, r0, False
+            self.pose.q_far[:], self.pose.r_far[:] = q_far, r_far
             raise self._non_finite(result, dt, bad)
         st.accepted(self.y, self.yd, dt)
         self.y, st.y_new = st.y_new, self.y

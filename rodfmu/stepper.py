@@ -38,14 +38,15 @@ import numpy as np
 from .core import layout as lay
 from .core.banded import band_width
 from .core.cell_law import cell_strain_jacobians, stable_cell_strains, strain_columns
-from .core.dead_loads import D_DT, D_P0, D_PL, D_Q0, D_TURNS, D_W, DB_BC, DB_FLOATS, DB_KICK, \
-    dead_block, dead_loads
+from .core.dead_loads import (D_DT, D_P0, D_PL, D_Q0, D_REPLAY, D_TURNS, D_W, DB_BC, DB_FLOATS,
+                              DB_JAC, DB_KICK, dead_block, dead_loads)
 from .core.discretization import KL, KU, cell_history, strain_history
 from .core.generalized_alpha import BACKWARD_EULER, generalized_alpha, new_rates, predict
 from .core.held import (B_FLOATS, B_MU, B_TN, F_CONJUGATE, F_DS, F_EI, F_ERROR, F_EXTRAP, F_L,
                         F_Q0, F_QS, F_R0, F_RS, F_T, F_W, commit_multipliers, multiplier_history,
                         multiplier_work, no_support, support_block, support_residual)
-from .core.newton import (CONVERGED, STATUS_TEXT, forget_factor, newton_solve, newton_state,
+from .core.newton import (CONVERGED, NS_FACTOR, STATUS_TEXT, forget_factor, newton_solve,
+                          newton_state,
                           restored_factor, simplified_newton_solve)
 from .core.supports import SUPPORT_NONE, project_onto_support, strain_energy
 from .ends import SUPPORT_CODES
@@ -240,6 +241,8 @@ class Stepper:
         self.support_correction = 0.0            # ... and the one it removed
         self.dead = self._dead_block(n)
         self.pose_q0 = np.array([1.0, 0.0, 0.0, 0.0])   # the s = 0 section's (follow_pose)
+        self.pose = None
+        self.moved_support = None     # (q, r) of a moving far support after the last prepare
 
     def _dead_block(self, n):
         """The dead loads' block (core/dead_loads.py) of the model's scene (off: empty)."""
@@ -288,9 +291,11 @@ class Stepper:
             external = m.applied_force(t, self.fext_n) | m.applied_force(t + dt, self.fext_new)
         if self.model.scene.loads.dead:
             external = self._dead_loads_at_level_n(y, dt)
-        if self.in_step and self.support_moves:     # the rows hold the support at t + dt
-            fl = self.sup[B_FLOATS]
-            fl[F_QS:F_QS + 4], fl[F_RS:F_RS + 3] = self.pose.moved_support(t, dt)
+        if self.support_moves:              # the support at t + dt: held there by the rows, or
+            self.moved_support = self.pose.moved_support(t, dt)     # the projection after
+            if self.in_step:
+                fl = self.sup[B_FLOATS]
+                fl[F_QS:F_QS + 4], fl[F_RS:F_RS + 3] = self.moved_support
         m.flags[lay.S_EXTERNAL] = external
         if self.midpoint:          # backward Euler's a_m = a_k = 0: no level-n history
             self.hist[:] = 0.0
@@ -326,6 +331,8 @@ class Stepper:
         m = self.model
         if self.factor_restored:             # marked here, not in restore: a snapshot taken
             restored_factor(self.newton_state)   # before the next step stays the restored one
+            rebuild = not self.full_newton and self.newton_state[NS_FACTOR] == 2.0
+            self.dead[DB_FLOATS][D_REPLAY] = 1.0 if rebuild else 0.0
             self.factor_restored = False
         if self.full_newton:
             return newton_solve(self.y_new, y, yd, self.hist, m.par, m.flags, self.fext_new,
@@ -479,7 +486,8 @@ class Stepper:
                 "support_correction": self.support_correction,
                 "support_mu": self.sup[B_MU].copy(), "support_t": self.sup[B_TN].copy(),
                 "strains": self.strains.copy(), "strain_rates": self.strain_rates.copy(),
-                "newton": self.newton_state, "y_jac": self.y_jac}
+                "newton": self.newton_state, "y_jac": self.y_jac,
+                "dead_jac": self.dead[DB_JAC].copy()}
 
     def restore(self, st: dict) -> None:
         if not self.midpoint:
@@ -490,6 +498,7 @@ class Stepper:
         self.sup[B_TN][:] = st["support_t"]
         self.strains[:], self.strain_rates[:] = st["strains"], st["strain_rates"]
         self.newton_state[:], self.y_jac[:] = st["newton"], st["y_jac"]
+        self.dead[DB_JAC][:] = st["dead_jac"]     # the dead loads' images of that Jacobian
         self.factor_restored = True               # rebuilt from y_jac: replays bit for bit
 
 

@@ -148,3 +148,43 @@ def test_dead_loads_are_checked_where_they_are_given():
                         numerics=Numerics(scheme="midpoint"))
     scene = Scene.from_dict({"ends": "CF", "loads": {"gravity": [0.0, -9.81, 0.0]}})
     assert scene.loads.gravity == (0.0, -9.81, 0.0) and scene.loads.dead
+
+
+def test_a_dead_force_on_a_free_start_is_carried_to_the_clamp_and_bends_it_as_the_elastica():
+    """The cantilever the other way round: clamped at s = L, free at s = 0, the dead force on
+    the free end. Its image is rebuilt from the end values of the step alone (a start force
+    added to itself step after step would show in the reaction)."""
+    rod, P = CANTILEVER, 3.0
+    rate = 2.0 * 3.516 * math.sqrt(rod.EI / (rod.m * rod.L ** 4))
+    scene = Scene(rod=rod, fluid=Fluid(drag="linear", rho_f=0.0, c_n=rate, c_t=rate),
+                  start=End("free"), end=End("clamped"), loads=Loads(start_force=(-P, 0.0, 0.0)),
+                  numerics=Numerics(N=32, dt=1e-2), outputs=Outputs(shape=True, every=50),
+                  t_end=8.0)
+    _, r = _run(scene)
+    assert np.abs(r["FL"][-3:] - [-P, 0.0, 0.0]).max() < 1e-9     # settled, and not growing
+    cl = r["centerline"][-1]
+    chord = cl[0] - cl[-1]                         # from the clamp to the free end
+    x, z = _elastica_tip(lambda s: P + 0.0 * s)
+    assert math.hypot(abs(chord[0]) - abs(x), abs(chord[2]) - abs(z)) < 3e-4 * rod.L
+    assert chord[0] < 0.0                          # bent toward the force
+
+
+def test_a_rolled_back_pendulum_replays_bit_for_bit():
+    """A snapshot carries the dead loads' Jacobian images: the simplified Newton's restored
+    factor is rebuilt exactly, though the pinned start has turned since it was made."""
+    gravity = (-G * math.sin(THETA0), 0.0, G * math.cos(THETA0))
+    scene = Scene(rod=PENDULUM, fluid=Fluid(drag="none"), start=End("pinned"), end=End("free"),
+                  loads=Loads(gravity=gravity), numerics=Numerics(N=8, dt=2e-3), t_end=1.0)
+    sim = Simulation(scene)
+    for _ in range(20):
+        sim.step()
+    snap = sim.get_state()
+    for _ in range(30):
+        sim.step()
+    first = sim.y.copy()
+    sim.set_state(snap)
+    for _ in range(30):
+        sim.step()
+    assert np.array_equal(sim.y, first)
+    with pytest.raises(ValueError, match="scene"):         # the gravity is the scene's
+        Simulation(scene.replace(loads=Loads())).set_state(snap)

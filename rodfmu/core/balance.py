@@ -12,7 +12,8 @@ components, rows and columns as in :mod:`rodfmu.core.layout`:
 load sits in ``G``.
 
 A rod that stretches and shears (``flags[S_STRETCH]``, the special Cosserat rod) has the
-strain r = a3 + C f, C = diag(c_s, c_s, c_e) = diag(1/(k GA), 1/(k GA), 1/EA), in place of
+strain r = a3 + C f, C = diag(c_s, c_s, c_e) = diag(1/GA, 1/GA, 1/EA) (GA with its shear
+coefficient), in place of
 r = a3: the PC rows gain its rate C ḟ (in M) and ω × C f, the AM rows f × C f (docs/stretch.md). External loads ``f_e`` per unit length: follower force
 ``−F r`` (constant in the body frame, so its Jacobian is zero), drag (drag.py)
 and an optional applied force density (a perturbation pulse). Terms whose

@@ -39,12 +39,14 @@ from .layout import FRC, NVAR, OMG, P_DS, ROW_LM
 
 # floats: on (1/0), w [N/m] (3), P_0 [N] (3), P_L [N] (3), the s = 0 quaternion at the start of
 # the step (4), dt [s], and 1 if the s = 0 section turns with ω(0) (a start that is not clamped)
-D_ON, D_W, D_P0, D_PL, D_Q0, D_DT, D_TURNS = 0, 1, 4, 7, 10, 14, 15
-NDF = 16
+D_ON, D_W, D_P0, D_PL, D_Q0, D_DT, D_TURNS, D_REPLAY = 0, 1, 4, 7, 10, 14, 15, 16
+NDF = 17
 # arrays: floats, frames (N+1, 4), centerline scratch (N+1, 3), cell strains (N, 3), images
 # γ_k of w (N+1, 3), the other applied force density (the kick) at the step's level (N, 3),
-# the end rows' values without dead loads (2, 6), images of P_0 and P_L (2, 3), q0 scratch (4,)
-(DB_FLOATS, DB_QUATS, DB_CL, DB_KC, DB_IMG, DB_KICK, DB_BC, DB_PIMG, DB_Q) = range(9)
+# the end rows' values without dead loads (2, 6), images of P_0 and P_L (2, 3), q0 scratch (4,),
+# and the images the last Jacobian was built from (N+3, 3): γ_k, then P_0's and P_L's, which a
+# snapshot carries so that a restored factor is rebuilt bit for bit (D_REPLAY: use them once)
+(DB_FLOATS, DB_QUATS, DB_CL, DB_KC, DB_IMG, DB_KICK, DB_BC, DB_PIMG, DB_Q, DB_JAC) = range(10)
 
 
 def dead_block(n_nodes: int, on: bool):
@@ -55,7 +57,8 @@ def dead_block(n_nodes: int, on: bool):
     fl[D_ON] = 1.0 if on else 0.0
     fl[D_Q0] = 1.0
     return (fl, np.zeros((n, 4)), np.zeros((n, 3)), np.zeros((n - 1, 3)), np.zeros((n, 3)),
-            np.zeros((n - 1, 3)), np.zeros((2, 6)), np.zeros((2, 3)), np.zeros(4))
+            np.zeros((n - 1, 3)), np.zeros((2, 6)), np.zeros((2, 3)), np.zeros(4),
+            np.zeros((n_nodes + 2, 3)))       # the rod's size on or off: one snapshot layout
 
 
 @njit(cache=True)
@@ -141,7 +144,14 @@ def dead_load_jacobian(dead, coef, bc_idx, rowscale, varscale, ab, kl, ku, nbc):
     if fl[D_ON] == 0.0 or c_rate <= 0.0:
         return
     tau = alpha_f / (alpha_m * c_rate)
-    img, pimg = dead[DB_IMG], dead[DB_PIMG]
+    jac = dead[DB_JAC]
+    nimg = dead[DB_IMG].shape[0]
+    if fl[D_REPLAY] != 0.0:               # a restored factor: the images it was built from
+        fl[D_REPLAY] = 0.0
+    else:
+        jac[:nimg] = dead[DB_IMG]
+        jac[nimg:] = dead[DB_PIMG]
+    img, pimg = jac[:nimg], jac[nimg:]
     ones = np.ones(3)
     lm_scale = rowscale[ROW_LM:ROW_LM + 3]
     ncell = img.shape[0] - 1

@@ -37,7 +37,7 @@ P_FOLLOW = 7     # follower force density F (toward s=0) [N/m]
 P_DRAG_N = 8     # normal drag prefactor (see drag.py)   [kg/m²] or [kg/(m s)]
 P_DRAG_T = 9     # tangential drag prefactor             [kg/m²] or [kg/(m s)]
 P_DS = 10        # cell length                           [m]
-P_CS = 11        # shear compliance 1/(k GA), along a1 and a2   [1/N]
+P_CS = 11        # shear compliance 1/GA (GA with its shear coefficient), a1 and a2  [1/N]
 P_CE = 12        # axial compliance 1/EA, along a3              [1/N]
 NPAR = 13
 

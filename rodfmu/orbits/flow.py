@@ -85,7 +85,8 @@ class StepMap:
     """
 
     def __init__(self, scene: Scene, far_support=None, state=None):
-        if scene.start.kind != "clamped" or "driven" in (scene.start.kind, scene.end.kind):
+        if (scene.start.kind != "clamped" or "driven" in (scene.start.kind, scene.end.kind)
+                or scene.end.motion is not None):
             raise ParameterError("start.kind", scene.start.kind, "'clamped' at s = 0 and no "
                                  "driven end (orbits need an autonomous scene)")
         if scene.perturbation.amplitude != 0.0:
