@@ -32,7 +32,7 @@ def pendulum() -> None:
     print("|---|---|---|---|")
     for N in (16, 32, 64):
         T, _, _, r = _pendulum_period(N)
-        its = r["newton_iterations"][1:].mean()
+        its = np.diff(r["newton_iterations"]).mean()          # a cumulative count
         print(f"| {N} | {T:.9f} | {T / exact - 1:.3e} | {its:.2f} |")
 
 
@@ -50,10 +50,10 @@ def cantilever() -> None:
 def cost(repeats: int) -> None:
     base = Scene.from_toml(ROOT / "rodfmu" / "scenes" / "cf_beck.toml")
     print("\nBeck's cantilever (cf_beck.toml), 1 s: ms per step, best of", repeats)
-    print("| N | without gravity | with g = 9.81 m/s^2 across | ratio |")
-    print("|---|---|---|---|")
+    print("| N | without gravity | with g = 9.81 m/s^2 across | ratio | Newton/step without, with |")
+    print("|---|---|---|---|---|")
     for N in (16, 32, 64):
-        times = {False: np.inf, True: np.inf}
+        times, its = {False: np.inf, True: np.inf}, {}
         for _ in range(repeats):
             for on in (False, True):
                 loads = Loads(F=base.loads.F, P_tip=base.loads.P_tip,
@@ -65,8 +65,9 @@ def cost(repeats: int) -> None:
                 t0 = time.perf_counter()
                 sim.run()
                 times[on] = min(times[on], (time.perf_counter() - t0) / sim.n_steps)
+                its[on] = sim.n_newton / sim.n_steps
         print(f"| {N} | {1e3 * times[False]:.4f} | {1e3 * times[True]:.4f} | "
-              f"{times[True] / times[False]:.3f} |")
+              f"{times[True] / times[False]:.3f} | {its[False]:.2f}, {its[True]:.2f} |")
 
 
 def main() -> None:

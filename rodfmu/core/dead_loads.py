@@ -2,13 +2,14 @@
 
 The balance laws are written in the body frame, where a follower force is a
 constant and a world-fixed ("dead") load is not: its body-frame image turns with
-the section. With the frames R_k of the nodes (kinematics.reconstruct, from the
-s = 0 pose and the cell strains), the weight per unit length w [N/m] (global) is
-γ_k = R_kᵀ w at node k, and cell j carries the applied force density
+the section. With the frames R_k of the nodes (the box scheme's Cayley map
+R_{j+1} = R_j cay(x_j) from the s = 0 pose, kinematics.py), the weight per unit length
+w [N/m] (global) is γ_k = R_kᵀ w at node k, and cell j carries the applied force density
 
     φ_j = (I − x̂_j) γ_j = (I + x̂_j) γ_{j+1},     x_j = (ds/2) k̃_j,
 
-the two forms being equal because R_{j+1} = R_j cay(x_j). With this φ the static
+the two forms being equal because γ_{j+1} = cay(x_j)ᵀ γ_j; that is also how γ is carried
+from node to node, γ_{j+1} = (I + x̂_j)⁻¹ φ_j, without the frames. With this φ the static
 linear-momentum row of the cell, (I + x̂) f_{j+1} − (I − x̂) f_j = ds φ_j (box scheme),
 says exactly R_{j+1} f_{j+1} − R_j f_j = ds w: every cell's weight reaches the
 supports in full, to round-off, at any N (the cell mean of γ would miss it by O(ds²)).
@@ -34,19 +35,19 @@ from numba import njit
 
 from .banded import band_add
 from .cell_law import cell_strains
-from .kinematics import quat_exp, quat_mul, reconstruct, rotate
+from .kinematics import quat_exp, quat_mul
 from .layout import FRC, NVAR, OMG, P_DS, ROW_LM
 
 # floats: on (1/0), w [N/m] (3), P_0 [N] (3), P_L [N] (3), the s = 0 quaternion at the start of
-# the step (4), dt [s], and 1 if the s = 0 section turns with ω(0) (a start that is not clamped)
+# the step (4), dt [s], 1 if the s = 0 section turns with ω(0) (a start that is not clamped)
 D_ON, D_W, D_P0, D_PL, D_Q0, D_DT, D_TURNS, D_REPLAY = 0, 1, 4, 7, 10, 14, 15, 16
 NDF = 17
-# arrays: floats, frames (N+1, 4), centerline scratch (N+1, 3), cell strains (N, 3), images
-# γ_k of w (N+1, 3), the other applied force density (the kick) at the step's level (N, 3),
-# the end rows' values without dead loads (2, 6), images of P_0 and P_L (2, 3), q0 scratch (4,),
-# and the images the last Jacobian was built from (N+3, 3): γ_k, then P_0's and P_L's, which a
-# snapshot carries so that a restored factor is rebuilt bit for bit (D_REPLAY: use them once)
-(DB_FLOATS, DB_QUATS, DB_CL, DB_KC, DB_IMG, DB_KICK, DB_BC, DB_PIMG, DB_Q, DB_JAC) = range(10)
+# arrays: floats, cell strains (N, 3 or 6), images γ_k of w (N+1, 3), the other applied force
+# density (the kick) at the step's level (N, 3), the end rows' values without dead loads
+# (2, 6), images of P_0 and P_L (2, 3), q0 scratch (4,), and the images the last Jacobian was
+# built from (N+3, 3): γ_k, then P_0's and P_L's, which a snapshot carries so that a restored
+# factor is rebuilt bit for bit (D_REPLAY: use them once)
+(DB_FLOATS, DB_KC, DB_IMG, DB_KICK, DB_BC, DB_PIMG, DB_Q, DB_JAC) = range(8)
 
 
 def dead_block(n_nodes: int, on: bool):
@@ -56,19 +57,32 @@ def dead_block(n_nodes: int, on: bool):
     fl = np.zeros(NDF)
     fl[D_ON] = 1.0 if on else 0.0
     fl[D_Q0] = 1.0
-    return (fl, np.zeros((n, 4)), np.zeros((n, 3)), np.zeros((n - 1, 3)), np.zeros((n, 3)),
-            np.zeros((n - 1, 3)), np.zeros((2, 6)), np.zeros((2, 3)), np.zeros(4),
+    return (fl, np.zeros((n - 1, 3)), np.zeros((n, 3)), np.zeros((n - 1, 3)),
+            np.zeros((2, 6)), np.zeros((2, 3)), np.zeros(4),
             np.zeros((n_nodes + 2, 3)))       # the rod's size on or off: one snapshot layout
 
 
 @njit(cache=True)
 def _to_body(q, a, out):
-    """out = R(q)ᵀ a (global components → body)."""
-    qc = np.empty(4)
-    qc[0] = q[0]
-    for i in range(1, 4):
-        qc[i] = -q[i]
-    rotate(qc, a, out)
+    """out = R(q)ᵀ a (global components → body): kinematics.rotate by the conjugate of q."""
+    w, x, y, z = q[0], -q[1], -q[2], -q[3]
+    tx = 2.0 * (y * a[2] - z * a[1])
+    ty = 2.0 * (z * a[0] - x * a[2])
+    tz = 2.0 * (x * a[1] - y * a[0])
+    out[0] = a[0] + w * tx + y * tz - z * ty
+    out[1] = a[1] + w * ty + z * tx - x * tz
+    out[2] = a[2] + w * tz + x * ty - y * tx
+
+
+@njit(cache=True)
+def _next_image(x0, x1, x2, u0, u1, u2, out):
+    """out = (u − x × u + x (x·u))/(1 + |x|²) = (I + x̂)⁻¹ u: with u = (I − x̂) γ_j, the image
+    γ_{j+1} = cay(x)ᵀ γ_j of the next node (no frames needed)."""
+    s = 1.0 + x0 * x0 + x1 * x1 + x2 * x2
+    xu = x0 * u0 + x1 * u1 + x2 * u2
+    out[0] = (u0 - (x1 * u2 - x2 * u1) + x0 * xu) / s
+    out[1] = (u1 - (x2 * u0 - x0 * u2) + x1 * xu) / s
+    out[2] = (u2 - (x0 * u1 - x1 * u0) + x2 * xu) / s
 
 
 @njit(cache=True)
@@ -77,14 +91,14 @@ def dead_loads(y, y_n, par, flags, dead, fext, bc_idx, bc_val, moved):
     kick) and, if ``bc_val`` is not empty, into the end rows' values: f(L) = R_Nᵀ P_L,
     f(0) = −R_0ᵀ P_0 where the end fixes f. ``moved``: the s = 0 section of ``y`` has turned
     over the step from ``y_n`` (mean ω(0) times dt, as observers.Pose.advance turns it);
-    else it is the step's starting one. Returns False if a cell law has no solution (the
-    conjugate rows)."""
+    else it is the step's starting one. The images are carried from node to node by the
+    cells' Cayley maps (R_{j+1} = R_j cay(x_j), kinematics.py), O(N) and no frame rebuilt.
+    Returns False if a cell law has no solution (the conjugate rows)."""
     fl = dead[DB_FLOATS]
     if fl[D_ON] == 0.0:
         return True
-    quats, cl, kc, img, kick, bcv, pimg, q0 = (dead[DB_QUATS], dead[DB_CL], dead[DB_KC],
-                                               dead[DB_IMG], dead[DB_KICK], dead[DB_BC],
-                                               dead[DB_PIMG], dead[DB_Q])
+    kc, img, kick, bcv, pimg, q0 = (dead[DB_KC], dead[DB_IMG], dead[DB_KICK], dead[DB_BC],
+                                    dead[DB_PIMG], dead[DB_Q])
     for i in range(4):
         q0[i] = fl[D_Q0 + i]
     if moved and fl[D_TURNS] != 0.0:
@@ -98,22 +112,27 @@ def dead_loads(y, y_n, par, flags, dead, fext, bc_idx, bc_val, moved):
             q0[i] = qm[i] / nrm
     if not cell_strains(y, par, flags, kc):
         return False
-    reconstruct(kc, par[P_DS], q0, np.zeros(3), quats, cl)
-    w = fl[D_W:D_W + 3]
-    for k in range(quats.shape[0]):
-        _to_body(quats[k], w, img[k])
+    end_load = bc_val.shape[0] != 0
+    _to_body(q0, fl[D_W:D_W + 3], img[0])
+    _to_body(q0, fl[D_PL:D_PL + 3], pimg[1])       # carried to s = L with the weight's image
+    _to_body(q0, fl[D_P0:D_P0 + 3], pimg[0])
     h = 0.5 * par[P_DS]
     for j in range(kc.shape[0]):
         x0, x1, x2 = h * kc[j, 0], h * kc[j, 1], h * kc[j, 2]
         g0, g1, g2 = img[j, 0], img[j, 1], img[j, 2]
-        fext[j, 0] = kick[j, 0] + g0 - (x1 * g2 - x2 * g1)
-        fext[j, 1] = kick[j, 1] + g1 - (x2 * g0 - x0 * g2)
-        fext[j, 2] = kick[j, 2] + g2 - (x0 * g1 - x1 * g0)
-    if bc_val.shape[0] == 0:
+        u0 = g0 - (x1 * g2 - x2 * g1)               # φ_j = (I − x̂_j) γ_j
+        u1 = g1 - (x2 * g0 - x0 * g2)
+        u2 = g2 - (x0 * g1 - x1 * g0)
+        fext[j, 0] = kick[j, 0] + u0
+        fext[j, 1] = kick[j, 1] + u1
+        fext[j, 2] = kick[j, 2] + u2
+        _next_image(x0, x1, x2, u0, u1, u2, img[j + 1])
+        if end_load:
+            p0, p1, p2 = pimg[1, 0], pimg[1, 1], pimg[1, 2]
+            _next_image(x0, x1, x2, p0 - (x1 * p2 - x2 * p1), p1 - (x2 * p0 - x0 * p2),
+                        p2 - (x0 * p1 - x1 * p0), pimg[1])
+    if not end_load:
         return True
-    last = quats.shape[0] - 1
-    _to_body(quats[0], fl[D_P0:D_P0 + 3], pimg[0])
-    _to_body(quats[last], fl[D_PL:D_PL + 3], pimg[1])
     for e in range(2):
         sign = -1.0 if e == 0 else 1.0
         for k in range(bc_idx.shape[1]):
