@@ -30,3 +30,21 @@ def temporary_files_under_pytests_folder(tmp_path_factory):
     else:
         os.environ["TMPDIR"] = before
     tempfile.tempdir = None
+
+
+@pytest.fixture
+def replay():
+    """``replay(sim)``: 20 steps, get_state, 30 steps, set_state, the same 30 steps again.
+    Returns (the state after the first 30, the state after the replay), both (N+1, 12)."""
+    def run(sim, before=20, after=30):
+        for _ in range(before):
+            sim.step()
+        snap = sim.get_state()
+        for _ in range(after):
+            sim.step()
+        first = sim.y.copy()
+        sim.set_state(snap)
+        for _ in range(after):
+            sim.step()
+        return first, sim.y.copy()
+    return run

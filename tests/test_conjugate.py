@@ -302,7 +302,7 @@ def test_a_base_state_runs_only_with_its_own_rows():
         conj.scene(numerics=Numerics(N=12))
 
 
-def test_a_restored_state_replays_bit_for_bit():
+def test_a_restored_state_replays_bit_for_bit(replay):
     """get_state after 20 steps, 30 more steps, set_state, the same 30 steps: the same state to
     the last bit (the cell strains and their rates, which the conjugate rows step, travel with
     the state); with the 'pi' controller too."""
@@ -310,17 +310,8 @@ def test_a_restored_state_replays_bit_for_bit():
         bs = base_state("FF", SLACK, N=12, compatibility="conjugate")
         scene = bs.scene(fluid=Fluid(drag="morison"), loads=Loads(F=25.0), t_end=1.0,
                          numerics=Numerics(N=12, compatibility="conjugate", **numerics))
-        sim = Simulation(scene, state=bs.state)
-        for _ in range(20):
-            sim.step()
-        snap = sim.get_state()
-        for _ in range(30):
-            sim.step()
-        first = sim.y.copy()
-        sim.set_state(snap)
-        for _ in range(30):
-            sim.step()
-        assert np.array_equal(sim.y, first)
+        first, again = replay(Simulation(scene, state=bs.state))
+        assert np.array_equal(again, first)
 
 
 @pytest.mark.parametrize("newton", ["simplified", "full"])

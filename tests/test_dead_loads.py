@@ -169,22 +169,14 @@ def test_a_dead_force_on_a_free_start_is_carried_to_the_clamp_and_bends_it_as_th
     assert chord[0] < 0.0                          # bent toward the force
 
 
-def test_a_rolled_back_pendulum_replays_bit_for_bit():
+def test_a_rolled_back_pendulum_replays_bit_for_bit(replay):
     """A snapshot carries the dead loads' Jacobian images: the simplified Newton's restored
     factor is rebuilt exactly, though the pinned start has turned since it was made."""
     gravity = (-G * math.sin(THETA0), 0.0, G * math.cos(THETA0))
     scene = Scene(rod=PENDULUM, fluid=Fluid(drag="none"), start=End("pinned"), end=End("free"),
                   loads=Loads(gravity=gravity), numerics=Numerics(N=8, dt=2e-3), t_end=1.0)
     sim = Simulation(scene)
-    for _ in range(20):
-        sim.step()
-    snap = sim.get_state()
-    for _ in range(30):
-        sim.step()
-    first = sim.y.copy()
-    sim.set_state(snap)
-    for _ in range(30):
-        sim.step()
-    assert np.array_equal(sim.y, first)
+    first, again = replay(sim)
+    assert np.array_equal(again, first)
     with pytest.raises(ValueError, match="scene"):         # the gravity is the scene's
-        Simulation(scene.replace(loads=Loads())).set_state(snap)
+        Simulation(scene.replace(loads=Loads())).set_state(sim.get_state())

@@ -35,7 +35,7 @@ from numba import njit
 
 from .banded import band_add
 from .cell_law import cell_strains
-from .kinematics import quat_exp, quat_mul
+from .kinematics import quat_exp, quat_mul, rotate_back
 from .layout import FRC, NVAR, OMG, P_DS, ROW_LM
 
 # floats: on (1/0), w [N/m] (3), P_0 [N] (3), P_L [N] (3), the s = 0 quaternion at the start of
@@ -60,18 +60,6 @@ def dead_block(n_nodes: int, on: bool):
     return (fl, np.zeros((n - 1, 3)), np.zeros((n, 3)), np.zeros((n - 1, 3)),
             np.zeros((2, 6)), np.zeros((2, 3)), np.zeros(4),
             np.zeros((n_nodes + 2, 3)))       # the rod's size on or off: one snapshot layout
-
-
-@njit(cache=True)
-def _to_body(q, a, out):
-    """out = R(q)ᵀ a (global components → body): kinematics.rotate by the conjugate of q."""
-    w, x, y, z = q[0], -q[1], -q[2], -q[3]
-    tx = 2.0 * (y * a[2] - z * a[1])
-    ty = 2.0 * (z * a[0] - x * a[2])
-    tz = 2.0 * (x * a[1] - y * a[0])
-    out[0] = a[0] + w * tx + y * tz - z * ty
-    out[1] = a[1] + w * ty + z * tx - x * tz
-    out[2] = a[2] + w * tz + x * ty - y * tx
 
 
 @njit(cache=True)
@@ -113,9 +101,9 @@ def dead_loads(y, y_n, par, flags, dead, fext, bc_idx, bc_val, moved):
     if not cell_strains(y, par, flags, kc):
         return False
     end_load = bc_val.shape[0] != 0
-    _to_body(q0, fl[D_W:D_W + 3], img[0])
-    _to_body(q0, fl[D_PL:D_PL + 3], pimg[1])       # carried to s = L with the weight's image
-    _to_body(q0, fl[D_P0:D_P0 + 3], pimg[0])
+    rotate_back(q0, fl[D_W:D_W + 3], img[0])
+    rotate_back(q0, fl[D_PL:D_PL + 3], pimg[1])       # carried to s = L with the weight's image
+    rotate_back(q0, fl[D_P0:D_P0 + 3], pimg[0])
     h = 0.5 * par[P_DS]
     for j in range(kc.shape[0]):
         x0, x1, x2 = h * kc[j, 0], h * kc[j, 1], h * kc[j, 2]

@@ -61,7 +61,18 @@ def quat_cayley(x, out):
 @njit(cache=True)
 def rotate(q, v, out):
     """out = R(q) v (body components → global)."""
-    w, x, y, z = q[0], q[1], q[2], q[3]
+    _rotate(q[0], q[1], q[2], q[3], v, out)
+
+
+@njit(cache=True)
+def rotate_back(q, v, out):
+    """out = R(q)ᵀ v (global components → body): the rotation by q's conjugate."""
+    _rotate(q[0], -q[1], -q[2], -q[3], v, out)
+
+
+@njit(cache=True)
+def _rotate(w, x, y, z, v, out):
+    """out = R v for the unit quaternion (w, x, y, z): v + 2w (u × v) + 2u × (u × v)."""
     tx = 2.0 * (y * v[2] - z * v[1])
     ty = 2.0 * (z * v[0] - x * v[2])
     tz = 2.0 * (x * v[1] - y * v[0])
