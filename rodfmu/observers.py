@@ -25,7 +25,7 @@ from .budget import SAMPLE_OVERHEAD, BudgetError
 from .core import layout as lay
 from .core.cell_law import cell_strains, strain_columns
 from .core.diagnostics import end_loads, end_power, energies, follower_moment, load_powers
-from .core.kinematics import advance_pose, reconstruct
+from .core.kinematics import advance_pose, quat_mul, reconstruct, rotate
 from .model import checked_array
 
 WORK_NAMES = ("W_follower", "W_drag", "W_applied", "W_ends", "W_supports")
@@ -85,15 +85,26 @@ class WorkIntegrals:
         self.E0 = st["E0"]
 
 
+def _unit_quaternion(name, value) -> np.ndarray:
+    """``value`` (4,) as a unit quaternion (w, x, y, z), or a ValueError naming ``name``."""
+    q = checked_array(name, value, (4,))
+    norm = float(np.linalg.norm(q))
+    if norm == 0.0:
+        raise ValueError(f"{name} must not be zero (a rotation's quaternion (w, x, y, z))")
+    return q / norm
+
+
 class Pose:
     """Pose of the s = 0 section (``q0`` quaternion body → global, ``r0`` [m]), the far
     support's (``q_far``, ``r_far`` [m]), and the frames ``quats`` (N+1, 4) and
     ``centerline`` (N+1, 3) [m] rebuilt from the cell strains (``fresh``: they belong to the current y).
 
-    The origin is midway between the supports; ``far_support`` (position [m], quaternion)
-    relative to the s = 0 support, default: where ``y`` puts the far end."""
+    ``far_support`` (position [m], quaternion) relative to the s = 0 support, in its frame,
+    default: where ``y`` puts the far end. ``start_pose`` (position [m], quaternion) places
+    the s = 0 section in the global frame; default: the section's frame is the global one and
+    the origin is midway between the supports."""
 
-    def __init__(self, model, y, far_support=None):
+    def __init__(self, model, y, far_support=None, start_pose=None):
         n = model.scene.numerics.N
         self.model = model
         self.q0 = np.array([1.0, 0.0, 0.0, 0.0])
@@ -105,9 +116,18 @@ class Pose:
         r_far, q_far = self.centerline[-1].copy(), self.quats[-1].copy()
         if far_support is not None:
             r_far = checked_array("far_support position", far_support[0], (3,))
-            q_far = checked_array("far_support quaternion", far_support[1], (4,))
-            q_far /= np.linalg.norm(q_far)
-        self.r0[:] = -0.5 * r_far                 # origin midway between the supports
+            q_far = _unit_quaternion("far_support quaternion", far_support[1])
+        if start_pose is None:
+            self.r0[:] = -0.5 * r_far             # origin midway between the supports
+        else:                                     # the same rod, turned and moved
+            self.r0[:] = checked_array("start_pose position", start_pose[0], (3,))
+            self.q0[:] = _unit_quaternion("start_pose quaternion", start_pose[1])
+            turned = np.empty(3)
+            rotate(self.q0, r_far, turned)
+            r_far = turned
+            q = np.empty(4)
+            quat_mul(self.q0, q_far, q)
+            q_far = q
         self.q_far = q_far
         self.r_far = r_far + self.r0
         self.tracks = model.scene.start.kind != "clamped"   # a clamp at s = 0 never moves

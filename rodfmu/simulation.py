@@ -54,6 +54,11 @@ class Simulation:
         where ``state`` puts the far end. A clamped, pinned, hinged or sliding end at s = L is held
         there at position level (``numerics.supports``: inside every step,
         :mod:`rodfmu.core.held`, or by a projection after it, :mod:`rodfmu.core.supports`).
+    start_pose : (position (3,) [m], quaternion (4,)), optional
+        Where the s = 0 section is in the global frame, and how it is turned (body to
+        global, (w, x, y, z)): a rod in any direction and position, in which ``loads.gravity``
+        and the dead end forces are given. Default: the section's frame is the global one (a
+        straight rod lies along e3) and the origin is midway between the supports.
 
     Counters: ``n_steps`` (accepted steps, halved ones included),
     ``n_newton`` (Newton iterations), ``n_rejected`` (steps cut in half).
@@ -62,7 +67,8 @@ class Simulation:
     """
 
     def __init__(self, scene: Scene, state: Optional[np.ndarray] = None,
-                 rates: Optional[np.ndarray] = None, t0: float = 0.0, far_support=None):
+                 rates: Optional[np.ndarray] = None, t0: float = 0.0, far_support=None,
+                 start_pose=None):
         if not isinstance(scene, Scene):
             raise ValueError(f"scene must be a rodfmu.Scene, got {type(scene).__name__}")
         held = {"clamped", "pinned", "driven", "hinge"}
@@ -86,7 +92,7 @@ class Simulation:
         # second's is a derivative (ẏ₂ = f(y₂)); its estimate starts after them
         euler = 2 if self.controller.adaptive else int(state is not None and rates is None)
         self.stepper = Stepper(self.model, self.controller, start_with_euler=euler)
-        self.pose = Pose(self.model, self.y, far_support)
+        self.pose = Pose(self.model, self.y, far_support, start_pose)
         self.stepper.follow_pose(self.pose)
         if self.stepper.holds_support:     # a consistent start: the state on its support
             self.stepper.hold_supports(self.y, self.pose)

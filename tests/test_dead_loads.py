@@ -180,3 +180,29 @@ def test_a_rolled_back_pendulum_replays_bit_for_bit(replay):
     assert np.array_equal(again, first)
     with pytest.raises(ValueError, match="scene"):         # the gravity is the scene's
         Simulation(scene.replace(loads=Loads())).set_state(sim.get_state())
+
+
+def test_a_rod_placed_in_any_direction_feels_gravity_in_the_global_frame():
+    """The pendulum of the first test, hung from (1, 2, 3) m along (sin θ0, 0, −cos θ0) by
+    start_pose, under gravity along −z: the same swing, turned and moved (same period to 1e-9)."""
+    N = 16
+    T_body, _, _, _ = _pendulum_period(N)
+    a = math.pi - THETA0                              # turns e3 to (sin θ0, 0, −cos θ0)
+    q0 = (math.cos(a / 2), 0.0, math.sin(a / 2), 0.0)
+    scene = Scene(rod=PENDULUM, fluid=Fluid(drag="none"), start=End("pinned"), end=End("free"),
+                  loads=Loads(gravity=(0.0, 0.0, -G)), numerics=Numerics(N=N, dt=2e-3),
+                  outputs=Outputs(shape=True), t_end=3.5)
+    sim = Simulation(scene, start_pose=((1.0, 2.0, 3.0), q0))
+    cl = sim.centerline()
+    assert cl[0] == pytest.approx([1.0, 2.0, 3.0], abs=1e-15)
+    assert cl[-1] - cl[0] == pytest.approx([math.sin(THETA0), 0.0, -math.cos(THETA0)], abs=1e-14)
+    sim.run()
+    r = sim.results
+    tip = r["centerline"][:, -1] - r["centerline"][:, 0]
+    angle = np.arctan2(tip[:, 0], -tip[:, 2])              # from the downward vertical
+    t = r["t"]
+    k = np.where((angle[:-1] > 0) & (angle[1:] <= 0))[0]
+    T = np.diff(t[k] + (t[k + 1] - t[k]) * angle[k] / (angle[k] - angle[k + 1])).mean()
+    assert T == pytest.approx(T_body, rel=1e-9)
+    with pytest.raises(ValueError, match="start_pose quaternion"):
+        Simulation(scene, start_pose=((0, 0, 0), (0, 0, 0, 0)))
