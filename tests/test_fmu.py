@@ -70,7 +70,6 @@ SCENES = {
            "perturbation.plane": item("perturbation.plane", "out"), "numerics.N": 16,
            "numerics.dt": 0.01},
     "CF": {"ends": item("ends", "CF"), "base_state.slack": 0.0, "loads.F": 5.0, "loads.P_tip": 3.0,
-           "loads.gravity_x": 2.0,          # dead loads through the FMU: the rod's weight across
            "fluid.drag": item("fluid.drag", "none"), "perturbation.amplitude": 0.05,
            "perturbation.plane": item("perturbation.plane", "in"), "numerics.N": 16,
            "numerics.dt": 0.01},
@@ -485,6 +484,20 @@ def test_fmpy_equals_python_api(fmu, bundle_cache, bc):
     assert times[-1] == pytest.approx(T_END)
     assert np.abs(got).max() > 0 and got[-1, OUTPUT_NAMES.index("newton_iterations")] > 0
     assert_round_off(got, np.array(want))
+
+
+def test_gravity_through_the_fmu_equals_python_api(fmu, bundle_cache):
+    """The cantilever under its own weight across it (loads.gravity_x), a dead load: fmpy's run
+    is the Python API's, and the work of gravity is booked in W_applied."""
+    values = SCENES["CF"] | {"loads.gravity_x": 2.0, "perturbation.amplitude": 0.0}
+    times, got = fmpy_run(fmu, values)
+    sim = python_simulation(values, bundle_cache)
+    want = []
+    for t in times:
+        sim.advance_to(t)
+        want.append(python_outputs(sim))
+    assert_round_off(got, np.array(want))
+    assert got[-1, OUTPUT_NAMES.index("W_applied")] > 0.0      # the weight has done work
 
 
 # --- end loads at rest: the elastica ------------------------------------------------------------
