@@ -24,6 +24,7 @@ import dataclasses
 import math
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from . import Simulation, SolverError, __version__
 from .budget import BudgetError
@@ -91,11 +92,10 @@ def curvatures(nodes, Q, ds, ends) -> np.ndarray:
 
 
 def _matrix(q) -> np.ndarray:
-    """R(q) (3, 3) of a unit quaternion (w, x, y, z), body → global."""
-    w, x, y, z = q
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+    """R(q) (..., 3, 3) of unit quaternions (..., 4), (w, x, y, z), body → global."""
+    q = np.asarray(q, dtype=float)
+    flat = Rotation.from_quat(q.reshape(-1, 4)[:, [1, 2, 3, 0]]).as_matrix()
+    return flat.reshape(q.shape[:-1] + (3, 3))
 
 
 def _body_rates(motion, Q, q_end, duration, slides):
@@ -266,9 +266,7 @@ class RodfmuSolver:
     def _directors(quats, world, Q):
         """Each element's d1 (T, N, 3), world frame: the mean a1 of its nodes, made
         perpendicular to the element."""
-        w, x, y, z = (quats[..., i] for i in range(4))
-        a1 = np.stack([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)], axis=-1)
-        a1 = a1 @ Q.T
+        a1 = _matrix(quats)[..., 0] @ Q.T
         mean = 0.5 * (a1[:, 1:] + a1[:, :-1])
         t = world[:, 1:] - world[:, :-1]
         t /= np.linalg.norm(t, axis=-1, keepdims=True)

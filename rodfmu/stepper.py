@@ -46,8 +46,7 @@ from .core.held import (B_FLOATS, B_MU, B_TN, F_CONJUGATE, F_DS, F_EI, F_ERROR, 
                         F_Q0, F_QS, F_R0, F_RS, F_T, F_W, commit_multipliers, multiplier_history,
                         multiplier_work, no_support, support_block, support_residual)
 from .core.newton import (CONVERGED, NS_FACTOR, STATUS_TEXT, forget_factor, newton_solve,
-                          newton_state,
-                          restored_factor, simplified_newton_solve)
+                          newton_state, restored_factor, simplified_newton_solve)
 from .core.supports import SUPPORT_NONE, project_onto_support, strain_energy
 from .ends import SUPPORT_CODES
 from .model import compatibility_rows, support_method, weight_density
@@ -240,8 +239,7 @@ class Stepper:
         self.cell_law_failed = False             # the last attempt ended on a buckled cell
         self.support_correction = 0.0            # ... and the one it removed
         self.dead = self._dead_block(n)
-        self.pose_q0 = np.array([1.0, 0.0, 0.0, 0.0])   # the s = 0 section's (follow_pose)
-        self.pose = None
+        self.pose = None              # the Pose the dead loads and a moving support read
         self.moved_support = None     # (q, r) of a moving far support after the last prepare
 
     def _dead_block(self, n):
@@ -257,10 +255,9 @@ class Stepper:
         return dead
 
     def follow_pose(self, pose) -> None:
-        """Read the s = 0 section's quaternion from ``pose`` (:class:`~rodfmu.observers.Pose`,
-        its array, updated in place) at the start of every step: the frames the dead loads
-        are rebuilt from start there; and a moving far support's pose (Pose.moved_support)."""
-        self.pose_q0 = pose.q0
+        """Read the s = 0 section's quaternion from ``pose`` (:class:`~rodfmu.observers.Pose`)
+        at the start of every step: the frames the dead loads are rebuilt from start there;
+        and a moving far support's pose (Pose.moved_support)."""
         self.pose = pose
 
     @property
@@ -314,7 +311,7 @@ class Stepper:
         dt. Returns True (the applied force acts)."""
         m, dead = self.model, self.dead
         fl = dead[DB_FLOATS]
-        fl[D_Q0:D_Q0 + 4] = self.pose_q0
+        fl[D_Q0:D_Q0 + 4] = self.pose.q0
         fl[D_DT] = dt
         dead[DB_KICK][:] = self.fext_n
         dead_loads(y, y, m.par, m.flags, dead, self.fext_n, m.bc_idx, np.empty((0, 6)), False)

@@ -13,8 +13,10 @@ load sits in ``G``.
 
 A rod that stretches and shears (``flags[S_STRETCH]``, the special Cosserat rod) has the
 strain r = a3 + C f, C = diag(c_s, c_s, c_e) = diag(1/GA, 1/GA, 1/EA) (GA with its shear
-coefficient), in place of
-r = a3: the PC rows gain its rate C ḟ (in M) and ω × C f, the AM rows f × C f (docs/stretch.md). External loads ``f_e`` per unit length: follower force
+coefficient), in place of r = a3: the PC rows gain its rate C ḟ (in M) and ω × C f, the AM
+rows f × C f (docs/stretch.md).
+
+External loads ``f_e`` per unit length: follower force
 ``−F r`` (constant in the body frame, so its Jacobian is zero), drag (drag.py)
 and an optional applied force density (a perturbation pulse). Terms whose
 effect is off are skipped, not multiplied by zero.
@@ -63,6 +65,15 @@ def _skew3_into(a0, a1, a2, J, r0, c0, sign):
     J[r0 + 1, c0 + 2] -= sign * a0
     J[r0 + 2, c0 + 0] -= sign * a1
     J[r0 + 2, c0 + 1] += sign * a0
+
+
+@njit(cache=True)
+def _skew_diag_into(a, d, J, r0, c0, sign):
+    """J[r0:r0+3, c0:c0+3] += sign · [a]× diag(d), column by column (d a 3-tuple)."""
+    for j in range(3):
+        J[r0 + 0, c0 + j] += sign * ((-a[2] * (j == 1) + a[1] * (j == 2)) * d[j])
+        J[r0 + 1, c0 + j] += sign * ((a[2] * (j == 0) - a[0] * (j == 2)) * d[j])
+        J[r0 + 2, c0 + j] += sign * ((-a[1] * (j == 0) + a[0] * (j == 1)) * d[j])
 
 
 @njit(cache=True)
@@ -162,19 +173,13 @@ def balance_jacobian(y, par, flags, out):
     # AM: −κ×(Bκ) + f×r (+ ω×(I_m ω)); tuples, not arrays (no allocation per cell)
     b = (par[P_EI1], par[P_EI2], par[P_GJ])
     _skew3_into(b[0] * kap[0], b[1] * kap[1], b[2] * kap[2], out, ROW_AM, KAP, 1.0)
-    for j in range(3):                         # ∂(−κ×Bκ)/∂κ = [Bκ]× − [κ]× B
-        out[ROW_AM + 0, KAP + j] -= (-kap[2] * (j == 1) + kap[1] * (j == 2)) * b[j]
-        out[ROW_AM + 1, KAP + j] -= (kap[2] * (j == 0) - kap[0] * (j == 2)) * b[j]
-        out[ROW_AM + 2, KAP + j] -= (-kap[1] * (j == 0) + kap[0] * (j == 1)) * b[j]
+    _skew_diag_into(kap, b, out, ROW_AM, KAP, -1.0)   # ∂(−κ×Bκ)/∂κ = [Bκ]× − [κ]× B
     out[ROW_AM, FRC + 1] += 1.0
     out[ROW_AM + 1, FRC + 0] -= 1.0
     if flags[S_ROTARY]:
         jm = (par[P_J1], par[P_J2], par[P_J3])
         _skew3_into(jm[0] * w[0], jm[1] * w[1], jm[2] * w[2], out, ROW_AM, OMG, -1.0)
-        for j in range(3):                     # ∂(ω×Jω)/∂ω = [ω]× J − [Jω]×
-            out[ROW_AM + 0, OMG + j] += (-w[2] * (j == 1) + w[1] * (j == 2)) * jm[j]
-            out[ROW_AM + 1, OMG + j] += (w[2] * (j == 0) - w[0] * (j == 2)) * jm[j]
-            out[ROW_AM + 2, OMG + j] += (-w[1] * (j == 0) + w[0] * (j == 1)) * jm[j]
+        _skew_diag_into(w, jm, out, ROW_AM, OMG, 1.0)  # ∂(ω×Jω)/∂ω = [ω]× J − [Jω]×
     # PC: ω×r − κ×v
     out[ROW_PC, OMG + 1] += 1.0
     out[ROW_PC + 1, OMG + 0] -= 1.0
@@ -185,13 +190,8 @@ def balance_jacobian(y, par, flags, out):
         # ∂(f×Cf)/∂f = [f]× C − [Cf]×,  ∂(ω×Cf)/∂ω = −[Cf]×,  ∂(ω×Cf)/∂f = [ω]× C
         _skew3_into(c[0] * f[0], c[1] * f[1], c[2] * f[2], out, ROW_AM, FRC, -1.0)
         _skew3_into(c[0] * f[0], c[1] * f[1], c[2] * f[2], out, ROW_PC, OMG, -1.0)
-        for j in range(3):
-            out[ROW_AM + 0, FRC + j] += (-f[2] * (j == 1) + f[1] * (j == 2)) * c[j]
-            out[ROW_AM + 1, FRC + j] += (f[2] * (j == 0) - f[0] * (j == 2)) * c[j]
-            out[ROW_AM + 2, FRC + j] += (-f[1] * (j == 0) + f[0] * (j == 1)) * c[j]
-            out[ROW_PC + 0, FRC + j] += (-w[2] * (j == 1) + w[1] * (j == 2)) * c[j]
-            out[ROW_PC + 1, FRC + j] += (w[2] * (j == 0) - w[0] * (j == 2)) * c[j]
-            out[ROW_PC + 2, FRC + j] += (-w[1] * (j == 0) + w[0] * (j == 1)) * c[j]
+        _skew_diag_into(f, c, out, ROW_AM, FRC, 1.0)
+        _skew_diag_into(w, c, out, ROW_PC, FRC, 1.0)
     # OC: −κ×ω
     _skew_into(w, out, ROW_OC, KAP, 1.0)
     _skew_into(kap, out, ROW_OC, OMG, -1.0)

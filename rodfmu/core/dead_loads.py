@@ -63,14 +63,19 @@ def dead_block(n_nodes: int, on: bool):
 
 
 @njit(cache=True)
-def _next_image(x0, x1, x2, u0, u1, u2, out):
-    """out = (u − x × u + x (x·u))/(1 + |x|²) = (I + x̂)⁻¹ u: with u = (I − x̂) γ_j, the image
-    γ_{j+1} = cay(x)ᵀ γ_j of the next node (no frames needed)."""
+def _carry(x0, x1, x2, g):
+    """Carry the body image ``g`` (3,) of a world vector across a cell of Cayley parameter
+    x, in place: g ← cay(x)ᵀ g = (I + x̂)⁻¹ u with u = (I − x̂) g, which is returned (the cell's
+    load, φ_j for the weight); no frames needed."""
+    u0 = g[0] - (x1 * g[2] - x2 * g[1])
+    u1 = g[1] - (x2 * g[0] - x0 * g[2])
+    u2 = g[2] - (x0 * g[1] - x1 * g[0])
     s = 1.0 + x0 * x0 + x1 * x1 + x2 * x2
     xu = x0 * u0 + x1 * u1 + x2 * u2
-    out[0] = (u0 - (x1 * u2 - x2 * u1) + x0 * xu) / s
-    out[1] = (u1 - (x2 * u0 - x0 * u2) + x1 * xu) / s
-    out[2] = (u2 - (x0 * u1 - x1 * u0) + x2 * xu) / s
+    g[0] = (u0 - (x1 * u2 - x2 * u1) + x0 * xu) / s
+    g[1] = (u1 - (x2 * u0 - x0 * u2) + x1 * xu) / s
+    g[2] = (u2 - (x0 * u1 - x1 * u0) + x2 * xu) / s
+    return u0, u1, u2
 
 
 @njit(cache=True)
@@ -107,18 +112,13 @@ def dead_loads(y, y_n, par, flags, dead, fext, bc_idx, bc_val, moved):
     h = 0.5 * par[P_DS]
     for j in range(kc.shape[0]):
         x0, x1, x2 = h * kc[j, 0], h * kc[j, 1], h * kc[j, 2]
-        g0, g1, g2 = img[j, 0], img[j, 1], img[j, 2]
-        u0 = g0 - (x1 * g2 - x2 * g1)               # φ_j = (I − x̂_j) γ_j
-        u1 = g1 - (x2 * g0 - x0 * g2)
-        u2 = g2 - (x0 * g1 - x1 * g0)
+        img[j + 1, :] = img[j, :]
+        u0, u1, u2 = _carry(x0, x1, x2, img[j + 1])  # φ_j = (I − x̂_j) γ_j, and γ_{j+1}
         fext[j, 0] = kick[j, 0] + u0
         fext[j, 1] = kick[j, 1] + u1
         fext[j, 2] = kick[j, 2] + u2
-        _next_image(x0, x1, x2, u0, u1, u2, img[j + 1])
         if end_load:
-            p0, p1, p2 = pimg[1, 0], pimg[1, 1], pimg[1, 2]
-            _next_image(x0, x1, x2, p0 - (x1 * p2 - x2 * p1), p1 - (x2 * p0 - x0 * p2),
-                        p2 - (x0 * p1 - x1 * p0), pimg[1])
+            _carry(x0, x1, x2, pimg[1])
     if not end_load:
         return True
     for e in range(2):

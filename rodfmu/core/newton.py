@@ -138,9 +138,10 @@ def newton_solve(y, y_n, yd_n, hist, par, flags, fext, coef, bc_idx, bc_val,
     """Solve the step's residual for ``y`` (N+1, 12) in place, starting from its content.
 
     ``sup``: the far support held in the step (:func:`rodfmu.core.held.support_block`; an
-    empty block holds nothing); ``dead``: the dead loads (:func:`rodfmu.core.dead_loads.dead_block`;
-    rebuilt into ``fext`` and ``bc_val`` at every residual, skipped when off). ``out`` (3,)
-    receives (iterations, last scaled update, last scaled residual). Returns a status code (CONVERGED, ...).
+    empty block holds nothing); ``dead``: the dead loads
+    (:func:`rodfmu.core.dead_loads.dead_block`; rebuilt into ``fext`` and ``bc_val`` at every
+    residual, skipped when off). ``out`` (3,) receives (iterations, last scaled update, last
+    scaled residual). Returns a status code (CONVERGED, ...).
     """
     nnode = y.shape[0]
     prev = np.inf
